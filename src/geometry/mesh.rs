@@ -1,0 +1,340 @@
+//! Triangle meshes in an object's frame, and the procedural shapes the bundled scenes use.
+
+use glamx::{Pose3, Vec3};
+use serde::{Deserialize, Serialize};
+use std::f32::consts::TAU;
+
+/// Segments around a surface of revolution: enough for a smooth silhouette at our image sizes,
+/// few enough that convex hulls and ray casts stay cheap.
+const REVOLVE_SEGMENTS: u32 = 24;
+
+/// A procedural shape, in metres, with its base centred on the object origin.
+///
+/// Scene files store shapes like this (a few numbers instead of a mesh), so the bundled scenes
+/// are small and carry no third-party meshes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Shape {
+    /// An axis-aligned box of full extents `size_m`.
+    Box { size_m: [f32; 3] },
+    /// A closed cylinder.
+    Cylinder { radius_m: f32, height_m: f32 },
+    /// An open-topped cup (thin wall, thick base).
+    Cup { radius_m: f32, height_m: f32 },
+    /// A bowl: a flat foot flaring out to the rim, hollow inside.
+    Bowl { radius_m: f32, height_m: f32 },
+    /// A plate: a low dish with a raised rim.
+    Plate { radius_m: f32, height_m: f32 },
+    /// A bottle: a body, a shoulder and a neck.
+    Bottle { radius_m: f32, height_m: f32 },
+    /// Any triangle mesh (object frame, metres).
+    Mesh {
+        vertices_m: Vec<[f32; 3]>,
+        triangles: Vec<[u32; 3]>,
+    },
+}
+
+/// Why a shape cannot be turned into a mesh.
+#[derive(Debug, thiserror::Error)]
+pub enum ShapeError {
+    #[error("shape has a non-positive or non-finite dimension")]
+    BadDimension,
+    #[error("mesh has no triangles")]
+    Empty,
+    #[error("mesh triangle {0} names vertex {1}, but the mesh has only {2} vertices")]
+    BadIndex(usize, u32, usize),
+    #[error("mesh vertex {0} is not finite")]
+    NonFiniteVertex(usize),
+}
+
+impl Shape {
+    /// The triangle mesh of this shape (outward-facing, counter-clockwise triangles).
+    pub fn to_mesh(&self) -> Result<Mesh, ShapeError> {
+        let dims_ok = |d: &[f32]| d.iter().all(|x| x.is_finite() && *x > 0.0);
+        let mesh = match self {
+            Shape::Box { size_m } => {
+                if !dims_ok(size_m) {
+                    return Err(ShapeError::BadDimension);
+                }
+                Mesh::cuboid(Vec3::from_array(*size_m))
+            }
+            Shape::Cylinder { radius_m: r, height_m: h }
+            | Shape::Cup { radius_m: r, height_m: h }
+            | Shape::Bowl { radius_m: r, height_m: h }
+            | Shape::Plate { radius_m: r, height_m: h }
+            | Shape::Bottle { radius_m: r, height_m: h } => {
+                if !dims_ok(&[*r, *h]) {
+                    return Err(ShapeError::BadDimension);
+                }
+                let (r, h) = (*r, *h);
+                // Profiles run from the axis at the bottom to the axis at the top (r, z).
+                let profile: Vec<(f32, f32)> = match self {
+                    Shape::Cylinder { .. } => vec![(0.0, 0.0), (r, 0.0), (r, h), (0.0, h)],
+                    Shape::Cup { .. } => vec![
+                        (0.0, 0.0),
+                        (r, 0.0),
+                        (r, h),
+                        (0.88 * r, h),
+                        (0.88 * r, 0.12 * h),
+                        (0.0, 0.12 * h),
+                    ],
+                    Shape::Bowl { .. } => vec![
+                        (0.0, 0.0),
+                        (0.5 * r, 0.0),
+                        (0.85 * r, 0.45 * h),
+                        (r, h),
+                        (0.92 * r, h),
+                        (0.75 * r, 0.5 * h),
+                        (0.42 * r, 0.18 * h),
+                        (0.0, 0.18 * h),
+                    ],
+                    Shape::Plate { .. } => vec![
+                        (0.0, 0.0),
+                        (0.65 * r, 0.0),
+                        (r, h),
+                        (0.93 * r, h),
+                        (0.62 * r, 0.35 * h),
+                        (0.0, 0.35 * h),
+                    ],
+                    Shape::Bottle { .. } => vec![
+                        (0.0, 0.0),
+                        (r, 0.0),
+                        (r, 0.62 * h),
+                        (0.45 * r, 0.82 * h),
+                        (0.38 * r, 0.84 * h),
+                        (0.38 * r, h),
+                        (0.0, h),
+                    ],
+                    _ => unreachable!("outer match arm lists only revolved shapes"),
+                };
+                Mesh::revolve(&profile, REVOLVE_SEGMENTS)
+            }
+            Shape::Mesh { vertices_m, triangles } => {
+                let mesh = Mesh {
+                    vertices: vertices_m.iter().map(|v| Vec3::from_array(*v)).collect(),
+                    triangles: triangles.clone(),
+                };
+                mesh.validate()?;
+                return Ok(mesh);
+            }
+        };
+        Ok(mesh)
+    }
+}
+
+/// An axis-aligned bounding box.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Aabb {
+    pub min: Vec3,
+    pub max: Vec3,
+}
+
+impl Aabb {
+    pub fn from_points(points: impl IntoIterator<Item = Vec3>) -> Option<Aabb> {
+        let mut it = points.into_iter();
+        let first = it.next()?;
+        let (min, max) = it.fold((first, first), |(lo, hi), p| (lo.min(p), hi.max(p)));
+        Some(Aabb { min, max })
+    }
+    pub fn size(&self) -> Vec3 {
+        self.max - self.min
+    }
+    pub fn center(&self) -> Vec3 {
+        (self.min + self.max) * 0.5
+    }
+}
+
+/// A triangle mesh in an object's frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mesh {
+    pub vertices: Vec<Vec3>,
+    pub triangles: Vec<[u32; 3]>,
+}
+
+impl Mesh {
+    fn validate(&self) -> Result<(), ShapeError> {
+        if self.triangles.is_empty() {
+            return Err(ShapeError::Empty);
+        }
+        if let Some(i) = self.vertices.iter().position(|v| !v.is_finite()) {
+            return Err(ShapeError::NonFiniteVertex(i));
+        }
+        let n = self.vertices.len();
+        for (t, tri) in self.triangles.iter().enumerate() {
+            if let Some(&bad) = tri.iter().find(|&&i| i as usize >= n) {
+                return Err(ShapeError::BadIndex(t, bad, n));
+            }
+        }
+        Ok(())
+    }
+
+    /// A box of full extents `size`, base centred on the origin.
+    pub fn cuboid(size: Vec3) -> Mesh {
+        let (hx, hy, h) = (size.x / 2.0, size.y / 2.0, size.z);
+        let vertices = vec![
+            Vec3::new(-hx, -hy, 0.0),
+            Vec3::new(hx, -hy, 0.0),
+            Vec3::new(hx, hy, 0.0),
+            Vec3::new(-hx, hy, 0.0),
+            Vec3::new(-hx, -hy, h),
+            Vec3::new(hx, -hy, h),
+            Vec3::new(hx, hy, h),
+            Vec3::new(-hx, hy, h),
+        ];
+        let triangles = vec![
+            [0, 2, 1],
+            [0, 3, 2],
+            [4, 5, 6],
+            [4, 6, 7],
+            [0, 1, 5],
+            [0, 5, 4],
+            [1, 2, 6],
+            [1, 6, 5],
+            [2, 3, 7],
+            [2, 7, 6],
+            [3, 0, 4],
+            [3, 4, 7],
+        ];
+        Mesh { vertices, triangles }
+    }
+
+    /// A surface of revolution about z. `profile` is a polyline of (radius, z) that starts and
+    /// ends on the axis (radius 0), so the surface is closed.
+    pub fn revolve(profile: &[(f32, f32)], segments: u32) -> Mesh {
+        let mut vertices = Vec::new();
+        // Index of the ring (or pole) vertex for profile point i at segment s.
+        let mut ring_start = Vec::with_capacity(profile.len());
+        for &(r, z) in profile {
+            ring_start.push(vertices.len() as u32);
+            if r <= 0.0 {
+                vertices.push(Vec3::new(0.0, 0.0, z));
+            } else {
+                for s in 0..segments {
+                    let a = TAU * s as f32 / segments as f32;
+                    vertices.push(Vec3::new(r * a.cos(), r * a.sin(), z));
+                }
+            }
+        }
+        let idx = |i: usize, s: u32| -> u32 {
+            if profile[i].0 <= 0.0 {
+                ring_start[i]
+            } else {
+                ring_start[i] + s % segments
+            }
+        };
+        let mut triangles = Vec::new();
+        for i in 0..profile.len() - 1 {
+            for s in 0..segments {
+                let (a, b) = (idx(i, s), idx(i, s + 1));
+                let (c, d) = (idx(i + 1, s), idx(i + 1, s + 1));
+                // Winding: going up the profile and counter-clockwise around z faces outward
+                // for a profile that moves outward-then-up (and inward for the inner wall, which
+                // is what a hollow cup needs).
+                if a != b {
+                    triangles.push([a, b, d]);
+                }
+                if c != d {
+                    triangles.push([a, d, c]);
+                }
+            }
+        }
+        Mesh { vertices, triangles }
+    }
+
+    pub fn aabb(&self) -> Aabb {
+        Aabb::from_points(self.vertices.iter().copied()).unwrap_or(Aabb {
+            min: Vec3::ZERO,
+            max: Vec3::ZERO,
+        })
+    }
+
+    /// Vertices moved by `world_from_object`.
+    pub fn transformed(&self, world_from_object: &Pose3) -> Vec<Vec3> {
+        self.vertices
+            .iter()
+            .map(|v| world_from_object.transform_point(*v))
+            .collect()
+    }
+
+    /// Bounding box of the mesh once placed at `world_from_object`.
+    pub fn world_aabb(&self, world_from_object: &Pose3) -> Aabb {
+        Aabb::from_points(self.vertices.iter().map(|v| world_from_object.transform_point(*v)))
+            .unwrap_or(Aabb {
+                min: world_from_object.translation,
+                max: world_from_object.translation,
+            })
+    }
+
+    /// Radius of the smallest circle about the pose's xy position that holds the placed mesh's
+    /// footprint (its projection on the table).
+    pub fn footprint_radius(&self, world_from_object: &Pose3) -> f32 {
+        let c = world_from_object.translation.truncate();
+        self.vertices
+            .iter()
+            .map(|v| (world_from_object.transform_point(*v).truncate() - c).length())
+            .fold(0.0, f32::max)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Signed volume by the divergence theorem: positive iff the triangles face outward.
+    fn signed_volume(m: &Mesh) -> f32 {
+        m.triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| m.vertices[i as usize]);
+                a.dot(b.cross(c)) / 6.0
+            })
+            .sum()
+    }
+
+    #[test]
+    fn cuboid_is_closed_outward_and_sized() {
+        let m = Mesh::cuboid(Vec3::new(0.1, 0.2, 0.3));
+        assert!((signed_volume(&m) - 0.006).abs() < 1e-6);
+        let bb = m.aabb();
+        assert_eq!(bb.min.z, 0.0);
+        assert!((bb.size() - Vec3::new(0.1, 0.2, 0.3)).length() < 1e-6);
+    }
+
+    #[test]
+    fn revolved_cylinder_volume_faces_outward() {
+        let m = Shape::Cylinder { radius_m: 0.05, height_m: 0.1 }.to_mesh().unwrap();
+        let v = signed_volume(&m);
+        // A 24-gon prism: (n/2) r^2 sin(2pi/n) h.
+        let expected = 12.0 * 0.05f32.powi(2) * (TAU / 24.0).sin() * 0.1;
+        assert!((v - expected).abs() < 1e-6, "{v} vs {expected}");
+    }
+
+    #[test]
+    fn every_procedural_shape_builds_with_base_on_origin() {
+        for shape in [
+            Shape::Cup { radius_m: 0.04, height_m: 0.09 },
+            Shape::Bowl { radius_m: 0.08, height_m: 0.05 },
+            Shape::Plate { radius_m: 0.11, height_m: 0.02 },
+            Shape::Bottle { radius_m: 0.035, height_m: 0.2 },
+        ] {
+            let m = shape.to_mesh().unwrap();
+            assert!(signed_volume(&m) > 0.0, "{shape:?} inside out");
+            assert_eq!(m.aabb().min.z, 0.0);
+        }
+    }
+
+    #[test]
+    fn bad_shapes_are_errors_not_panics() {
+        assert!(Shape::Box { size_m: [0.1, f32::NAN, 0.1] }.to_mesh().is_err());
+        assert!(Shape::Bowl { radius_m: -1.0, height_m: 0.1 }.to_mesh().is_err());
+        let bad = Shape::Mesh { vertices_m: vec![[0.0; 3]], triangles: vec![[0, 1, 2]] };
+        assert!(matches!(bad.to_mesh(), Err(ShapeError::BadIndex(0, 1, 1))));
+    }
+
+    #[test]
+    fn footprint_radius_of_rotated_box() {
+        let m = Mesh::cuboid(Vec3::new(0.2, 0.2, 0.1));
+        let p = Pose3::from_parts(Vec3::new(1.0, 1.0, 0.0), glamx::Quat::from_rotation_z(0.3));
+        assert!((m.footprint_radius(&p) - 0.1 * 2f32.sqrt()).abs() < 1e-5);
+    }
+}

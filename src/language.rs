@@ -1,0 +1,269 @@
+//! Instruction parsing and grounding.
+//!
+//! [`parse`] splits a free-form English command into the movable phrase, the reference
+//! phrase(s) and the relation ("put the red mug to the left of the bowl"). [`ground`] resolves
+//! each phrase to a scene object by label, category and synonyms, then colour and size words.
+//! An unknown or ambiguous phrase is an error that lists the scene's objects.
+
+use crate::relation::Relation;
+use crate::scene::{Scene, SceneObject};
+
+/// Relation phrasings, matched longest first on word boundaries.
+const RELATION_PHRASES: &[(&str, Relation)] = &[
+    ("to the left hand side of", Relation::LeftOf),
+    ("on the left hand side of", Relation::LeftOf),
+    ("to the left side of", Relation::LeftOf),
+    ("on the left side of", Relation::LeftOf),
+    ("to the left of", Relation::LeftOf),
+    ("on the left of", Relation::LeftOf),
+    ("at the left of", Relation::LeftOf),
+    ("left of", Relation::LeftOf),
+    ("to the right hand side of", Relation::RightOf),
+    ("on the right hand side of", Relation::RightOf),
+    ("to the right side of", Relation::RightOf),
+    ("on the right side of", Relation::RightOf),
+    ("to the right of", Relation::RightOf),
+    ("on the right of", Relation::RightOf),
+    ("at the right of", Relation::RightOf),
+    ("right of", Relation::RightOf),
+    ("in front of", Relation::InFrontOf),
+    ("to the front of", Relation::InFrontOf),
+    ("at the front of", Relation::InFrontOf),
+    ("before", Relation::InFrontOf),
+    ("in back of", Relation::Behind),
+    ("at the back of", Relation::Behind),
+    ("to the back of", Relation::Behind),
+    ("behind", Relation::Behind),
+    ("on top of", Relation::OnTopOf),
+    ("on to", Relation::OnTopOf),
+    ("onto", Relation::OnTopOf),
+    ("atop", Relation::OnTopOf),
+    ("upon", Relation::OnTopOf),
+    ("on", Relation::OnTopOf),
+    ("in between", Relation::Between),
+    ("between", Relation::Between),
+];
+
+/// Words dropped from the start of a command (verbs and politeness).
+const LEADING_FILLER: &[&str] = &[
+    "please", "could", "can", "would", "will", "you", "kindly", "now", "go", "ahead", "and", "put", "place", "move",
+    "set", "position", "bring", "drop", "lay", "stand", "relocate", "shift", "slide", "transfer", "get", "take", "i",
+    "want", "need", "to", "it", "would", "like",
+];
+const DETERMINERS: &[&str] = &["the", "a", "an", "that", "this", "those", "these", "one", "object", "thing", "item"];
+const SIZE_SMALL: &[&str] = &["small", "smaller", "smallest", "little", "tiny", "short", "shorter", "shortest"];
+const SIZE_LARGE: &[&str] = &["big", "bigger", "biggest", "large", "larger", "largest", "tall", "taller", "tallest", "huge"];
+
+/// What a command asks for, before grounding.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParsedCommand {
+    pub movable: String,
+    pub references: Vec<String>,
+    pub relation: Relation,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum LanguageError {
+    #[error("the command is empty")]
+    Empty,
+    #[error("no spatial relation found in \"{0}\"; say e.g. \"to the left of\", \"right of\", \"in front of\", \"behind\", \"on top of\" or \"between ... and ...\"")]
+    NoRelation(String),
+    #[error("no object to move found before \"{1}\" in \"{0}\"")]
+    NoMovable(String, String),
+    #[error("no reference object found after \"{1}\" in \"{0}\"")]
+    NoReference(String, String),
+    #[error("\"between\" needs two references joined by \"and\" (e.g. \"between the bowl and the can\") in \"{0}\"")]
+    BetweenNeedsTwo(String),
+    #[error("no object in the scene matches \"{phrase}\"; the scene has:\n{listing}")]
+    Unknown { phrase: String, listing: String },
+    #[error("\"{phrase}\" is ambiguous, it could be any of:\n{candidates}\nadd a colour or size word to pick one")]
+    Ambiguous { phrase: String, candidates: String },
+    #[error("\"{0}\" names the same object as the object to move")]
+    SelfReference(String),
+}
+
+fn words(s: &str) -> Vec<String> {
+    s.to_lowercase()
+        .split(|c: char| !(c.is_alphanumeric() || c == '\''))
+        .filter(|w| !w.is_empty())
+        .map(str::to_string)
+        .collect()
+}
+
+/// Splits a command into movable phrase, relation and reference phrase(s).
+pub fn parse(command: &str) -> Result<ParsedCommand, LanguageError> {
+    let w = words(command);
+    if w.is_empty() {
+        return Err(LanguageError::Empty);
+    }
+    // Earliest relation phrase wins; at one position, the longest.
+    let mut found: Option<(usize, usize, Relation, &str)> = None;
+    for (phrase, rel) in RELATION_PHRASES {
+        let pw: Vec<&str> = phrase.split(' ').collect();
+        for start in 0..w.len() {
+            if start + pw.len() <= w.len() && w[start..start + pw.len()].iter().zip(&pw).all(|(a, b)| a == b) {
+                let better = match found {
+                    None => true,
+                    Some((s, len, _, _)) => start < s || (start == s && pw.len() > len),
+                };
+                if better {
+                    found = Some((start, pw.len(), *rel, phrase));
+                }
+                break;
+            }
+        }
+    }
+    let (start, len, relation, phrase) = found.ok_or_else(|| LanguageError::NoRelation(command.to_string()))?;
+    let mut head = &w[..start];
+    while let Some(first) = head.first() {
+        if LEADING_FILLER.contains(&first.as_str()) {
+            head = &head[1..];
+        } else {
+            break;
+        }
+    }
+    let movable = head.join(" ");
+    if content_words(&movable).is_empty() {
+        return Err(LanguageError::NoMovable(command.to_string(), phrase.to_string()));
+    }
+    let tail: Vec<&str> = w[start + len..]
+        .iter()
+        .map(String::as_str)
+        .take_while(|t| !matches!(*t, "please" | "thanks" | "thank"))
+        .collect();
+    let references: Vec<String> = if relation == Relation::Between {
+        let parts: Vec<String> = tail.split(|t| *t == "and").map(|p| p.join(" ")).filter(|p| !content_words(p).is_empty()).collect();
+        if parts.len() != 2 {
+            return Err(LanguageError::BetweenNeedsTwo(command.to_string()));
+        }
+        parts
+    } else {
+        let r = tail.join(" ");
+        if content_words(&r).is_empty() {
+            return Err(LanguageError::NoReference(command.to_string(), phrase.to_string()));
+        }
+        vec![r]
+    };
+    Ok(ParsedCommand { movable, references, relation })
+}
+
+fn content_words(phrase: &str) -> Vec<String> {
+    words(phrase).into_iter().filter(|w| !DETERMINERS.contains(&w.as_str())).collect()
+}
+
+/// The words that name an object of this kind (label, category, synonyms, word by word and whole).
+fn names_object(o: &SceneObject, word: &str) -> bool {
+    let singular = word.strip_suffix('s').unwrap_or(word);
+    std::iter::once(&o.label)
+        .chain(std::iter::once(&o.category))
+        .chain(o.synonyms.iter())
+        .flat_map(|n| words(n))
+        .any(|n| n == word || n == singular)
+}
+
+/// The scene object a phrase refers to.
+pub fn ground_phrase<'s>(scene: &'s Scene, phrase: &str) -> Result<&'s SceneObject, LanguageError> {
+    let content = content_words(phrase);
+    let unknown = || LanguageError::Unknown { phrase: phrase.to_string(), listing: scene.object_listing() };
+    let colors: Vec<&String> = content.iter().filter(|w| crate::assets::color_rgb(w).is_some() || w.as_str() == "gray").collect();
+    let small = content.iter().any(|w| SIZE_SMALL.contains(&w.as_str()));
+    let large = content.iter().any(|w| SIZE_LARGE.contains(&w.as_str()));
+    let nouns: Vec<&String> = content
+        .iter()
+        .filter(|w| !colors.contains(w) && !SIZE_SMALL.contains(&w.as_str()) && !SIZE_LARGE.contains(&w.as_str()))
+        .collect();
+    let mut candidates: Vec<&SceneObject> = scene
+        .objects
+        .iter()
+        .filter(|o| nouns.is_empty() || nouns.iter().any(|n| names_object(o, n)))
+        .filter(|o| colors.iter().all(|c| o.color_name == **c || (c.as_str() == "gray" && o.color_name == "grey")))
+        .collect();
+    if nouns.is_empty() && colors.is_empty() {
+        return Err(unknown());
+    }
+    if candidates.len() > 1 && (small || large) {
+        let volume = |o: &&SceneObject| o.size_m().x * o.size_m().y * o.size_m().z;
+        candidates.sort_by(|a, b| volume(a).total_cmp(&volume(b)));
+        let pick = if small { candidates[0] } else { candidates[candidates.len() - 1] };
+        candidates = vec![pick];
+    }
+    match candidates.as_slice() {
+        [] => Err(unknown()),
+        [one] => Ok(one),
+        many => Err(LanguageError::Ambiguous {
+            phrase: phrase.to_string(),
+            candidates: many.iter().map(|o| format!("  - {}", o.display_name())).collect::<Vec<_>>().join("\n"),
+        }),
+    }
+}
+
+/// A command resolved against a scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroundedCommand {
+    pub parsed: ParsedCommand,
+    pub movable_id: u16,
+    pub reference_ids: Vec<u16>,
+}
+
+/// Parses and grounds a command.
+pub fn ground(scene: &Scene, command: &str) -> Result<GroundedCommand, LanguageError> {
+    let parsed = parse(command)?;
+    let movable = ground_phrase(scene, &parsed.movable)?;
+    let mut reference_ids = Vec::new();
+    for r in &parsed.references {
+        let o = ground_phrase(scene, r)?;
+        if o.id == movable.id || reference_ids.contains(&o.id) {
+            return Err(LanguageError::SelfReference(r.clone()));
+        }
+        reference_ids.push(o.id);
+    }
+    Ok(GroundedCommand { movable_id: movable.id, reference_ids, parsed })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn p(s: &str) -> ParsedCommand {
+        parse(s).unwrap()
+    }
+
+    #[test]
+    fn parses_the_six_relations_with_common_phrasings() {
+        assert_eq!(p("put the can to the left of the bowl").relation, Relation::LeftOf);
+        assert_eq!(p("Place the red mug on the left side of the plate.").relation, Relation::LeftOf);
+        assert_eq!(p("move the box right of the can").relation, Relation::RightOf);
+        assert_eq!(p("set the bottle in front of the bowl").relation, Relation::InFrontOf);
+        assert_eq!(p("could you put the block behind the mug please").relation, Relation::Behind);
+        assert_eq!(p("put the spicy chips on the plate").relation, Relation::OnTopOf);
+        assert_eq!(p("stack the block onto the box").relation, Relation::OnTopOf);
+        let b = p("place the can between the bowl and the red box");
+        assert_eq!(b.relation, Relation::Between);
+        assert_eq!(b.references, vec!["the bowl".to_string(), "the red box".to_string()]);
+    }
+
+    #[test]
+    fn strips_verbs_and_politeness_from_the_movable() {
+        let c = p("Could you please put the small red mug on top of the plate?");
+        assert_eq!(c.movable, "the small red mug");
+        assert_eq!(c.references, vec!["the plate".to_string()]);
+        assert_eq!(c.relation, Relation::OnTopOf);
+    }
+
+    #[test]
+    fn longest_phrase_wins_at_a_position() {
+        // "on the left side of" must not parse as "on" (on top of).
+        let c = p("put the can on the left side of the box");
+        assert_eq!(c.relation, Relation::LeftOf);
+        assert_eq!(c.references, vec!["the box".to_string()]);
+    }
+
+    #[test]
+    fn malformed_commands_are_clear_errors() {
+        assert_eq!(parse("   "), Err(LanguageError::Empty));
+        assert!(matches!(parse("dance with the bowl"), Err(LanguageError::NoRelation(_))));
+        assert!(matches!(parse("put it left of the bowl"), Err(LanguageError::NoMovable(..))));
+        assert!(matches!(parse("put the can left of"), Err(LanguageError::NoReference(..))));
+        assert!(matches!(parse("put the can between the bowl"), Err(LanguageError::BetweenNeedsTwo(_))));
+    }
+}

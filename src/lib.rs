@@ -1,0 +1,29 @@
+//! # sport-viz
+//!
+//! SPORT ("place something relative to something", see the paper in `shared/paper`) in Rust, and
+//! the visual debugger researchers use to find out why a placement went wrong.
+//!
+//! A run ([`pipeline::run`]) takes a scene ([`scene`]) and an English command; it parses and
+//! grounds the command ([`language`]), segments the objects into partial clouds ([`cloud`]),
+//! samples a goal pose for the movable object ([`sampler`]), checks the spatial relation
+//! ([`relation`]) and the physical realism of the placement in rapier ([`physics`]). Every stage
+//! reports to an observer; [`viz`] is the one observer that writes a Rerun recording, and the
+//! only module that knows about Rerun.
+//!
+//! Simulated scenes come from [`sim`] (procedural objects from [`assets`], settled in rapier,
+//! rendered by [`render`]). Frames, units and pose conventions are in [`geometry`].
+
+pub mod assets;
+pub mod bench;
+pub mod cloud;
+pub mod geometry;
+pub mod language;
+pub mod physics;
+pub mod pipeline;
+pub mod relation;
+pub mod render;
+pub mod sampler;
+pub mod scene;
+pub mod sim;
+pub mod util;
+pub mod viz;

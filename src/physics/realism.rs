@@ -1,0 +1,217 @@
+//! The physical-realism verdict of a placement.
+
+use super::world::{collision_shape, table_shape, BodySpec, PhysicsError, SettleConfig, SettleOutcome, World};
+
+use super::SettleObserver;
+use crate::geometry::Pose3;
+use crate::scene::Table;
+
+/// Thresholds of the verdict, with units in their names.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RealismThresholds {
+    /// Deeper initial interpenetration than this is a collision (contact-solver slop is ~mm).
+    pub max_penetration_m: f32,
+    /// The movable object may move this far from where it was placed while settling.
+    pub max_movable_drift_m: f32,
+    /// ... and turn this much (a toppled object turns ~90°).
+    pub max_movable_turn_rad: f32,
+    /// Any other object moving farther than this has been displaced.
+    pub max_other_displacement_m: f32,
+    pub settle: SettleConfig,
+}
+
+impl Default for RealismThresholds {
+    fn default() -> Self {
+        RealismThresholds {
+            max_penetration_m: 0.003,
+            max_movable_drift_m: 0.02,
+            max_movable_turn_rad: 0.25,
+            max_other_displacement_m: 0.01,
+            settle: SettleConfig::default(),
+        }
+    }
+}
+
+/// Everything the realism check measured, and its verdict.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RealismReport {
+    /// Deepest initial penetration of the movable object into anything (0 when none).
+    pub initial_penetration_m: f32,
+    /// What it penetrates deepest: an object id, or 0 for the table.
+    pub penetrating: Option<u16>,
+    pub settle: SettleOutcome,
+    pub movable_drift_m: f32,
+    pub movable_turn_rad: f32,
+    pub max_other_displacement_m: f32,
+    pub most_displaced: Option<u16>,
+    pub collision_free: bool,
+    pub stable: bool,
+    pub others_undisturbed: bool,
+    /// Stable, collision-free and no other object displaced.
+    pub realistic: bool,
+}
+
+impl RealismReport {
+    /// Why the placement is not realistic (empty when it is).
+    pub fn failures(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        if !self.collision_free {
+            let what = match self.penetrating {
+                Some(0) => "the table".to_string(),
+                Some(id) => format!("object {id}"),
+                None => "something".to_string(),
+            };
+            out.push(format!("collision: penetrates {what} by {:.1} mm", self.initial_penetration_m * 1e3));
+        }
+        if !self.settle.at_rest {
+            out.push(format!("unstable: still moving after {:.2} s", self.settle.duration_secs));
+        } else if !self.stable {
+            out.push(format!(
+                "unstable: drifted {:.1} mm and turned {:.1}° while settling",
+                self.movable_drift_m * 1e3,
+                self.movable_turn_rad.to_degrees()
+            ));
+        }
+        if !self.others_undisturbed {
+            out.push(format!(
+                "others displaced: object {} moved {:.1} mm",
+                self.most_displaced.unwrap_or(0),
+                self.max_other_displacement_m * 1e3
+            ));
+        }
+        out
+    }
+}
+
+/// The table and the other objects as collision shapes, built once, for penetration queries.
+pub struct Obstacles {
+    shapes: Vec<(u16, parry3d::shape::SharedShape, Pose3)>,
+}
+
+impl Obstacles {
+    pub fn new(table: &Table, others: &[BodySpec]) -> Result<Obstacles, PhysicsError> {
+        let (tshape, tpose) = table_shape(table);
+        let mut shapes = vec![(0, tshape, tpose)];
+        for o in others {
+            shapes.push((o.id, collision_shape(o.id, o.shape)?, o.world_from_object));
+        }
+        Ok(Obstacles { shapes })
+    }
+
+    /// Deepest penetration of `shape` at `pose` into any obstacle (0 when apart), and into
+    /// what: an object id, or 0 for the table.
+    pub fn penetration_m(&self, shape: &dyn parry3d::shape::Shape, pose: &Pose3) -> (f32, Option<u16>) {
+        let mut deepest = (0.0f32, None);
+        for (id, s, p) in &self.shapes {
+            if let Ok(Some(c)) = parry3d::query::contact(pose, shape, p, s.as_ref(), 0.0) {
+                if -c.dist > deepest.0 {
+                    deepest = (-c.dist, Some(*id));
+                }
+            }
+        }
+        deepest
+    }
+}
+
+/// Places `movable` among `others` (at their current poses) and simulates: the paper's check.
+pub fn check_placement(
+    table: &Table,
+    others: &[BodySpec],
+    movable: &BodySpec,
+    thresholds: &RealismThresholds,
+    observer: &mut dyn SettleObserver,
+) -> Result<RealismReport, PhysicsError> {
+    let obstacles = Obstacles::new(table, others)?;
+    let (initial_penetration_m, penetrating) =
+        obstacles.penetration_m(collision_shape(movable.id, movable.shape)?.as_ref(), &movable.world_from_object);
+    let mut specs: Vec<BodySpec> = others.to_vec();
+    specs.push(*movable);
+    let mut world = World::new(table, &specs)?;
+    let settle = world.settle(&thresholds.settle, observer);
+
+    let mut movable_drift_m = f32::INFINITY;
+    let mut movable_turn_rad = f32::INFINITY;
+    let mut max_other_displacement_m = 0.0f32;
+    let mut most_displaced = None;
+    for s in &settle.final_states {
+        let start = specs.iter().find(|b| b.id == s.id).map(|b| b.world_from_object).unwrap_or(s.pose);
+        let moved = (s.pose.translation - start.translation).length();
+        if s.id == movable.id {
+            movable_drift_m = moved;
+            movable_turn_rad = s.pose.rotation.angle_between(start.rotation);
+        } else if moved > max_other_displacement_m || (moved.is_nan() && most_displaced.is_none()) {
+            max_other_displacement_m = moved;
+            most_displaced = Some(s.id);
+        }
+    }
+    let collision_free = initial_penetration_m <= thresholds.max_penetration_m;
+    let stable = settle.at_rest
+        && movable_drift_m <= thresholds.max_movable_drift_m
+        && movable_turn_rad <= thresholds.max_movable_turn_rad;
+    let others_undisturbed = max_other_displacement_m <= thresholds.max_other_displacement_m;
+    Ok(RealismReport {
+        initial_penetration_m,
+        penetrating,
+        settle,
+        movable_drift_m,
+        movable_turn_rad,
+        max_other_displacement_m,
+        most_displaced,
+        collision_free,
+        stable,
+        others_undisturbed,
+        realistic: collision_free && stable && others_undisturbed,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Shape, Vec3};
+    use crate::physics::TrajectoryRecorder;
+
+    fn table() -> Table {
+        Table { size_m: [1.0, 1.0], color_rgb: [0; 3] }
+    }
+
+    #[test]
+    fn resting_placement_beside_another_is_realistic() {
+        let (a, b) = (Shape::Box { size_m: [0.06; 3] }, Shape::Box { size_m: [0.05; 3] });
+        let other = BodySpec { id: 1, shape: &a, world_from_object: Pose3::IDENTITY };
+        let mov = BodySpec { id: 2, shape: &b, world_from_object: Pose3::from_translation(Vec3::new(-0.15, 0.0, 0.001)) };
+        let mut traj = TrajectoryRecorder::default();
+        let r = check_placement(&table(), &[other], &mov, &RealismThresholds::default(), &mut traj).unwrap();
+        assert!(r.realistic, "{:?}", r.failures());
+        assert_eq!(traj.states.len(), r.settle.steps + 1);
+        assert_eq!(traj.states[0].len(), 2);
+    }
+
+    #[test]
+    fn interpenetrating_placement_is_a_collision() {
+        let (a, b) = (Shape::Box { size_m: [0.06; 3] }, Shape::Box { size_m: [0.05; 3] });
+        let other = BodySpec { id: 1, shape: &a, world_from_object: Pose3::IDENTITY };
+        let mov = BodySpec { id: 2, shape: &b, world_from_object: Pose3::from_translation(Vec3::new(0.03, 0.0, 0.0)) };
+        let r = check_placement(&table(), &[other], &mov, &RealismThresholds::default(), &mut ()).unwrap();
+        assert!(!r.collision_free && !r.realistic);
+        assert_eq!(r.penetrating, Some(1));
+        assert!(r.failures()[0].starts_with("collision"));
+    }
+
+    #[test]
+    fn placement_in_mid_air_is_unstable() {
+        let b = Shape::Box { size_m: [0.05; 3] };
+        let mov = BodySpec { id: 2, shape: &b, world_from_object: Pose3::from_translation(Vec3::new(0.0, 0.0, 0.2)) };
+        let r = check_placement(&table(), &[], &mov, &RealismThresholds::default(), &mut ()).unwrap();
+        assert!(r.collision_free && !r.stable && !r.realistic);
+    }
+
+    #[test]
+    fn tall_thin_object_on_its_edge_topples() {
+        // A 2x2x20 cm stick tilted 30° about y, corner on the table: it falls over.
+        let stick = Shape::Box { size_m: [0.02, 0.02, 0.2] };
+        let pose = Pose3::from_parts(Vec3::new(0.0, 0.0, 0.009), crate::geometry::Quat::from_rotation_y(0.5));
+        let mov = BodySpec { id: 2, shape: &stick, world_from_object: pose };
+        let r = check_placement(&table(), &[], &mov, &RealismThresholds::default(), &mut ()).unwrap();
+        assert!(!r.stable, "{r:?}");
+    }
+}

@@ -1,0 +1,238 @@
+//! The rapier world and settling.
+
+use super::{BodyState, SettleObserver};
+use crate::geometry::{Pose3, Shape, Vec3};
+use crate::render::TABLE_THICKNESS_M;
+use crate::scene::{SceneObject, Table};
+use rapier3d::prelude::*;
+
+/// Friction of every contact; tabletop objects on wood or cloth.
+const FRICTION: f32 = 0.8;
+/// Density of the objects, kg/m³ (hollow household objects are light).
+const DENSITY_KG_PER_M3: f32 = 400.0;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PhysicsError {
+    #[error("object {0}: cannot build a collision shape ({1})")]
+    Shape(u16, String),
+    #[error("object {0} has a non-finite pose")]
+    NonFinitePose(u16),
+}
+
+/// When a settle stops and what counts as at rest.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SettleConfig {
+    pub dt_secs: f32,
+    pub max_duration_secs: f32,
+    /// At rest: every body's linear speed below this...
+    pub rest_linear_speed_mps: f32,
+    /// ...and angular speed below this...
+    pub rest_angular_speed_radps: f32,
+    /// ...for this long.
+    pub rest_hold_secs: f32,
+}
+
+impl Default for SettleConfig {
+    fn default() -> Self {
+        SettleConfig {
+            dt_secs: 1.0 / 60.0,
+            max_duration_secs: 2.5,
+            rest_linear_speed_mps: 0.01,
+            rest_angular_speed_radps: 0.1,
+            rest_hold_secs: 0.25,
+        }
+    }
+}
+
+/// A body to put into the world.
+#[derive(Debug, Clone, Copy)]
+pub struct BodySpec<'a> {
+    pub id: u16,
+    pub shape: &'a Shape,
+    pub world_from_object: Pose3,
+}
+
+impl<'a> BodySpec<'a> {
+    /// The object at its scene pose.
+    pub fn of(o: &'a SceneObject) -> Self {
+        BodySpec { id: o.id, shape: &o.shape, world_from_object: o.world_from_object }
+    }
+    /// The object at another pose.
+    pub fn at(o: &'a SceneObject, world_from_object: Pose3) -> Self {
+        BodySpec { world_from_object, ..Self::of(o) }
+    }
+    /// Every object but `except`, at its scene pose.
+    pub fn all_except(objects: &'a [SceneObject], except: u16) -> Vec<Self> {
+        objects.iter().filter(|o| o.id != except).map(Self::of).collect()
+    }
+}
+
+/// How a settle ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SettleOutcome {
+    pub at_rest: bool,
+    pub duration_secs: f32,
+    pub steps: usize,
+    pub final_states: Vec<BodyState>,
+}
+
+/// A rapier world of one table and some objects.
+pub struct World {
+    physics: PhysicsWorld,
+    bodies: Vec<(u16, RigidBodyHandle)>,
+}
+
+/// The collision shape of an object, in its frame (base on z = 0).
+///
+/// Round shapes are one native cylinder of their largest radius and full height, not convex
+/// hulls of their meshes: parry's contact manifold for a polyhedron face keeps only four of its
+/// vertices, so a 24-gon base rests on a sliver and the object rocks for seconds (see the
+/// regression test below); and a compound of stacked discs sank into the table and tilted.
+/// The cylinder is conservative (a bowl is solid to its rim, a bottle's neck as wide as its
+/// body): objects put "in" a bowl rest at rim height, and nothing fits under a shoulder.
+pub fn collision_shape(id: u16, shape: &Shape) -> Result<SharedShape, PhysicsError> {
+    let bad = |e: &dyn std::fmt::Display| PhysicsError::Shape(id, e.to_string());
+    // Validates the dimensions (one place checks them) and serves the general mesh case.
+    let mesh = shape.to_mesh().map_err(|e| bad(&e))?;
+    let centred = |z_half: f32, s: SharedShape, rotation: glamx::Quat| {
+        SharedShape::compound(vec![(Pose3::from_parts(Vec3::new(0.0, 0.0, z_half), rotation), s)])
+    };
+    Ok(match *shape {
+        Shape::Box { size_m: [x, y, z] } => centred(z / 2.0, SharedShape::cuboid(x / 2.0, y / 2.0, z / 2.0), glamx::Quat::IDENTITY),
+        Shape::Cylinder { radius_m: r, height_m: h }
+        | Shape::Cup { radius_m: r, height_m: h }
+        | Shape::Bottle { radius_m: r, height_m: h }
+        | Shape::Bowl { radius_m: r, height_m: h }
+        | Shape::Plate { radius_m: r, height_m: h } => {
+            // Native cylinders are y-up: turn them to z-up.
+            centred(h / 2.0, SharedShape::cylinder(h / 2.0, r), glamx::Quat::from_rotation_x(std::f32::consts::FRAC_PI_2))
+        }
+        Shape::Mesh { .. } => SharedShape::convex_hull(&mesh.vertices).ok_or_else(|| bad(&"its vertices span no volume"))?,
+    })
+}
+
+/// The table's collider shape and pose.
+pub fn table_shape(table: &Table) -> (SharedShape, Pose3) {
+    (
+        SharedShape::cuboid(table.size_m[0] / 2.0, table.size_m[1] / 2.0, TABLE_THICKNESS_M / 2.0),
+        Pose3::from_translation(Vec3::new(0.0, 0.0, -TABLE_THICKNESS_M / 2.0)),
+    )
+}
+
+impl World {
+    pub fn new(table: &Table, bodies: &[BodySpec]) -> Result<World, PhysicsError> {
+        let mut physics = PhysicsWorld::new();
+        physics.gravity = Vec3::new(0.0, 0.0, -9.81);
+        let (table_shape, table_pose) = table_shape(table);
+        physics.insert(
+            RigidBodyBuilder::fixed().pose(table_pose),
+            ColliderBuilder::new(table_shape).friction(FRICTION),
+        );
+        let mut handles = Vec::with_capacity(bodies.len());
+        for b in bodies {
+            let p = &b.world_from_object;
+            if !(p.translation.is_finite() && p.rotation.is_finite()) {
+                return Err(PhysicsError::NonFinitePose(b.id));
+            }
+            let shape = collision_shape(b.id, b.shape)?;
+            let (h, _) = physics.insert(
+                RigidBodyBuilder::dynamic().pose(*p),
+                ColliderBuilder::new(shape).density(DENSITY_KG_PER_M3).friction(FRICTION).restitution(0.0),
+            );
+            handles.push((b.id, h));
+        }
+        Ok(World { physics, bodies: handles })
+    }
+
+    pub fn states(&self) -> Vec<BodyState> {
+        self.bodies
+            .iter()
+            .map(|&(id, h)| {
+                let b = &self.physics.bodies[h];
+                BodyState { id, pose: *b.position(), linvel_mps: b.linvel(), angvel_radps: b.angvel() }
+            })
+            .collect()
+    }
+
+    /// Steps until every body has been at rest for `rest_hold_secs`, or time runs out. The
+    /// observer sees the initial state (step 0) and every step after it.
+    pub fn settle(&mut self, cfg: &SettleConfig, observer: &mut dyn SettleObserver) -> SettleOutcome {
+        self.physics.integration_parameters.dt = cfg.dt_secs;
+        let max_steps = (cfg.max_duration_secs / cfg.dt_secs).ceil() as usize;
+        let hold_steps = (cfg.rest_hold_secs / cfg.dt_secs).ceil() as usize;
+        let mut states = self.states();
+        observer.on_step(0, 0.0, &states);
+        let mut resting_for = 0;
+        let mut step = 0;
+        while step < max_steps {
+            self.physics.step();
+            step += 1;
+            states = self.states();
+            observer.on_step(step, step as f32 * cfg.dt_secs, &states);
+            let resting = states.iter().all(|s| {
+                s.linvel_mps.length() < cfg.rest_linear_speed_mps && s.angvel_radps.length() < cfg.rest_angular_speed_radps
+            });
+            resting_for = if resting { resting_for + 1 } else { 0 };
+            if resting_for >= hold_steps {
+                break;
+            }
+        }
+        SettleOutcome {
+            at_rest: resting_for >= hold_steps,
+            duration_secs: step as f32 * cfg.dt_secs,
+            steps: step,
+            final_states: states,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table() -> Table {
+        Table { size_m: [1.0, 1.0], color_rgb: [0; 3] }
+    }
+
+    #[test]
+    fn dropped_box_lands_on_table_and_rests() {
+        let shape = Shape::Box { size_m: [0.1, 0.1, 0.05] };
+        let start = Pose3::from_translation(Vec3::new(0.0, 0.0, 0.05));
+        let mut w = World::new(&table(), &[BodySpec { id: 1, shape: &shape, world_from_object: start }]).unwrap();
+        let out = w.settle(&SettleConfig::default(), &mut ());
+        assert!(out.at_rest);
+        let z = out.final_states[0].pose.translation.z;
+        assert!(z.abs() < 0.005, "base should rest on z = 0, got {z}");
+    }
+
+    #[test]
+    fn box_off_the_table_edge_does_not_come_to_rest() {
+        let shape = Shape::Box { size_m: [0.1, 0.1, 0.05] };
+        let start = Pose3::from_translation(Vec3::new(0.9, 0.0, 0.0));
+        let mut w = World::new(&table(), &[BodySpec { id: 1, shape: &shape, world_from_object: start }]).unwrap();
+        let out = w.settle(&SettleConfig { max_duration_secs: 0.5, ..Default::default() }, &mut ());
+        assert!(!out.at_rest);
+        assert!(out.final_states[0].pose.translation.z < -0.3);
+    }
+
+    /// Regression: round objects settled from a 5 mm drop rocked at ~3 rad/s for seconds (and
+    /// bottles toppled) when their colliders were convex hulls of the 24-gon meshes; plates as
+    /// stacked-disc compounds sank 3 mm into the table at a 3° tilt.
+    #[test]
+    fn round_objects_come_to_rest_quickly_without_rocking() {
+        for shape in [
+            Shape::Cylinder { radius_m: 0.034, height_m: 0.12 },
+            Shape::Bottle { radius_m: 0.034, height_m: 0.219 },
+            Shape::Bowl { radius_m: 0.08, height_m: 0.05 },
+            Shape::Plate { radius_m: 0.11, height_m: 0.02 },
+            Shape::Cup { radius_m: 0.04, height_m: 0.09 },
+        ] {
+            let start = crate::geometry::yaw_pose(Vec3::new(0.1, 0.0, 0.005), 1.0);
+            let mut w = World::new(&table(), &[BodySpec { id: 1, shape: &shape, world_from_object: start }]).unwrap();
+            let out = w.settle(&SettleConfig::default(), &mut ());
+            assert!(out.at_rest && out.duration_secs < 1.0, "{shape:?} still moving after {} s", out.duration_secs);
+            let tilt = out.final_states[0].pose.rotation.angle_between(start.rotation);
+            assert!(tilt < 0.02, "{shape:?} tilted {tilt} rad");
+        }
+    }
+}

@@ -1,0 +1,211 @@
+//! One debugger run, the same code the recording and (later) evaluation use: ground the
+//! command, segment the clouds, sample a goal pose, check the relation and place the object in
+//! physics. Every stage reports to a [`RunObserver`]; `()` observes nothing.
+
+use crate::cloud::{self, CloudError};
+use crate::geometry::{Pose3, Vec3};
+use crate::language::{self, GroundedCommand, LanguageError};
+use crate::physics::{self, BodySpec, PhysicsError, RealismReport, RealismThresholds, SettleObserver};
+use crate::relation::{self, Body, Region, RelationError, Verdict, ViewFrame};
+use crate::sampler::{Candidate, RegionSampler, SamplerError, SamplerObserver};
+use crate::scene::Scene;
+
+/// An object's part in a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    Movable,
+    Reference,
+    Irrelevant,
+}
+
+impl Role {
+    pub fn of(id: u16, cmd: &GroundedCommand) -> Role {
+        if id == cmd.movable_id {
+            Role::Movable
+        } else if cmd.reference_ids.contains(&id) {
+            Role::Reference
+        } else {
+            Role::Irrelevant
+        }
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Role::Movable => "movable",
+            Role::Reference => "reference",
+            Role::Irrelevant => "irrelevant",
+        }
+    }
+}
+
+/// Which goal-pose sampler a run uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SamplerKind {
+    /// The region baseline (see [`crate::sampler::RegionSampler`]).
+    Region,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct RunOptions {
+    pub sampler: SamplerKind,
+    pub seed: u64,
+    pub points_per_object: usize,
+    pub thresholds: RealismThresholds,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            sampler: SamplerKind::Region,
+            seed: 0,
+            points_per_object: cloud::DEFAULT_POINTS_PER_OBJECT,
+            thresholds: RealismThresholds::default(),
+        }
+    }
+}
+
+/// Everything a run found.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    pub command: String,
+    pub grounded: GroundedCommand,
+    pub goal_pose: Pose3,
+    pub candidates_tried: usize,
+    /// The relation at the sampled pose: "pose accuracy".
+    pub verdict: Verdict,
+    /// The relation once physics has settled the placement.
+    pub settled_verdict: Verdict,
+    pub realism: RealismReport,
+}
+
+impl RunReport {
+    pub fn pose_accurate(&self) -> bool {
+        self.verdict.holds
+    }
+    pub fn success(&self) -> bool {
+        self.verdict.holds && self.realism.realistic
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("instruction: {0}")]
+    Language(#[from] LanguageError),
+    #[error("segmentation: {0}")]
+    Cloud(#[from] CloudError),
+    #[error("sampling: {0}")]
+    Sampler(#[from] SamplerError),
+    #[error("relation: {0}")]
+    Relation(#[from] RelationError),
+    #[error("physics: {0}")]
+    Physics(#[from] PhysicsError),
+}
+
+/// Sees every stage of a run.
+pub trait RunObserver: SamplerObserver + SettleObserver {
+    fn on_scene(&mut self, _scene: &Scene) {}
+    fn on_grounded(&mut self, _scene: &Scene, _command: &str, _grounded: &GroundedCommand) {}
+    fn on_clouds(&mut self, _clouds: &[(u16, Role, Vec<Vec3>)]) {}
+    fn on_report(&mut self, _scene: &Scene, _report: &RunReport) {}
+    /// A stage failed; the observer may record why before the error is returned.
+    fn on_error(&mut self, _error: &RunError) {}
+}
+
+impl RunObserver for () {}
+
+/// Runs the whole pipeline on one scene and command.
+pub fn run(scene: &Scene, command: &str, opts: &RunOptions, observer: &mut dyn RunObserver) -> Result<RunReport, RunError> {
+    observer.on_scene(scene);
+    let result = run_stages(scene, command, opts, observer);
+    if let Err(e) = &result {
+        observer.on_error(e);
+    }
+    result
+}
+
+fn run_stages(scene: &Scene, command: &str, opts: &RunOptions, observer: &mut dyn RunObserver) -> Result<RunReport, RunError> {
+    let grounded = language::ground(scene, command)?;
+    observer.on_grounded(scene, command, &grounded);
+
+    let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
+    let clouds = cloud::object_clouds(&scene.camera, scene.images.as_ref(), &ids, opts.points_per_object)?;
+    let with_roles: Vec<(u16, Role, Vec<Vec3>)> = clouds.into_iter().map(|(id, pts)| (id, Role::of(id, &grounded), pts)).collect();
+    observer.on_clouds(&with_roles);
+
+    let placement = match opts.sampler {
+        SamplerKind::Region => RegionSampler::default().seed(opts.seed).sample(scene, &grounded, &mut Forward(observer))?,
+    };
+
+    let movable = scene.object(grounded.movable_id).ok_or(SamplerError::MissingObject(grounded.movable_id))?;
+    let others = BodySpec::all_except(&scene.objects, movable.id);
+    let placed = BodySpec::at(movable, placement.world_from_object);
+    let realism = physics::check_placement(&scene.table, &others, &placed, &opts.thresholds, observer)?;
+
+    let settled_pose = realism.settle.final_states.iter().find(|s| s.id == movable.id).map(|s| s.pose).unwrap_or(placement.world_from_object);
+    // References as they are after the settle (they may have been pushed).
+    let settled_of = |id: u16| realism.settle.final_states.iter().find(|s| s.id == id).map(|s| s.pose);
+    let references: Vec<Body> = grounded
+        .reference_ids
+        .iter()
+        .filter_map(|&id| scene.object(id).map(|o| Body { mesh: &o.mesh, world_from_object: settled_of(id).unwrap_or(o.world_from_object) }))
+        .collect();
+    let view = ViewFrame::from_camera(&scene.camera);
+    let settled_verdict = relation::evaluate(grounded.parsed.relation, &view, &Body { mesh: &movable.mesh, world_from_object: settled_pose }, &references)?;
+
+    let report = RunReport {
+        command: command.to_string(),
+        goal_pose: placement.world_from_object,
+        candidates_tried: placement.candidates_tried,
+        verdict: placement.verdict,
+        settled_verdict,
+        realism,
+        grounded,
+    };
+    observer.on_report(scene, &report);
+    Ok(report)
+}
+
+/// Lets a `&mut dyn RunObserver` serve where a `&mut dyn SamplerObserver` is wanted.
+struct Forward<'a>(&'a mut dyn RunObserver);
+
+impl SamplerObserver for Forward<'_> {
+    fn on_region(&mut self, region: &Region) {
+        self.0.on_region(region)
+    }
+    fn on_candidate(&mut self, candidate: &Candidate) {
+        self.0.on_candidate(candidate)
+    }
+}
+
+/// The short text summary the CLI prints.
+pub fn summary(scene: &Scene, report: &RunReport) -> String {
+    let name = |id: u16| scene.object(id).map(|o| o.display_name()).unwrap_or_else(|| format!("object {id}"));
+    let refs: Vec<String> = report.grounded.reference_ids.iter().map(|&id| name(id)).collect();
+    let t = report.goal_pose.translation;
+    let yes = |b: bool| if b { "yes" } else { "NO" };
+    let mut s = format!(
+        "command:   {}\nparsed:    move {} {} {}\ngoal pose: ({:.3}, {:.3}, {:.3}) m after {} candidate(s)\nrelation:  {} (margin {:+.1} mm; after settling {:+.1} mm)\nphysics:   realistic {} (penetration {:.1} mm, settled in {:.2} s, drift {:.1} mm, others moved {:.1} mm)\nverdict:   pose accuracy {}, physical realism {}, overall {}\n",
+        report.command,
+        name(report.grounded.movable_id),
+        report.grounded.parsed.relation.phrase(),
+        refs.join(" and "),
+        t.x,
+        t.y,
+        t.z,
+        report.candidates_tried,
+        if report.verdict.holds { "holds" } else { "does NOT hold" },
+        report.verdict.margin_m * 1e3,
+        report.settled_verdict.margin_m * 1e3,
+        yes(report.realism.realistic),
+        report.realism.initial_penetration_m * 1e3,
+        report.realism.settle.duration_secs,
+        report.realism.movable_drift_m * 1e3,
+        report.realism.max_other_displacement_m * 1e3,
+        yes(report.pose_accurate()),
+        yes(report.realism.realistic),
+        yes(report.success()),
+    );
+    for f in report.realism.failures() {
+        s.push_str(&format!("  - {f}\n"));
+    }
+    s
+}

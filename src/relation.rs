@@ -1,0 +1,545 @@
+//! The six spatial relations: one definition, used by scene generation, evaluation, the region
+//! sampler and the recording alike.
+//!
+//! Left, right, in front of and behind are viewer-relative on the table plane. In the
+//! reference's frame, with axes `x` = the viewer's right and `y` = the viewer's forward (both
+//! projected on the table), and `(x, y)` the movable object's offset from the reference,
+//! `r = sqrt(x² + y²)`:
+//!
+//! * left of: `x/r < -δ` and `|y|/r < δ` (the paper's definition); right of: `x/r > δ`, `|y|/r < δ`;
+//!   in front of (towards the viewer): `y/r < -δ`, `|x|/r < δ`; behind: `y/r > δ`, `|x|/r < δ`.
+//!   With δ = [`PLANAR_DELTA`] = 0.5 the region is a wedge of ±30° about the direction.
+//! * plus a maximum distance: the gap between the two footprint circles is at most
+//!   [`PLANAR_MAX_GAP_M`], and the movable object is beside the reference, not stacked on it
+//!   (its base is below the reference's top by [`NOT_STACKED_M`]).
+//! * on top of: the movable object's base centre lies inside the reference's footprint (its own
+//!   bounding box, in its frame) and its base is within [`ON_TOP_Z_TOLERANCE_M`] of the
+//!   reference's top.
+//! * between A and B: the movable centre projects on segment AB at a fraction t in
+//!   ([`BETWEEN_T_MIN`], 1 - [`BETWEEN_T_MIN`]), and its distance from the line AB is under
+//!   [`BETWEEN_LATERAL_FRACTION`] of |AB|.
+//!
+//! Every check also returns a signed margin in metres: the smallest slack over its
+//! constraints, positive inside the region, negative outside (how far to move to satisfy the
+//! most violated constraint). The relation holds exactly when the margin is positive.
+
+use crate::geometry::{Mesh, Pose3, Vec2, Vec3};
+use serde::{Deserialize, Serialize};
+
+/// δ of the planar relations (the paper's hyper-parameter): sin of the wedge's half angle.
+pub const PLANAR_DELTA: f32 = 0.5;
+/// Largest gap between the footprint circles of movable and reference for a planar relation.
+pub const PLANAR_MAX_GAP_M: f32 = 0.15;
+/// A movable object counts as stacked (not beside) when its base is this close below the
+/// reference's top, or above it.
+pub const NOT_STACKED_M: f32 = 0.005;
+/// "On top of": the movable base may sit this far below (sunk into a rim) or above the top.
+pub const ON_TOP_Z_TOLERANCE_M: f32 = 0.02;
+/// "Between": the projection on AB must lie in (t_min, 1 - t_min).
+pub const BETWEEN_T_MIN: f32 = 0.2;
+/// "Between": largest distance from the line AB, as a fraction of |AB|.
+pub const BETWEEN_LATERAL_FRACTION: f32 = 0.25;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "snake_case")]
+pub enum Relation {
+    LeftOf,
+    RightOf,
+    InFrontOf,
+    Behind,
+    OnTopOf,
+    Between,
+}
+
+impl Relation {
+    pub const ALL: [Relation; 6] = [
+        Relation::LeftOf,
+        Relation::RightOf,
+        Relation::InFrontOf,
+        Relation::Behind,
+        Relation::OnTopOf,
+        Relation::Between,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Relation::LeftOf => "left_of",
+            Relation::RightOf => "right_of",
+            Relation::InFrontOf => "in_front_of",
+            Relation::Behind => "behind",
+            Relation::OnTopOf => "on_top_of",
+            Relation::Between => "between",
+        }
+    }
+
+    /// How the relation reads in English ("to the left of").
+    pub fn phrase(self) -> &'static str {
+        match self {
+            Relation::LeftOf => "to the left of",
+            Relation::RightOf => "to the right of",
+            Relation::InFrontOf => "in front of",
+            Relation::Behind => "behind",
+            Relation::OnTopOf => "on top of",
+            Relation::Between => "between",
+        }
+    }
+
+    pub fn reference_count(self) -> usize {
+        if self == Relation::Between {
+            2
+        } else {
+            1
+        }
+    }
+
+    /// Direction of a planar relation in view coordinates (x right, y forward).
+    fn planar_axis(self) -> Option<Vec2> {
+        match self {
+            Relation::LeftOf => Some(Vec2::NEG_X),
+            Relation::RightOf => Some(Vec2::X),
+            Relation::InFrontOf => Some(Vec2::NEG_Y),
+            Relation::Behind => Some(Vec2::Y),
+            _ => None,
+        }
+    }
+}
+
+impl std::str::FromStr for Relation {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Relation::ALL
+            .into_iter()
+            .find(|r| r.as_str() == s)
+            .ok_or_else(|| format!("unknown relation '{s}' (one of: left_of, right_of, in_front_of, behind, on_top_of, between)"))
+    }
+}
+
+/// The viewer's axes on the table: `right` and `forward` (unit, orthogonal, xy).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViewFrame {
+    pub right: Vec2,
+    pub forward: Vec2,
+}
+
+impl ViewFrame {
+    pub fn from_forward(forward: Vec2) -> Self {
+        let f = forward.normalize();
+        ViewFrame { right: Vec2::new(f.y, -f.x), forward: f }
+    }
+    pub fn from_camera(camera: &crate::scene::Camera) -> Self {
+        Self::from_forward(camera.forward_on_table())
+    }
+    /// World xy offset -> view coordinates.
+    fn to_view(&self, d: Vec2) -> Vec2 {
+        Vec2::new(d.dot(self.right), d.dot(self.forward))
+    }
+    /// View coordinates -> world xy offset.
+    fn to_world(&self, v: Vec2) -> Vec2 {
+        self.right * v.x + self.forward * v.y
+    }
+}
+
+/// An object at a pose, as the predicates see it.
+#[derive(Debug, Clone, Copy)]
+pub struct Body<'a> {
+    pub mesh: &'a Mesh,
+    pub world_from_object: Pose3,
+}
+
+impl Body<'_> {
+    fn xy(&self) -> Vec2 {
+        self.world_from_object.translation.truncate()
+    }
+    fn bottom_z(&self) -> f32 {
+        self.mesh.world_aabb(&self.world_from_object).min.z
+    }
+    fn top_z(&self) -> f32 {
+        self.mesh.world_aabb(&self.world_from_object).max.z
+    }
+    fn radius(&self) -> f32 {
+        self.mesh.footprint_radius(&self.world_from_object)
+    }
+}
+
+/// One named constraint and its slack (metres, positive = satisfied).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Constraint {
+    pub name: &'static str,
+    pub slack_m: f32,
+}
+
+/// The outcome of a predicate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verdict {
+    pub relation: Relation,
+    pub holds: bool,
+    /// The smallest slack: positive inside the region, negative outside.
+    pub margin_m: f32,
+    pub constraints: Vec<Constraint>,
+}
+
+impl Verdict {
+    fn from_constraints(relation: Relation, constraints: Vec<Constraint>) -> Self {
+        let margin_m = constraints.iter().map(|c| c.slack_m).fold(f32::INFINITY, f32::min);
+        // NaN slack (a NaN pose) must never count as inside.
+        let holds = margin_m > 0.0 && constraints.iter().all(|c| c.slack_m > 0.0);
+        Verdict { relation, holds, margin_m, constraints }
+    }
+    /// The constraint that decides the margin.
+    pub fn tightest(&self) -> Option<&Constraint> {
+        self.constraints.iter().min_by(|a, b| a.slack_m.total_cmp(&b.slack_m))
+    }
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum RelationError {
+    #[error("relation '{relation}' takes {expected} reference object(s), got {got}")]
+    ReferenceCount { relation: &'static str, expected: usize, got: usize },
+    #[error("the two references of 'between' are at the same place")]
+    CoincidentReferences,
+}
+
+fn check_count(relation: Relation, refs: usize) -> Result<(), RelationError> {
+    if refs != relation.reference_count() {
+        return Err(RelationError::ReferenceCount {
+            relation: relation.as_str(),
+            expected: relation.reference_count(),
+            got: refs,
+        });
+    }
+    Ok(())
+}
+
+/// Slack of "angle between `v` and `axis` is below `max_angle`", as a distance: r·sin(max - angle).
+fn angular_slack(v: Vec2, axis: Vec2, max_angle_rad: f32) -> f32 {
+    let r = v.length();
+    if r < 1e-9 {
+        return -1e-3; // coincident centres: outside every wedge
+    }
+    let angle = (v.dot(axis) / r).clamp(-1.0, 1.0).acos();
+    r * (max_angle_rad - angle).clamp(-std::f32::consts::FRAC_PI_2, std::f32::consts::FRAC_PI_2).sin()
+}
+
+/// Does `relation` hold for `movable` with respect to `references`, seen from `view`?
+pub fn evaluate(relation: Relation, view: &ViewFrame, movable: &Body, references: &[Body]) -> Result<Verdict, RelationError> {
+    check_count(relation, references.len())?;
+    let mut constraints = Vec::new();
+    match relation.planar_axis() {
+        Some(axis) => {
+            let reference = &references[0];
+            let v = view.to_view(movable.xy() - reference.xy());
+            // The paper's two conditions, as angles: axis-ward (u/r > δ) and lateral (|w|/r < δ).
+            constraints.push(Constraint { name: "direction", slack_m: angular_slack(v, axis, PLANAR_DELTA.acos()) });
+            let lateral_axis = Vec2::new(axis.y, -axis.x);
+            let w = v.dot(lateral_axis);
+            let u = v.dot(axis);
+            let lateral = Vec2::new(u.abs(), w.abs());
+            constraints.push(Constraint { name: "lateral", slack_m: angular_slack(lateral, Vec2::X, PLANAR_DELTA.asin()) });
+            let gap = v.length() - reference.radius() - movable.radius();
+            constraints.push(Constraint { name: "max_gap", slack_m: PLANAR_MAX_GAP_M - gap });
+            constraints.push(Constraint {
+                name: "not_stacked",
+                slack_m: (reference.top_z() - NOT_STACKED_M) - movable.bottom_z(),
+            });
+        }
+        None if relation == Relation::OnTopOf => {
+            let reference = &references[0];
+            let local = reference.world_from_object.inverse_transform_point(movable.world_from_object.translation);
+            let half = reference.mesh.aabb().size() * 0.5;
+            let centre = reference.mesh.aabb().center();
+            constraints.push(Constraint { name: "inside_x", slack_m: half.x - (local.x - centre.x).abs() });
+            constraints.push(Constraint { name: "inside_y", slack_m: half.y - (local.y - centre.y).abs() });
+            let dz = movable.bottom_z() - reference.top_z();
+            constraints.push(Constraint { name: "resting_height", slack_m: ON_TOP_Z_TOLERANCE_M - dz.abs() });
+        }
+        None => {
+            let (a, b) = (references[0].xy(), references[1].xy());
+            let ab = b - a;
+            let len = ab.length();
+            if len < 1e-6 {
+                return Err(RelationError::CoincidentReferences);
+            }
+            let p = movable.xy() - a;
+            let t = p.dot(ab) / (len * len);
+            let lateral = (ab.x * p.y - ab.y * p.x).abs() / len;
+            constraints.push(Constraint { name: "along", slack_m: (t - BETWEEN_T_MIN).min(1.0 - BETWEEN_T_MIN - t) * len });
+            constraints.push(Constraint { name: "lateral", slack_m: BETWEEN_LATERAL_FRACTION * len - lateral });
+        }
+    }
+    Ok(Verdict::from_constraints(relation, constraints))
+}
+
+/// The region where a relation holds, for drawing and for sampling candidate positions.
+/// It describes the movable object's base centre (xy) and the height its base rests at.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Region {
+    /// Annular sector about `apex`, centred on world direction `axis`.
+    Wedge { apex: Vec2, axis: Vec2, half_angle_rad: f32, r_min_m: f32, r_max_m: f32, base_z_m: f32 },
+    /// A rectangle in the reference's frame (on top of it).
+    Top { world_from_reference: Pose3, center: Vec2, half_extents: Vec2, surface_z_m: f32, base_z_m: f32 },
+    /// A band between two points.
+    Band { a: Vec2, b: Vec2, t_min: f32, t_max: f32, half_width_m: f32, base_z_m: f32 },
+}
+
+/// The region of `relation` for this movable object and these references.
+pub fn region(relation: Relation, view: &ViewFrame, movable_mesh: &Mesh, movable_rotation: glamx::Quat, references: &[Body]) -> Result<Region, RelationError> {
+    check_count(relation, references.len())?;
+    let mov = Body { mesh: movable_mesh, world_from_object: Pose3::from_parts(Vec3::ZERO, movable_rotation) };
+    let mov_radius = mov.radius();
+    // Base height that puts the rotated mesh's lowest point on z = 0.
+    let lift = -movable_mesh.world_aabb(&mov.world_from_object).min.z;
+    Ok(match relation.planar_axis() {
+        Some(axis) => {
+            let r = &references[0];
+            Region::Wedge {
+                apex: r.xy(),
+                axis: view.to_world(axis),
+                half_angle_rad: PLANAR_DELTA.asin(),
+                r_min_m: r.radius(),
+                r_max_m: r.radius() + mov_radius + PLANAR_MAX_GAP_M,
+                base_z_m: lift,
+            }
+        }
+        None if relation == Relation::OnTopOf => {
+            let r = &references[0];
+            let bb = r.mesh.aabb();
+            Region::Top {
+                world_from_reference: r.world_from_object,
+                center: bb.center().truncate(),
+                half_extents: (bb.size() * 0.5).truncate(),
+                surface_z_m: r.top_z(),
+                base_z_m: r.top_z() + lift,
+            }
+        }
+        None => {
+            let (a, b) = (references[0].xy(), references[1].xy());
+            if (b - a).length() < 1e-6 {
+                return Err(RelationError::CoincidentReferences);
+            }
+            Region::Band {
+                a,
+                b,
+                t_min: BETWEEN_T_MIN,
+                t_max: 1.0 - BETWEEN_T_MIN,
+                half_width_m: BETWEEN_LATERAL_FRACTION * (b - a).length(),
+                base_z_m: lift,
+            }
+        }
+    })
+}
+
+impl Region {
+    /// Height at which the movable object's origin sits when resting in this region.
+    pub fn base_z_m(&self) -> f32 {
+        match self {
+            Region::Wedge { base_z_m, .. } | Region::Top { base_z_m, .. } | Region::Band { base_z_m, .. } => *base_z_m,
+        }
+    }
+
+    /// A position (xy) in the region, from two uniform numbers in [0, 1).
+    pub fn sample_xy(&self, u: f32, v: f32) -> Vec2 {
+        match self {
+            Region::Wedge { apex, axis, half_angle_rad, r_min_m, r_max_m, .. } => {
+                // Uniform in area: r² uniform.
+                let r = (r_min_m * r_min_m + u * (r_max_m * r_max_m - r_min_m * r_min_m)).sqrt();
+                let a = (2.0 * v - 1.0) * half_angle_rad * 0.98;
+                *apex + Vec2::from_angle(a).rotate(*axis) * r
+            }
+            Region::Top { world_from_reference, center, half_extents, .. } => {
+                let local = *center + Vec2::new((2.0 * u - 1.0) * half_extents.x, (2.0 * v - 1.0) * half_extents.y) * 0.9;
+                world_from_reference.transform_point(local.extend(0.0)).truncate()
+            }
+            Region::Band { a, b, t_min, t_max, half_width_m, .. } => {
+                let ab = *b - *a;
+                let n = Vec2::new(-ab.y, ab.x).normalize();
+                let t = t_min + (t_max - t_min) * u;
+                *a + ab * t + n * (2.0 * v - 1.0) * half_width_m * 0.98
+            }
+        }
+    }
+
+    /// Closed outline of the region (world, at the resting height), for drawing.
+    pub fn outline(&self) -> Vec<Vec3> {
+        let mut pts = Vec::new();
+        match self {
+            Region::Wedge { apex, axis, half_angle_rad, r_min_m, r_max_m, .. } => {
+                let n = 16;
+                for i in 0..=n {
+                    let a = -half_angle_rad + 2.0 * half_angle_rad * i as f32 / n as f32;
+                    pts.push(*apex + Vec2::from_angle(a).rotate(*axis) * *r_max_m);
+                }
+                for i in (0..=n).rev() {
+                    let a = -half_angle_rad + 2.0 * half_angle_rad * i as f32 / n as f32;
+                    pts.push(*apex + Vec2::from_angle(a).rotate(*axis) * *r_min_m);
+                }
+                let z = 0.002;
+                let mut out: Vec<Vec3> = pts.iter().map(|p| p.extend(z)).collect();
+                out.push(out[0]);
+                return out;
+            }
+            Region::Top { world_from_reference, center, half_extents, surface_z_m, .. } => {
+                for (sx, sy) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0)] {
+                    let local = *center + Vec2::new(sx * half_extents.x, sy * half_extents.y);
+                    pts.push(world_from_reference.transform_point(local.extend(0.0)).truncate());
+                }
+                // Drawn just above the reference's top, where the movable base rests.
+                return pts.iter().map(|p| p.extend(surface_z_m + 0.002)).collect();
+            }
+            Region::Band { a, b, t_min, t_max, half_width_m, .. } => {
+                let ab = *b - *a;
+                let n = Vec2::new(-ab.y, ab.x).normalize() * *half_width_m;
+                let (p, q) = (*a + ab * *t_min, *a + ab * *t_max);
+                pts.extend([p - n, q - n, q + n, p + n, p - n]);
+            }
+        }
+        pts.iter().map(|p| p.extend(0.002)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{yaw_pose, Mesh};
+
+    fn cube(size: f32) -> Mesh {
+        Mesh::cuboid(Vec3::splat(size))
+    }
+
+    fn at(mesh: &Mesh, x: f32, y: f32, z: f32) -> Body<'_> {
+        Body { mesh, world_from_object: yaw_pose(Vec3::new(x, y, z), 0.0) }
+    }
+
+    /// Viewer looks along +y: right = +x, forward = +y.
+    fn view() -> ViewFrame {
+        ViewFrame::from_forward(Vec2::Y)
+    }
+
+    fn holds(rel: Relation, m: &Body, refs: &[Body]) -> bool {
+        evaluate(rel, &view(), m, refs).unwrap().holds
+    }
+
+    #[test]
+    fn left_right_front_behind_basic() {
+        let (m, r) = (cube(0.05), cube(0.05));
+        let reference = at(&r, 0.0, 0.0, 0.0);
+        assert!(holds(Relation::LeftOf, &at(&m, -0.15, 0.0, 0.0), &[reference]));
+        assert!(!holds(Relation::RightOf, &at(&m, -0.15, 0.0, 0.0), &[reference]));
+        assert!(holds(Relation::RightOf, &at(&m, 0.15, 0.02, 0.0), &[reference]));
+        assert!(holds(Relation::InFrontOf, &at(&m, 0.0, -0.15, 0.0), &[reference]));
+        assert!(holds(Relation::Behind, &at(&m, 0.01, 0.15, 0.0), &[reference]));
+        assert!(!holds(Relation::Behind, &at(&m, 0.0, -0.15, 0.0), &[reference]));
+    }
+
+    #[test]
+    fn left_depends_on_viewer_not_world_axes() {
+        let (m, r) = (cube(0.05), cube(0.05));
+        let reference = at(&r, 0.0, 0.0, 0.0);
+        let movable = at(&m, -0.15, 0.0, 0.0);
+        // A viewer on the other side of the table (looking along -y) sees -x as its right.
+        let opposite = ViewFrame::from_forward(Vec2::NEG_Y);
+        assert!(evaluate(Relation::RightOf, &opposite, &movable, &[reference]).unwrap().holds);
+        assert!(!evaluate(Relation::LeftOf, &opposite, &movable, &[reference]).unwrap().holds);
+    }
+
+    #[test]
+    fn wedge_edge_is_thirty_degrees() {
+        let (m, r) = (cube(0.02), cube(0.02));
+        let reference = at(&r, 0.0, 0.0, 0.0);
+        let d = 0.1;
+        let inside = (-29.0f32).to_radians();
+        let outside = (-31.0f32).to_radians();
+        // Angles measured from -x (left): 29° off-axis is in, 31° is out.
+        let p_in = at(&m, -d * inside.cos(), d * inside.sin(), 0.0);
+        let p_out = at(&m, -d * outside.cos(), d * outside.sin(), 0.0);
+        let v_in = evaluate(Relation::LeftOf, &view(), &p_in, &[reference]).unwrap();
+        let v_out = evaluate(Relation::LeftOf, &view(), &p_out, &[reference]).unwrap();
+        assert!(v_in.holds && v_in.margin_m > 0.0);
+        assert!(!v_out.holds && v_out.margin_m < 0.0);
+        assert_eq!(v_out.tightest().unwrap().name, "lateral");
+        // The margin is a distance: about d·sin(1°) either side.
+        assert!((v_in.margin_m - d * 1f32.to_radians().sin()).abs() < 1e-3);
+    }
+
+    #[test]
+    fn too_far_is_not_left() {
+        let (m, r) = (cube(0.04), cube(0.04));
+        let reference = at(&r, 0.0, 0.0, 0.0);
+        let radius = 0.02 * 2f32.sqrt();
+        let far = 2.0 * radius + PLANAR_MAX_GAP_M + 0.01;
+        let v = evaluate(Relation::LeftOf, &view(), &at(&m, -far, 0.0, 0.0), &[reference]).unwrap();
+        assert!(!v.holds);
+        assert_eq!(v.tightest().unwrap().name, "max_gap");
+        assert!((v.margin_m + 0.01).abs() < 1e-4);
+    }
+
+    #[test]
+    fn coincident_centres_are_in_no_planar_relation() {
+        let (m, r) = (cube(0.04), cube(0.04));
+        for rel in [Relation::LeftOf, Relation::RightOf, Relation::InFrontOf, Relation::Behind] {
+            assert!(!holds(rel, &at(&m, 0.0, 0.0, 0.0), &[at(&r, 0.0, 0.0, 0.0)]));
+        }
+    }
+
+    #[test]
+    fn stacked_slightly_left_is_on_top_not_left() {
+        let (m, plate) = (cube(0.04), Mesh::cuboid(Vec3::new(0.2, 0.2, 0.02)));
+        let reference = at(&plate, 0.0, 0.0, 0.0);
+        let movable = at(&m, -0.05, 0.0, 0.02);
+        assert!(holds(Relation::OnTopOf, &movable, &[reference]));
+        assert!(!holds(Relation::LeftOf, &movable, &[reference]));
+    }
+
+    #[test]
+    fn on_top_needs_height_and_footprint() {
+        let (m, plate) = (cube(0.04), Mesh::cuboid(Vec3::new(0.2, 0.2, 0.02)));
+        let reference = at(&plate, 0.0, 0.0, 0.0);
+        assert!(!holds(Relation::OnTopOf, &at(&m, 0.0, 0.0, 0.1), &[reference]), "floating high");
+        assert!(!holds(Relation::OnTopOf, &at(&m, 0.15, 0.0, 0.02), &[reference]), "off the edge");
+        assert!(!holds(Relation::OnTopOf, &at(&m, 0.0, 0.0, -0.05), &[reference]), "sunk through");
+    }
+
+    #[test]
+    fn between_two_references() {
+        let (m, r) = (cube(0.04), cube(0.04));
+        let (a, b) = (at(&r, -0.2, 0.0, 0.0), at(&r, 0.2, 0.0, 0.0));
+        assert!(holds(Relation::Between, &at(&m, 0.0, 0.02, 0.0), &[a, b]));
+        assert!(!holds(Relation::Between, &at(&m, 0.0, 0.15, 0.0), &[a, b]), "too far off the line");
+        assert!(!holds(Relation::Between, &at(&m, 0.3, 0.0, 0.0), &[a, b]), "beyond B");
+        assert_eq!(
+            evaluate(Relation::Between, &view(), &at(&m, 0.0, 0.0, 0.0), &[a, a]),
+            Err(RelationError::CoincidentReferences)
+        );
+    }
+
+    #[test]
+    fn wrong_reference_count_is_an_error() {
+        let (m, r) = (cube(0.04), cube(0.04));
+        let e = evaluate(Relation::Between, &view(), &at(&m, 0.0, 0.0, 0.0), &[at(&r, 0.0, 0.0, 0.0)]);
+        assert!(matches!(e, Err(RelationError::ReferenceCount { expected: 2, got: 1, .. })));
+    }
+
+    #[test]
+    fn nan_pose_never_satisfies() {
+        let (m, r) = (cube(0.04), cube(0.04));
+        let movable = at(&m, f32::NAN, 0.0, 0.0);
+        assert!(!holds(Relation::LeftOf, &movable, &[at(&r, 0.0, 0.0, 0.0)]));
+    }
+
+    #[test]
+    fn region_samples_satisfy_the_predicate() {
+        let (m, r1, r2) = (cube(0.04), Mesh::cuboid(Vec3::new(0.15, 0.15, 0.02)), cube(0.05));
+        let refs1 = [at(&r1, 0.05, 0.1, 0.0)];
+        let refs2 = [at(&r1, -0.2, 0.0, 0.0), at(&r2, 0.2, 0.05, 0.0)];
+        for rel in Relation::ALL {
+            let refs: &[Body] = if rel == Relation::Between { &refs2 } else { &refs1 };
+            let reg = region(rel, &view(), &m, glamx::Quat::IDENTITY, refs).unwrap();
+            for i in 0..50 {
+                let (u, v) = ((i % 7) as f32 / 7.0 + 0.05, (i % 11) as f32 / 11.0 + 0.03);
+                let xy = reg.sample_xy(u, v);
+                let body = at(&m, xy.x, xy.y, reg.base_z_m());
+                let verdict = evaluate(rel, &view(), &body, refs).unwrap();
+                assert!(verdict.holds, "{rel:?} sample {xy:?} margin {}", verdict.margin_m);
+            }
+        }
+    }
+}

@@ -1,0 +1,116 @@
+//! Goal-pose samplers and the observer they report to.
+//!
+//! [`RegionSampler`] is the honest baseline: it draws candidate poses inside the relation's
+//! region (upright, resting on the table, or on the reference for "on top of"), rejects those
+//! that collide, and returns the first that passes. It knows the relation's geometry, which the
+//! learned model has to infer; it is a comparison, not a stand-in for the model.
+
+use crate::geometry::{Pose3, Quat, Vec3};
+use crate::language::GroundedCommand;
+use crate::physics::{collision_shape, BodySpec, Obstacles, PhysicsError, RealismThresholds};
+use crate::relation::{self, Body, Region, RelationError, Verdict, ViewFrame};
+use crate::scene::Scene;
+use rand::{Rng, SeedableRng};
+
+/// Clearance above the support a candidate is placed at, so "resting" never starts as contact.
+pub const PLACEMENT_CLEARANCE_M: f32 = 0.001;
+
+/// One candidate pose and how it fared.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    pub index: usize,
+    pub world_from_object: Pose3,
+    pub verdict: Verdict,
+    pub penetration_m: f32,
+    pub accepted: bool,
+}
+
+/// Receives what a sampler does, step by step.
+pub trait SamplerObserver {
+    /// The region the relation defines for this movable object (drawn in the recording).
+    fn on_region(&mut self, _region: &Region) {}
+    fn on_candidate(&mut self, _candidate: &Candidate) {}
+}
+
+impl SamplerObserver for () {}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SamplerError {
+    #[error("scene has no object with id {0}")]
+    MissingObject(u16),
+    #[error(transparent)]
+    Relation(#[from] RelationError),
+    #[error(transparent)]
+    Physics(#[from] PhysicsError),
+    #[error("no collision-free pose inside the '{relation}' region after {tried} candidates (the region may be occupied or off the table)")]
+    NoValidPose { relation: &'static str, tried: usize },
+}
+
+/// The result of a sampler.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Placement {
+    pub world_from_object: Pose3,
+    pub verdict: Verdict,
+    pub candidates_tried: usize,
+}
+
+/// The region baseline (see the module docs).
+#[derive(Debug, Clone, Copy)]
+pub struct RegionSampler {
+    pub seed: u64,
+    pub max_candidates: usize,
+    pub thresholds: RealismThresholds,
+}
+
+impl Default for RegionSampler {
+    fn default() -> Self {
+        RegionSampler { seed: 0, max_candidates: 300, thresholds: RealismThresholds::default() }
+    }
+}
+
+impl RegionSampler {
+    pub fn seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+    pub fn max_candidates(mut self, n: usize) -> Self {
+        self.max_candidates = n;
+        self
+    }
+
+    pub fn sample(&self, scene: &Scene, cmd: &GroundedCommand, observer: &mut dyn SamplerObserver) -> Result<Placement, SamplerError> {
+        let movable = scene.object(cmd.movable_id).ok_or(SamplerError::MissingObject(cmd.movable_id))?;
+        let references = cmd
+            .reference_ids
+            .iter()
+            .map(|&id| scene.object(id).map(|o| Body { mesh: &o.mesh, world_from_object: o.world_from_object }).ok_or(SamplerError::MissingObject(id)))
+            .collect::<Result<Vec<_>, _>>()?;
+        let obstacles = Obstacles::new(&scene.table, &BodySpec::all_except(&scene.objects, movable.id))?;
+        let shape = collision_shape(movable.id, &movable.shape)?;
+        let view = ViewFrame::from_camera(&scene.camera);
+        let relation = cmd.parsed.relation;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
+        observer.on_region(&relation::region(relation, &view, &movable.mesh, Quat::IDENTITY, &references)?);
+
+        let half_table = glamx::Vec2::from_array(scene.table.size_m) * 0.5;
+        for index in 0..self.max_candidates {
+            let rotation = Quat::from_rotation_z(rng.random_range(-std::f32::consts::PI..std::f32::consts::PI));
+            let region = relation::region(relation, &view, &movable.mesh, rotation, &references)?;
+            let xy = region.sample_xy(rng.random(), rng.random());
+            let pose = Pose3::from_parts(Vec3::new(xy.x, xy.y, region.base_z_m() + PLACEMENT_CLEARANCE_M), rotation);
+            let verdict = relation::evaluate(relation, &view, &Body { mesh: &movable.mesh, world_from_object: pose }, &references)?;
+            let (penetration_m, _) = obstacles.penetration_m(shape.as_ref(), &pose);
+            let on_table = {
+                let bb = movable.mesh.world_aabb(&pose);
+                bb.min.x > -half_table.x && bb.max.x < half_table.x && bb.min.y > -half_table.y && bb.max.y < half_table.y
+            };
+            let accepted = verdict.holds && on_table && penetration_m <= self.thresholds.max_penetration_m * 0.5;
+            let candidate = Candidate { index, world_from_object: pose, verdict: verdict.clone(), penetration_m, accepted };
+            observer.on_candidate(&candidate);
+            if accepted {
+                return Ok(Placement { world_from_object: pose, verdict, candidates_tried: index + 1 });
+            }
+        }
+        Err(SamplerError::NoValidPose { relation: relation.as_str(), tried: self.max_candidates })
+    }
+}

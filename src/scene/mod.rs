@@ -1,0 +1,278 @@
+//! The scene: camera, images, objects with their poses and meshes, and instructions with their
+//! ground truth; and its file format, one MCAP file that ROS 2 tools, Foxglove and Rerun read.
+//!
+//! A scene file holds ROS 2 messages (CDR, `ros2msg` schemas): colour and depth images
+//! (`sensor_msgs/msg/Image`), intrinsics (`sensor_msgs/msg/CameraInfo`), the camera pose
+//! (`tf2_msgs/msg/TFMessage`) and an instance mask (mono16 object ids); plus one JSON message
+//! (with its JSON schema) that describes the objects, the table and the instructions.
+
+mod io;
+pub mod ros;
+
+pub use io::{read_scene, read_scene_bytes, write_scene, write_scene_bytes, SceneFileError, topics};
+
+use crate::geometry::{pose_from_xyzw, pose_to_xyzw, Mesh, Pose3, PoseJson, Shape, Vec3};
+use crate::relation::Relation;
+use serde::{Deserialize, Serialize};
+
+/// Version of the scene description JSON; bumped on incompatible changes.
+pub const SCENE_FORMAT_VERSION: u32 = 1;
+
+/// Pinhole intrinsics (no distortion: simulated images are ideal).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Intrinsics {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+}
+
+impl Intrinsics {
+    /// Intrinsics for a horizontal field of view, principal point at the image centre.
+    pub fn from_fov(width: u32, height: u32, horizontal_fov_rad: f32) -> Self {
+        let fx = width as f32 / 2.0 / (horizontal_fov_rad / 2.0).tan();
+        Intrinsics {
+            width,
+            height,
+            fx,
+            fy: fx,
+            cx: width as f32 / 2.0,
+            cy: height as f32 / 2.0,
+        }
+    }
+
+    /// Ray direction (camera optical frame: x right, y down, z forward) through pixel (u, v).
+    pub fn ray_in_camera(&self, u: f32, v: f32) -> Vec3 {
+        Vec3::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0)
+    }
+}
+
+/// The camera: intrinsics and `world_from_camera` (camera optical frame, ROS convention).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Camera {
+    pub intrinsics: Intrinsics,
+    pub world_from_camera: Pose3,
+}
+
+impl Camera {
+    /// A camera at `eye` looking at `target`, with world z up in the image.
+    pub fn looking_at(intrinsics: Intrinsics, eye: Vec3, target: Vec3) -> Camera {
+        let forward = (target - eye).normalize();
+        let right = forward.cross(Vec3::Z).normalize();
+        let down = forward.cross(right);
+        let m = glamx::Mat3::from_cols(right, down, forward);
+        Camera {
+            intrinsics,
+            world_from_camera: Pose3::from_parts(eye, glamx::Quat::from_mat3(&m).normalize()),
+        }
+    }
+
+    /// The viewer's forward direction projected on the table (unit, xy): "behind" points along it.
+    pub fn forward_on_table(&self) -> glamx::Vec2 {
+        let f = self.world_from_camera.rotation * Vec3::Z;
+        let f2 = f.truncate();
+        if f2.length() < 1e-6 {
+            // Looking straight down: image "up" (-y of the camera) is forward.
+            (self.world_from_camera.rotation * Vec3::NEG_Y).truncate().normalize()
+        } else {
+            f2.normalize()
+        }
+    }
+}
+
+/// The images of one view. Depth is metric (metres), 0 or NaN where nothing was measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Images {
+    pub width: u32,
+    pub height: u32,
+    /// rgb8, row-major.
+    pub color_rgb: Vec<u8>,
+    pub depth_m: Vec<f32>,
+    /// Instance ids (0 = background / table), where masks are known.
+    pub instance_mask: Option<Vec<u16>>,
+}
+
+/// The table's rectangle on z = 0, centred on the origin.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Table {
+    pub size_m: [f32; 2],
+    pub color_rgb: [u8; 3],
+}
+
+/// One object of the scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneObject {
+    /// Instance id: the value of this object's pixels in the mask (1-based).
+    pub id: u16,
+    pub asset_id: String,
+    pub label: String,
+    pub category: String,
+    pub synonyms: Vec<String>,
+    pub color_name: String,
+    pub color_rgb: [u8; 3],
+    pub shape: Shape,
+    /// The mesh built from `shape` (kept so it is built once).
+    pub mesh: Mesh,
+    pub world_from_object: Pose3,
+}
+
+impl SceneObject {
+    /// Extents of the object's own (unrotated) bounding box, metres.
+    pub fn size_m(&self) -> Vec3 {
+        self.mesh.aabb().size()
+    }
+    /// "red mug (id 2)": how errors and summaries name an object.
+    pub fn display_name(&self) -> String {
+        format!("{} {} (id {})", self.color_name, self.label, self.id)
+    }
+}
+
+/// An instruction with its ground truth, as stored in a scene.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Instruction {
+    pub text: String,
+    pub movable_id: u16,
+    pub reference_ids: Vec<u16>,
+    pub relation: Relation,
+}
+
+/// A whole scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    pub name: String,
+    pub seed: Option<u64>,
+    pub table: Table,
+    pub camera: Camera,
+    pub objects: Vec<SceneObject>,
+    pub instructions: Vec<Instruction>,
+    pub images: Option<Images>,
+}
+
+impl Scene {
+    pub fn object(&self, id: u16) -> Option<&SceneObject> {
+        self.objects.iter().find(|o| o.id == id)
+    }
+    /// A line per object, for error messages that must list what the scene holds.
+    pub fn object_listing(&self) -> String {
+        self.objects
+            .iter()
+            .map(|o| format!("  - {}", o.display_name()))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}
+
+// ---- The JSON scene description (the `/sport/scene` channel). ----
+
+/// The scene description as stored in the file (everything but the images and camera, which
+/// travel as ROS messages).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SceneDescription {
+    pub format_version: u32,
+    pub name: String,
+    #[serde(default)]
+    pub seed: Option<u64>,
+    pub table: Table,
+    pub objects: Vec<ObjectDescription>,
+    #[serde(default)]
+    pub instructions: Vec<Instruction>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ObjectDescription {
+    pub id: u16,
+    pub asset_id: String,
+    pub label: String,
+    pub category: String,
+    #[serde(default)]
+    pub synonyms: Vec<String>,
+    pub color_name: String,
+    pub color_rgb: [u8; 3],
+    /// Extents of the object's bounding box in its own frame (informative; the shape rules).
+    pub size_m: [f32; 3],
+    pub shape: Shape,
+    pub world_from_object: PoseJson,
+}
+
+/// The JSON schema of [`SceneDescription`], stored with the channel so other tools can
+/// validate and display the description.
+pub const SCENE_JSON_SCHEMA: &str = include_str!("scene.schema.json");
+
+impl SceneDescription {
+    pub fn from_scene(scene: &Scene) -> Self {
+        SceneDescription {
+            format_version: SCENE_FORMAT_VERSION,
+            name: scene.name.clone(),
+            seed: scene.seed,
+            table: scene.table,
+            objects: scene
+                .objects
+                .iter()
+                .map(|o| ObjectDescription {
+                    id: o.id,
+                    asset_id: o.asset_id.clone(),
+                    label: o.label.clone(),
+                    category: o.category.clone(),
+                    synonyms: o.synonyms.clone(),
+                    color_name: o.color_name.clone(),
+                    color_rgb: o.color_rgb,
+                    size_m: o.size_m().to_array(),
+                    shape: o.shape.clone(),
+                    world_from_object: pose_to_xyzw(&o.world_from_object),
+                })
+                .collect(),
+            instructions: scene.instructions.clone(),
+        }
+    }
+
+    /// Objects with their meshes built; every problem names the object it is in.
+    pub fn objects(&self) -> Result<Vec<SceneObject>, String> {
+        let mut out: Vec<SceneObject> = Vec::with_capacity(self.objects.len());
+        for o in &self.objects {
+            if o.id == 0 {
+                return Err(format!("object '{}' has id 0, which the mask reserves for the background", o.label));
+            }
+            if out.iter().any(|p| p.id == o.id) {
+                return Err(format!("two objects share id {}", o.id));
+            }
+            let mesh = o
+                .shape
+                .to_mesh()
+                .map_err(|e| format!("object {} ('{}'): bad shape: {e}", o.id, o.label))?;
+            let world_from_object = pose_from_xyzw(&o.world_from_object)
+                .map_err(|e| format!("object {} ('{}'): bad pose: {e}", o.id, o.label))?;
+            out.push(SceneObject {
+                id: o.id,
+                asset_id: o.asset_id.clone(),
+                label: o.label.clone(),
+                category: o.category.clone(),
+                synonyms: o.synonyms.clone(),
+                color_name: o.color_name.clone(),
+                color_rgb: o.color_rgb,
+                shape: o.shape.clone(),
+                mesh,
+                world_from_object,
+            });
+        }
+        for (k, ins) in self.instructions.iter().enumerate() {
+            let ids = std::iter::once(ins.movable_id).chain(ins.reference_ids.iter().copied());
+            for id in ids {
+                if !out.iter().any(|o| o.id == id) {
+                    return Err(format!("instruction {k} ('{}') names object id {id}, which the scene lacks", ins.text));
+                }
+            }
+            if ins.reference_ids.len() != ins.relation.reference_count() {
+                return Err(format!(
+                    "instruction {k} ('{}'): relation '{}' takes {} reference(s), the file gives {}",
+                    ins.text,
+                    ins.relation.as_str(),
+                    ins.relation.reference_count(),
+                    ins.reference_ids.len()
+                ));
+            }
+        }
+        Ok(out)
+    }
+}

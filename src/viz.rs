@@ -1,0 +1,374 @@
+//! All Rerun code: the observer that turns a run into a recording, its entity paths and its
+//! default blueprint. Nothing else in the crate depends on rerun.
+//!
+//! Entity paths (stable; scripts may rely on them):
+//!
+//! | path | what | timeline |
+//! |---|---|---|
+//! | `/camera` | `world_from_camera` | static |
+//! | `/camera/image` | pinhole; `rgb`, `depth` (metres), `mask` (instance ids) below it | static |
+//! | `/world/table` | the table top | static |
+//! | `/world/objects/<id>/mesh` | each object's mesh at its scene pose | static |
+//! | `/world/objects/<id>/cloud` | its segmented cloud, coloured by role | static |
+//! | `/world/region` | outline of the relation's region | static |
+//! | `/world/sampler/candidate` (+ `/mesh`) | each candidate pose | `candidate` |
+//! | `/world/sampler/candidates` | all candidate positions (green accepted, red rejected) | static |
+//! | `/world/sampler/pose` (+ `/mesh`, `/cloud`) | the chosen goal pose, the movable cloud moved there | static |
+//! | `/physics/objects/<id>` (+ `/mesh`) | every body during the settle | `sim_time` |
+//! | `/physics/plots/{linear_speed_mps,angular_speed_radps,displacement_m}/<id>` | per-body plots | `sim_time` |
+//! | `/plots/candidates/margin_m` | predicate margin per candidate | `candidate` |
+//! | `/parse`, `/verdict` | markdown: parse and grounding; the final verdict | static |
+
+use crate::geometry::{Mesh, Pose3, Vec3};
+use crate::language::GroundedCommand;
+use crate::physics::{BodyState, SettleObserver};
+use crate::pipeline::{Role, RunError, RunObserver, RunReport};
+use crate::relation::Region;
+use crate::sampler::{Candidate, SamplerObserver};
+use crate::scene::Scene;
+use rerun::blueprint::{Blueprint, BlueprintActivation, Horizontal, Spatial2DView, Spatial3DView, Tabs, TextDocumentView, TimeSeriesView, Vertical};
+use rerun::{RecordingStream, Rgba32};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+pub const APPLICATION_ID: &str = "sport-viz";
+pub const CANDIDATE_TIMELINE: &str = "candidate";
+pub const SIM_TIMELINE: &str = "sim_time";
+
+const MOVABLE_RGB: [u8; 3] = [255, 140, 0];
+const REFERENCE_RGB: [u8; 3] = [30, 144, 255];
+const IRRELEVANT_RGB: [u8; 3] = [150, 150, 150];
+
+#[derive(Debug, thiserror::Error)]
+pub enum VizError {
+    #[error("cannot start the recording: {0}")]
+    Start(String),
+    #[error("cannot finish the recording {path}: {detail}")]
+    Finish { path: String, detail: String },
+}
+
+/// Where a recording goes.
+#[derive(Debug, Clone, Default)]
+pub struct Sinks {
+    /// Save to this `.rrd` (written to a temporary file and renamed when complete).
+    pub save: Option<PathBuf>,
+    /// Stream to a running viewer (`rerun` listening on the default gRPC port, or this URL).
+    pub connect: Option<Option<String>>,
+}
+
+/// A Rerun recording of one run. Call [`Recording::finish`] to complete the file.
+pub struct Recording {
+    rec: RecordingStream,
+    tmp_and_final: Option<(PathBuf, PathBuf)>,
+    meshes: BTreeMap<u16, Mesh>,
+    roles: BTreeMap<u16, Role>,
+    /// The movable object's segmented cloud (world frame, at its scene pose).
+    movable_cloud: Option<Vec<Vec3>>,
+    candidates: Vec<([f32; 3], bool)>,
+    start_poses: BTreeMap<u16, Pose3>,
+}
+
+fn rgba(c: [u8; 3]) -> Rgba32 {
+    Rgba32::from_rgb(c[0], c[1], c[2])
+}
+
+fn transform(p: &Pose3) -> rerun::Transform3D {
+    let (t, q) = (p.translation, p.rotation);
+    rerun::Transform3D::from_translation_rotation([t.x, t.y, t.z], rerun::Quaternion::from_xyzw([q.x, q.y, q.z, q.w]))
+}
+
+fn mesh3d(mesh: &Mesh, color: [u8; 3]) -> rerun::Mesh3D {
+    rerun::Mesh3D::new(mesh.vertices.iter().map(|v| v.to_array()))
+        .with_triangle_indices(mesh.triangles.iter().map(|t| rerun::datatypes::UVec3D::from(*t)))
+        .with_albedo_factor(rgba(color))
+}
+
+fn role_rgb(role: Role) -> [u8; 3] {
+    match role {
+        Role::Movable => MOVABLE_RGB,
+        Role::Reference => REFERENCE_RGB,
+        Role::Irrelevant => IRRELEVANT_RGB,
+    }
+}
+
+/// The default layout: the 3D world and the settle plots on the left; camera images, the
+/// text documents and the candidate plot on the right.
+pub fn blueprint() -> Blueprint {
+    Blueprint::new(Horizontal::new([
+        Vertical::new([
+            Spatial3DView::new("World").with_origin("/").with_contents(["/world/**", "/physics/objects/**", "/camera/**"]).into(),
+            TimeSeriesView::new("Settle").with_origin("/physics/plots").into(),
+        ])
+        .with_row_shares([0.68, 0.32])
+        .into(),
+        Vertical::new([
+            Spatial2DView::new("Camera").with_origin("/camera/image").into(),
+            Tabs::new([
+                TextDocumentView::new("Verdict").with_origin("/verdict").into(),
+                TextDocumentView::new("Parse").with_origin("/parse").into(),
+            ])
+            .into(),
+            TimeSeriesView::new("Candidates").with_origin("/plots/candidates").into(),
+        ])
+        .into(),
+    ]))
+}
+
+impl Recording {
+    pub fn start(recording_name: &str, sinks: &Sinks) -> Result<Recording, VizError> {
+        let start = |e: &dyn std::fmt::Display| VizError::Start(e.to_string());
+        let builder = rerun::RecordingStreamBuilder::new(APPLICATION_ID).recording_name(recording_name);
+        let mut tmp_and_final = None;
+        let rec = match (&sinks.save, &sinks.connect) {
+            (None, None) => return Err(VizError::Start("no sink: give a file to save to or a viewer to connect to".into())),
+            (Some(path), None) => {
+                let tmp = crate::util::temp_sibling(path);
+                tmp_and_final = Some((tmp.clone(), path.clone()));
+                builder.save(&tmp).map_err(|e| start(&e))?
+            }
+            (None, Some(url)) => match url {
+                None => builder.connect_grpc().map_err(|e| start(&e))?,
+                Some(url) => builder.connect_grpc_opts(url.clone()).map_err(|e| start(&e))?,
+            },
+            (Some(path), Some(url)) => {
+                let tmp = crate::util::temp_sibling(path);
+                tmp_and_final = Some((tmp.clone(), path.clone()));
+                let rec = builder.buffered().map_err(|e| start(&e))?;
+                let uri = url.clone().unwrap_or_else(|| "rerun+http://127.0.0.1:9876/proxy".to_string());
+                let uri = uri.parse().map_err(|e| start(&e))?;
+                let file = rerun::sink::FileSink::new(&tmp).map_err(|e| start(&e))?;
+                rec.set_sinks((file, rerun::sink::GrpcSink::new(uri)));
+                rec
+            }
+        };
+        blueprint().send(&rec, BlueprintActivation { make_active: true, make_default: true }).map_err(|e| start(&e))?;
+        Ok(Recording {
+            rec,
+            tmp_and_final,
+            meshes: BTreeMap::new(),
+            roles: BTreeMap::new(),
+            movable_cloud: None,
+            candidates: Vec::new(),
+            start_poses: BTreeMap::new(),
+        })
+    }
+
+    /// Flushes and closes the stream; a saved file is renamed into place only now, so a crash
+    /// midway never leaves a truncated `.rrd` under the requested name.
+    pub fn finish(self) -> Result<Option<PathBuf>, VizError> {
+        let Recording { rec, tmp_and_final, .. } = self;
+        let fail = |path: &Path, detail: String| VizError::Finish { path: path.display().to_string(), detail };
+        rec.flush_blocking().map_err(|e| fail(Path::new("(stream)"), e.to_string()))?;
+        // The footer is written when the file sink drops: the stream must be gone first.
+        drop(rec);
+        match tmp_and_final {
+            None => Ok(None),
+            Some((tmp, path)) => {
+                std::fs::rename(&tmp, &path).map_err(|e| {
+                    let _ = std::fs::remove_file(&tmp);
+                    fail(&path, e.to_string())
+                })?;
+                Ok(Some(path))
+            }
+        }
+    }
+
+    /// Removes the temporary file of a recording that is abandoned.
+    pub fn abandon(self) {
+        let tmp = self.tmp_and_final.as_ref().map(|(t, _)| t.clone());
+        drop(self.rec);
+        if let Some(t) = tmp {
+            let _ = std::fs::remove_file(t);
+        }
+    }
+
+    // Logging errors are not fatal for a debugger (rerun itself only warns); they are
+    // reported once through rerun's own log, so every call site stays readable.
+    fn log_static(&self, path: &str, what: &impl rerun::AsComponents) {
+        let _ = self.rec.log_static(path, what);
+    }
+    fn log(&self, path: &str, what: &impl rerun::AsComponents) {
+        let _ = self.rec.log(path, what);
+    }
+}
+
+impl RunObserver for Recording {
+    fn on_scene(&mut self, scene: &Scene) {
+        let cam = &scene.camera;
+        let k = &cam.intrinsics;
+        self.log_static("/camera", &transform(&cam.world_from_camera));
+        self.log_static(
+            "/camera/image",
+            &rerun::Pinhole::from_focal_length_and_resolution([k.fx, k.fy], [k.width as f32, k.height as f32]).with_principal_point([k.cx, k.cy]),
+        );
+        let classes: Vec<(u16, String, Rgba32)> = scene.objects.iter().map(|o| (o.id, o.display_name(), rgba(o.color_rgb))).collect();
+        self.log_static(
+            "/",
+            &rerun::AnnotationContext::new(classes.iter().map(|(id, name, c)| (*id, name.as_str(), *c))),
+        );
+        if let Some(img) = &scene.images {
+            let size = [img.width, img.height];
+            self.log_static("/camera/image/rgb", &rerun::Image::from_rgb24(img.color_rgb.clone(), size));
+            let depth: Vec<u8> = img.depth_m.iter().flat_map(|d| d.to_le_bytes()).collect();
+            self.log_static(
+                "/camera/image/depth",
+                &rerun::DepthImage::from_data_type_and_bytes(depth, size, rerun::ChannelDatatype::F32).with_meter(1.0),
+            );
+            if let Some(mask) = &img.instance_mask {
+                let bytes: Vec<u8> = mask.iter().flat_map(|d| d.to_le_bytes()).collect();
+                self.log_static(
+                    "/camera/image/mask",
+                    &rerun::SegmentationImage::new(bytes, rerun::components::ImageFormat::segmentation(size, rerun::ChannelDatatype::U16)).with_opacity(0.5),
+                );
+            }
+        }
+        let [sx, sy] = scene.table.size_m;
+        let t = crate::render::TABLE_THICKNESS_M;
+        self.log_static(
+            "/world/table",
+            &rerun::Boxes3D::from_centers_and_half_sizes([[0.0, 0.0, -t / 2.0]], [[sx / 2.0, sy / 2.0, t / 2.0]])
+                .with_colors([rgba(scene.table.color_rgb)])
+                .with_fill_mode(rerun::FillMode::Solid),
+        );
+        for o in &scene.objects {
+            let path = format!("/world/objects/{}/mesh", o.id);
+            self.log_static(&path, &transform(&o.world_from_object));
+            self.log_static(&path, &mesh3d(&o.mesh, o.color_rgb));
+            self.meshes.insert(o.id, o.mesh.clone());
+        }
+    }
+
+    fn on_grounded(&mut self, scene: &Scene, command: &str, g: &GroundedCommand) {
+        let name = |id: u16| scene.object(id).map(|o| o.display_name()).unwrap_or_default();
+        let mut md = format!(
+            "# Parse\n\n**command:** {command}\n\n| part | phrase | grounded to |\n|---|---|---|\n| movable | {} | {} |\n",
+            g.parsed.movable,
+            name(g.movable_id)
+        );
+        for (phrase, id) in g.parsed.references.iter().zip(&g.reference_ids) {
+            md.push_str(&format!("| reference | {phrase} | {} |\n", name(*id)));
+        }
+        md.push_str(&format!("\n**relation:** `{}` ({})\n\n## Scene objects\n\n", g.parsed.relation.as_str(), g.parsed.relation.phrase()));
+        for o in &scene.objects {
+            self.roles.insert(o.id, Role::of(o.id, g));
+            md.push_str(&format!("- {} — {}\n", o.display_name(), Role::of(o.id, g).as_str()));
+        }
+        self.log_static("/parse", &rerun::TextDocument::from_markdown(md));
+    }
+
+    fn on_clouds(&mut self, clouds: &[(u16, Role, Vec<Vec3>)]) {
+        for (id, role, pts) in clouds {
+            self.log_static(
+                &format!("/world/objects/{id}/cloud"),
+                &rerun::Points3D::new(pts.iter().map(|p| p.to_array())).with_colors([rgba(role_rgb(*role))]).with_radii([0.002]),
+            );
+            if *role == Role::Movable {
+                self.movable_cloud = Some(pts.clone());
+            }
+        }
+    }
+
+    fn on_report(&mut self, scene: &Scene, report: &RunReport) {
+        let _ = self.rec.reset_time();
+        let movable_id = report.grounded.movable_id;
+        let goal = report.goal_pose;
+        self.log_static("/world/sampler/pose", &transform(&goal));
+        if let Some(o) = scene.object(movable_id) {
+            self.log_static("/world/sampler/pose/mesh", &mesh3d(&o.mesh, MOVABLE_RGB));
+            if let Some(pts) = &self.movable_cloud {
+                // Cloud points are in the world at the object's scene pose; carry them to the goal.
+                let object_from_world = o.world_from_object.inverse();
+                let moved = pts.iter().map(|p| object_from_world.transform_point(*p).to_array());
+                self.log_static("/world/sampler/pose/cloud", &rerun::Points3D::new(moved).with_colors([rgba(MOVABLE_RGB)]).with_radii([0.002]));
+            }
+        }
+        self.log_static(
+            "/world/sampler/candidates",
+            &rerun::Points3D::new(self.candidates.iter().map(|c| c.0))
+                .with_colors(self.candidates.iter().map(|c| if c.1 { rgba([40, 200, 60]) } else { rgba([220, 40, 40]) }))
+                .with_radii([0.004]),
+        );
+        let yes = |b: bool| if b { "✅ yes" } else { "❌ no" };
+        let mut md = format!(
+            "# Verdict\n\n| | |\n|---|---|\n| pose accuracy | {} |\n| physical realism | {} |\n| **overall success** | **{}** |\n\n## Relation `{}`\n\nmargin at the goal pose: {:+.1} mm; after settling: {:+.1} mm\n\n| constraint | slack (mm) |\n|---|---|\n",
+            yes(report.pose_accurate()),
+            yes(report.realism.realistic),
+            yes(report.success()),
+            report.verdict.relation.as_str(),
+            report.verdict.margin_m * 1e3,
+            report.settled_verdict.margin_m * 1e3,
+        );
+        for c in &report.verdict.constraints {
+            md.push_str(&format!("| {} | {:+.1} |\n", c.name, c.slack_m * 1e3));
+        }
+        let r = &report.realism;
+        md.push_str(&format!(
+            "\n## Physics\n\n| check | value |\n|---|---|\n| initial penetration | {:.1} mm |\n| at rest | {} after {:.2} s ({} steps) |\n| movable drift | {:.1} mm, {:.1}° |\n| largest other displacement | {:.1} mm |\n",
+            r.initial_penetration_m * 1e3,
+            yes(r.settle.at_rest),
+            r.settle.duration_secs,
+            r.settle.steps,
+            r.movable_drift_m * 1e3,
+            r.movable_turn_rad.to_degrees(),
+            r.max_other_displacement_m * 1e3,
+        ));
+        for f in r.failures() {
+            md.push_str(&format!("\n- {f}"));
+        }
+        md.push_str(&format!("\n\n{} candidate(s) tried by the sampler.\n", report.candidates_tried));
+        self.log_static("/verdict", &rerun::TextDocument::from_markdown(md));
+    }
+
+    fn on_error(&mut self, error: &RunError) {
+        let _ = self.rec.reset_time();
+        self.log_static("/verdict", &rerun::TextDocument::from_markdown(format!("# Run failed\n\n{error}\n")));
+    }
+}
+
+impl SamplerObserver for Recording {
+    fn on_region(&mut self, region: &Region) {
+        self.log_static(
+            "/world/region",
+            &rerun::LineStrips3D::new([region.outline().iter().map(|p| p.to_array()).collect::<Vec<_>>()])
+                .with_colors([rgba([255, 215, 0])])
+                .with_radii([0.002]),
+        );
+    }
+
+    fn on_candidate(&mut self, c: &Candidate) {
+        self.rec.set_time_sequence(CANDIDATE_TIMELINE, c.index as i64);
+        let t = c.world_from_object.translation;
+        self.candidates.push(([t.x, t.y, t.z], c.accepted));
+        self.log("/world/sampler/candidate", &transform(&c.world_from_object));
+        if let Some(mesh) = self.roles.iter().find(|(_, r)| **r == Role::Movable).and_then(|(id, _)| self.meshes.get(id)) {
+            let color = if c.accepted { [40, 200, 60] } else { [220, 40, 40] };
+            self.log("/world/sampler/candidate/mesh", &mesh3d(mesh, color));
+        }
+        self.log("/plots/candidates/margin_m", &rerun::Scalars::single(c.verdict.margin_m as f64));
+        self.log("/plots/candidates/penetration_m", &rerun::Scalars::single(c.penetration_m as f64));
+    }
+}
+
+impl SettleObserver for Recording {
+    fn on_step(&mut self, step: usize, sim_time_secs: f32, states: &[BodyState]) {
+        let _ = self.rec.reset_time();
+        if step == 0 {
+            self.start_poses.clear();
+            for s in states {
+                self.start_poses.insert(s.id, s.pose);
+                let color = self.roles.get(&s.id).copied().map(role_rgb).unwrap_or(IRRELEVANT_RGB);
+                if let Some(mesh) = self.meshes.get(&s.id) {
+                    self.log_static(&format!("/physics/objects/{}/mesh", s.id), &mesh3d(mesh, color));
+                }
+            }
+        }
+        self.rec.set_duration_secs(SIM_TIMELINE, sim_time_secs as f64);
+        for s in states {
+            self.log(&format!("/physics/objects/{}", s.id), &transform(&s.pose));
+            self.log(&format!("/physics/plots/linear_speed_mps/{}", s.id), &rerun::Scalars::single(s.linvel_mps.length() as f64));
+            self.log(&format!("/physics/plots/angular_speed_radps/{}", s.id), &rerun::Scalars::single(s.angvel_radps.length() as f64));
+            let moved = self.start_poses.get(&s.id).map(|p0| (s.pose.translation - p0.translation).length()).unwrap_or(0.0);
+            self.log(&format!("/physics/plots/displacement_m/{}", s.id), &rerun::Scalars::single(moved as f64));
+        }
+    }
+}
