@@ -151,7 +151,11 @@ mod tests {
             let mesh = spec.sample_shape(&mut rng).to_mesh().unwrap();
             let size = mesh.aabb().size();
             // Tabletop objects: between 1 cm and 30 cm on every side.
-            assert!(size.min_element() > 0.01 && size.max_element() < 0.3, "{}", spec.label);
+            assert!(
+                size.min_element() > 0.01 && size.max_element() < 0.3,
+                "{}",
+                spec.label
+            );
         }
     }
 

@@ -1,13 +1,13 @@
 //! The `sport-viz bench` figures: scene render time, and settle-check (physical-realism check)
 //! throughput on one core and on all cores.
 
+use crate::geometry::Pose3;
 use crate::language;
 use crate::physics::{check_placement, BodySpec, RealismThresholds};
 use crate::render::Renderer;
 use crate::sampler::RegionSampler;
 use crate::scene::Scene;
 use crate::sim::{self, SceneConfig};
-use crate::geometry::Pose3;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::time::Instant;
 
@@ -20,16 +20,24 @@ struct Job {
 
 fn bar(len: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len);
-    pb.set_style(ProgressStyle::with_template("{msg:>18} [{bar:30}] {pos}/{len} {elapsed}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+    pb.set_style(
+        ProgressStyle::with_template("{msg:>18} [{bar:30}] {pos}/{len} {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
     pb.set_message(what.to_string());
     pb
 }
 
 fn run_job(job: &Job, thresholds: &RealismThresholds) -> bool {
-    let movable = job.scene.object(job.movable_id).expect("job built from this scene");
+    let movable = job
+        .scene
+        .object(job.movable_id)
+        .expect("job built from this scene");
     let others = BodySpec::all_except(&job.scene.objects, job.movable_id);
     let placed = BodySpec::at(movable, job.pose);
-    check_placement(&job.scene.table, &others, &placed, thresholds, &mut ()).map(|r| r.realistic).unwrap_or(false)
+    check_placement(&job.scene.table, &others, &placed, thresholds, &mut ())
+        .map(|r| r.realistic)
+        .unwrap_or(false)
 }
 
 /// The figures of one benchmark run.
@@ -47,8 +55,16 @@ pub struct BenchReport {
 
 impl std::fmt::Display for BenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        writeln!(f, "scene render ({}x{}, ray cast): {:.2} ms per frame", self.render_width, self.render_height, self.render_ms_mean)?;
-        writeln!(f, "settle check, 1 thread:        {:.1} checks/s", self.single_core_checks_per_sec)?;
+        writeln!(
+            f,
+            "scene render ({}x{}, ray cast): {:.2} ms per frame",
+            self.render_width, self.render_height, self.render_ms_mean
+        )?;
+        writeln!(
+            f,
+            "settle check, 1 thread:        {:.1} checks/s",
+            self.single_core_checks_per_sec
+        )?;
         writeln!(
             f,
             "settle check, {} threads:       {:.1} checks/s ({:.1} per core)",
@@ -56,7 +72,12 @@ impl std::fmt::Display for BenchReport {
             self.parallel_checks_per_sec,
             self.parallel_checks_per_sec / self.threads as f64
         )?;
-        write!(f, "({} checks over {:.0}% realistic placements)", self.checks, self.realistic_fraction * 100.0)
+        write!(
+            f,
+            "({} checks over {:.0}% realistic placements)",
+            self.checks,
+            self.realistic_fraction * 100.0
+        )
     }
 }
 
@@ -68,16 +89,27 @@ pub fn run(scenes: usize, checks: usize, threads: usize) -> Result<BenchReport, 
     let mut render_secs = 0.0;
     let mut size = (0, 0);
     for seed in 0..scenes as u64 {
-        let scene = sim::generate(&SceneConfig::default().seed(1000 + seed).object_count(5)).map_err(|e| e.to_string())?;
+        let scene = sim::generate(&SceneConfig::default().seed(1000 + seed).object_count(5))
+            .map_err(|e| e.to_string())?;
         let renderer = Renderer::new(&scene.table, &scene.objects).map_err(|e| e.to_string())?;
         let t = Instant::now();
         let _ = renderer.render(&scene.camera);
         render_secs += t.elapsed().as_secs_f64();
-        size = (scene.camera.intrinsics.width, scene.camera.intrinsics.height);
+        size = (
+            scene.camera.intrinsics.width,
+            scene.camera.intrinsics.height,
+        );
         for ins in &scene.instructions {
             if let Ok(g) = language::ground(&scene, &ins.text) {
-                if let Ok(p) = RegionSampler::default().seed(seed).sample(&scene, &g, &mut ()) {
-                    jobs.push(Job { scene: scene.clone(), movable_id: g.movable_id, pose: p.world_from_object });
+                if let Ok(p) = RegionSampler::default()
+                    .seed(seed)
+                    .sample(&scene, &g, &mut ())
+                {
+                    jobs.push(Job {
+                        scene: scene.clone(),
+                        movable_id: g.movable_id,
+                        pose: p.world_from_object,
+                    });
                 }
             }
         }

@@ -33,7 +33,10 @@ pub fn back_project(camera: &Camera, images: &Images, id: u16) -> Result<Vec<Vec
         if m != id || !(d.is_finite() && d > 0.0) {
             continue;
         }
-        let (u, v) = ((i as u32 % k.width) as f32 + 0.5, (i as u32 / k.width) as f32 + 0.5);
+        let (u, v) = (
+            (i as u32 % k.width) as f32 + 0.5,
+            (i as u32 / k.width) as f32 + 0.5,
+        );
         let point_in_camera = k.ray_in_camera(u, v) * d;
         points.push(camera.world_from_camera.transform_point(point_in_camera));
     }
@@ -53,7 +56,10 @@ pub fn farthest_point_sample(points: &[Vec3], count: usize) -> Vec<Vec3> {
     let start = points
         .iter()
         .enumerate()
-        .min_by(|a, b| a.1.distance_squared(centroid).total_cmp(&b.1.distance_squared(centroid)))
+        .min_by(|a, b| {
+            a.1.distance_squared(centroid)
+                .total_cmp(&b.1.distance_squared(centroid))
+        })
         .map(|(i, _)| i)
         .unwrap_or(0);
     let take = count.min(points.len());
@@ -80,10 +86,20 @@ pub fn farthest_point_sample(points: &[Vec3], count: usize) -> Vec<Vec3> {
 }
 
 /// The sampled cloud of every listed object.
-pub fn object_clouds(camera: &Camera, images: Option<&Images>, ids: &[u16], count: usize) -> Result<Vec<(u16, Vec<Vec3>)>, CloudError> {
+pub fn object_clouds(
+    camera: &Camera,
+    images: Option<&Images>,
+    ids: &[u16],
+    count: usize,
+) -> Result<Vec<(u16, Vec<Vec3>)>, CloudError> {
     let images = images.ok_or(CloudError::NoImages)?;
     ids.iter()
-        .map(|&id| Ok((id, farthest_point_sample(&back_project(camera, images, id)?, count))))
+        .map(|&id| {
+            Ok((
+                id,
+                farthest_point_sample(&back_project(camera, images, id)?, count),
+            ))
+        })
         .collect()
 }
 
@@ -95,29 +111,71 @@ mod tests {
 
     #[test]
     fn back_projection_inverts_projection() {
-        let k = Intrinsics { width: 4, height: 2, fx: 2.0, fy: 2.0, cx: 2.0, cy: 1.0 };
+        let k = Intrinsics {
+            width: 4,
+            height: 2,
+            fx: 2.0,
+            fy: 2.0,
+            cx: 2.0,
+            cy: 1.0,
+        };
         // Camera 1 m above the origin looking down (optical z = world -z).
         let cam = Camera {
             intrinsics: k,
-            world_from_camera: Pose3::from_parts(Vec3::new(0.0, 0.0, 1.0), Quat::from_rotation_x(std::f32::consts::PI)),
+            world_from_camera: Pose3::from_parts(
+                Vec3::new(0.0, 0.0, 1.0),
+                Quat::from_rotation_x(std::f32::consts::PI),
+            ),
         };
         let mut mask = vec![0u16; 8];
         mask[5] = 7; // u = 1, v = 1
-        let images = Images { width: 4, height: 2, color_rgb: vec![0; 24], depth_m: vec![0.5; 8], instance_mask: Some(mask) };
+        let images = Images {
+            width: 4,
+            height: 2,
+            color_rgb: vec![0; 24],
+            depth_m: vec![0.5; 8],
+            instance_mask: Some(mask),
+        };
         let pts = back_project(&cam, &images, 7).unwrap();
         assert_eq!(pts.len(), 1);
         // Pixel centre (1.5, 1.5): x_cam = (1.5-2)/2*0.5 = -0.125, y_cam = 0.125, z_cam = 0.5.
         // Rotation by pi about x: (x, y, z) -> (x, -y, -z); plus the camera's height.
-        assert!((pts[0] - Vec3::new(-0.125, -0.125, 0.5)).length() < 1e-6, "{:?}", pts[0]);
+        assert!(
+            (pts[0] - Vec3::new(-0.125, -0.125, 0.5)).length() < 1e-6,
+            "{:?}",
+            pts[0]
+        );
     }
 
     #[test]
     fn invalid_depth_is_skipped_and_empty_masks_are_errors() {
-        let k = Intrinsics { width: 2, height: 1, fx: 1.0, fy: 1.0, cx: 1.0, cy: 0.5 };
-        let cam = Camera { intrinsics: k, world_from_camera: Pose3::IDENTITY };
-        let images = Images { width: 2, height: 1, color_rgb: vec![0; 6], depth_m: vec![f32::NAN, 0.0], instance_mask: Some(vec![1, 1]) };
-        assert_eq!(back_project(&cam, &images, 1), Err(CloudError::NotVisible(1)));
-        let no_mask = Images { instance_mask: None, ..images };
+        let k = Intrinsics {
+            width: 2,
+            height: 1,
+            fx: 1.0,
+            fy: 1.0,
+            cx: 1.0,
+            cy: 0.5,
+        };
+        let cam = Camera {
+            intrinsics: k,
+            world_from_camera: Pose3::IDENTITY,
+        };
+        let images = Images {
+            width: 2,
+            height: 1,
+            color_rgb: vec![0; 6],
+            depth_m: vec![f32::NAN, 0.0],
+            instance_mask: Some(vec![1, 1]),
+        };
+        assert_eq!(
+            back_project(&cam, &images, 1),
+            Err(CloudError::NotVisible(1))
+        );
+        let no_mask = Images {
+            instance_mask: None,
+            ..images
+        };
         assert_eq!(back_project(&cam, &no_mask, 1), Err(CloudError::NoMask));
     }
 
@@ -126,7 +184,14 @@ mod tests {
         let line: Vec<Vec3> = (0..=10).map(|i| Vec3::new(i as f32, 0.0, 0.0)).collect();
         let s = farthest_point_sample(&line, 3);
         // Starts at the middle, then the two ends.
-        assert_eq!(s, vec![Vec3::new(5.0, 0.0, 0.0), Vec3::new(0.0, 0.0, 0.0), Vec3::new(10.0, 0.0, 0.0)]);
+        assert_eq!(
+            s,
+            vec![
+                Vec3::new(5.0, 0.0, 0.0),
+                Vec3::new(0.0, 0.0, 0.0),
+                Vec3::new(10.0, 0.0, 0.0)
+            ]
+        );
         let padded = farthest_point_sample(&line[..2], 5);
         assert_eq!(padded.len(), 5);
         assert_eq!(farthest_point_sample(&line, 3), s, "deterministic");

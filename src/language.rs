@@ -46,13 +46,19 @@ const RELATION_PHRASES: &[(&str, Relation)] = &[
 
 /// Words dropped from the start of a command (verbs and politeness).
 const LEADING_FILLER: &[&str] = &[
-    "please", "could", "can", "would", "will", "you", "kindly", "now", "go", "ahead", "and", "put", "place", "move",
-    "set", "position", "bring", "drop", "lay", "stand", "relocate", "shift", "slide", "transfer", "get", "take", "i",
-    "want", "need", "to", "it", "would", "like",
+    "please", "could", "can", "would", "will", "you", "kindly", "now", "go", "ahead", "and", "put",
+    "place", "move", "set", "position", "bring", "drop", "lay", "stand", "relocate", "shift",
+    "slide", "transfer", "get", "take", "i", "want", "need", "to", "it", "would", "like",
 ];
-const DETERMINERS: &[&str] = &["the", "a", "an", "that", "this", "those", "these", "one", "object", "thing", "item"];
-const SIZE_SMALL: &[&str] = &["small", "smaller", "smallest", "little", "tiny", "short", "shorter", "shortest"];
-const SIZE_LARGE: &[&str] = &["big", "bigger", "biggest", "large", "larger", "largest", "tall", "taller", "tallest", "huge"];
+const DETERMINERS: &[&str] = &[
+    "the", "a", "an", "that", "this", "those", "these", "one", "object", "thing", "item",
+];
+const SIZE_SMALL: &[&str] = &[
+    "small", "smaller", "smallest", "little", "tiny", "short", "shorter", "shortest",
+];
+const SIZE_LARGE: &[&str] = &[
+    "big", "bigger", "biggest", "large", "larger", "largest", "tall", "taller", "tallest", "huge",
+];
 
 /// What a command asks for, before grounding.
 #[derive(Debug, Clone, PartialEq)]
@@ -101,7 +107,12 @@ pub fn parse(command: &str) -> Result<ParsedCommand, LanguageError> {
     for (phrase, rel) in RELATION_PHRASES {
         let pw: Vec<&str> = phrase.split(' ').collect();
         for start in 0..w.len() {
-            if start + pw.len() <= w.len() && w[start..start + pw.len()].iter().zip(&pw).all(|(a, b)| a == b) {
+            if start + pw.len() <= w.len()
+                && w[start..start + pw.len()]
+                    .iter()
+                    .zip(&pw)
+                    .all(|(a, b)| a == b)
+            {
                 let better = match found {
                     None => true,
                     Some((s, len, _, _)) => start < s || (start == s && pw.len() > len),
@@ -113,7 +124,8 @@ pub fn parse(command: &str) -> Result<ParsedCommand, LanguageError> {
             }
         }
     }
-    let (start, len, relation, phrase) = found.ok_or_else(|| LanguageError::NoRelation(command.to_string()))?;
+    let (start, len, relation, phrase) =
+        found.ok_or_else(|| LanguageError::NoRelation(command.to_string()))?;
     let mut head = &w[..start];
     while let Some(first) = head.first() {
         if LEADING_FILLER.contains(&first.as_str()) {
@@ -124,7 +136,10 @@ pub fn parse(command: &str) -> Result<ParsedCommand, LanguageError> {
     }
     let movable = head.join(" ");
     if content_words(&movable).is_empty() {
-        return Err(LanguageError::NoMovable(command.to_string(), phrase.to_string()));
+        return Err(LanguageError::NoMovable(
+            command.to_string(),
+            phrase.to_string(),
+        ));
     }
     let tail: Vec<&str> = w[start + len..]
         .iter()
@@ -132,7 +147,11 @@ pub fn parse(command: &str) -> Result<ParsedCommand, LanguageError> {
         .take_while(|t| !matches!(*t, "please" | "thanks" | "thank"))
         .collect();
     let references: Vec<String> = if relation == Relation::Between {
-        let parts: Vec<String> = tail.split(|t| *t == "and").map(|p| p.join(" ")).filter(|p| !content_words(p).is_empty()).collect();
+        let parts: Vec<String> = tail
+            .split(|t| *t == "and")
+            .map(|p| p.join(" "))
+            .filter(|p| !content_words(p).is_empty())
+            .collect();
         if parts.len() != 2 {
             return Err(LanguageError::BetweenNeedsTwo(command.to_string()));
         }
@@ -140,15 +159,25 @@ pub fn parse(command: &str) -> Result<ParsedCommand, LanguageError> {
     } else {
         let r = tail.join(" ");
         if content_words(&r).is_empty() {
-            return Err(LanguageError::NoReference(command.to_string(), phrase.to_string()));
+            return Err(LanguageError::NoReference(
+                command.to_string(),
+                phrase.to_string(),
+            ));
         }
         vec![r]
     };
-    Ok(ParsedCommand { movable, references, relation })
+    Ok(ParsedCommand {
+        movable,
+        references,
+        relation,
+    })
 }
 
 fn content_words(phrase: &str) -> Vec<String> {
-    words(phrase).into_iter().filter(|w| !DETERMINERS.contains(&w.as_str())).collect()
+    words(phrase)
+        .into_iter()
+        .filter(|w| !DETERMINERS.contains(&w.as_str()))
+        .collect()
 }
 
 /// The words that name an object of this kind (label, category, synonyms, word by word and whole).
@@ -164,19 +193,33 @@ fn names_object(o: &SceneObject, word: &str) -> bool {
 /// The scene object a phrase refers to.
 pub fn ground_phrase<'s>(scene: &'s Scene, phrase: &str) -> Result<&'s SceneObject, LanguageError> {
     let content = content_words(phrase);
-    let unknown = || LanguageError::Unknown { phrase: phrase.to_string(), listing: scene.object_listing() };
-    let colors: Vec<&String> = content.iter().filter(|w| crate::assets::color_rgb(w).is_some() || w.as_str() == "gray").collect();
+    let unknown = || LanguageError::Unknown {
+        phrase: phrase.to_string(),
+        listing: scene.object_listing(),
+    };
+    let colors: Vec<&String> = content
+        .iter()
+        .filter(|w| crate::assets::color_rgb(w).is_some() || w.as_str() == "gray")
+        .collect();
     let small = content.iter().any(|w| SIZE_SMALL.contains(&w.as_str()));
     let large = content.iter().any(|w| SIZE_LARGE.contains(&w.as_str()));
     let nouns: Vec<&String> = content
         .iter()
-        .filter(|w| !colors.contains(w) && !SIZE_SMALL.contains(&w.as_str()) && !SIZE_LARGE.contains(&w.as_str()))
+        .filter(|w| {
+            !colors.contains(w)
+                && !SIZE_SMALL.contains(&w.as_str())
+                && !SIZE_LARGE.contains(&w.as_str())
+        })
         .collect();
     let mut candidates: Vec<&SceneObject> = scene
         .objects
         .iter()
         .filter(|o| nouns.is_empty() || nouns.iter().any(|n| names_object(o, n)))
-        .filter(|o| colors.iter().all(|c| o.color_name == **c || (c.as_str() == "gray" && o.color_name == "grey")))
+        .filter(|o| {
+            colors
+                .iter()
+                .all(|c| o.color_name == **c || (c.as_str() == "gray" && o.color_name == "grey"))
+        })
         .collect();
     if nouns.is_empty() && colors.is_empty() {
         return Err(unknown());
@@ -184,7 +227,11 @@ pub fn ground_phrase<'s>(scene: &'s Scene, phrase: &str) -> Result<&'s SceneObje
     if candidates.len() > 1 && (small || large) {
         let volume = |o: &&SceneObject| o.size_m().x * o.size_m().y * o.size_m().z;
         candidates.sort_by(|a, b| volume(a).total_cmp(&volume(b)));
-        let pick = if small { candidates[0] } else { candidates[candidates.len() - 1] };
+        let pick = if small {
+            candidates[0]
+        } else {
+            candidates[candidates.len() - 1]
+        };
         candidates = vec![pick];
     }
     match candidates.as_slice() {
@@ -192,7 +239,11 @@ pub fn ground_phrase<'s>(scene: &'s Scene, phrase: &str) -> Result<&'s SceneObje
         [one] => Ok(one),
         many => Err(LanguageError::Ambiguous {
             phrase: phrase.to_string(),
-            candidates: many.iter().map(|o| format!("  - {}", o.display_name())).collect::<Vec<_>>().join("\n"),
+            candidates: many
+                .iter()
+                .map(|o| format!("  - {}", o.display_name()))
+                .collect::<Vec<_>>()
+                .join("\n"),
         }),
     }
 }
@@ -217,7 +268,11 @@ pub fn ground(scene: &Scene, command: &str) -> Result<GroundedCommand, LanguageE
         }
         reference_ids.push(o.id);
     }
-    Ok(GroundedCommand { movable_id: movable.id, reference_ids, parsed })
+    Ok(GroundedCommand {
+        movable_id: movable.id,
+        reference_ids,
+        parsed,
+    })
 }
 
 #[cfg(test)]
@@ -230,16 +285,40 @@ mod tests {
 
     #[test]
     fn parses_the_six_relations_with_common_phrasings() {
-        assert_eq!(p("put the can to the left of the bowl").relation, Relation::LeftOf);
-        assert_eq!(p("Place the red mug on the left side of the plate.").relation, Relation::LeftOf);
-        assert_eq!(p("move the box right of the can").relation, Relation::RightOf);
-        assert_eq!(p("set the bottle in front of the bowl").relation, Relation::InFrontOf);
-        assert_eq!(p("could you put the block behind the mug please").relation, Relation::Behind);
-        assert_eq!(p("put the spicy chips on the plate").relation, Relation::OnTopOf);
-        assert_eq!(p("stack the block onto the box").relation, Relation::OnTopOf);
+        assert_eq!(
+            p("put the can to the left of the bowl").relation,
+            Relation::LeftOf
+        );
+        assert_eq!(
+            p("Place the red mug on the left side of the plate.").relation,
+            Relation::LeftOf
+        );
+        assert_eq!(
+            p("move the box right of the can").relation,
+            Relation::RightOf
+        );
+        assert_eq!(
+            p("set the bottle in front of the bowl").relation,
+            Relation::InFrontOf
+        );
+        assert_eq!(
+            p("could you put the block behind the mug please").relation,
+            Relation::Behind
+        );
+        assert_eq!(
+            p("put the spicy chips on the plate").relation,
+            Relation::OnTopOf
+        );
+        assert_eq!(
+            p("stack the block onto the box").relation,
+            Relation::OnTopOf
+        );
         let b = p("place the can between the bowl and the red box");
         assert_eq!(b.relation, Relation::Between);
-        assert_eq!(b.references, vec!["the bowl".to_string(), "the red box".to_string()]);
+        assert_eq!(
+            b.references,
+            vec!["the bowl".to_string(), "the red box".to_string()]
+        );
     }
 
     #[test]
@@ -261,9 +340,21 @@ mod tests {
     #[test]
     fn malformed_commands_are_clear_errors() {
         assert_eq!(parse("   "), Err(LanguageError::Empty));
-        assert!(matches!(parse("dance with the bowl"), Err(LanguageError::NoRelation(_))));
-        assert!(matches!(parse("put it left of the bowl"), Err(LanguageError::NoMovable(..))));
-        assert!(matches!(parse("put the can left of"), Err(LanguageError::NoReference(..))));
-        assert!(matches!(parse("put the can between the bowl"), Err(LanguageError::BetweenNeedsTwo(_))));
+        assert!(matches!(
+            parse("dance with the bowl"),
+            Err(LanguageError::NoRelation(_))
+        ));
+        assert!(matches!(
+            parse("put it left of the bowl"),
+            Err(LanguageError::NoMovable(..))
+        ));
+        assert!(matches!(
+            parse("put the can left of"),
+            Err(LanguageError::NoReference(..))
+        ));
+        assert!(matches!(
+            parse("put the can between the bowl"),
+            Err(LanguageError::BetweenNeedsTwo(_))
+        ));
     }
 }

@@ -10,7 +10,12 @@ use std::process::ExitCode;
 /// Debug language-conditioned object placements (SPORT): run a placement on a scene and write a
 /// Rerun recording of every stage.
 #[derive(Parser)]
-#[command(name = "sport-viz", version, args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+#[command(
+    name = "sport-viz",
+    version,
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
@@ -62,7 +67,7 @@ enum Command {
         #[arg(long, default_value_t = 8)]
         scenes: usize,
         /// Realism checks per pass.
-        #[arg(long, default_value_t = 200)]
+        #[arg(long, default_value_t = 3000)]
         checks: usize,
         /// Threads of the parallel pass (default: all cores).
         #[arg(long)]
@@ -104,11 +109,25 @@ fn main() -> ExitCode {
 
 fn real_main(cli: Cli) -> Result<ExitCode> {
     match cli.command {
-        Some(Command::Scene(SceneCommand::New { seed, objects, width, height, out })) => {
-            let cfg = sim::SceneConfig::default().seed(seed).object_count(objects).image_size(width, height);
+        Some(Command::Scene(SceneCommand::New {
+            seed,
+            objects,
+            width,
+            height,
+            out,
+        })) => {
+            let cfg = sim::SceneConfig::default()
+                .seed(seed)
+                .object_count(objects)
+                .image_size(width, height);
             let s = sim::generate(&cfg)?;
             scene::write_scene(&s, &out)?;
-            println!("wrote {} ({} objects, {} instructions)", out.display(), s.objects.len(), s.instructions.len());
+            println!(
+                "wrote {} ({} objects, {} instructions)",
+                out.display(),
+                s.objects.len(),
+                s.instructions.len()
+            );
             print_info(&s);
             Ok(ExitCode::SUCCESS)
         }
@@ -116,8 +135,16 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             print_info(&scene::read_scene(&path)?);
             Ok(ExitCode::SUCCESS)
         }
-        Some(Command::Bench { scenes, checks, threads }) => {
-            let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+        Some(Command::Bench {
+            scenes,
+            checks,
+            threads,
+        }) => {
+            let threads = threads.unwrap_or_else(|| {
+                std::thread::available_parallelism()
+                    .map(|n| n.get())
+                    .unwrap_or(1)
+            });
             if scenes == 0 || checks == 0 || threads == 0 {
                 bail!("--scenes, --checks and --threads must be positive");
             }
@@ -153,7 +180,11 @@ fn print_info(s: &scene::Scene) {
 }
 
 fn slug(text: &str) -> String {
-    let s: String = text.to_lowercase().chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
+    let s: String = text
+        .to_lowercase()
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .collect();
     let parts: Vec<&str> = s.split('-').filter(|p| !p.is_empty()).collect();
     parts.join("-").chars().take(60).collect()
 }
@@ -181,7 +212,9 @@ fn run(args: RunArgs) -> Result<ExitCode> {
             (None, Some(_)) => None,
             (None, None) => Some(default_recording_path(&path, &command)?),
         },
-        connect: args.connect.map(|u| if u.is_empty() { None } else { Some(u) }),
+        connect: args
+            .connect
+            .map(|u| if u.is_empty() { None } else { Some(u) }),
     };
     let opts = pipeline::RunOptions {
         sampler: match args.sampler {
@@ -194,7 +227,9 @@ fn run(args: RunArgs) -> Result<ExitCode> {
     let result = pipeline::run(&s, &command, &opts, &mut recording);
     // The recording is kept on failure too: it shows the scene and where the run stopped.
     let saved = recording.finish()?;
-    let where_ = saved.map(|p| format!("recording: {}", p.display())).unwrap_or_else(|| "recording streamed to the viewer".into());
+    let where_ = saved
+        .map(|p| format!("recording: {}", p.display()))
+        .unwrap_or_else(|| "recording streamed to the viewer".into());
     match result {
         Ok(report) => {
             print!("{}", pipeline::summary(&s, &report));
@@ -212,6 +247,9 @@ fn run(args: RunArgs) -> Result<ExitCode> {
 fn default_recording_path(scene_path: &Path, command: &str) -> Result<PathBuf> {
     let dir = PathBuf::from("recordings");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let stem = scene_path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
+    let stem = scene_path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scene".into());
     Ok(dir.join(format!("{stem}-{}.rrd", slug(command))))
 }

@@ -5,7 +5,9 @@
 use crate::cloud::{self, CloudError};
 use crate::geometry::{Pose3, Vec3};
 use crate::language::{self, GroundedCommand, LanguageError};
-use crate::physics::{self, BodySpec, PhysicsError, RealismReport, RealismThresholds, SettleObserver};
+use crate::physics::{
+    self, BodySpec, PhysicsError, RealismReport, RealismThresholds, SettleObserver,
+};
 use crate::relation::{self, Body, Region, RelationError, Verdict, ViewFrame};
 use crate::sampler::{Candidate, RegionSampler, SamplerError, SamplerObserver};
 use crate::scene::Scene;
@@ -63,6 +65,13 @@ impl Default for RunOptions {
     }
 }
 
+impl RunOptions {
+    pub fn seeded(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+}
+
 /// Everything a run found.
 #[derive(Debug, Clone)]
 pub struct RunReport {
@@ -113,7 +122,12 @@ pub trait RunObserver: SamplerObserver + SettleObserver {
 impl RunObserver for () {}
 
 /// Runs the whole pipeline on one scene and command.
-pub fn run(scene: &Scene, command: &str, opts: &RunOptions, observer: &mut dyn RunObserver) -> Result<RunReport, RunError> {
+pub fn run(
+    scene: &Scene,
+    command: &str,
+    opts: &RunOptions,
+    observer: &mut dyn RunObserver,
+) -> Result<RunReport, RunError> {
     observer.on_scene(scene);
     let result = run_stages(scene, command, opts, observer);
     if let Err(e) = &result {
@@ -122,34 +136,80 @@ pub fn run(scene: &Scene, command: &str, opts: &RunOptions, observer: &mut dyn R
     result
 }
 
-fn run_stages(scene: &Scene, command: &str, opts: &RunOptions, observer: &mut dyn RunObserver) -> Result<RunReport, RunError> {
+fn run_stages(
+    scene: &Scene,
+    command: &str,
+    opts: &RunOptions,
+    observer: &mut dyn RunObserver,
+) -> Result<RunReport, RunError> {
     let grounded = language::ground(scene, command)?;
     observer.on_grounded(scene, command, &grounded);
 
     let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
-    let clouds = cloud::object_clouds(&scene.camera, scene.images.as_ref(), &ids, opts.points_per_object)?;
-    let with_roles: Vec<(u16, Role, Vec<Vec3>)> = clouds.into_iter().map(|(id, pts)| (id, Role::of(id, &grounded), pts)).collect();
+    let clouds = cloud::object_clouds(
+        &scene.camera,
+        scene.images.as_ref(),
+        &ids,
+        opts.points_per_object,
+    )?;
+    let with_roles: Vec<(u16, Role, Vec<Vec3>)> = clouds
+        .into_iter()
+        .map(|(id, pts)| (id, Role::of(id, &grounded), pts))
+        .collect();
     observer.on_clouds(&with_roles);
 
     let placement = match opts.sampler {
-        SamplerKind::Region => RegionSampler::default().seed(opts.seed).sample(scene, &grounded, &mut Forward(observer))?,
+        SamplerKind::Region => RegionSampler::default().seed(opts.seed).sample(
+            scene,
+            &grounded,
+            &mut Forward(observer),
+        )?,
     };
 
-    let movable = scene.object(grounded.movable_id).ok_or(SamplerError::MissingObject(grounded.movable_id))?;
+    let movable = scene
+        .object(grounded.movable_id)
+        .ok_or(SamplerError::MissingObject(grounded.movable_id))?;
     let others = BodySpec::all_except(&scene.objects, movable.id);
     let placed = BodySpec::at(movable, placement.world_from_object);
-    let realism = physics::check_placement(&scene.table, &others, &placed, &opts.thresholds, observer)?;
+    let realism =
+        physics::check_placement(&scene.table, &others, &placed, &opts.thresholds, observer)?;
 
-    let settled_pose = realism.settle.final_states.iter().find(|s| s.id == movable.id).map(|s| s.pose).unwrap_or(placement.world_from_object);
+    let settled_pose = realism
+        .settle
+        .final_states
+        .iter()
+        .find(|s| s.id == movable.id)
+        .map(|s| s.pose)
+        .unwrap_or(placement.world_from_object);
     // References as they are after the settle (they may have been pushed).
-    let settled_of = |id: u16| realism.settle.final_states.iter().find(|s| s.id == id).map(|s| s.pose);
+    let settled_of = |id: u16| {
+        realism
+            .settle
+            .final_states
+            .iter()
+            .find(|s| s.id == id)
+            .map(|s| s.pose)
+    };
     let references: Vec<Body> = grounded
         .reference_ids
         .iter()
-        .filter_map(|&id| scene.object(id).map(|o| Body { mesh: &o.mesh, world_from_object: settled_of(id).unwrap_or(o.world_from_object) }))
+        .filter_map(|&id| {
+            scene.object(id).map(|o| Body {
+                mesh: &o.mesh,
+                world_from_object: settled_of(id).unwrap_or(o.world_from_object),
+            })
+        })
         .collect();
     let view = ViewFrame::from_camera(&scene.camera);
-    let settled_verdict = relation::evaluate(grounded.parsed.relation, &view, &Body { mesh: &movable.mesh, world_from_object: settled_pose }, &references)?;
+    let settled_verdict = relation::evaluate(
+        grounded.parsed.relation,
+        &view,
+        &Body {
+            mesh: &movable.mesh,
+            world_from_object: settled_pose,
+        },
+        &references,
+    )?;
 
     let report = RunReport {
         command: command.to_string(),
@@ -178,8 +238,18 @@ impl SamplerObserver for Forward<'_> {
 
 /// The short text summary the CLI prints.
 pub fn summary(scene: &Scene, report: &RunReport) -> String {
-    let name = |id: u16| scene.object(id).map(|o| o.display_name()).unwrap_or_else(|| format!("object {id}"));
-    let refs: Vec<String> = report.grounded.reference_ids.iter().map(|&id| name(id)).collect();
+    let name = |id: u16| {
+        scene
+            .object(id)
+            .map(|o| o.display_name())
+            .unwrap_or_else(|| format!("object {id}"))
+    };
+    let refs: Vec<String> = report
+        .grounded
+        .reference_ids
+        .iter()
+        .map(|&id| name(id))
+        .collect();
     let t = report.goal_pose.translation;
     let yes = |b: bool| if b { "yes" } else { "NO" };
     let mut s = format!(

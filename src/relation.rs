@@ -124,7 +124,10 @@ pub struct ViewFrame {
 impl ViewFrame {
     pub fn from_forward(forward: Vec2) -> Self {
         let f = forward.normalize();
-        ViewFrame { right: Vec2::new(f.y, -f.x), forward: f }
+        ViewFrame {
+            right: Vec2::new(f.y, -f.x),
+            forward: f,
+        }
     }
     pub fn from_camera(camera: &crate::scene::Camera) -> Self {
         Self::from_forward(camera.forward_on_table())
@@ -180,21 +183,35 @@ pub struct Verdict {
 
 impl Verdict {
     fn from_constraints(relation: Relation, constraints: Vec<Constraint>) -> Self {
-        let margin_m = constraints.iter().map(|c| c.slack_m).fold(f32::INFINITY, f32::min);
+        let margin_m = constraints
+            .iter()
+            .map(|c| c.slack_m)
+            .fold(f32::INFINITY, f32::min);
         // NaN slack (a NaN pose) must never count as inside.
         let holds = margin_m > 0.0 && constraints.iter().all(|c| c.slack_m > 0.0);
-        Verdict { relation, holds, margin_m, constraints }
+        Verdict {
+            relation,
+            holds,
+            margin_m,
+            constraints,
+        }
     }
     /// The constraint that decides the margin.
     pub fn tightest(&self) -> Option<&Constraint> {
-        self.constraints.iter().min_by(|a, b| a.slack_m.total_cmp(&b.slack_m))
+        self.constraints
+            .iter()
+            .min_by(|a, b| a.slack_m.total_cmp(&b.slack_m))
     }
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum RelationError {
     #[error("relation '{relation}' takes {expected} reference object(s), got {got}")]
-    ReferenceCount { relation: &'static str, expected: usize, got: usize },
+    ReferenceCount {
+        relation: &'static str,
+        expected: usize,
+        got: usize,
+    },
     #[error("the two references of 'between' are at the same place")]
     CoincidentReferences,
 }
@@ -217,11 +234,18 @@ fn angular_slack(v: Vec2, axis: Vec2, max_angle_rad: f32) -> f32 {
         return -1e-3; // coincident centres: outside every wedge
     }
     let angle = (v.dot(axis) / r).clamp(-1.0, 1.0).acos();
-    r * (max_angle_rad - angle).clamp(-std::f32::consts::FRAC_PI_2, std::f32::consts::FRAC_PI_2).sin()
+    r * (max_angle_rad - angle)
+        .clamp(-std::f32::consts::FRAC_PI_2, std::f32::consts::FRAC_PI_2)
+        .sin()
 }
 
 /// Does `relation` hold for `movable` with respect to `references`, seen from `view`?
-pub fn evaluate(relation: Relation, view: &ViewFrame, movable: &Body, references: &[Body]) -> Result<Verdict, RelationError> {
+pub fn evaluate(
+    relation: Relation,
+    view: &ViewFrame,
+    movable: &Body,
+    references: &[Body],
+) -> Result<Verdict, RelationError> {
     check_count(relation, references.len())?;
     let mut constraints = Vec::new();
     match relation.planar_axis() {
@@ -229,14 +253,23 @@ pub fn evaluate(relation: Relation, view: &ViewFrame, movable: &Body, references
             let reference = &references[0];
             let v = view.to_view(movable.xy() - reference.xy());
             // The paper's two conditions, as angles: axis-ward (u/r > δ) and lateral (|w|/r < δ).
-            constraints.push(Constraint { name: "direction", slack_m: angular_slack(v, axis, PLANAR_DELTA.acos()) });
+            constraints.push(Constraint {
+                name: "direction",
+                slack_m: angular_slack(v, axis, PLANAR_DELTA.acos()),
+            });
             let lateral_axis = Vec2::new(axis.y, -axis.x);
             let w = v.dot(lateral_axis);
             let u = v.dot(axis);
             let lateral = Vec2::new(u.abs(), w.abs());
-            constraints.push(Constraint { name: "lateral", slack_m: angular_slack(lateral, Vec2::X, PLANAR_DELTA.asin()) });
+            constraints.push(Constraint {
+                name: "lateral",
+                slack_m: angular_slack(lateral, Vec2::X, PLANAR_DELTA.asin()),
+            });
             let gap = v.length() - reference.radius() - movable.radius();
-            constraints.push(Constraint { name: "max_gap", slack_m: PLANAR_MAX_GAP_M - gap });
+            constraints.push(Constraint {
+                name: "max_gap",
+                slack_m: PLANAR_MAX_GAP_M - gap,
+            });
             constraints.push(Constraint {
                 name: "not_stacked",
                 slack_m: (reference.top_z() - NOT_STACKED_M) - movable.bottom_z(),
@@ -244,13 +277,24 @@ pub fn evaluate(relation: Relation, view: &ViewFrame, movable: &Body, references
         }
         None if relation == Relation::OnTopOf => {
             let reference = &references[0];
-            let local = reference.world_from_object.inverse_transform_point(movable.world_from_object.translation);
+            let local = reference
+                .world_from_object
+                .inverse_transform_point(movable.world_from_object.translation);
             let half = reference.mesh.aabb().size() * 0.5;
             let centre = reference.mesh.aabb().center();
-            constraints.push(Constraint { name: "inside_x", slack_m: half.x - (local.x - centre.x).abs() });
-            constraints.push(Constraint { name: "inside_y", slack_m: half.y - (local.y - centre.y).abs() });
+            constraints.push(Constraint {
+                name: "inside_x",
+                slack_m: half.x - (local.x - centre.x).abs(),
+            });
+            constraints.push(Constraint {
+                name: "inside_y",
+                slack_m: half.y - (local.y - centre.y).abs(),
+            });
             let dz = movable.bottom_z() - reference.top_z();
-            constraints.push(Constraint { name: "resting_height", slack_m: ON_TOP_Z_TOLERANCE_M - dz.abs() });
+            constraints.push(Constraint {
+                name: "resting_height",
+                slack_m: ON_TOP_Z_TOLERANCE_M - dz.abs(),
+            });
         }
         None => {
             let (a, b) = (references[0].xy(), references[1].xy());
@@ -262,8 +306,14 @@ pub fn evaluate(relation: Relation, view: &ViewFrame, movable: &Body, references
             let p = movable.xy() - a;
             let t = p.dot(ab) / (len * len);
             let lateral = (ab.x * p.y - ab.y * p.x).abs() / len;
-            constraints.push(Constraint { name: "along", slack_m: (t - BETWEEN_T_MIN).min(1.0 - BETWEEN_T_MIN - t) * len });
-            constraints.push(Constraint { name: "lateral", slack_m: BETWEEN_LATERAL_FRACTION * len - lateral });
+            constraints.push(Constraint {
+                name: "along",
+                slack_m: (t - BETWEEN_T_MIN).min(1.0 - BETWEEN_T_MIN - t) * len,
+            });
+            constraints.push(Constraint {
+                name: "lateral",
+                slack_m: BETWEEN_LATERAL_FRACTION * len - lateral,
+            });
         }
     }
     Ok(Verdict::from_constraints(relation, constraints))
@@ -274,17 +324,46 @@ pub fn evaluate(relation: Relation, view: &ViewFrame, movable: &Body, references
 #[derive(Debug, Clone, PartialEq)]
 pub enum Region {
     /// Annular sector about `apex`, centred on world direction `axis`.
-    Wedge { apex: Vec2, axis: Vec2, half_angle_rad: f32, r_min_m: f32, r_max_m: f32, base_z_m: f32 },
+    Wedge {
+        apex: Vec2,
+        axis: Vec2,
+        half_angle_rad: f32,
+        r_min_m: f32,
+        r_max_m: f32,
+        base_z_m: f32,
+    },
     /// A rectangle in the reference's frame (on top of it).
-    Top { world_from_reference: Pose3, center: Vec2, half_extents: Vec2, surface_z_m: f32, base_z_m: f32 },
+    Top {
+        world_from_reference: Pose3,
+        center: Vec2,
+        half_extents: Vec2,
+        surface_z_m: f32,
+        base_z_m: f32,
+    },
     /// A band between two points.
-    Band { a: Vec2, b: Vec2, t_min: f32, t_max: f32, half_width_m: f32, base_z_m: f32 },
+    Band {
+        a: Vec2,
+        b: Vec2,
+        t_min: f32,
+        t_max: f32,
+        half_width_m: f32,
+        base_z_m: f32,
+    },
 }
 
 /// The region of `relation` for this movable object and these references.
-pub fn region(relation: Relation, view: &ViewFrame, movable_mesh: &Mesh, movable_rotation: glamx::Quat, references: &[Body]) -> Result<Region, RelationError> {
+pub fn region(
+    relation: Relation,
+    view: &ViewFrame,
+    movable_mesh: &Mesh,
+    movable_rotation: glamx::Quat,
+    references: &[Body],
+) -> Result<Region, RelationError> {
     check_count(relation, references.len())?;
-    let mov = Body { mesh: movable_mesh, world_from_object: Pose3::from_parts(Vec3::ZERO, movable_rotation) };
+    let mov = Body {
+        mesh: movable_mesh,
+        world_from_object: Pose3::from_parts(Vec3::ZERO, movable_rotation),
+    };
     let mov_radius = mov.radius();
     // Base height that puts the rotated mesh's lowest point on z = 0.
     let lift = -movable_mesh.world_aabb(&mov.world_from_object).min.z;
@@ -332,24 +411,51 @@ impl Region {
     /// Height at which the movable object's origin sits when resting in this region.
     pub fn base_z_m(&self) -> f32 {
         match self {
-            Region::Wedge { base_z_m, .. } | Region::Top { base_z_m, .. } | Region::Band { base_z_m, .. } => *base_z_m,
+            Region::Wedge { base_z_m, .. }
+            | Region::Top { base_z_m, .. }
+            | Region::Band { base_z_m, .. } => *base_z_m,
         }
     }
 
     /// A position (xy) in the region, from two uniform numbers in [0, 1).
     pub fn sample_xy(&self, u: f32, v: f32) -> Vec2 {
         match self {
-            Region::Wedge { apex, axis, half_angle_rad, r_min_m, r_max_m, .. } => {
+            Region::Wedge {
+                apex,
+                axis,
+                half_angle_rad,
+                r_min_m,
+                r_max_m,
+                ..
+            } => {
                 // Uniform in area: r² uniform.
                 let r = (r_min_m * r_min_m + u * (r_max_m * r_max_m - r_min_m * r_min_m)).sqrt();
                 let a = (2.0 * v - 1.0) * half_angle_rad * 0.98;
                 *apex + Vec2::from_angle(a).rotate(*axis) * r
             }
-            Region::Top { world_from_reference, center, half_extents, .. } => {
-                let local = *center + Vec2::new((2.0 * u - 1.0) * half_extents.x, (2.0 * v - 1.0) * half_extents.y) * 0.9;
-                world_from_reference.transform_point(local.extend(0.0)).truncate()
+            Region::Top {
+                world_from_reference,
+                center,
+                half_extents,
+                ..
+            } => {
+                let local = *center
+                    + Vec2::new(
+                        (2.0 * u - 1.0) * half_extents.x,
+                        (2.0 * v - 1.0) * half_extents.y,
+                    ) * 0.9;
+                world_from_reference
+                    .transform_point(local.extend(0.0))
+                    .truncate()
             }
-            Region::Band { a, b, t_min, t_max, half_width_m, .. } => {
+            Region::Band {
+                a,
+                b,
+                t_min,
+                t_max,
+                half_width_m,
+                ..
+            } => {
                 let ab = *b - *a;
                 let n = Vec2::new(-ab.y, ab.x).normalize();
                 let t = t_min + (t_max - t_min) * u;
@@ -362,7 +468,14 @@ impl Region {
     pub fn outline(&self) -> Vec<Vec3> {
         let mut pts = Vec::new();
         match self {
-            Region::Wedge { apex, axis, half_angle_rad, r_min_m, r_max_m, .. } => {
+            Region::Wedge {
+                apex,
+                axis,
+                half_angle_rad,
+                r_min_m,
+                r_max_m,
+                ..
+            } => {
                 let n = 16;
                 for i in 0..=n {
                     let a = -half_angle_rad + 2.0 * half_angle_rad * i as f32 / n as f32;
@@ -377,15 +490,38 @@ impl Region {
                 out.push(out[0]);
                 return out;
             }
-            Region::Top { world_from_reference, center, half_extents, surface_z_m, .. } => {
-                for (sx, sy) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0)] {
+            Region::Top {
+                world_from_reference,
+                center,
+                half_extents,
+                surface_z_m,
+                ..
+            } => {
+                for (sx, sy) in [
+                    (-1.0, -1.0),
+                    (1.0, -1.0),
+                    (1.0, 1.0),
+                    (-1.0, 1.0),
+                    (-1.0, -1.0),
+                ] {
                     let local = *center + Vec2::new(sx * half_extents.x, sy * half_extents.y);
-                    pts.push(world_from_reference.transform_point(local.extend(0.0)).truncate());
+                    pts.push(
+                        world_from_reference
+                            .transform_point(local.extend(0.0))
+                            .truncate(),
+                    );
                 }
                 // Drawn just above the reference's top, where the movable base rests.
                 return pts.iter().map(|p| p.extend(surface_z_m + 0.002)).collect();
             }
-            Region::Band { a, b, t_min, t_max, half_width_m, .. } => {
+            Region::Band {
+                a,
+                b,
+                t_min,
+                t_max,
+                half_width_m,
+                ..
+            } => {
                 let ab = *b - *a;
                 let n = Vec2::new(-ab.y, ab.x).normalize() * *half_width_m;
                 let (p, q) = (*a + ab * *t_min, *a + ab * *t_max);
@@ -406,7 +542,10 @@ mod tests {
     }
 
     fn at(mesh: &Mesh, x: f32, y: f32, z: f32) -> Body<'_> {
-        Body { mesh, world_from_object: yaw_pose(Vec3::new(x, y, z), 0.0) }
+        Body {
+            mesh,
+            world_from_object: yaw_pose(Vec3::new(x, y, z), 0.0),
+        }
     }
 
     /// Viewer looks along +y: right = +x, forward = +y.
@@ -422,12 +561,36 @@ mod tests {
     fn left_right_front_behind_basic() {
         let (m, r) = (cube(0.05), cube(0.05));
         let reference = at(&r, 0.0, 0.0, 0.0);
-        assert!(holds(Relation::LeftOf, &at(&m, -0.15, 0.0, 0.0), &[reference]));
-        assert!(!holds(Relation::RightOf, &at(&m, -0.15, 0.0, 0.0), &[reference]));
-        assert!(holds(Relation::RightOf, &at(&m, 0.15, 0.02, 0.0), &[reference]));
-        assert!(holds(Relation::InFrontOf, &at(&m, 0.0, -0.15, 0.0), &[reference]));
-        assert!(holds(Relation::Behind, &at(&m, 0.01, 0.15, 0.0), &[reference]));
-        assert!(!holds(Relation::Behind, &at(&m, 0.0, -0.15, 0.0), &[reference]));
+        assert!(holds(
+            Relation::LeftOf,
+            &at(&m, -0.15, 0.0, 0.0),
+            &[reference]
+        ));
+        assert!(!holds(
+            Relation::RightOf,
+            &at(&m, -0.15, 0.0, 0.0),
+            &[reference]
+        ));
+        assert!(holds(
+            Relation::RightOf,
+            &at(&m, 0.15, 0.02, 0.0),
+            &[reference]
+        ));
+        assert!(holds(
+            Relation::InFrontOf,
+            &at(&m, 0.0, -0.15, 0.0),
+            &[reference]
+        ));
+        assert!(holds(
+            Relation::Behind,
+            &at(&m, 0.01, 0.15, 0.0),
+            &[reference]
+        ));
+        assert!(!holds(
+            Relation::Behind,
+            &at(&m, 0.0, -0.15, 0.0),
+            &[reference]
+        ));
     }
 
     #[test]
@@ -437,8 +600,16 @@ mod tests {
         let movable = at(&m, -0.15, 0.0, 0.0);
         // A viewer on the other side of the table (looking along -y) sees -x as its right.
         let opposite = ViewFrame::from_forward(Vec2::NEG_Y);
-        assert!(evaluate(Relation::RightOf, &opposite, &movable, &[reference]).unwrap().holds);
-        assert!(!evaluate(Relation::LeftOf, &opposite, &movable, &[reference]).unwrap().holds);
+        assert!(
+            evaluate(Relation::RightOf, &opposite, &movable, &[reference])
+                .unwrap()
+                .holds
+        );
+        assert!(
+            !evaluate(Relation::LeftOf, &opposite, &movable, &[reference])
+                .unwrap()
+                .holds
+        );
     }
 
     #[test]
@@ -466,7 +637,13 @@ mod tests {
         let reference = at(&r, 0.0, 0.0, 0.0);
         let radius = 0.02 * 2f32.sqrt();
         let far = 2.0 * radius + PLANAR_MAX_GAP_M + 0.01;
-        let v = evaluate(Relation::LeftOf, &view(), &at(&m, -far, 0.0, 0.0), &[reference]).unwrap();
+        let v = evaluate(
+            Relation::LeftOf,
+            &view(),
+            &at(&m, -far, 0.0, 0.0),
+            &[reference],
+        )
+        .unwrap();
         assert!(!v.holds);
         assert_eq!(v.tightest().unwrap().name, "max_gap");
         assert!((v.margin_m + 0.01).abs() < 1e-4);
@@ -475,8 +652,17 @@ mod tests {
     #[test]
     fn coincident_centres_are_in_no_planar_relation() {
         let (m, r) = (cube(0.04), cube(0.04));
-        for rel in [Relation::LeftOf, Relation::RightOf, Relation::InFrontOf, Relation::Behind] {
-            assert!(!holds(rel, &at(&m, 0.0, 0.0, 0.0), &[at(&r, 0.0, 0.0, 0.0)]));
+        for rel in [
+            Relation::LeftOf,
+            Relation::RightOf,
+            Relation::InFrontOf,
+            Relation::Behind,
+        ] {
+            assert!(!holds(
+                rel,
+                &at(&m, 0.0, 0.0, 0.0),
+                &[at(&r, 0.0, 0.0, 0.0)]
+            ));
         }
     }
 
@@ -493,9 +679,18 @@ mod tests {
     fn on_top_needs_height_and_footprint() {
         let (m, plate) = (cube(0.04), Mesh::cuboid(Vec3::new(0.2, 0.2, 0.02)));
         let reference = at(&plate, 0.0, 0.0, 0.0);
-        assert!(!holds(Relation::OnTopOf, &at(&m, 0.0, 0.0, 0.1), &[reference]), "floating high");
-        assert!(!holds(Relation::OnTopOf, &at(&m, 0.15, 0.0, 0.02), &[reference]), "off the edge");
-        assert!(!holds(Relation::OnTopOf, &at(&m, 0.0, 0.0, -0.05), &[reference]), "sunk through");
+        assert!(
+            !holds(Relation::OnTopOf, &at(&m, 0.0, 0.0, 0.1), &[reference]),
+            "floating high"
+        );
+        assert!(
+            !holds(Relation::OnTopOf, &at(&m, 0.15, 0.0, 0.02), &[reference]),
+            "off the edge"
+        );
+        assert!(
+            !holds(Relation::OnTopOf, &at(&m, 0.0, 0.0, -0.05), &[reference]),
+            "sunk through"
+        );
     }
 
     #[test]
@@ -503,8 +698,14 @@ mod tests {
         let (m, r) = (cube(0.04), cube(0.04));
         let (a, b) = (at(&r, -0.2, 0.0, 0.0), at(&r, 0.2, 0.0, 0.0));
         assert!(holds(Relation::Between, &at(&m, 0.0, 0.02, 0.0), &[a, b]));
-        assert!(!holds(Relation::Between, &at(&m, 0.0, 0.15, 0.0), &[a, b]), "too far off the line");
-        assert!(!holds(Relation::Between, &at(&m, 0.3, 0.0, 0.0), &[a, b]), "beyond B");
+        assert!(
+            !holds(Relation::Between, &at(&m, 0.0, 0.15, 0.0), &[a, b]),
+            "too far off the line"
+        );
+        assert!(
+            !holds(Relation::Between, &at(&m, 0.3, 0.0, 0.0), &[a, b]),
+            "beyond B"
+        );
         assert_eq!(
             evaluate(Relation::Between, &view(), &at(&m, 0.0, 0.0, 0.0), &[a, a]),
             Err(RelationError::CoincidentReferences)
@@ -514,8 +715,20 @@ mod tests {
     #[test]
     fn wrong_reference_count_is_an_error() {
         let (m, r) = (cube(0.04), cube(0.04));
-        let e = evaluate(Relation::Between, &view(), &at(&m, 0.0, 0.0, 0.0), &[at(&r, 0.0, 0.0, 0.0)]);
-        assert!(matches!(e, Err(RelationError::ReferenceCount { expected: 2, got: 1, .. })));
+        let e = evaluate(
+            Relation::Between,
+            &view(),
+            &at(&m, 0.0, 0.0, 0.0),
+            &[at(&r, 0.0, 0.0, 0.0)],
+        );
+        assert!(matches!(
+            e,
+            Err(RelationError::ReferenceCount {
+                expected: 2,
+                got: 1,
+                ..
+            })
+        ));
     }
 
     #[test]
@@ -527,18 +740,30 @@ mod tests {
 
     #[test]
     fn region_samples_satisfy_the_predicate() {
-        let (m, r1, r2) = (cube(0.04), Mesh::cuboid(Vec3::new(0.15, 0.15, 0.02)), cube(0.05));
+        let (m, r1, r2) = (
+            cube(0.04),
+            Mesh::cuboid(Vec3::new(0.15, 0.15, 0.02)),
+            cube(0.05),
+        );
         let refs1 = [at(&r1, 0.05, 0.1, 0.0)];
         let refs2 = [at(&r1, -0.2, 0.0, 0.0), at(&r2, 0.2, 0.05, 0.0)];
         for rel in Relation::ALL {
-            let refs: &[Body] = if rel == Relation::Between { &refs2 } else { &refs1 };
+            let refs: &[Body] = if rel == Relation::Between {
+                &refs2
+            } else {
+                &refs1
+            };
             let reg = region(rel, &view(), &m, glamx::Quat::IDENTITY, refs).unwrap();
             for i in 0..50 {
                 let (u, v) = ((i % 7) as f32 / 7.0 + 0.05, (i % 11) as f32 / 11.0 + 0.03);
                 let xy = reg.sample_xy(u, v);
                 let body = at(&m, xy.x, xy.y, reg.base_z_m());
                 let verdict = evaluate(rel, &view(), &body, refs).unwrap();
-                assert!(verdict.holds, "{rel:?} sample {xy:?} margin {}", verdict.margin_m);
+                assert!(
+                    verdict.holds,
+                    "{rel:?} sample {xy:?} margin {}",
+                    verdict.margin_m
+                );
             }
         }
     }

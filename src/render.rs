@@ -45,12 +45,22 @@ impl Renderer {
                 let shape = TriMesh::new(o.mesh.vertices.clone(), o.mesh.triangles.clone())
                     .map_err(|e| RenderError::BadMesh(o.id, e.to_string()))?;
                 let aabb = parry3d::shape::Shape::compute_aabb(&shape, &o.world_from_object);
-                Ok(Target { id: o.id, rgb: o.color_rgb.map(f32::from), shape, world_from_object: o.world_from_object, aabb })
+                Ok(Target {
+                    id: o.id,
+                    rgb: o.color_rgb.map(f32::from),
+                    shape,
+                    world_from_object: o.world_from_object,
+                    aabb,
+                })
             })
             .collect::<Result<Vec<_>, RenderError>>()?;
         Ok(Renderer {
             targets,
-            table: Cuboid::new(Vec3::new(table.size_m[0] / 2.0, table.size_m[1] / 2.0, TABLE_THICKNESS_M / 2.0)),
+            table: Cuboid::new(Vec3::new(
+                table.size_m[0] / 2.0,
+                table.size_m[1] / 2.0,
+                TABLE_THICKNESS_M / 2.0,
+            )),
             table_pose: Pose3::from_translation(Vec3::new(0.0, 0.0, -TABLE_THICKNESS_M / 2.0)),
             table_rgb: table.color_rgb.map(f32::from),
             light_dir: Vec3::new(0.3, -0.4, 1.0).normalize(),
@@ -77,12 +87,21 @@ impl Renderer {
                 mask.push(id);
             }
         }
-        Images { width: k.width, height: k.height, color_rgb, depth_m, instance_mask: Some(mask) }
+        Images {
+            width: k.width,
+            height: k.height,
+            color_rgb,
+            depth_m,
+            instance_mask: Some(mask),
+        }
     }
 
     fn shade(&self, ray: &Ray) -> ([f32; 3], f32, u16) {
         let mut best: Option<(f32, Vec3, [f32; 3], u16)> = None;
-        if let Some(hit) = self.table.cast_ray_and_get_normal(&self.table_pose, ray, MAX_RANGE_M, true) {
+        if let Some(hit) =
+            self.table
+                .cast_ray_and_get_normal(&self.table_pose, ray, MAX_RANGE_M, true)
+        {
             best = Some((hit.time_of_impact, hit.normal, self.table_rgb, 0));
         }
         for t in &self.targets {
@@ -90,7 +109,10 @@ impl Renderer {
             if t.aabb.cast_local_ray(ray, limit, true).is_none() {
                 continue;
             }
-            if let Some(hit) = t.shape.cast_ray_and_get_normal(&t.world_from_object, ray, limit, false) {
+            if let Some(hit) =
+                t.shape
+                    .cast_ray_and_get_normal(&t.world_from_object, ray, limit, false)
+            {
                 if hit.time_of_impact < limit {
                     best = Some((hit.time_of_impact, hit.normal, t.rgb, t.id));
                 }
@@ -100,7 +122,11 @@ impl Renderer {
             None => (BACKGROUND_RGB, f32::NAN, 0),
             Some((toi, normal, rgb, id)) => {
                 // Inner walls (a bowl's inside) face away from the ray: light their visible side.
-                let n = if normal.dot(ray.dir) > 0.0 { -normal } else { normal };
+                let n = if normal.dot(ray.dir) > 0.0 {
+                    -normal
+                } else {
+                    normal
+                };
                 let lambert = AMBIENT + (1.0 - AMBIENT) * n.dot(self.light_dir).max(0.0);
                 (rgb.map(|c| c * lambert), toi, id)
             }
@@ -116,7 +142,9 @@ mod tests {
 
     #[test]
     fn top_down_view_sees_box_at_correct_depth() {
-        let shape = Shape::Box { size_m: [0.1, 0.1, 0.1] };
+        let shape = Shape::Box {
+            size_m: [0.1, 0.1, 0.1],
+        };
         let obj = SceneObject {
             id: 3,
             asset_id: "proc/box".into(),
@@ -129,13 +157,20 @@ mod tests {
             shape,
             world_from_object: Pose3::IDENTITY,
         };
-        let table = Table { size_m: [3.0, 3.0], color_rgb: [180, 150, 110] };
+        let table = Table {
+            size_m: [3.0, 3.0],
+            color_rgb: [180, 150, 110],
+        };
         let k = Intrinsics::from_fov(32, 32, 60f32.to_radians());
         let cam = Camera::looking_at(k, Vec3::new(0.0, -0.001, 1.0), Vec3::ZERO);
         let img = Renderer::new(&table, &[obj]).unwrap().render(&cam);
         let centre = (16 * 32 + 16) as usize;
         assert_eq!(img.instance_mask.as_ref().unwrap()[centre], 3);
-        assert!((img.depth_m[centre] - 0.9).abs() < 1e-3, "{}", img.depth_m[centre]);
+        assert!(
+            (img.depth_m[centre] - 0.9).abs() < 1e-3,
+            "{}",
+            img.depth_m[centre]
+        );
         // A corner pixel sees the table at ~1 m along its ray's z.
         assert_eq!(img.instance_mask.as_ref().unwrap()[0], 0);
         assert!((img.depth_m[0] - 1.0).abs() < 1e-2);

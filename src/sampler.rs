@@ -43,7 +43,10 @@ pub enum SamplerError {
     #[error(transparent)]
     Physics(#[from] PhysicsError),
     #[error("no collision-free pose inside the '{relation}' region after {tried} candidates (the region may be occupied or off the table)")]
-    NoValidPose { relation: &'static str, tried: usize },
+    NoValidPose {
+        relation: &'static str,
+        tried: usize,
+    },
 }
 
 /// The result of a sampler.
@@ -64,7 +67,11 @@ pub struct RegionSampler {
 
 impl Default for RegionSampler {
     fn default() -> Self {
-        RegionSampler { seed: 0, max_candidates: 300, thresholds: RealismThresholds::default() }
+        RegionSampler {
+            seed: 0,
+            max_candidates: 300,
+            thresholds: RealismThresholds::default(),
+        }
     }
 }
 
@@ -78,39 +85,94 @@ impl RegionSampler {
         self
     }
 
-    pub fn sample(&self, scene: &Scene, cmd: &GroundedCommand, observer: &mut dyn SamplerObserver) -> Result<Placement, SamplerError> {
-        let movable = scene.object(cmd.movable_id).ok_or(SamplerError::MissingObject(cmd.movable_id))?;
+    pub fn sample(
+        &self,
+        scene: &Scene,
+        cmd: &GroundedCommand,
+        observer: &mut dyn SamplerObserver,
+    ) -> Result<Placement, SamplerError> {
+        let movable = scene
+            .object(cmd.movable_id)
+            .ok_or(SamplerError::MissingObject(cmd.movable_id))?;
         let references = cmd
             .reference_ids
             .iter()
-            .map(|&id| scene.object(id).map(|o| Body { mesh: &o.mesh, world_from_object: o.world_from_object }).ok_or(SamplerError::MissingObject(id)))
+            .map(|&id| {
+                scene
+                    .object(id)
+                    .map(|o| Body {
+                        mesh: &o.mesh,
+                        world_from_object: o.world_from_object,
+                    })
+                    .ok_or(SamplerError::MissingObject(id))
+            })
             .collect::<Result<Vec<_>, _>>()?;
-        let obstacles = Obstacles::new(&scene.table, &BodySpec::all_except(&scene.objects, movable.id))?;
+        let obstacles = Obstacles::new(
+            &scene.table,
+            &BodySpec::all_except(&scene.objects, movable.id),
+        )?;
         let shape = collision_shape(movable.id, &movable.shape)?;
         let view = ViewFrame::from_camera(&scene.camera);
         let relation = cmd.parsed.relation;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
-        observer.on_region(&relation::region(relation, &view, &movable.mesh, Quat::IDENTITY, &references)?);
+        observer.on_region(&relation::region(
+            relation,
+            &view,
+            &movable.mesh,
+            Quat::IDENTITY,
+            &references,
+        )?);
 
         let half_table = glamx::Vec2::from_array(scene.table.size_m) * 0.5;
         for index in 0..self.max_candidates {
-            let rotation = Quat::from_rotation_z(rng.random_range(-std::f32::consts::PI..std::f32::consts::PI));
+            let rotation = Quat::from_rotation_z(
+                rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+            );
             let region = relation::region(relation, &view, &movable.mesh, rotation, &references)?;
             let xy = region.sample_xy(rng.random(), rng.random());
-            let pose = Pose3::from_parts(Vec3::new(xy.x, xy.y, region.base_z_m() + PLACEMENT_CLEARANCE_M), rotation);
-            let verdict = relation::evaluate(relation, &view, &Body { mesh: &movable.mesh, world_from_object: pose }, &references)?;
+            let pose = Pose3::from_parts(
+                Vec3::new(xy.x, xy.y, region.base_z_m() + PLACEMENT_CLEARANCE_M),
+                rotation,
+            );
+            let verdict = relation::evaluate(
+                relation,
+                &view,
+                &Body {
+                    mesh: &movable.mesh,
+                    world_from_object: pose,
+                },
+                &references,
+            )?;
             let (penetration_m, _) = obstacles.penetration_m(shape.as_ref(), &pose);
             let on_table = {
                 let bb = movable.mesh.world_aabb(&pose);
-                bb.min.x > -half_table.x && bb.max.x < half_table.x && bb.min.y > -half_table.y && bb.max.y < half_table.y
+                bb.min.x > -half_table.x
+                    && bb.max.x < half_table.x
+                    && bb.min.y > -half_table.y
+                    && bb.max.y < half_table.y
             };
-            let accepted = verdict.holds && on_table && penetration_m <= self.thresholds.max_penetration_m * 0.5;
-            let candidate = Candidate { index, world_from_object: pose, verdict: verdict.clone(), penetration_m, accepted };
+            let accepted = verdict.holds
+                && on_table
+                && penetration_m <= self.thresholds.max_penetration_m * 0.5;
+            let candidate = Candidate {
+                index,
+                world_from_object: pose,
+                verdict: verdict.clone(),
+                penetration_m,
+                accepted,
+            };
             observer.on_candidate(&candidate);
             if accepted {
-                return Ok(Placement { world_from_object: pose, verdict, candidates_tried: index + 1 });
+                return Ok(Placement {
+                    world_from_object: pose,
+                    verdict,
+                    candidates_tried: index + 1,
+                });
             }
         }
-        Err(SamplerError::NoValidPose { relation: relation.as_str(), tried: self.max_candidates })
+        Err(SamplerError::NoValidPose {
+            relation: relation.as_str(),
+            tried: self.max_candidates,
+        })
     }
 }

@@ -22,7 +22,13 @@ pub struct SceneConfig {
 
 impl Default for SceneConfig {
     fn default() -> Self {
-        SceneConfig { seed: 0, object_count: 4, image_width: 320, image_height: 240, table_size_m: [0.9, 0.7] }
+        SceneConfig {
+            seed: 0,
+            object_count: 4,
+            image_width: 320,
+            image_height: 240,
+            table_size_m: [0.9, 0.7],
+        }
     }
 }
 
@@ -71,7 +77,10 @@ pub fn generate(cfg: &SceneConfig) -> Result<Scene, SimError> {
         return Err(SimError::ImageSize(w, h));
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
-    let table = Table { size_m: cfg.table_size_m, color_rgb: [176, 144, 104] };
+    let table = Table {
+        size_m: cfg.table_size_m,
+        color_rgb: [176, 144, 104],
+    };
 
     // Objects with distinct (colour, label), so every object can be named unambiguously.
     let mut objects: Vec<SceneObject> = Vec::new();
@@ -83,19 +92,29 @@ pub fn generate(cfg: &SceneConfig) -> Result<Scene, SimError> {
         }
         let spec = PROCEDURAL.choose(&mut rng).expect("library is not empty");
         let (color_name, color_rgb) = *PALETTE.choose(&mut rng).expect("palette is not empty");
-        if objects.iter().any(|o| o.label == spec.label && o.color_name == color_name) {
+        if objects
+            .iter()
+            .any(|o| o.label == spec.label && o.color_name == color_name)
+        {
             continue;
         }
         let shape = spec.sample_shape(&mut rng);
-        let mesh = shape.to_mesh().expect("procedural shapes are valid by construction");
+        let mesh = shape
+            .to_mesh()
+            .expect("procedural shapes are valid by construction");
         let xy = [
             rng.random_range(-DROP_AREA_HALF_M[0]..DROP_AREA_HALF_M[0]),
             rng.random_range(-DROP_AREA_HALF_M[1]..DROP_AREA_HALF_M[1]),
         ];
-        let pose = yaw_pose(Vec3::new(xy[0], xy[1], 0.005), rng.random_range(-3.14159..3.14159));
+        let pose = yaw_pose(
+            Vec3::new(xy[0], xy[1], 0.005),
+            rng.random_range(-3.14159..3.14159),
+        );
         let radius = mesh.footprint_radius(&pose);
         let overlaps = objects.iter().any(|o| {
-            let d = (o.world_from_object.translation - pose.translation).truncate().length();
+            let d = (o.world_from_object.translation - pose.translation)
+                .truncate()
+                .length();
             d < radius + o.mesh.footprint_radius(&o.world_from_object) + DROP_GAP_M
         });
         if overlaps {
@@ -118,8 +137,16 @@ pub fn generate(cfg: &SceneConfig) -> Result<Scene, SimError> {
     settle_in_place(&table, &mut objects)?;
 
     // The viewer stands at the table's front edge (-y), looking down at the middle.
-    let eye = Vec3::new(rng.random_range(-0.05..0.05), -0.62 + rng.random_range(-0.03..0.03), 0.52 + rng.random_range(-0.03..0.03));
-    let camera = Camera::looking_at(Intrinsics::from_fov(w, h, 62f32.to_radians()), eye, Vec3::new(0.0, 0.02, 0.0));
+    let eye = Vec3::new(
+        rng.random_range(-0.05..0.05),
+        -0.62 + rng.random_range(-0.03..0.03),
+        0.52 + rng.random_range(-0.03..0.03),
+    );
+    let camera = Camera::looking_at(
+        Intrinsics::from_fov(w, h, 62f32.to_radians()),
+        eye,
+        Vec3::new(0.0, 0.02, 0.0),
+    );
     let images = Renderer::new(&table, &objects)?.render(&camera);
 
     let instructions = example_instructions(&objects, &mut rng);
@@ -138,10 +165,17 @@ pub fn generate(cfg: &SceneConfig) -> Result<Scene, SimError> {
 pub fn settle_in_place(table: &Table, objects: &mut [SceneObject]) -> Result<bool, PhysicsError> {
     let specs: Vec<BodySpec> = objects.iter().map(BodySpec::of).collect();
     let mut world = World::new(table, &specs)?;
-    let out = world.settle(&SettleConfig { max_duration_secs: 4.0, ..Default::default() }, &mut ());
+    let out = world.settle(
+        &SettleConfig {
+            max_duration_secs: 4.0,
+            ..Default::default()
+        },
+        &mut (),
+    );
     for s in &out.final_states {
         if let Some(o) = objects.iter_mut().find(|o| o.id == s.id) {
-            o.world_from_object = Pose3::from_parts(s.pose.translation, s.pose.rotation.normalize());
+            o.world_from_object =
+                Pose3::from_parts(s.pose.translation, s.pose.rotation.normalize());
         }
     }
     Ok(out.at_rest)
@@ -163,14 +197,31 @@ fn example_instructions(objects: &[SceneObject], rng: &mut impl Rng) -> Vec<Inst
         let picked: Vec<&SceneObject> = objects.choose_multiple(rng, need).collect();
         let movable = picked[0];
         let refs = &picked[1..];
-        if relation == Relation::OnTopOf && !assets::find(&refs[0].asset_id).is_some_and(|a| a.supports_objects) {
+        if relation == Relation::OnTopOf
+            && !assets::find(&refs[0].asset_id).is_some_and(|a| a.supports_objects)
+        {
             continue;
         }
         let text = match relation {
-            Relation::Between => format!("put {} between {} and {}", name(movable), name(refs[0]), name(refs[1])),
-            _ => format!("put {} {} {}", name(movable), relation.phrase(), name(refs[0])),
+            Relation::Between => format!(
+                "put {} between {} and {}",
+                name(movable),
+                name(refs[0]),
+                name(refs[1])
+            ),
+            _ => format!(
+                "put {} {} {}",
+                name(movable),
+                relation.phrase(),
+                name(refs[0])
+            ),
         };
-        out.push(Instruction { text, movable_id: movable.id, reference_ids: refs.iter().map(|o| o.id).collect(), relation });
+        out.push(Instruction {
+            text,
+            movable_id: movable.id,
+            reference_ids: refs.iter().map(|o| o.id).collect(),
+            relation,
+        });
     }
     out
 }
@@ -181,29 +232,62 @@ mod tests {
 
     #[test]
     fn generated_scene_is_settled_on_the_table_and_visible() {
-        let scene = generate(&SceneConfig::default().seed(7).object_count(4).image_size(96, 72)).unwrap();
+        let scene = generate(
+            &SceneConfig::default()
+                .seed(7)
+                .object_count(4)
+                .image_size(96, 72),
+        )
+        .unwrap();
         assert_eq!(scene.objects.len(), 4);
         for o in &scene.objects {
             let bb = o.mesh.world_aabb(&o.world_from_object);
-            assert!(bb.min.z > -0.01 && bb.min.z < 0.01, "{} rests at {}", o.display_name(), bb.min.z);
+            assert!(
+                bb.min.z > -0.01 && bb.min.z < 0.01,
+                "{} rests at {}",
+                o.display_name(),
+                bb.min.z
+            );
         }
-        let mask = scene.images.as_ref().unwrap().instance_mask.as_ref().unwrap();
+        let mask = scene
+            .images
+            .as_ref()
+            .unwrap()
+            .instance_mask
+            .as_ref()
+            .unwrap();
         for o in &scene.objects {
-            assert!(mask.iter().any(|&m| m == o.id), "{} not visible", o.display_name());
+            assert!(
+                mask.iter().any(|&m| m == o.id),
+                "{} not visible",
+                o.display_name()
+            );
         }
     }
 
     #[test]
     fn same_seed_same_scene() {
-        let cfg = SceneConfig::default().seed(11).object_count(3).image_size(64, 48);
+        let cfg = SceneConfig::default()
+            .seed(11)
+            .object_count(3)
+            .image_size(64, 48);
         // Compared as file bytes: background depth is NaN, and NaN != NaN.
         let bytes = |s: &Scene| crate::scene::write_scene_bytes(s).unwrap();
-        assert_eq!(bytes(&generate(&cfg).unwrap()), bytes(&generate(&cfg).unwrap()));
+        assert_eq!(
+            bytes(&generate(&cfg).unwrap()),
+            bytes(&generate(&cfg).unwrap())
+        );
     }
 
     #[test]
     fn bad_configs_are_errors() {
-        assert!(matches!(generate(&SceneConfig::default().object_count(0)), Err(SimError::ObjectCount(0))));
-        assert!(matches!(generate(&SceneConfig::default().image_size(4, 4)), Err(SimError::ImageSize(4, 4))));
+        assert!(matches!(
+            generate(&SceneConfig::default().object_count(0)),
+            Err(SimError::ObjectCount(0))
+        ));
+        assert!(matches!(
+            generate(&SceneConfig::default().image_size(4, 4)),
+            Err(SimError::ImageSize(4, 4))
+        ));
     }
 }

@@ -26,7 +26,10 @@ use crate::pipeline::{Role, RunError, RunObserver, RunReport};
 use crate::relation::Region;
 use crate::sampler::{Candidate, SamplerObserver};
 use crate::scene::Scene;
-use rerun::blueprint::{Blueprint, BlueprintActivation, Horizontal, Spatial2DView, Spatial3DView, Tabs, TextDocumentView, TimeSeriesView, Vertical};
+use rerun::blueprint::{
+    Blueprint, BlueprintActivation, Horizontal, Spatial2DView, Spatial3DView, Tabs,
+    TextDocumentView, TimeSeriesView, Vertical,
+};
 use rerun::{RecordingStream, Rgba32};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -74,12 +77,19 @@ fn rgba(c: [u8; 3]) -> Rgba32 {
 
 fn transform(p: &Pose3) -> rerun::Transform3D {
     let (t, q) = (p.translation, p.rotation);
-    rerun::Transform3D::from_translation_rotation([t.x, t.y, t.z], rerun::Quaternion::from_xyzw([q.x, q.y, q.z, q.w]))
+    rerun::Transform3D::from_translation_rotation(
+        [t.x, t.y, t.z],
+        rerun::Quaternion::from_xyzw([q.x, q.y, q.z, q.w]),
+    )
 }
 
 fn mesh3d(mesh: &Mesh, color: [u8; 3]) -> rerun::Mesh3D {
     rerun::Mesh3D::new(mesh.vertices.iter().map(|v| v.to_array()))
-        .with_triangle_indices(mesh.triangles.iter().map(|t| rerun::datatypes::UVec3D::from(*t)))
+        .with_triangle_indices(
+            mesh.triangles
+                .iter()
+                .map(|t| rerun::datatypes::UVec3D::from(*t)),
+        )
         .with_albedo_factor(rgba(color))
 }
 
@@ -96,19 +106,30 @@ fn role_rgb(role: Role) -> [u8; 3] {
 pub fn blueprint() -> Blueprint {
     Blueprint::new(Horizontal::new([
         Vertical::new([
-            Spatial3DView::new("World").with_origin("/").with_contents(["/world/**", "/physics/objects/**", "/camera/**"]).into(),
-            TimeSeriesView::new("Settle").with_origin("/physics/plots").into(),
+            Spatial3DView::new("World")
+                .with_origin("/")
+                .with_contents(["/world/**", "/physics/objects/**", "/camera/**"])
+                .into(),
+            TimeSeriesView::new("Settle")
+                .with_origin("/physics/plots")
+                .into(),
         ])
         .with_row_shares([0.68, 0.32])
         .into(),
         Vertical::new([
-            Spatial2DView::new("Camera").with_origin("/camera/image").into(),
+            Spatial2DView::new("Camera")
+                .with_origin("/camera/image")
+                .into(),
             Tabs::new([
-                TextDocumentView::new("Verdict").with_origin("/verdict").into(),
+                TextDocumentView::new("Verdict")
+                    .with_origin("/verdict")
+                    .into(),
                 TextDocumentView::new("Parse").with_origin("/parse").into(),
             ])
             .into(),
-            TimeSeriesView::new("Candidates").with_origin("/plots/candidates").into(),
+            TimeSeriesView::new("Candidates")
+                .with_origin("/plots/candidates")
+                .into(),
         ])
         .into(),
     ]))
@@ -117,10 +138,28 @@ pub fn blueprint() -> Blueprint {
 impl Recording {
     pub fn start(recording_name: &str, sinks: &Sinks) -> Result<Recording, VizError> {
         let start = |e: &dyn std::fmt::Display| VizError::Start(e.to_string());
-        let builder = rerun::RecordingStreamBuilder::new(APPLICATION_ID).recording_name(recording_name);
+        let builder =
+            rerun::RecordingStreamBuilder::new(APPLICATION_ID).recording_name(recording_name);
+        if let Some(dir) = sinks
+            .save
+            .as_ref()
+            .and_then(|p| p.parent())
+            .filter(|d| !d.as_os_str().is_empty())
+        {
+            if !dir.is_dir() {
+                return Err(VizError::Start(format!(
+                    "cannot save the recording: folder {} does not exist",
+                    dir.display()
+                )));
+            }
+        }
         let mut tmp_and_final = None;
         let rec = match (&sinks.save, &sinks.connect) {
-            (None, None) => return Err(VizError::Start("no sink: give a file to save to or a viewer to connect to".into())),
+            (None, None) => {
+                return Err(VizError::Start(
+                    "no sink: give a file to save to or a viewer to connect to".into(),
+                ))
+            }
             (Some(path), None) => {
                 let tmp = crate::util::temp_sibling(path);
                 tmp_and_final = Some((tmp.clone(), path.clone()));
@@ -128,20 +167,32 @@ impl Recording {
             }
             (None, Some(url)) => match url {
                 None => builder.connect_grpc().map_err(|e| start(&e))?,
-                Some(url) => builder.connect_grpc_opts(url.clone()).map_err(|e| start(&e))?,
+                Some(url) => builder
+                    .connect_grpc_opts(url.clone())
+                    .map_err(|e| start(&e))?,
             },
             (Some(path), Some(url)) => {
                 let tmp = crate::util::temp_sibling(path);
                 tmp_and_final = Some((tmp.clone(), path.clone()));
                 let rec = builder.buffered().map_err(|e| start(&e))?;
-                let uri = url.clone().unwrap_or_else(|| "rerun+http://127.0.0.1:9876/proxy".to_string());
+                let uri = url
+                    .clone()
+                    .unwrap_or_else(|| "rerun+http://127.0.0.1:9876/proxy".to_string());
                 let uri = uri.parse().map_err(|e| start(&e))?;
                 let file = rerun::sink::FileSink::new(&tmp).map_err(|e| start(&e))?;
                 rec.set_sinks((file, rerun::sink::GrpcSink::new(uri)));
                 rec
             }
         };
-        blueprint().send(&rec, BlueprintActivation { make_active: true, make_default: true }).map_err(|e| start(&e))?;
+        blueprint()
+            .send(
+                &rec,
+                BlueprintActivation {
+                    make_active: true,
+                    make_default: true,
+                },
+            )
+            .map_err(|e| start(&e))?;
         Ok(Recording {
             rec,
             tmp_and_final,
@@ -156,9 +207,16 @@ impl Recording {
     /// Flushes and closes the stream; a saved file is renamed into place only now, so a crash
     /// midway never leaves a truncated `.rrd` under the requested name.
     pub fn finish(self) -> Result<Option<PathBuf>, VizError> {
-        let Recording { rec, tmp_and_final, .. } = self;
-        let fail = |path: &Path, detail: String| VizError::Finish { path: path.display().to_string(), detail };
-        rec.flush_blocking().map_err(|e| fail(Path::new("(stream)"), e.to_string()))?;
+        let Recording {
+            rec, tmp_and_final, ..
+        } = self;
+        let fail = |path: &Path, detail: String| VizError::Finish {
+            path: path.display().to_string(),
+            detail,
+        };
+        rec.flush_blocking().map_err(|e| {
+            fail(Path::new("(viewer stream)"), format!("{e}; is a viewer running? start one with `rerun` (pip install rerun-sdk==0.36.3)"))
+        })?;
         // The footer is written when the file sink drops: the stream must be gone first.
         drop(rec);
         match tmp_and_final {
@@ -199,26 +257,51 @@ impl RunObserver for Recording {
         self.log_static("/camera", &transform(&cam.world_from_camera));
         self.log_static(
             "/camera/image",
-            &rerun::Pinhole::from_focal_length_and_resolution([k.fx, k.fy], [k.width as f32, k.height as f32]).with_principal_point([k.cx, k.cy]),
+            &rerun::Pinhole::from_focal_length_and_resolution(
+                [k.fx, k.fy],
+                [k.width as f32, k.height as f32],
+            )
+            .with_principal_point([k.cx, k.cy]),
         );
-        let classes: Vec<(u16, String, Rgba32)> = scene.objects.iter().map(|o| (o.id, o.display_name(), rgba(o.color_rgb))).collect();
+        let classes: Vec<(u16, String, Rgba32)> = scene
+            .objects
+            .iter()
+            .map(|o| (o.id, o.display_name(), rgba(o.color_rgb)))
+            .collect();
         self.log_static(
             "/",
-            &rerun::AnnotationContext::new(classes.iter().map(|(id, name, c)| (*id, name.as_str(), *c))),
+            &rerun::AnnotationContext::new(
+                classes.iter().map(|(id, name, c)| (*id, name.as_str(), *c)),
+            ),
         );
         if let Some(img) = &scene.images {
             let size = [img.width, img.height];
-            self.log_static("/camera/image/rgb", &rerun::Image::from_rgb24(img.color_rgb.clone(), size));
+            self.log_static(
+                "/camera/image/rgb",
+                &rerun::Image::from_rgb24(img.color_rgb.clone(), size),
+            );
             let depth: Vec<u8> = img.depth_m.iter().flat_map(|d| d.to_le_bytes()).collect();
             self.log_static(
                 "/camera/image/depth",
-                &rerun::DepthImage::from_data_type_and_bytes(depth, size, rerun::ChannelDatatype::F32).with_meter(1.0),
+                &rerun::DepthImage::from_data_type_and_bytes(
+                    depth,
+                    size,
+                    rerun::ChannelDatatype::F32,
+                )
+                .with_meter(1.0),
             );
             if let Some(mask) = &img.instance_mask {
                 let bytes: Vec<u8> = mask.iter().flat_map(|d| d.to_le_bytes()).collect();
                 self.log_static(
                     "/camera/image/mask",
-                    &rerun::SegmentationImage::new(bytes, rerun::components::ImageFormat::segmentation(size, rerun::ChannelDatatype::U16)).with_opacity(0.5),
+                    &rerun::SegmentationImage::new(
+                        bytes,
+                        rerun::components::ImageFormat::segmentation(
+                            size,
+                            rerun::ChannelDatatype::U16,
+                        ),
+                    )
+                    .with_opacity(0.5),
                 );
             }
         }
@@ -226,9 +309,12 @@ impl RunObserver for Recording {
         let t = crate::render::TABLE_THICKNESS_M;
         self.log_static(
             "/world/table",
-            &rerun::Boxes3D::from_centers_and_half_sizes([[0.0, 0.0, -t / 2.0]], [[sx / 2.0, sy / 2.0, t / 2.0]])
-                .with_colors([rgba(scene.table.color_rgb)])
-                .with_fill_mode(rerun::FillMode::Solid),
+            &rerun::Boxes3D::from_centers_and_half_sizes(
+                [[0.0, 0.0, -t / 2.0]],
+                [[sx / 2.0, sy / 2.0, t / 2.0]],
+            )
+            .with_colors([rgba(scene.table.color_rgb)])
+            .with_fill_mode(rerun::FillMode::Solid),
         );
         for o in &scene.objects {
             let path = format!("/world/objects/{}/mesh", o.id);
@@ -239,7 +325,12 @@ impl RunObserver for Recording {
     }
 
     fn on_grounded(&mut self, scene: &Scene, command: &str, g: &GroundedCommand) {
-        let name = |id: u16| scene.object(id).map(|o| o.display_name()).unwrap_or_default();
+        let name = |id: u16| {
+            scene
+                .object(id)
+                .map(|o| o.display_name())
+                .unwrap_or_default()
+        };
         let mut md = format!(
             "# Parse\n\n**command:** {command}\n\n| part | phrase | grounded to |\n|---|---|---|\n| movable | {} | {} |\n",
             g.parsed.movable,
@@ -248,10 +339,18 @@ impl RunObserver for Recording {
         for (phrase, id) in g.parsed.references.iter().zip(&g.reference_ids) {
             md.push_str(&format!("| reference | {phrase} | {} |\n", name(*id)));
         }
-        md.push_str(&format!("\n**relation:** `{}` ({})\n\n## Scene objects\n\n", g.parsed.relation.as_str(), g.parsed.relation.phrase()));
+        md.push_str(&format!(
+            "\n**relation:** `{}` ({})\n\n## Scene objects\n\n",
+            g.parsed.relation.as_str(),
+            g.parsed.relation.phrase()
+        ));
         for o in &scene.objects {
             self.roles.insert(o.id, Role::of(o.id, g));
-            md.push_str(&format!("- {} — {}\n", o.display_name(), Role::of(o.id, g).as_str()));
+            md.push_str(&format!(
+                "- {} — {}\n",
+                o.display_name(),
+                Role::of(o.id, g).as_str()
+            ));
         }
         self.log_static("/parse", &rerun::TextDocument::from_markdown(md));
     }
@@ -260,7 +359,9 @@ impl RunObserver for Recording {
         for (id, role, pts) in clouds {
             self.log_static(
                 &format!("/world/objects/{id}/cloud"),
-                &rerun::Points3D::new(pts.iter().map(|p| p.to_array())).with_colors([rgba(role_rgb(*role))]).with_radii([0.002]),
+                &rerun::Points3D::new(pts.iter().map(|p| p.to_array()))
+                    .with_colors([rgba(role_rgb(*role))])
+                    .with_radii([0.002]),
             );
             if *role == Role::Movable {
                 self.movable_cloud = Some(pts.clone());
@@ -278,14 +379,27 @@ impl RunObserver for Recording {
             if let Some(pts) = &self.movable_cloud {
                 // Cloud points are in the world at the object's scene pose; carry them to the goal.
                 let object_from_world = o.world_from_object.inverse();
-                let moved = pts.iter().map(|p| object_from_world.transform_point(*p).to_array());
-                self.log_static("/world/sampler/pose/cloud", &rerun::Points3D::new(moved).with_colors([rgba(MOVABLE_RGB)]).with_radii([0.002]));
+                let moved = pts
+                    .iter()
+                    .map(|p| object_from_world.transform_point(*p).to_array());
+                self.log_static(
+                    "/world/sampler/pose/cloud",
+                    &rerun::Points3D::new(moved)
+                        .with_colors([rgba(MOVABLE_RGB)])
+                        .with_radii([0.002]),
+                );
             }
         }
         self.log_static(
             "/world/sampler/candidates",
             &rerun::Points3D::new(self.candidates.iter().map(|c| c.0))
-                .with_colors(self.candidates.iter().map(|c| if c.1 { rgba([40, 200, 60]) } else { rgba([220, 40, 40]) }))
+                .with_colors(self.candidates.iter().map(|c| {
+                    if c.1 {
+                        rgba([40, 200, 60])
+                    } else {
+                        rgba([220, 40, 40])
+                    }
+                }))
                 .with_radii([0.004]),
         );
         let yes = |b: bool| if b { "✅ yes" } else { "❌ no" };
@@ -315,13 +429,19 @@ impl RunObserver for Recording {
         for f in r.failures() {
             md.push_str(&format!("\n- {f}"));
         }
-        md.push_str(&format!("\n\n{} candidate(s) tried by the sampler.\n", report.candidates_tried));
+        md.push_str(&format!(
+            "\n\n{} candidate(s) tried by the sampler.\n",
+            report.candidates_tried
+        ));
         self.log_static("/verdict", &rerun::TextDocument::from_markdown(md));
     }
 
     fn on_error(&mut self, error: &RunError) {
         let _ = self.rec.reset_time();
-        self.log_static("/verdict", &rerun::TextDocument::from_markdown(format!("# Run failed\n\n{error}\n")));
+        self.log_static(
+            "/verdict",
+            &rerun::TextDocument::from_markdown(format!("# Run failed\n\n{error}\n")),
+        );
     }
 }
 
@@ -329,23 +449,43 @@ impl SamplerObserver for Recording {
     fn on_region(&mut self, region: &Region) {
         self.log_static(
             "/world/region",
-            &rerun::LineStrips3D::new([region.outline().iter().map(|p| p.to_array()).collect::<Vec<_>>()])
-                .with_colors([rgba([255, 215, 0])])
-                .with_radii([0.002]),
+            &rerun::LineStrips3D::new([region
+                .outline()
+                .iter()
+                .map(|p| p.to_array())
+                .collect::<Vec<_>>()])
+            .with_colors([rgba([255, 215, 0])])
+            .with_radii([0.002]),
         );
     }
 
     fn on_candidate(&mut self, c: &Candidate) {
-        self.rec.set_time_sequence(CANDIDATE_TIMELINE, c.index as i64);
+        self.rec
+            .set_time_sequence(CANDIDATE_TIMELINE, c.index as i64);
         let t = c.world_from_object.translation;
         self.candidates.push(([t.x, t.y, t.z], c.accepted));
         self.log("/world/sampler/candidate", &transform(&c.world_from_object));
-        if let Some(mesh) = self.roles.iter().find(|(_, r)| **r == Role::Movable).and_then(|(id, _)| self.meshes.get(id)) {
-            let color = if c.accepted { [40, 200, 60] } else { [220, 40, 40] };
+        if let Some(mesh) = self
+            .roles
+            .iter()
+            .find(|(_, r)| **r == Role::Movable)
+            .and_then(|(id, _)| self.meshes.get(id))
+        {
+            let color = if c.accepted {
+                [40, 200, 60]
+            } else {
+                [220, 40, 40]
+            };
             self.log("/world/sampler/candidate/mesh", &mesh3d(mesh, color));
         }
-        self.log("/plots/candidates/margin_m", &rerun::Scalars::single(c.verdict.margin_m as f64));
-        self.log("/plots/candidates/penetration_m", &rerun::Scalars::single(c.penetration_m as f64));
+        self.log(
+            "/plots/candidates/margin_m",
+            &rerun::Scalars::single(c.verdict.margin_m as f64),
+        );
+        self.log(
+            "/plots/candidates/penetration_m",
+            &rerun::Scalars::single(c.penetration_m as f64),
+        );
     }
 }
 
@@ -356,19 +496,41 @@ impl SettleObserver for Recording {
             self.start_poses.clear();
             for s in states {
                 self.start_poses.insert(s.id, s.pose);
-                let color = self.roles.get(&s.id).copied().map(role_rgb).unwrap_or(IRRELEVANT_RGB);
+                let color = self
+                    .roles
+                    .get(&s.id)
+                    .copied()
+                    .map(role_rgb)
+                    .unwrap_or(IRRELEVANT_RGB);
                 if let Some(mesh) = self.meshes.get(&s.id) {
-                    self.log_static(&format!("/physics/objects/{}/mesh", s.id), &mesh3d(mesh, color));
+                    self.log_static(
+                        &format!("/physics/objects/{}/mesh", s.id),
+                        &mesh3d(mesh, color),
+                    );
                 }
             }
         }
-        self.rec.set_duration_secs(SIM_TIMELINE, sim_time_secs as f64);
+        self.rec
+            .set_duration_secs(SIM_TIMELINE, sim_time_secs as f64);
         for s in states {
             self.log(&format!("/physics/objects/{}", s.id), &transform(&s.pose));
-            self.log(&format!("/physics/plots/linear_speed_mps/{}", s.id), &rerun::Scalars::single(s.linvel_mps.length() as f64));
-            self.log(&format!("/physics/plots/angular_speed_radps/{}", s.id), &rerun::Scalars::single(s.angvel_radps.length() as f64));
-            let moved = self.start_poses.get(&s.id).map(|p0| (s.pose.translation - p0.translation).length()).unwrap_or(0.0);
-            self.log(&format!("/physics/plots/displacement_m/{}", s.id), &rerun::Scalars::single(moved as f64));
+            self.log(
+                &format!("/physics/plots/linear_speed_mps/{}", s.id),
+                &rerun::Scalars::single(s.linvel_mps.length() as f64),
+            );
+            self.log(
+                &format!("/physics/plots/angular_speed_radps/{}", s.id),
+                &rerun::Scalars::single(s.angvel_radps.length() as f64),
+            );
+            let moved = self
+                .start_poses
+                .get(&s.id)
+                .map(|p0| (s.pose.translation - p0.translation).length())
+                .unwrap_or(0.0);
+            self.log(
+                &format!("/physics/plots/displacement_m/{}", s.id),
+                &rerun::Scalars::single(moved as f64),
+            );
         }
     }
 }

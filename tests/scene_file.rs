@@ -2,11 +2,19 @@
 
 mod common;
 
-use sport_viz::scene::{read_scene, read_scene_bytes, write_scene, write_scene_bytes, SceneFileError};
+use sport_viz::scene::{
+    read_scene, read_scene_bytes, write_scene, write_scene_bytes, SceneFileError,
+};
 use sport_viz::sim::{generate, SceneConfig};
 
 fn small_scene(seed: u64) -> sport_viz::scene::Scene {
-    generate(&SceneConfig::default().seed(seed).object_count(3).image_size(64, 48)).unwrap()
+    generate(
+        &SceneConfig::default()
+            .seed(seed)
+            .object_count(3)
+            .image_size(64, 48),
+    )
+    .unwrap()
 }
 
 #[test]
@@ -17,16 +25,39 @@ fn round_trip_preserves_the_scene() {
     write_scene(&scene, &path).unwrap();
     let back = read_scene(&path).unwrap();
     assert_eq!(back.objects, scene.objects);
-    assert_eq!(back.images, scene.images);
+    let (a, b) = (
+        back.images.as_ref().unwrap(),
+        scene.images.as_ref().unwrap(),
+    );
+    // Field by field, without printing megabytes on failure; depth bitwise (NaN background).
+    assert!((a.width, a.height) == (b.width, b.height));
+    assert!(a.color_rgb == b.color_rgb, "colour differs");
+    assert!(a.instance_mask == b.instance_mask, "mask differs");
+    assert!(
+        a.depth_m
+            .iter()
+            .zip(&b.depth_m)
+            .all(|(x, y)| x.to_bits() == y.to_bits()),
+        "depth differs"
+    );
     assert_eq!(back.instructions, scene.instructions);
     assert_eq!(back.camera.intrinsics, scene.camera.intrinsics);
-    let (a, b) = (back.camera.world_from_camera, scene.camera.world_from_camera);
-    assert!((a.translation - b.translation).length() < 1e-6 && a.rotation.angle_between(b.rotation) < 1e-5);
+    let (a, b) = (
+        back.camera.world_from_camera,
+        scene.camera.world_from_camera,
+    );
+    assert!(
+        (a.translation - b.translation).length() < 1e-6
+            && a.rotation.angle_between(b.rotation) < 1e-5
+    );
 }
 
 #[test]
 fn same_scene_same_bytes() {
-    assert_eq!(write_scene_bytes(&small_scene(9)).unwrap(), write_scene_bytes(&small_scene(9)).unwrap());
+    assert_eq!(
+        write_scene_bytes(&small_scene(9)).unwrap(),
+        write_scene_bytes(&small_scene(9)).unwrap()
+    );
 }
 
 #[test]
@@ -45,11 +76,20 @@ fn python_ros2_decoder_reads_our_messages() {
     assert_eq!(color["first"], serde_json::json!(img.color_rgb[..3]));
     let depth = &v["/camera/aligned_depth_to_color/image_raw"];
     assert_eq!(depth["encoding"], "32FC1");
-    assert!((depth["first"].as_f64().unwrap() - img.depth_m[0] as f64).abs() < 1e-6);
+    let centre = img.depth_m[24 * 64 + 32];
+    assert!(centre.is_finite(), "the table is in the middle of the view");
+    assert!((depth["centre"].as_f64().unwrap() - centre as f64).abs() < 1e-6);
+    assert_eq!(
+        depth["nan_count"],
+        img.depth_m.iter().filter(|d| d.is_nan()).count()
+    );
     let mut ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
     ids.insert(0, 0);
     assert_eq!(v["/camera/instance_mask"]["ids"], serde_json::json!(ids));
-    assert_eq!(v["/camera/color/camera_info"]["k"][0].as_f64().unwrap() as f32, scene.camera.intrinsics.fx);
+    assert_eq!(
+        v["/camera/color/camera_info"]["k"][0].as_f64().unwrap() as f32,
+        scene.camera.intrinsics.fx
+    );
     assert_eq!(v["/tf_static"]["parent"], "table");
     assert_eq!(v["/tf_static"]["child"], "camera_color_optical_frame");
     assert_eq!(v["/sport/scene"]["schema_encoding"], "jsonschema");
@@ -80,14 +120,23 @@ fn truncated_file_is_a_clear_error() {
         let err = read_scene_bytes(&bytes[..cut], "cut.mcap").unwrap_err();
         let msg = err.to_string();
         assert!(msg.contains("cut.mcap"), "{msg}");
-        assert!(matches!(err, SceneFileError::Mcap { .. } | SceneFileError::MissingChannel { .. }), "{msg}");
+        assert!(
+            matches!(
+                err,
+                SceneFileError::Mcap { .. } | SceneFileError::MissingChannel { .. }
+            ),
+            "{msg}"
+        );
     }
 }
 
 #[test]
 fn garbage_is_not_an_mcap() {
     let err = read_scene_bytes(b"this is not a scene file at all", "junk.mcap").unwrap_err();
-    assert!(err.to_string().contains("not a readable MCAP file"), "{err}");
+    assert!(
+        err.to_string().contains("not a readable MCAP file"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -96,14 +145,31 @@ fn missing_description_channel_names_it_and_lists_the_present_ones() {
     let mut buf = std::io::Cursor::new(Vec::new());
     {
         let mut w = mcap::Writer::new(&mut buf).unwrap();
-        let s = w.add_schema("sensor_msgs/msg/CameraInfo", "ros2msg", b"").unwrap();
-        let c = w.add_channel(s, "/camera/color/camera_info", "cdr", &Default::default()).unwrap();
-        w.write_to_known_channel(&mcap::records::MessageHeader { channel_id: c, sequence: 0, log_time: 0, publish_time: 0 }, &[0, 1, 0, 0])
+        let s = w
+            .add_schema("sensor_msgs/msg/CameraInfo", "ros2msg", b"")
             .unwrap();
+        let c = w
+            .add_channel(s, "/camera/color/camera_info", "cdr", &Default::default())
+            .unwrap();
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: c,
+                sequence: 0,
+                log_time: 0,
+                publish_time: 0,
+            },
+            &[0, 1, 0, 0],
+        )
+        .unwrap();
         w.finish().unwrap();
     }
-    let err = read_scene_bytes(buf.get_ref(), "partial.mcap").unwrap_err().to_string();
-    assert!(err.contains("/sport/scene") && err.contains("/camera/color/camera_info"), "{err}");
+    let err = read_scene_bytes(buf.get_ref(), "partial.mcap")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("/sport/scene") && err.contains("/camera/color/camera_info"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -116,7 +182,9 @@ fn corrupt_description_is_a_clear_error() {
     for b in &mut bytes[mid..mid + 64] {
         *b ^= 0x5a;
     }
-    let err = read_scene_bytes(&bytes, "flipped.mcap").unwrap_err().to_string();
+    let err = read_scene_bytes(&bytes, "flipped.mcap")
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("flipped.mcap"), "{err}");
 }
 
@@ -130,5 +198,9 @@ fn failed_write_keeps_the_old_file() {
     bad.images.as_mut().unwrap().depth_m.pop(); // no longer matches the image size
     assert!(write_scene(&bad, &path).is_err());
     assert_eq!(std::fs::read(&path).unwrap(), before);
-    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary file left behind");
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        1,
+        "no temporary file left behind"
+    );
 }

@@ -58,11 +58,26 @@ impl Shape {
                 }
                 Mesh::cuboid(Vec3::from_array(*size_m))
             }
-            Shape::Cylinder { radius_m: r, height_m: h }
-            | Shape::Cup { radius_m: r, height_m: h }
-            | Shape::Bowl { radius_m: r, height_m: h }
-            | Shape::Plate { radius_m: r, height_m: h }
-            | Shape::Bottle { radius_m: r, height_m: h } => {
+            Shape::Cylinder {
+                radius_m: r,
+                height_m: h,
+            }
+            | Shape::Cup {
+                radius_m: r,
+                height_m: h,
+            }
+            | Shape::Bowl {
+                radius_m: r,
+                height_m: h,
+            }
+            | Shape::Plate {
+                radius_m: r,
+                height_m: h,
+            }
+            | Shape::Bottle {
+                radius_m: r,
+                height_m: h,
+            } => {
                 if !dims_ok(&[*r, *h]) {
                     return Err(ShapeError::BadDimension);
                 }
@@ -109,7 +124,10 @@ impl Shape {
                 };
                 Mesh::revolve(&profile, REVOLVE_SEGMENTS)
             }
-            Shape::Mesh { vertices_m, triangles } => {
+            Shape::Mesh {
+                vertices_m,
+                triangles,
+            } => {
                 let mesh = Mesh {
                     vertices: vertices_m.iter().map(|v| Vec3::from_array(*v)).collect(),
                     triangles: triangles.clone(),
@@ -195,7 +213,10 @@ impl Mesh {
             [3, 0, 4],
             [3, 4, 7],
         ];
-        Mesh { vertices, triangles }
+        Mesh {
+            vertices,
+            triangles,
+        }
     }
 
     /// A surface of revolution about z. `profile` is a polyline of (radius, z) that starts and
@@ -238,7 +259,10 @@ impl Mesh {
                 }
             }
         }
-        Mesh { vertices, triangles }
+        Mesh {
+            vertices,
+            triangles,
+        }
     }
 
     pub fn aabb(&self) -> Aabb {
@@ -258,11 +282,15 @@ impl Mesh {
 
     /// Bounding box of the mesh once placed at `world_from_object`.
     pub fn world_aabb(&self, world_from_object: &Pose3) -> Aabb {
-        Aabb::from_points(self.vertices.iter().map(|v| world_from_object.transform_point(*v)))
-            .unwrap_or(Aabb {
-                min: world_from_object.translation,
-                max: world_from_object.translation,
-            })
+        Aabb::from_points(
+            self.vertices
+                .iter()
+                .map(|v| world_from_object.transform_point(*v)),
+        )
+        .unwrap_or(Aabb {
+            min: world_from_object.translation,
+            max: world_from_object.translation,
+        })
     }
 
     /// Radius of the smallest circle about the pose's xy position that holds the placed mesh's
@@ -302,7 +330,12 @@ mod tests {
 
     #[test]
     fn revolved_cylinder_volume_faces_outward() {
-        let m = Shape::Cylinder { radius_m: 0.05, height_m: 0.1 }.to_mesh().unwrap();
+        let m = Shape::Cylinder {
+            radius_m: 0.05,
+            height_m: 0.1,
+        }
+        .to_mesh()
+        .unwrap();
         let v = signed_volume(&m);
         // A 24-gon prism: (n/2) r^2 sin(2pi/n) h.
         let expected = 12.0 * 0.05f32.powi(2) * (TAU / 24.0).sin() * 0.1;
@@ -312,10 +345,22 @@ mod tests {
     #[test]
     fn every_procedural_shape_builds_with_base_on_origin() {
         for shape in [
-            Shape::Cup { radius_m: 0.04, height_m: 0.09 },
-            Shape::Bowl { radius_m: 0.08, height_m: 0.05 },
-            Shape::Plate { radius_m: 0.11, height_m: 0.02 },
-            Shape::Bottle { radius_m: 0.035, height_m: 0.2 },
+            Shape::Cup {
+                radius_m: 0.04,
+                height_m: 0.09,
+            },
+            Shape::Bowl {
+                radius_m: 0.08,
+                height_m: 0.05,
+            },
+            Shape::Plate {
+                radius_m: 0.11,
+                height_m: 0.02,
+            },
+            Shape::Bottle {
+                radius_m: 0.035,
+                height_m: 0.2,
+            },
         ] {
             let m = shape.to_mesh().unwrap();
             assert!(signed_volume(&m) > 0.0, "{shape:?} inside out");
@@ -325,9 +370,21 @@ mod tests {
 
     #[test]
     fn bad_shapes_are_errors_not_panics() {
-        assert!(Shape::Box { size_m: [0.1, f32::NAN, 0.1] }.to_mesh().is_err());
-        assert!(Shape::Bowl { radius_m: -1.0, height_m: 0.1 }.to_mesh().is_err());
-        let bad = Shape::Mesh { vertices_m: vec![[0.0; 3]], triangles: vec![[0, 1, 2]] };
+        assert!(Shape::Box {
+            size_m: [0.1, f32::NAN, 0.1]
+        }
+        .to_mesh()
+        .is_err());
+        assert!(Shape::Bowl {
+            radius_m: -1.0,
+            height_m: 0.1
+        }
+        .to_mesh()
+        .is_err());
+        let bad = Shape::Mesh {
+            vertices_m: vec![[0.0; 3]],
+            triangles: vec![[0, 1, 2]],
+        };
         assert!(matches!(bad.to_mesh(), Err(ShapeError::BadIndex(0, 1, 1))));
     }
 

@@ -13,7 +13,7 @@ mod pose;
 pub use mesh::{Aabb, Mesh, Shape, ShapeError};
 pub use pose::{
     gram_schmidt, pose9_from_pose, pose_from_pose9, pose_from_xyzw, pose_to_xyzw, yaw_pose,
-    PoseJson, Pose9Error,
+    Pose9Error, PoseJson,
 };
 
 /// Re-exported math types: rapier and parry use glam (through glamx), so the crate does too.

@@ -130,7 +130,10 @@ mod tests {
             gram_schmidt(Vec3::X, Vec3::X * 3.0),
             Err(Pose9Error::Degenerate)
         );
-        assert_eq!(gram_schmidt(Vec3::ZERO, Vec3::Y), Err(Pose9Error::Degenerate));
+        assert_eq!(
+            gram_schmidt(Vec3::ZERO, Vec3::Y),
+            Err(Pose9Error::Degenerate)
+        );
         assert_eq!(
             pose_from_pose9(&[0.0, 0.0, f32::NAN, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0]),
             Err(Pose9Error::NonFinite)

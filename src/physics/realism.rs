@@ -1,6 +1,8 @@
 //! The physical-realism verdict of a placement.
 
-use super::world::{collision_shape, table_shape, BodySpec, PhysicsError, SettleConfig, SettleOutcome, World};
+use super::world::{
+    collision_shape, table_shape, BodySpec, PhysicsError, SettleConfig, SettleOutcome, World,
+};
 
 use super::SettleObserver;
 use crate::geometry::Pose3;
@@ -61,10 +63,16 @@ impl RealismReport {
                 Some(id) => format!("object {id}"),
                 None => "something".to_string(),
             };
-            out.push(format!("collision: penetrates {what} by {:.1} mm", self.initial_penetration_m * 1e3));
+            out.push(format!(
+                "collision: penetrates {what} by {:.1} mm",
+                self.initial_penetration_m * 1e3
+            ));
         }
         if !self.settle.at_rest {
-            out.push(format!("unstable: still moving after {:.2} s", self.settle.duration_secs));
+            out.push(format!(
+                "unstable: still moving after {:.2} s",
+                self.settle.duration_secs
+            ));
         } else if !self.stable {
             out.push(format!(
                 "unstable: drifted {:.1} mm and turned {:.1}° while settling",
@@ -100,7 +108,11 @@ impl Obstacles {
 
     /// Deepest penetration of `shape` at `pose` into any obstacle (0 when apart), and into
     /// what: an object id, or 0 for the table.
-    pub fn penetration_m(&self, shape: &dyn parry3d::shape::Shape, pose: &Pose3) -> (f32, Option<u16>) {
+    pub fn penetration_m(
+        &self,
+        shape: &dyn parry3d::shape::Shape,
+        pose: &Pose3,
+    ) -> (f32, Option<u16>) {
         let mut deepest = (0.0f32, None);
         for (id, s, p) in &self.shapes {
             if let Ok(Some(c)) = parry3d::query::contact(pose, shape, p, s.as_ref(), 0.0) {
@@ -122,8 +134,10 @@ pub fn check_placement(
     observer: &mut dyn SettleObserver,
 ) -> Result<RealismReport, PhysicsError> {
     let obstacles = Obstacles::new(table, others)?;
-    let (initial_penetration_m, penetrating) =
-        obstacles.penetration_m(collision_shape(movable.id, movable.shape)?.as_ref(), &movable.world_from_object);
+    let (initial_penetration_m, penetrating) = obstacles.penetration_m(
+        collision_shape(movable.id, movable.shape)?.as_ref(),
+        &movable.world_from_object,
+    );
     let mut specs: Vec<BodySpec> = others.to_vec();
     specs.push(*movable);
     let mut world = World::new(table, &specs)?;
@@ -134,7 +148,11 @@ pub fn check_placement(
     let mut max_other_displacement_m = 0.0f32;
     let mut most_displaced = None;
     for s in &settle.final_states {
-        let start = specs.iter().find(|b| b.id == s.id).map(|b| b.world_from_object).unwrap_or(s.pose);
+        let start = specs
+            .iter()
+            .find(|b| b.id == s.id)
+            .map(|b| b.world_from_object)
+            .unwrap_or(s.pose);
         let moved = (s.pose.translation - start.translation).length();
         if s.id == movable.id {
             movable_drift_m = moved;
@@ -171,16 +189,37 @@ mod tests {
     use crate::physics::TrajectoryRecorder;
 
     fn table() -> Table {
-        Table { size_m: [1.0, 1.0], color_rgb: [0; 3] }
+        Table {
+            size_m: [1.0, 1.0],
+            color_rgb: [0; 3],
+        }
     }
 
     #[test]
     fn resting_placement_beside_another_is_realistic() {
-        let (a, b) = (Shape::Box { size_m: [0.06; 3] }, Shape::Box { size_m: [0.05; 3] });
-        let other = BodySpec { id: 1, shape: &a, world_from_object: Pose3::IDENTITY };
-        let mov = BodySpec { id: 2, shape: &b, world_from_object: Pose3::from_translation(Vec3::new(-0.15, 0.0, 0.001)) };
+        let (a, b) = (
+            Shape::Box { size_m: [0.06; 3] },
+            Shape::Box { size_m: [0.05; 3] },
+        );
+        let other = BodySpec {
+            id: 1,
+            shape: &a,
+            world_from_object: Pose3::IDENTITY,
+        };
+        let mov = BodySpec {
+            id: 2,
+            shape: &b,
+            world_from_object: Pose3::from_translation(Vec3::new(-0.15, 0.0, 0.001)),
+        };
         let mut traj = TrajectoryRecorder::default();
-        let r = check_placement(&table(), &[other], &mov, &RealismThresholds::default(), &mut traj).unwrap();
+        let r = check_placement(
+            &table(),
+            &[other],
+            &mov,
+            &RealismThresholds::default(),
+            &mut traj,
+        )
+        .unwrap();
         assert!(r.realistic, "{:?}", r.failures());
         assert_eq!(traj.states.len(), r.settle.steps + 1);
         assert_eq!(traj.states[0].len(), 2);
@@ -188,10 +227,28 @@ mod tests {
 
     #[test]
     fn interpenetrating_placement_is_a_collision() {
-        let (a, b) = (Shape::Box { size_m: [0.06; 3] }, Shape::Box { size_m: [0.05; 3] });
-        let other = BodySpec { id: 1, shape: &a, world_from_object: Pose3::IDENTITY };
-        let mov = BodySpec { id: 2, shape: &b, world_from_object: Pose3::from_translation(Vec3::new(0.03, 0.0, 0.0)) };
-        let r = check_placement(&table(), &[other], &mov, &RealismThresholds::default(), &mut ()).unwrap();
+        let (a, b) = (
+            Shape::Box { size_m: [0.06; 3] },
+            Shape::Box { size_m: [0.05; 3] },
+        );
+        let other = BodySpec {
+            id: 1,
+            shape: &a,
+            world_from_object: Pose3::IDENTITY,
+        };
+        let mov = BodySpec {
+            id: 2,
+            shape: &b,
+            world_from_object: Pose3::from_translation(Vec3::new(0.03, 0.0, 0.0)),
+        };
+        let r = check_placement(
+            &table(),
+            &[other],
+            &mov,
+            &RealismThresholds::default(),
+            &mut (),
+        )
+        .unwrap();
         assert!(!r.collision_free && !r.realistic);
         assert_eq!(r.penetrating, Some(1));
         assert!(r.failures()[0].starts_with("collision"));
@@ -200,18 +257,33 @@ mod tests {
     #[test]
     fn placement_in_mid_air_is_unstable() {
         let b = Shape::Box { size_m: [0.05; 3] };
-        let mov = BodySpec { id: 2, shape: &b, world_from_object: Pose3::from_translation(Vec3::new(0.0, 0.0, 0.2)) };
-        let r = check_placement(&table(), &[], &mov, &RealismThresholds::default(), &mut ()).unwrap();
+        let mov = BodySpec {
+            id: 2,
+            shape: &b,
+            world_from_object: Pose3::from_translation(Vec3::new(0.0, 0.0, 0.2)),
+        };
+        let r =
+            check_placement(&table(), &[], &mov, &RealismThresholds::default(), &mut ()).unwrap();
         assert!(r.collision_free && !r.stable && !r.realistic);
     }
 
     #[test]
     fn tall_thin_object_on_its_edge_topples() {
         // A 2x2x20 cm stick tilted 30° about y, corner on the table: it falls over.
-        let stick = Shape::Box { size_m: [0.02, 0.02, 0.2] };
-        let pose = Pose3::from_parts(Vec3::new(0.0, 0.0, 0.009), crate::geometry::Quat::from_rotation_y(0.5));
-        let mov = BodySpec { id: 2, shape: &stick, world_from_object: pose };
-        let r = check_placement(&table(), &[], &mov, &RealismThresholds::default(), &mut ()).unwrap();
+        let stick = Shape::Box {
+            size_m: [0.02, 0.02, 0.2],
+        };
+        let pose = Pose3::from_parts(
+            Vec3::new(0.0, 0.0, 0.009),
+            crate::geometry::Quat::from_rotation_y(0.5),
+        );
+        let mov = BodySpec {
+            id: 2,
+            shape: &stick,
+            world_from_object: pose,
+        };
+        let r =
+            check_placement(&table(), &[], &mov, &RealismThresholds::default(), &mut ()).unwrap();
         assert!(!r.stable, "{r:?}");
     }
 }

@@ -55,15 +55,26 @@ pub struct BodySpec<'a> {
 impl<'a> BodySpec<'a> {
     /// The object at its scene pose.
     pub fn of(o: &'a SceneObject) -> Self {
-        BodySpec { id: o.id, shape: &o.shape, world_from_object: o.world_from_object }
+        BodySpec {
+            id: o.id,
+            shape: &o.shape,
+            world_from_object: o.world_from_object,
+        }
     }
     /// The object at another pose.
     pub fn at(o: &'a SceneObject, world_from_object: Pose3) -> Self {
-        BodySpec { world_from_object, ..Self::of(o) }
+        BodySpec {
+            world_from_object,
+            ..Self::of(o)
+        }
     }
     /// Every object but `except`, at its scene pose.
     pub fn all_except(objects: &'a [SceneObject], except: u16) -> Vec<Self> {
-        objects.iter().filter(|o| o.id != except).map(Self::of).collect()
+        objects
+            .iter()
+            .filter(|o| o.id != except)
+            .map(Self::of)
+            .collect()
     }
 }
 
@@ -95,26 +106,57 @@ pub fn collision_shape(id: u16, shape: &Shape) -> Result<SharedShape, PhysicsErr
     // Validates the dimensions (one place checks them) and serves the general mesh case.
     let mesh = shape.to_mesh().map_err(|e| bad(&e))?;
     let centred = |z_half: f32, s: SharedShape, rotation: glamx::Quat| {
-        SharedShape::compound(vec![(Pose3::from_parts(Vec3::new(0.0, 0.0, z_half), rotation), s)])
+        SharedShape::compound(vec![(
+            Pose3::from_parts(Vec3::new(0.0, 0.0, z_half), rotation),
+            s,
+        )])
     };
     Ok(match *shape {
-        Shape::Box { size_m: [x, y, z] } => centred(z / 2.0, SharedShape::cuboid(x / 2.0, y / 2.0, z / 2.0), glamx::Quat::IDENTITY),
-        Shape::Cylinder { radius_m: r, height_m: h }
-        | Shape::Cup { radius_m: r, height_m: h }
-        | Shape::Bottle { radius_m: r, height_m: h }
-        | Shape::Bowl { radius_m: r, height_m: h }
-        | Shape::Plate { radius_m: r, height_m: h } => {
-            // Native cylinders are y-up: turn them to z-up.
-            centred(h / 2.0, SharedShape::cylinder(h / 2.0, r), glamx::Quat::from_rotation_x(std::f32::consts::FRAC_PI_2))
+        Shape::Box { size_m: [x, y, z] } => centred(
+            z / 2.0,
+            SharedShape::cuboid(x / 2.0, y / 2.0, z / 2.0),
+            glamx::Quat::IDENTITY,
+        ),
+        Shape::Cylinder {
+            radius_m: r,
+            height_m: h,
         }
-        Shape::Mesh { .. } => SharedShape::convex_hull(&mesh.vertices).ok_or_else(|| bad(&"its vertices span no volume"))?,
+        | Shape::Cup {
+            radius_m: r,
+            height_m: h,
+        }
+        | Shape::Bottle {
+            radius_m: r,
+            height_m: h,
+        }
+        | Shape::Bowl {
+            radius_m: r,
+            height_m: h,
+        }
+        | Shape::Plate {
+            radius_m: r,
+            height_m: h,
+        } => {
+            // Native cylinders are y-up: turn them to z-up.
+            centred(
+                h / 2.0,
+                SharedShape::cylinder(h / 2.0, r),
+                glamx::Quat::from_rotation_x(std::f32::consts::FRAC_PI_2),
+            )
+        }
+        Shape::Mesh { .. } => SharedShape::convex_hull(&mesh.vertices)
+            .ok_or_else(|| bad(&"its vertices span no volume"))?,
     })
 }
 
 /// The table's collider shape and pose.
 pub fn table_shape(table: &Table) -> (SharedShape, Pose3) {
     (
-        SharedShape::cuboid(table.size_m[0] / 2.0, table.size_m[1] / 2.0, TABLE_THICKNESS_M / 2.0),
+        SharedShape::cuboid(
+            table.size_m[0] / 2.0,
+            table.size_m[1] / 2.0,
+            TABLE_THICKNESS_M / 2.0,
+        ),
         Pose3::from_translation(Vec3::new(0.0, 0.0, -TABLE_THICKNESS_M / 2.0)),
     )
 }
@@ -137,11 +179,17 @@ impl World {
             let shape = collision_shape(b.id, b.shape)?;
             let (h, _) = physics.insert(
                 RigidBodyBuilder::dynamic().pose(*p),
-                ColliderBuilder::new(shape).density(DENSITY_KG_PER_M3).friction(FRICTION).restitution(0.0),
+                ColliderBuilder::new(shape)
+                    .density(DENSITY_KG_PER_M3)
+                    .friction(FRICTION)
+                    .restitution(0.0),
             );
             handles.push((b.id, h));
         }
-        Ok(World { physics, bodies: handles })
+        Ok(World {
+            physics,
+            bodies: handles,
+        })
     }
 
     pub fn states(&self) -> Vec<BodyState> {
@@ -149,14 +197,23 @@ impl World {
             .iter()
             .map(|&(id, h)| {
                 let b = &self.physics.bodies[h];
-                BodyState { id, pose: *b.position(), linvel_mps: b.linvel(), angvel_radps: b.angvel() }
+                BodyState {
+                    id,
+                    pose: *b.position(),
+                    linvel_mps: b.linvel(),
+                    angvel_radps: b.angvel(),
+                }
             })
             .collect()
     }
 
     /// Steps until every body has been at rest for `rest_hold_secs`, or time runs out. The
     /// observer sees the initial state (step 0) and every step after it.
-    pub fn settle(&mut self, cfg: &SettleConfig, observer: &mut dyn SettleObserver) -> SettleOutcome {
+    pub fn settle(
+        &mut self,
+        cfg: &SettleConfig,
+        observer: &mut dyn SettleObserver,
+    ) -> SettleOutcome {
         self.physics.integration_parameters.dt = cfg.dt_secs;
         let max_steps = (cfg.max_duration_secs / cfg.dt_secs).ceil() as usize;
         let hold_steps = (cfg.rest_hold_secs / cfg.dt_secs).ceil() as usize;
@@ -170,7 +227,8 @@ impl World {
             states = self.states();
             observer.on_step(step, step as f32 * cfg.dt_secs, &states);
             let resting = states.iter().all(|s| {
-                s.linvel_mps.length() < cfg.rest_linear_speed_mps && s.angvel_radps.length() < cfg.rest_angular_speed_radps
+                s.linvel_mps.length() < cfg.rest_linear_speed_mps
+                    && s.angvel_radps.length() < cfg.rest_angular_speed_radps
             });
             resting_for = if resting { resting_for + 1 } else { 0 };
             if resting_for >= hold_steps {
@@ -191,14 +249,27 @@ mod tests {
     use super::*;
 
     fn table() -> Table {
-        Table { size_m: [1.0, 1.0], color_rgb: [0; 3] }
+        Table {
+            size_m: [1.0, 1.0],
+            color_rgb: [0; 3],
+        }
     }
 
     #[test]
     fn dropped_box_lands_on_table_and_rests() {
-        let shape = Shape::Box { size_m: [0.1, 0.1, 0.05] };
+        let shape = Shape::Box {
+            size_m: [0.1, 0.1, 0.05],
+        };
         let start = Pose3::from_translation(Vec3::new(0.0, 0.0, 0.05));
-        let mut w = World::new(&table(), &[BodySpec { id: 1, shape: &shape, world_from_object: start }]).unwrap();
+        let mut w = World::new(
+            &table(),
+            &[BodySpec {
+                id: 1,
+                shape: &shape,
+                world_from_object: start,
+            }],
+        )
+        .unwrap();
         let out = w.settle(&SettleConfig::default(), &mut ());
         assert!(out.at_rest);
         let z = out.final_states[0].pose.translation.z;
@@ -207,10 +278,26 @@ mod tests {
 
     #[test]
     fn box_off_the_table_edge_does_not_come_to_rest() {
-        let shape = Shape::Box { size_m: [0.1, 0.1, 0.05] };
+        let shape = Shape::Box {
+            size_m: [0.1, 0.1, 0.05],
+        };
         let start = Pose3::from_translation(Vec3::new(0.9, 0.0, 0.0));
-        let mut w = World::new(&table(), &[BodySpec { id: 1, shape: &shape, world_from_object: start }]).unwrap();
-        let out = w.settle(&SettleConfig { max_duration_secs: 0.5, ..Default::default() }, &mut ());
+        let mut w = World::new(
+            &table(),
+            &[BodySpec {
+                id: 1,
+                shape: &shape,
+                world_from_object: start,
+            }],
+        )
+        .unwrap();
+        let out = w.settle(
+            &SettleConfig {
+                max_duration_secs: 0.5,
+                ..Default::default()
+            },
+            &mut (),
+        );
         assert!(!out.at_rest);
         assert!(out.final_states[0].pose.translation.z < -0.3);
     }
@@ -221,17 +308,47 @@ mod tests {
     #[test]
     fn round_objects_come_to_rest_quickly_without_rocking() {
         for shape in [
-            Shape::Cylinder { radius_m: 0.034, height_m: 0.12 },
-            Shape::Bottle { radius_m: 0.034, height_m: 0.219 },
-            Shape::Bowl { radius_m: 0.08, height_m: 0.05 },
-            Shape::Plate { radius_m: 0.11, height_m: 0.02 },
-            Shape::Cup { radius_m: 0.04, height_m: 0.09 },
+            Shape::Cylinder {
+                radius_m: 0.034,
+                height_m: 0.12,
+            },
+            Shape::Bottle {
+                radius_m: 0.034,
+                height_m: 0.219,
+            },
+            Shape::Bowl {
+                radius_m: 0.08,
+                height_m: 0.05,
+            },
+            Shape::Plate {
+                radius_m: 0.11,
+                height_m: 0.02,
+            },
+            Shape::Cup {
+                radius_m: 0.04,
+                height_m: 0.09,
+            },
         ] {
             let start = crate::geometry::yaw_pose(Vec3::new(0.1, 0.0, 0.005), 1.0);
-            let mut w = World::new(&table(), &[BodySpec { id: 1, shape: &shape, world_from_object: start }]).unwrap();
+            let mut w = World::new(
+                &table(),
+                &[BodySpec {
+                    id: 1,
+                    shape: &shape,
+                    world_from_object: start,
+                }],
+            )
+            .unwrap();
             let out = w.settle(&SettleConfig::default(), &mut ());
-            assert!(out.at_rest && out.duration_secs < 1.0, "{shape:?} still moving after {} s", out.duration_secs);
-            let tilt = out.final_states[0].pose.rotation.angle_between(start.rotation);
+            assert!(
+                out.at_rest && out.duration_secs < 1.0,
+                "{shape:?} still moving after {} s",
+                out.duration_secs
+            );
+            let tilt = out.final_states[0]
+                .pose
+                .rotation
+                .angle_between(start.rotation);
             assert!(tilt < 0.02, "{shape:?} tilted {tilt} rad");
         }
     }

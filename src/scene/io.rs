@@ -2,7 +2,9 @@
 //! target is renamed over it only once complete, so a failed write never loses an old scene.
 
 use super::ros::{self, CameraInfo, Header, Image, TfMessage, Time, TransformStamped};
-use super::{Camera, Images, Intrinsics, Scene, SceneDescription, SCENE_FORMAT_VERSION, SCENE_JSON_SCHEMA};
+use super::{
+    Camera, Images, Intrinsics, Scene, SceneDescription, SCENE_FORMAT_VERSION, SCENE_JSON_SCHEMA,
+};
 use crate::geometry::{Pose3, Quat, Vec3};
 use std::collections::BTreeMap;
 use std::io::Cursor;
@@ -25,15 +27,33 @@ pub const CAMERA_FRAME: &str = "camera_color_optical_frame";
 #[derive(Debug, thiserror::Error)]
 pub enum SceneFileError {
     #[error("cannot read scene file {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("cannot write scene file {path}: {source}")]
-    Write { path: String, source: std::io::Error },
+    Write {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path} is not a readable MCAP file ({source}); it may be truncated or corrupt — regenerate it with `sport-viz scene new`")]
-    Mcap { path: String, source: mcap::McapError },
+    Mcap {
+        path: String,
+        source: mcap::McapError,
+    },
     #[error("{path} has no '{topic}' channel ({what}); channels present: {present}")]
-    MissingChannel { path: String, topic: &'static str, what: &'static str, present: String },
+    MissingChannel {
+        path: String,
+        topic: &'static str,
+        what: &'static str,
+        present: String,
+    },
     #[error("{path}: message on '{topic}' cannot be decoded: {detail}")]
-    BadMessage { path: String, topic: String, detail: String },
+    BadMessage {
+        path: String,
+        topic: String,
+        detail: String,
+    },
     #[error("{path}: {detail}")]
     Inconsistent { path: String, detail: String },
     #[error("cannot encode scene: {0}")]
@@ -43,7 +63,10 @@ pub enum SceneFileError {
 const STAMP: Time = Time { sec: 0, nanosec: 0 };
 
 fn header() -> Header {
-    Header { stamp: STAMP, frame_id: CAMERA_FRAME.into() }
+    Header {
+        stamp: STAMP,
+        frame_id: CAMERA_FRAME.into(),
+    }
 }
 
 fn image_msg(images: &Images, encoding: &str, bytes_per_px: u32, data: Vec<u8>) -> Image {
@@ -68,42 +91,86 @@ pub fn write_scene_bytes(scene: &Scene) -> Result<Vec<u8>, SceneFileError> {
             .profile("ros2");
         let mut w = opts.create(&mut buf).map_err(|e| enc(&e))?;
         let no_meta = BTreeMap::new();
-        let channel = |w: &mut mcap::Writer<_>, topic: &str, (name, text): (&str, String), encoding: &str| {
-            let schema = w.add_schema(name, encoding, text.as_bytes())?;
-            w.add_channel(schema, topic, if encoding == "jsonschema" { "json" } else { "cdr" }, &no_meta)
-        };
+        let channel =
+            |w: &mut mcap::Writer<_>, topic: &str, (name, text): (&str, String), encoding: &str| {
+                let schema = w.add_schema(name, encoding, text.as_bytes())?;
+                w.add_channel(
+                    schema,
+                    topic,
+                    if encoding == "jsonschema" {
+                        "json"
+                    } else {
+                        "cdr"
+                    },
+                    &no_meta,
+                )
+            };
         let mut messages: Vec<(u16, Vec<u8>)> = Vec::new();
 
         let info = camera_info(&scene.camera.intrinsics);
-        let ch = channel(&mut w, topics::CAMERA_INFO, ros::camera_info_schema(), "ros2msg").map_err(|e| enc(&e))?;
+        let ch = channel(
+            &mut w,
+            topics::CAMERA_INFO,
+            ros::camera_info_schema(),
+            "ros2msg",
+        )
+        .map_err(|e| enc(&e))?;
         messages.push((ch, ros::encode(&info).map_err(|e| enc(&e))?));
 
         let tf = tf_message(&scene.camera.world_from_camera);
-        let ch = channel(&mut w, topics::TF_STATIC, ros::tf_schema(), "ros2msg").map_err(|e| enc(&e))?;
+        let ch =
+            channel(&mut w, topics::TF_STATIC, ros::tf_schema(), "ros2msg").map_err(|e| enc(&e))?;
         messages.push((ch, ros::encode(&tf).map_err(|e| enc(&e))?));
 
         if let Some(images) = &scene.images {
             let n = (images.width * images.height) as usize;
             if images.color_rgb.len() != n * 3 || images.depth_m.len() != n {
-                return Err(SceneFileError::Encode("image buffers do not match the image size".into()));
+                return Err(SceneFileError::Encode(
+                    "image buffers do not match the image size".into(),
+                ));
             }
             let color = image_msg(images, "rgb8", 3, images.color_rgb.clone());
-            let depth = image_msg(images, "32FC1", 4, images.depth_m.iter().flat_map(|d| d.to_le_bytes()).collect());
-            let ch = channel(&mut w, topics::COLOR, ros::image_schema(), "ros2msg").map_err(|e| enc(&e))?;
+            let depth = image_msg(
+                images,
+                "32FC1",
+                4,
+                images
+                    .depth_m
+                    .iter()
+                    .flat_map(|d| d.to_le_bytes())
+                    .collect(),
+            );
+            let ch = channel(&mut w, topics::COLOR, ros::image_schema(), "ros2msg")
+                .map_err(|e| enc(&e))?;
             messages.push((ch, ros::encode(&color).map_err(|e| enc(&e))?));
-            let ch = channel(&mut w, topics::DEPTH, ros::image_schema(), "ros2msg").map_err(|e| enc(&e))?;
+            let ch = channel(&mut w, topics::DEPTH, ros::image_schema(), "ros2msg")
+                .map_err(|e| enc(&e))?;
             messages.push((ch, ros::encode(&depth).map_err(|e| enc(&e))?));
             if let Some(mask) = &images.instance_mask {
                 if mask.len() != n {
-                    return Err(SceneFileError::Encode("mask does not match the image size".into()));
+                    return Err(SceneFileError::Encode(
+                        "mask does not match the image size".into(),
+                    ));
                 }
-                let m = image_msg(images, "mono16", 2, mask.iter().flat_map(|d| d.to_le_bytes()).collect());
-                let ch = channel(&mut w, topics::INSTANCE_MASK, ros::image_schema(), "ros2msg").map_err(|e| enc(&e))?;
+                let m = image_msg(
+                    images,
+                    "mono16",
+                    2,
+                    mask.iter().flat_map(|d| d.to_le_bytes()).collect(),
+                );
+                let ch = channel(
+                    &mut w,
+                    topics::INSTANCE_MASK,
+                    ros::image_schema(),
+                    "ros2msg",
+                )
+                .map_err(|e| enc(&e))?;
                 messages.push((ch, ros::encode(&m).map_err(|e| enc(&e))?));
             }
         }
 
-        let desc = serde_json::to_vec_pretty(&SceneDescription::from_scene(scene)).map_err(|e| enc(&e))?;
+        let desc =
+            serde_json::to_vec_pretty(&SceneDescription::from_scene(scene)).map_err(|e| enc(&e))?;
         let ch = channel(
             &mut w,
             topics::SCENE,
@@ -114,8 +181,14 @@ pub fn write_scene_bytes(scene: &Scene) -> Result<Vec<u8>, SceneFileError> {
         messages.push((ch, desc));
 
         for (channel_id, data) in messages {
-            let header = mcap::records::MessageHeader { channel_id, sequence: 0, log_time: 0, publish_time: 0 };
-            w.write_to_known_channel(&header, &data).map_err(|e| enc(&e))?;
+            let header = mcap::records::MessageHeader {
+                channel_id,
+                sequence: 0,
+                log_time: 0,
+                publish_time: 0,
+            };
+            w.write_to_known_channel(&header, &data)
+                .map_err(|e| enc(&e))?;
         }
         w.finish().map_err(|e| enc(&e))?;
     }
@@ -125,7 +198,10 @@ pub fn write_scene_bytes(scene: &Scene) -> Result<Vec<u8>, SceneFileError> {
 /// Writes the scene to `path` atomically.
 pub fn write_scene(scene: &Scene, path: &Path) -> Result<(), SceneFileError> {
     let bytes = write_scene_bytes(scene)?;
-    crate::util::write_atomic(path, &bytes).map_err(|source| SceneFileError::Write { path: path.display().to_string(), source })
+    crate::util::write_atomic(path, &bytes).map_err(|source| SceneFileError::Write {
+        path: path.display().to_string(),
+        source,
+    })
 }
 
 fn camera_info(k: &Intrinsics) -> CameraInfo {
@@ -150,11 +226,23 @@ fn tf_message(world_from_camera: &Pose3) -> TfMessage {
     let q = world_from_camera.rotation;
     TfMessage {
         transforms: vec![TransformStamped {
-            header: Header { stamp: STAMP, frame_id: WORLD_FRAME.into() },
+            header: Header {
+                stamp: STAMP,
+                frame_id: WORLD_FRAME.into(),
+            },
             child_frame_id: CAMERA_FRAME.into(),
             transform: ros::Transform {
-                translation: ros::Vector3 { x: t.x as f64, y: t.y as f64, z: t.z as f64 },
-                rotation: ros::Quaternion { x: q.x as f64, y: q.y as f64, z: q.z as f64, w: q.w as f64 },
+                translation: ros::Vector3 {
+                    x: t.x as f64,
+                    y: t.y as f64,
+                    z: t.z as f64,
+                },
+                rotation: ros::Quaternion {
+                    x: q.x as f64,
+                    y: q.y as f64,
+                    z: q.z as f64,
+                    w: q.w as f64,
+                },
             },
         }],
     }
@@ -162,7 +250,10 @@ fn tf_message(world_from_camera: &Pose3) -> TfMessage {
 
 /// Reads a scene file.
 pub fn read_scene(path: &Path) -> Result<Scene, SceneFileError> {
-    let bytes = std::fs::read(path).map_err(|source| SceneFileError::Io { path: path.display().to_string(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| SceneFileError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
     read_scene_bytes(&bytes, &path.display().to_string())
 }
 
@@ -184,17 +275,32 @@ pub fn read_scene_bytes(bytes: &[u8], path: &str) -> Result<Scene, SceneFileErro
         }
     };
     let need = |topic: &'static str, what: &'static str| -> Result<&Vec<u8>, SceneFileError> {
-        latest.get(topic).ok_or_else(|| SceneFileError::MissingChannel { path: p(), topic, what, present: present() })
+        latest
+            .get(topic)
+            .ok_or_else(|| SceneFileError::MissingChannel {
+                path: p(),
+                topic,
+                what,
+                present: present(),
+            })
     };
-    let bad = |topic: &str, detail: String| SceneFileError::BadMessage { path: p(), topic: topic.into(), detail };
+    let bad = |topic: &str, detail: String| SceneFileError::BadMessage {
+        path: p(),
+        topic: topic.into(),
+        detail,
+    };
     let inconsistent = |detail: String| SceneFileError::Inconsistent { path: p(), detail };
 
     let desc_bytes = need(topics::SCENE, "the JSON scene description")?;
-    let desc: SceneDescription = serde_json::from_slice(desc_bytes).map_err(|e| bad(topics::SCENE, e.to_string()))?;
+    let desc: SceneDescription =
+        serde_json::from_slice(desc_bytes).map_err(|e| bad(topics::SCENE, e.to_string()))?;
     if desc.format_version != SCENE_FORMAT_VERSION {
         return Err(bad(
             topics::SCENE,
-            format!("format_version {} is not supported (this build reads {SCENE_FORMAT_VERSION})", desc.format_version),
+            format!(
+                "format_version {} is not supported (this build reads {SCENE_FORMAT_VERSION})",
+                desc.format_version
+            ),
         ));
     }
     let objects = desc.objects().map_err(|d| bad(topics::SCENE, d))?;
@@ -210,32 +316,55 @@ pub fn read_scene_bytes(bytes: &[u8], path: &str) -> Result<Scene, SceneFileErro
         cy: info.k[5] as f32,
     };
     if !(intrinsics.fx > 0.0 && intrinsics.fy > 0.0) || info.width == 0 || info.height == 0 {
-        return Err(bad(topics::CAMERA_INFO, "intrinsics have a zero size or focal length".into()));
+        return Err(bad(
+            topics::CAMERA_INFO,
+            "intrinsics have a zero size or focal length".into(),
+        ));
     }
 
-    let tf: TfMessage = ros::decode(need(topics::TF_STATIC, "the camera pose")?).map_err(|e| bad(topics::TF_STATIC, e.to_string()))?;
+    let tf: TfMessage = ros::decode(need(topics::TF_STATIC, "the camera pose")?)
+        .map_err(|e| bad(topics::TF_STATIC, e.to_string()))?;
     let cam_tf = tf
         .transforms
         .iter()
         .find(|t| t.header.frame_id == WORLD_FRAME && t.child_frame_id == info.header.frame_id)
         .ok_or_else(|| {
-            bad(topics::TF_STATIC, format!("no transform from '{WORLD_FRAME}' to the camera frame '{}'", info.header.frame_id))
+            bad(
+                topics::TF_STATIC,
+                format!(
+                    "no transform from '{WORLD_FRAME}' to the camera frame '{}'",
+                    info.header.frame_id
+                ),
+            )
         })?;
     let (t, r) = (&cam_tf.transform.translation, &cam_tf.transform.rotation);
     let q = Quat::from_xyzw(r.x as f32, r.y as f32, r.z as f32, r.w as f32);
     let translation = Vec3::new(t.x as f32, t.y as f32, t.z as f32);
     if !q.is_finite() || q.length() < 1e-6 || !translation.is_finite() {
-        return Err(bad(topics::TF_STATIC, "camera pose is not finite or has a zero quaternion".into()));
+        return Err(bad(
+            topics::TF_STATIC,
+            "camera pose is not finite or has a zero quaternion".into(),
+        ));
     }
-    let camera = Camera { intrinsics, world_from_camera: Pose3::from_parts(translation, q.normalize()) };
+    let camera = Camera {
+        intrinsics,
+        world_from_camera: Pose3::from_parts(translation, q.normalize()),
+    };
 
     let images = match latest.get(topics::COLOR) {
         None => None,
         Some(color_bytes) => {
-            let decode_img = |topic: &str, data: &[u8], encoding: &str, bpp: usize| -> Result<Image, SceneFileError> {
+            let decode_img = |topic: &str,
+                              data: &[u8],
+                              encoding: &str,
+                              bpp: usize|
+             -> Result<Image, SceneFileError> {
                 let img: Image = ros::decode(data).map_err(|e| bad(topic, e.to_string()))?;
                 if img.encoding != encoding {
-                    return Err(bad(topic, format!("encoding '{}' (expected '{encoding}')", img.encoding)));
+                    return Err(bad(
+                        topic,
+                        format!("encoding '{}' (expected '{encoding}')", img.encoding),
+                    ));
                 }
                 if img.width != info.width || img.height != info.height {
                     return Err(inconsistent(format!(
@@ -247,15 +376,39 @@ pub fn read_scene_bytes(bytes: &[u8], path: &str) -> Result<Scene, SceneFileErro
                     return Err(bad(topic, "big-endian images are not supported".into()));
                 }
                 let row = img.width as usize * bpp;
-                if (img.step as usize) < row || img.data.len() < img.step as usize * img.height as usize {
-                    return Err(bad(topic, format!("holds {} bytes, too few for {}x{} {encoding}", img.data.len(), img.width, img.height)));
+                if (img.step as usize) < row
+                    || img.data.len() < img.step as usize * img.height as usize
+                {
+                    return Err(bad(
+                        topic,
+                        format!(
+                            "holds {} bytes, too few for {}x{} {encoding}",
+                            img.data.len(),
+                            img.width,
+                            img.height
+                        ),
+                    ));
                 }
                 // Drop any row padding.
-                let data = img.data.chunks(img.step as usize).take(img.height as usize).flat_map(|r| r[..row].to_vec()).collect();
-                Ok(Image { data, step: row as u32, ..img })
+                let data = img
+                    .data
+                    .chunks(img.step as usize)
+                    .take(img.height as usize)
+                    .flat_map(|r| r[..row].to_vec())
+                    .collect();
+                Ok(Image {
+                    data,
+                    step: row as u32,
+                    ..img
+                })
             };
             let color = decode_img(topics::COLOR, color_bytes, "rgb8", 3)?;
-            let depth = decode_img(topics::DEPTH, need(topics::DEPTH, "the depth image")?, "32FC1", 4)?;
+            let depth = decode_img(
+                topics::DEPTH,
+                need(topics::DEPTH, "the depth image")?,
+                "32FC1",
+                4,
+            )?;
             let mask = match latest.get(topics::INSTANCE_MASK) {
                 Some(m) => Some(decode_img(topics::INSTANCE_MASK, m, "mono16", 2)?),
                 None => None,
@@ -264,14 +417,28 @@ pub fn read_scene_bytes(bytes: &[u8], path: &str) -> Result<Scene, SceneFileErro
                 width: info.width,
                 height: info.height,
                 color_rgb: color.data,
-                depth_m: depth.data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
-                instance_mask: mask.map(|m| m.data.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect()),
+                depth_m: depth
+                    .data
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
+                instance_mask: mask.map(|m| {
+                    m.data
+                        .chunks_exact(2)
+                        .map(|c| u16::from_le_bytes([c[0], c[1]]))
+                        .collect()
+                }),
             })
         }
     };
     if let Some(mask) = images.as_ref().and_then(|i| i.instance_mask.as_ref()) {
-        if let Some(&id) = mask.iter().find(|&&id| id != 0 && !objects.iter().any(|o| o.id == id)) {
-            return Err(inconsistent(format!("the instance mask holds id {id}, which no object in the description has")));
+        if let Some(&id) = mask
+            .iter()
+            .find(|&&id| id != 0 && !objects.iter().any(|o| o.id == id))
+        {
+            return Err(inconsistent(format!(
+                "the instance mask holds id {id}, which no object in the description has"
+            )));
         }
     }
 

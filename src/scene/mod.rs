@@ -9,7 +9,9 @@
 mod io;
 pub mod ros;
 
-pub use io::{read_scene, read_scene_bytes, write_scene, write_scene_bytes, SceneFileError, topics};
+pub use io::{
+    read_scene, read_scene_bytes, topics, write_scene, write_scene_bytes, SceneFileError,
+};
 
 use crate::geometry::{pose_from_xyzw, pose_to_xyzw, Mesh, Pose3, PoseJson, Shape, Vec3};
 use crate::relation::Relation;
@@ -75,7 +77,9 @@ impl Camera {
         let f2 = f.truncate();
         if f2.length() < 1e-6 {
             // Looking straight down: image "up" (-y of the camera) is forward.
-            (self.world_from_camera.rotation * Vec3::NEG_Y).truncate().normalize()
+            (self.world_from_camera.rotation * Vec3::NEG_Y)
+                .truncate()
+                .normalize()
         } else {
             f2.normalize()
         }
@@ -232,7 +236,10 @@ impl SceneDescription {
         let mut out: Vec<SceneObject> = Vec::with_capacity(self.objects.len());
         for o in &self.objects {
             if o.id == 0 {
-                return Err(format!("object '{}' has id 0, which the mask reserves for the background", o.label));
+                return Err(format!(
+                    "object '{}' has id 0, which the mask reserves for the background",
+                    o.label
+                ));
             }
             if out.iter().any(|p| p.id == o.id) {
                 return Err(format!("two objects share id {}", o.id));
@@ -260,7 +267,10 @@ impl SceneDescription {
             let ids = std::iter::once(ins.movable_id).chain(ins.reference_ids.iter().copied());
             for id in ids {
                 if !out.iter().any(|o| o.id == id) {
-                    return Err(format!("instruction {k} ('{}') names object id {id}, which the scene lacks", ins.text));
+                    return Err(format!(
+                        "instruction {k} ('{}') names object id {id}, which the scene lacks",
+                        ins.text
+                    ));
                 }
             }
             if ins.reference_ids.len() != ins.relation.reference_count() {

@@ -123,7 +123,8 @@ mod serde_bytes_vec {
     }
 }
 
-const SEP: &str = "================================================================================\n";
+const SEP: &str =
+    "================================================================================\n";
 
 const HEADER_DEF: &str = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n";
 const TIME_DEF: &str = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
@@ -176,7 +177,10 @@ mod tests {
     #[test]
     fn image_cdr_layout_matches_ros2() {
         let img = Image {
-            header: Header { stamp: Time { sec: 1, nanosec: 2 }, frame_id: "cam".into() },
+            header: Header {
+                stamp: Time { sec: 1, nanosec: 2 },
+                frame_id: "cam".into(),
+            },
             height: 1,
             width: 2,
             encoding: "mono8".into(),

@@ -11,7 +11,11 @@ pub fn repo() -> PathBuf {
 /// The project venv's Python (made by `.ci/setup`, which the README's test command runs).
 pub fn python() -> PathBuf {
     let py = repo().join(".venv/bin/python");
-    assert!(py.exists(), "{} is missing: run `bash .ci/setup` (the README's test command does)", py.display());
+    assert!(
+        py.exists(),
+        "{} is missing: run `bash .ci/setup` (the README's test command does)",
+        py.display()
+    );
     py
 }
 
@@ -37,5 +41,102 @@ pub fn sport_viz() -> Command {
 }
 
 pub fn text(out: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+use sport_viz::geometry::{yaw_pose, Shape, Vec3};
+use sport_viz::scene::{Camera, Intrinsics, Scene, SceneObject, Table};
+
+/// An object of a hand-made scene.
+pub fn object(
+    id: u16,
+    label: &str,
+    synonyms: &[&str],
+    color: &str,
+    shape: Shape,
+    x: f32,
+    y: f32,
+) -> SceneObject {
+    SceneObject {
+        id,
+        asset_id: format!("proc/{label}"),
+        label: label.into(),
+        category: label.into(),
+        synonyms: synonyms.iter().map(|s| s.to_string()).collect(),
+        color_name: color.into(),
+        color_rgb: sport_viz::assets::color_rgb(color).unwrap_or([128, 128, 128]),
+        mesh: shape.to_mesh().unwrap(),
+        shape,
+        world_from_object: yaw_pose(Vec3::new(x, y, 0.0), 0.0),
+    }
+}
+
+/// A hand-made scene (no images): two red mugs of different sizes, a blue bowl, a white plate.
+pub fn kitchen_scene() -> Scene {
+    let k = Intrinsics::from_fov(64, 48, 1.0);
+    Scene {
+        name: "kitchen".into(),
+        seed: None,
+        table: Table {
+            size_m: [0.9, 0.7],
+            color_rgb: [170, 140, 100],
+        },
+        camera: Camera::looking_at(k, Vec3::new(0.0, -0.6, 0.5), Vec3::ZERO),
+        objects: vec![
+            object(
+                1,
+                "mug",
+                &["cup"],
+                "red",
+                Shape::Cup {
+                    radius_m: 0.035,
+                    height_m: 0.08,
+                },
+                -0.2,
+                0.0,
+            ),
+            object(
+                2,
+                "mug",
+                &["cup"],
+                "red",
+                Shape::Cup {
+                    radius_m: 0.045,
+                    height_m: 0.1,
+                },
+                0.2,
+                0.1,
+            ),
+            object(
+                3,
+                "bowl",
+                &[],
+                "blue",
+                Shape::Bowl {
+                    radius_m: 0.08,
+                    height_m: 0.05,
+                },
+                0.0,
+                0.0,
+            ),
+            object(
+                4,
+                "plate",
+                &["dish"],
+                "white",
+                Shape::Plate {
+                    radius_m: 0.11,
+                    height_m: 0.02,
+                },
+                0.1,
+                -0.15,
+            ),
+        ],
+        instructions: vec![],
+        images: None,
+    }
 }

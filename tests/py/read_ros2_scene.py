@@ -14,9 +14,13 @@ from mcap_ros2.decoder import DecoderFactory
 def main(path):
     out = {}
     with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for schema, channel, message, decoded in reader.iter_decoded_messages():
+        reader = make_reader(f)
+        factory = DecoderFactory()
+        for schema, channel, message in reader.iter_messages():
             t = channel.topic
+            decoded = None
+            if channel.message_encoding == "cdr":
+                decoded = factory.decoder_for(channel.message_encoding, schema)(message.data)
             if channel.message_encoding == "json":
                 out[t] = {"schema": schema.name, "schema_encoding": schema.encoding,
                           "objects": len(json.loads(message.data)["objects"])}
@@ -25,7 +29,9 @@ def main(path):
                          "encoding": decoded.encoding, "step": decoded.step, "bytes": len(decoded.data),
                          "frame_id": decoded.header.frame_id}
                 if decoded.encoding == "32FC1":
-                    entry["first"] = struct.unpack_from("<f", bytes(decoded.data), 0)[0]
+                    vals = struct.unpack("<%df" % (decoded.width * decoded.height), bytes(decoded.data))
+                    entry["centre"] = vals[(decoded.height // 2) * decoded.width + decoded.width // 2]
+                    entry["nan_count"] = sum(1 for v in vals if v != v)
                 elif decoded.encoding == "mono16":
                     vals = struct.unpack("<%dH" % (decoded.width * decoded.height), bytes(decoded.data))
                     entry["ids"] = sorted(set(vals))

@@ -1,0 +1,66 @@
+//! Grounding commands on a scene: labels, synonyms, colours, sizes, and the errors.
+
+mod common;
+
+use sport_viz::language::{ground, LanguageError};
+use sport_viz::relation::Relation;
+
+#[test]
+fn grounds_by_label_synonym_colour_and_size() {
+    let scene = common::kitchen_scene();
+    let g = ground(&scene, "put the small red mug to the left of the blue bowl").unwrap();
+    assert_eq!(
+        (g.movable_id, g.reference_ids.clone(), g.parsed.relation),
+        (1, vec![3], Relation::LeftOf)
+    );
+    let g = ground(&scene, "place the big cup on the dish").unwrap();
+    assert_eq!(
+        (g.movable_id, g.reference_ids.clone(), g.parsed.relation),
+        (2, vec![4], Relation::OnTopOf)
+    );
+    let g = ground(
+        &scene,
+        "Could you move the bowl between the plate and the larger mug, please?",
+    )
+    .unwrap();
+    assert_eq!((g.movable_id, g.reference_ids), (3, vec![4, 2]));
+}
+
+#[test]
+fn ambiguous_phrase_lists_the_candidates() {
+    let scene = common::kitchen_scene();
+    let err = ground(&scene, "put the red mug behind the bowl").unwrap_err();
+    assert!(matches!(err, LanguageError::Ambiguous { .. }));
+    let msg = err.to_string();
+    assert!(
+        msg.contains("red mug (id 1)") && msg.contains("red mug (id 2)"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn unknown_object_lists_the_scene() {
+    let scene = common::kitchen_scene();
+    let err = ground(&scene, "put the spicy chips on the plate").unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("spicy chips")
+            && msg.contains("blue bowl (id 3)")
+            && msg.contains("white plate (id 4)"),
+        "{msg}"
+    );
+    // A colour that no object of that kind has is unknown too.
+    assert!(matches!(
+        ground(&scene, "put the green bowl on the plate"),
+        Err(LanguageError::Unknown { .. })
+    ));
+}
+
+#[test]
+fn moving_an_object_relative_to_itself_is_an_error() {
+    let scene = common::kitchen_scene();
+    assert!(matches!(
+        ground(&scene, "put the bowl left of the bowl"),
+        Err(LanguageError::SelfReference(_))
+    ));
+}
