@@ -101,35 +101,40 @@ fn role_rgb(role: Role) -> [u8; 3] {
     }
 }
 
-/// The default layout: the 3D world and the settle plots on the left; camera images, the
-/// text documents and the candidate plot on the right.
+/// The default layout: the scene as loaded (clouds, region, candidates, goal pose) and the
+/// rapier settle replay side by side in 3D above the settle plots; on the right the camera
+/// images, the verdict and parse documents and the per-candidate plot.
 pub fn blueprint() -> Blueprint {
     Blueprint::new(Horizontal::new([
         Vertical::new([
-            Spatial3DView::new("World")
-                .with_origin("/")
-                .with_contents(["/world/**", "/physics/objects/**", "/camera/**"])
-                .into(),
-            TimeSeriesView::new("Settle")
-                .with_origin("/physics/plots")
-                .into(),
+            Horizontal::new([
+                Spatial3DView::new("Scene and goal")
+                    .with_origin("/")
+                    .with_contents(["/world/**", "/camera", "/camera/image", "/camera/image/rgb"])
+                    .into(),
+                Spatial3DView::new("Settle replay")
+                    .with_origin("/")
+                    .with_contents(["/world/table", "/world/region", "/physics/objects/**"])
+                    .into(),
+            ])
+            .into(),
+            TimeSeriesView::new("Settle").with_origin("/physics/plots").into(),
         ])
-        .with_row_shares([0.68, 0.32])
+        .with_row_shares([0.65, 0.35])
         .into(),
         Vertical::new([
-            Spatial2DView::new("Camera")
-                .with_origin("/camera/image")
-                .into(),
             Tabs::new([
-                TextDocumentView::new("Verdict")
-                    .with_origin("/verdict")
-                    .into(),
+                Spatial2DView::new("Camera").with_origin("/camera/image").with_contents(["/camera/image/rgb"]).into(),
+                Spatial2DView::new("Mask").with_origin("/camera/image").with_contents(["/camera/image/mask"]).into(),
+                Spatial2DView::new("Depth").with_origin("/camera/image").with_contents(["/camera/image/depth"]).into(),
+            ])
+            .into(),
+            Tabs::new([
+                TextDocumentView::new("Verdict").with_origin("/verdict").into(),
                 TextDocumentView::new("Parse").with_origin("/parse").into(),
             ])
             .into(),
-            TimeSeriesView::new("Candidates")
-                .with_origin("/plots/candidates")
-                .into(),
+            TimeSeriesView::new("Candidates").with_origin("/plots/candidates").into(),
         ])
         .into(),
     ]))
@@ -301,7 +306,7 @@ impl RunObserver for Recording {
                             rerun::ChannelDatatype::U16,
                         ),
                     )
-                    .with_opacity(0.5),
+                    .with_opacity(1.0),
                 );
             }
         }
