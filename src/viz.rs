@@ -118,23 +118,38 @@ pub fn blueprint() -> Blueprint {
                     .into(),
             ])
             .into(),
-            TimeSeriesView::new("Settle").with_origin("/physics/plots").into(),
+            TimeSeriesView::new("Settle")
+                .with_origin("/physics/plots")
+                .into(),
         ])
         .with_row_shares([0.65, 0.35])
         .into(),
         Vertical::new([
             Tabs::new([
-                Spatial2DView::new("Camera").with_origin("/camera/image").with_contents(["/camera/image/rgb"]).into(),
-                Spatial2DView::new("Mask").with_origin("/camera/image").with_contents(["/camera/image/mask"]).into(),
-                Spatial2DView::new("Depth").with_origin("/camera/image").with_contents(["/camera/image/depth"]).into(),
+                Spatial2DView::new("Camera")
+                    .with_origin("/camera/image")
+                    .with_contents(["/camera/image/rgb"])
+                    .into(),
+                Spatial2DView::new("Mask")
+                    .with_origin("/camera/image")
+                    .with_contents(["/camera/image/mask"])
+                    .into(),
+                Spatial2DView::new("Depth")
+                    .with_origin("/camera/image")
+                    .with_contents(["/camera/image/depth"])
+                    .into(),
             ])
             .into(),
             Tabs::new([
-                TextDocumentView::new("Verdict").with_origin("/verdict").into(),
+                TextDocumentView::new("Verdict")
+                    .with_origin("/verdict")
+                    .into(),
                 TextDocumentView::new("Parse").with_origin("/parse").into(),
             ])
             .into(),
-            TimeSeriesView::new("Candidates").with_origin("/plots/candidates").into(),
+            TimeSeriesView::new("Candidates")
+                .with_origin("/plots/candidates")
+                .into(),
         ])
         .into(),
     ]))

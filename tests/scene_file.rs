@@ -204,3 +204,30 @@ fn failed_write_keeps_the_old_file() {
         "no temporary file left behind"
     );
 }
+
+#[test]
+fn rerun_turns_a_scene_file_into_images_camera_and_pose() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.mcap");
+    write_scene(&small_scene(8), &path).unwrap();
+    let out = common::run_python("rerun_reads_scene.py", &[&path, &dir.path().join("s.rrd")]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let has = |entity: &str, column: &str| {
+        v[entity]
+            .as_array()
+            .is_some_and(|cols| cols.iter().any(|c| c.as_str() == Some(column)))
+    };
+    assert!(has("/camera/color/image_raw", "Image:buffer"), "{v}");
+    assert!(
+        has(
+            "/camera/aligned_depth_to_color/image_raw",
+            "DepthImage:buffer"
+        ),
+        "{v}"
+    );
+    assert!(
+        has("/camera/color/camera_info", "Pinhole:image_from_camera"),
+        "{v}"
+    );
+    assert!(has("/tf_static", "Transform3D:translation"), "{v}");
+}
