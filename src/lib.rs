@@ -16,6 +16,7 @@
 pub mod assets;
 pub mod bench;
 pub mod cloud;
+pub mod datagen;
 pub mod geometry;
 pub mod language;
 pub mod physics;

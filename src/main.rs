@@ -3,7 +3,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
-use sport_viz::{bench, pipeline, scene, sim, viz};
+use sport_viz::{assets, bench, datagen, pipeline, scene, sim, viz};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -61,6 +61,40 @@ enum Command {
     /// Create or inspect scene files.
     #[command(subcommand)]
     Scene(SceneCommand),
+    /// Generate a dataset of physically valid placements with instructions (safetensors shards).
+    Gen {
+        #[arg(long, value_enum, default_value_t = SplitArg::Train)]
+        split: SplitArg,
+        /// Total instances of the dataset (all machines together).
+        #[arg(long)]
+        instances: u64,
+        /// Output folder (shards resume: complete ones are kept).
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Make only the shards k, k+n, k+2n, ... (one of n machines), e.g. 3/8.
+        #[arg(long, default_value = "0/1")]
+        shard: String,
+        /// Instances per shard file.
+        #[arg(long, default_value_t = 500)]
+        per_shard: usize,
+        /// Phrasings: the training ones, or only those held out of training.
+        #[arg(long, value_enum, default_value_t = PhrasingArg::Train)]
+        phrasing: PhrasingArg,
+        /// Points per object cloud.
+        #[arg(long, default_value_t = 256)]
+        points: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Look at a generated dataset.
+    #[command(subcommand)]
+    Dataset(DatasetCommand),
+    /// The object library.
+    #[command(subcommand)]
+    Objects(ObjectsCommand),
     /// Print render time and settle-check throughput.
     Bench {
         /// Scenes to prepare.
@@ -72,6 +106,52 @@ enum Command {
         /// Threads of the parallel pass (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum SplitArg {
+    Train,
+    Test,
+}
+
+impl From<SplitArg> for assets::Split {
+    fn from(s: SplitArg) -> Self {
+        match s {
+            SplitArg::Train => assets::Split::Train,
+            SplitArg::Test => assets::Split::Test,
+        }
+    }
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum PhrasingArg {
+    Train,
+    HeldOut,
+}
+
+#[derive(Subcommand)]
+enum DatasetCommand {
+    /// Write one generated instance as a scene file (then record it with `sport-viz FILE`).
+    Show {
+        /// Dataset folder.
+        dir: PathBuf,
+        #[arg(long)]
+        instance: u64,
+        /// Scene file to write.
+        #[arg(short, long)]
+        out: PathBuf,
+    },
+    /// Summarise a dataset folder: instances, relations, rejection rates.
+    Stats { dir: PathBuf },
+}
+
+#[derive(Subcommand)]
+enum ObjectsCommand {
+    /// List the objects with their sizes.
+    List {
+        #[arg(long, value_enum)]
+        split: Option<SplitArg>,
     },
 }
 
@@ -97,6 +177,13 @@ enum SceneCommand {
 }
 
 fn main() -> ExitCode {
+    // Die quietly on a closed pipe (`sport-viz ... | head`) like other Unix tools, instead of
+    // panicking in println!.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     match real_main(cli) {
         Ok(code) => code,
@@ -152,7 +239,140 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             println!("{report}");
             Ok(ExitCode::SUCCESS)
         }
+        Some(Command::Gen {
+            split,
+            instances,
+            out,
+            seed,
+            shard,
+            per_shard,
+            phrasing,
+            points,
+            threads,
+        }) => {
+            let part = datagen::parse_shard_spec(&shard)?;
+            if instances == 0 || per_shard == 0 || points == 0 {
+                bail!("--instances, --per-shard and --points must be positive");
+            }
+            let cfg = datagen::GenConfig {
+                split: split.into(),
+                phrasing: match phrasing {
+                    PhrasingArg::Train => datagen::grammar::Phrasing::Train,
+                    PhrasingArg::HeldOut => datagen::grammar::Phrasing::HeldOut,
+                },
+                seed,
+                points_per_object: points,
+                per_shard,
+                ..Default::default()
+            };
+            let threads = threads.unwrap_or_else(|| {
+                std::thread::available_parallelism()
+                    .map(|n| n.get())
+                    .unwrap_or(1)
+            });
+            let pb = indicatif::ProgressBar::new(0);
+            pb.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{spinner} generating [{bar:40}] {pos}/{len} instances, {per_sec}, eta {eta}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            let summary = datagen::run(&cfg, instances, &out, part, threads, &pb)?;
+            pb.finish_and_clear();
+            println!(
+                "{} shard(s) written, {} already complete; {} instances in {:.1} s ({:.2} valid instances/s/core on {threads} thread(s))",
+                summary.shards_written,
+                summary.shards_skipped,
+                summary.instances_written,
+                summary.seconds,
+                summary.instances_written as f64 / summary.seconds.max(1e-9) / threads as f64
+            );
+            print_stats(&summary.stats);
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Command::Dataset(DatasetCommand::Show { dir, instance, out })) => {
+            let (s, meta, goal) = datagen::show_instance(&dir, instance)?;
+            scene::write_scene(&s, &out)?;
+            let t = goal.translation;
+            println!(
+                "wrote {}: \"{}\" ({}), goal ({:.3}, {:.3}, {:.3}) m",
+                out.display(),
+                meta.instruction,
+                meta.relation.as_str(),
+                t.x,
+                t.y,
+                t.z
+            );
+            println!(
+                "record it with: sport-viz {} --instruction 0",
+                out.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Command::Dataset(DatasetCommand::Stats { dir })) => {
+            let shards = datagen::read_dataset(&dir)?;
+            let mut stats = datagen::Stats::new();
+            for (_, c) in &shards {
+                datagen::merge_stats(&mut stats, &c.stats);
+            }
+            let count: usize = shards.iter().map(|(_, c)| c.instances.len()).sum();
+            println!(
+                "{}: {} shard(s), {count} instances",
+                dir.display(),
+                shards.len()
+            );
+            print_stats(&stats);
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Command::Objects(ObjectsCommand::List { split })) => {
+            let splits: Vec<assets::Split> = match split {
+                Some(s) => vec![s.into()],
+                None => vec![assets::Split::Train, assets::Split::Test],
+            };
+            for sp in splits {
+                match assets::library(sp) {
+                    Ok(lib) => {
+                        println!("{} split: {} object kinds", sp.as_str(), lib.len());
+                        for a in lib {
+                            let size = a.nominal_size_m();
+                            println!(
+                                "  {:<12} {:<8} {:<24} ~{:.3} x {:.3} x {:.3} m",
+                                a.asset_id,
+                                a.label,
+                                a.synonyms.join(", "),
+                                size[0],
+                                size[1],
+                                size[2]
+                            );
+                        }
+                    }
+                    Err(e) => println!("{} split: unavailable: {e}", sp.as_str()),
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         None => run(cli.run),
+    }
+}
+
+fn print_stats(stats: &datagen::Stats) {
+    println!("relation      accepted  attempts  rejected  (no pose / collision / unstable / displaced / lost in settle / unnameable / hidden / other)");
+    for (r, s) in stats {
+        println!(
+            "{:<12} {:>9} {:>9} {:>8.1}%  ({} / {} / {} / {} / {} / {} / {} / {})",
+            r.as_str(),
+            s.accepted,
+            s.attempts,
+            s.rejection_rate() * 100.0,
+            s.no_pose,
+            s.collision,
+            s.unstable,
+            s.others_displaced,
+            s.relation_lost_in_settle,
+            s.unnameable,
+            s.not_visible,
+            s.other
+        );
     }
 }
 

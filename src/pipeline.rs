@@ -84,6 +84,8 @@ pub struct RunReport {
     /// The relation once physics has settled the placement.
     pub settled_verdict: Verdict,
     pub realism: RealismReport,
+    /// The segmented clouds the run used (scene order).
+    pub clouds: Vec<(u16, Role, Vec<Vec3>)>,
 }
 
 impl RunReport {
@@ -219,6 +221,7 @@ fn run_stages(
         settled_verdict,
         realism,
         grounded,
+        clouds: with_roles,
     };
     observer.on_report(scene, &report);
     Ok(report)

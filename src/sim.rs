@@ -56,6 +56,8 @@ pub enum SimError {
     ImageSize(u32, u32),
     #[error("could not find room for {0} objects on the table after many tries; ask for fewer")]
     NoRoom(usize),
+    #[error("the object library is empty")]
+    EmptyLibrary,
     #[error(transparent)]
     Physics(#[from] PhysicsError),
     #[error(transparent)]
@@ -69,6 +71,14 @@ const DROP_GAP_M: f32 = 0.015;
 
 /// A deterministic function of the config: same config, same scene, same bytes.
 pub fn generate(cfg: &SceneConfig) -> Result<Scene, SimError> {
+    generate_from(cfg, PROCEDURAL)
+}
+
+/// [`generate`], drawing objects from `library`.
+pub fn generate_from(cfg: &SceneConfig, library: &[assets::AssetSpec]) -> Result<Scene, SimError> {
+    if library.is_empty() {
+        return Err(SimError::EmptyLibrary);
+    }
     if cfg.object_count == 0 || cfg.object_count > 8 {
         return Err(SimError::ObjectCount(cfg.object_count));
     }
@@ -90,7 +100,7 @@ pub fn generate(cfg: &SceneConfig) -> Result<Scene, SimError> {
         if attempts > 2000 {
             return Err(SimError::NoRoom(cfg.object_count));
         }
-        let spec = PROCEDURAL.choose(&mut rng).expect("library is not empty");
+        let spec = library.choose(&mut rng).ok_or(SimError::EmptyLibrary)?;
         let (color_name, color_rgb) = *PALETTE.choose(&mut rng).expect("palette is not empty");
         if objects
             .iter()
@@ -221,6 +231,7 @@ fn example_instructions(objects: &[SceneObject], rng: &mut impl Rng) -> Vec<Inst
             movable_id: movable.id,
             reference_ids: refs.iter().map(|o| o.id).collect(),
             relation,
+            goal: None,
         });
     }
     out

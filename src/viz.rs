@@ -17,6 +17,7 @@
 //! | `/physics/objects/<id>` (+ `/mesh`) | every body during the settle | `sim_time` |
 //! | `/physics/plots/{linear_speed_mps,angular_speed_radps,displacement_m}/<id>` | per-body plots | `sim_time` |
 //! | `/plots/candidates/margin_m` | predicate margin per candidate | `candidate` |
+//! | `/world/ground_truth/goal` (+ `/mesh`) | a goal stored with the instruction (datasets) | static |
 //! | `/parse`, `/verdict` | markdown: parse and grounding; the final verdict | static |
 
 use crate::geometry::{Mesh, Pose3, Vec3};
@@ -373,6 +374,22 @@ impl RunObserver for Recording {
             ));
         }
         self.log_static("/parse", &rerun::TextDocument::from_markdown(md));
+        // A goal stored with this instruction (a dataset's ground truth), for comparison.
+        let known_goal = scene
+            .instructions
+            .iter()
+            .find(|i| i.text == command)
+            .and_then(|i| i.goal.as_ref());
+        if let (Some(goal), Some(o)) = (
+            known_goal.and_then(|g| crate::geometry::pose_from_xyzw(g).ok()),
+            scene.object(g.movable_id),
+        ) {
+            self.log_static("/world/ground_truth/goal", &transform(&goal));
+            self.log_static(
+                "/world/ground_truth/goal/mesh",
+                &mesh3d(&o.mesh, [160, 32, 240]),
+            );
+        }
     }
 
     fn on_clouds(&mut self, clouds: &[(u16, Role, Vec<Vec3>)]) {

@@ -140,6 +140,9 @@ pub struct Instruction {
     pub movable_id: u16,
     pub reference_ids: Vec<u16>,
     pub relation: Relation,
+    /// A known goal pose of the movable object (e.g. a generated dataset's), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal: Option<PoseJson>,
 }
 
 /// A whole scene.

@@ -1,0 +1,273 @@
+//! Dataset generation: determinism, resume, sharding across machines, the shard format as a
+//! trainer reads it, and that every stored goal is valid.
+
+mod common;
+
+use sport_viz::datagen::{self, grammar::Phrasing, GenConfig};
+use sport_viz::physics::{check_placement, BodySpec, RealismThresholds};
+use sport_viz::relation::{evaluate, Body, Relation, ViewFrame};
+use std::path::Path;
+
+fn cfg(seed: u64) -> GenConfig {
+    GenConfig {
+        seed,
+        points_per_object: 64,
+        per_shard: 6,
+        ..Default::default()
+    }
+}
+
+fn gen(cfg: &GenConfig, n: u64, dir: &Path, part: (usize, usize)) -> datagen::GenSummary {
+    datagen::run(cfg, n, dir, part, 2, &indicatif::ProgressBar::hidden()).unwrap()
+}
+
+fn bytes(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .map(|p| {
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn same_seed_same_bytes_and_balanced_relations() {
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let sa = gen(&cfg(7), 12, a.path(), (0, 1));
+    gen(&cfg(7), 12, b.path(), (0, 1));
+    assert_eq!(sa.shards_written, 2);
+    assert_eq!(bytes(a.path()), bytes(b.path()));
+    let mut per_relation = std::collections::BTreeMap::new();
+    for (_, c) in datagen::read_dataset(a.path()).unwrap() {
+        for m in c.instances {
+            *per_relation.entry(m.relation).or_insert(0) += 1;
+        }
+    }
+    assert_eq!(per_relation.len(), 6);
+    assert!(per_relation.values().all(|&n| n == 2), "{per_relation:?}");
+}
+
+#[test]
+fn resume_keeps_finished_shards_and_remakes_missing_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    gen(&cfg(3), 12, dir.path(), (0, 1));
+    let before = bytes(dir.path());
+    std::fs::remove_file(datagen::shard_path(dir.path(), 1)).unwrap();
+    let again = gen(&cfg(3), 12, dir.path(), (0, 1));
+    assert_eq!((again.shards_written, again.shards_skipped), (1, 1));
+    assert_eq!(bytes(dir.path()), before);
+    // A corrupt (truncated) shard is regenerated, not trusted.
+    let p = datagen::shard_path(dir.path(), 0);
+    let full = std::fs::read(&p).unwrap();
+    std::fs::write(&p, &full[..full.len() / 2]).unwrap();
+    assert_eq!(gen(&cfg(3), 12, dir.path(), (0, 1)).shards_written, 1);
+    assert_eq!(bytes(dir.path()), before);
+}
+
+#[test]
+fn machines_splitting_a_dataset_make_the_same_shards() {
+    let (whole, parts) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    gen(&cfg(5), 18, whole.path(), (0, 1));
+    let p0 = gen(&cfg(5), 18, parts.path(), (0, 2));
+    let p1 = gen(&cfg(5), 18, parts.path(), (1, 2));
+    assert_eq!((p0.shards_written, p1.shards_written), (2, 1));
+    assert_eq!(bytes(whole.path()), bytes(parts.path()));
+    assert!(datagen::parse_shard_spec("2/2").is_err() && datagen::parse_shard_spec("x").is_err());
+}
+
+#[test]
+fn every_stored_goal_satisfies_its_relation_and_passes_physics() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = cfg(11);
+    gen(&c, 12, dir.path(), (0, 1));
+    let thresholds = RealismThresholds::default();
+    for (_, shard) in datagen::read_dataset(dir.path()).unwrap() {
+        let goals = shard.tensors["goal_pose"].as_f32().unwrap();
+        for (i, meta) in shard.instances.iter().enumerate() {
+            let scene = datagen::instance_scene(&c, meta).unwrap();
+            let g: [f32; 9] = goals[i * 9..i * 9 + 9].try_into().unwrap();
+            let goal = sport_viz::geometry::pose_from_pose9(&g).unwrap();
+            let movable = scene.object(meta.movable_id).unwrap();
+            let refs: Vec<Body> = meta
+                .reference_ids
+                .iter()
+                .map(|&id| {
+                    scene
+                        .object(id)
+                        .map(|o| Body {
+                            mesh: &o.mesh,
+                            world_from_object: o.world_from_object,
+                        })
+                        .unwrap()
+                })
+                .collect();
+            let view = ViewFrame::from_camera(&scene.camera);
+            let verdict = evaluate(
+                meta.relation,
+                &view,
+                &Body {
+                    mesh: &movable.mesh,
+                    world_from_object: goal,
+                },
+                &refs,
+            )
+            .unwrap();
+            assert!(
+                verdict.holds,
+                "instance {} '{}': margin {}",
+                meta.index, meta.instruction, verdict.margin_m
+            );
+            let others = BodySpec::all_except(&scene.objects, movable.id);
+            let r = check_placement(
+                &scene.table,
+                &others,
+                &BodySpec::at(movable, goal),
+                &thresholds,
+                &mut (),
+            )
+            .unwrap();
+            assert!(r.realistic, "instance {}: {:?}", meta.index, r.failures());
+            // The parser grounds the stored instruction to the stored ground truth.
+            let g = sport_viz::language::ground(&scene, &meta.instruction).unwrap();
+            assert_eq!(
+                (g.movable_id, g.reference_ids, g.parsed.relation),
+                (meta.movable_id, meta.reference_ids.clone(), meta.relation)
+            );
+        }
+    }
+}
+
+#[test]
+fn shard_read_back_matches_the_generated_instances() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = cfg(2);
+    gen(&c, 6, dir.path(), (0, 1));
+    let shard = datagen::read_shard(&datagen::shard_path(dir.path(), 0)).unwrap();
+    let clouds = shard.tensors["clouds"].as_f32().unwrap();
+    let types = &shard.tensors["object_type"].bytes;
+    assert_eq!(
+        shard.tensors["clouds"].shape,
+        vec![6, datagen::MAX_OBJECTS, 64, 3]
+    );
+    for index in [0u64, 4] {
+        let (inst, _) = datagen::generate_instance(&c, index);
+        let inst = inst.unwrap();
+        assert_eq!(shard.instances[index as usize], inst.meta);
+        let o = datagen::MAX_OBJECTS;
+        for (slot, (_, role, pts)) in inst.clouds.iter().enumerate() {
+            let base = ((index as usize * o + slot) * 64) * 3;
+            assert_eq!(&clouds[base..base + 3], &pts[0].to_array());
+            let expected = match role {
+                sport_viz::pipeline::Role::Movable => 1,
+                sport_viz::pipeline::Role::Reference => 2,
+                sport_viz::pipeline::Role::Irrelevant => 3,
+            };
+            assert_eq!(types[index as usize * o + slot], expected);
+        }
+        // Empty slots are marked empty.
+        assert!(
+            types[index as usize * o + inst.clouds.len()..(index as usize + 1) * o]
+                .iter()
+                .all(|&t| t == 0)
+        );
+    }
+}
+
+#[test]
+fn a_trainer_reads_shards_with_stock_safetensors() {
+    let dir = tempfile::tempdir().unwrap();
+    gen(&cfg(4), 6, dir.path(), (0, 1));
+    let path = datagen::shard_path(dir.path(), 0);
+    let out = common::run_python("read_shard.py", &[&path]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["format"], "sport-viz-shard");
+    assert_eq!(v["count"], 6);
+    assert_eq!(v["shapes"]["clouds"], serde_json::json!([6, 6, 64, 3]));
+    assert_eq!(v["dtypes"]["clouds"], "float32");
+    assert_eq!(v["dtypes"]["object_type"], "uint8");
+    assert_eq!(v["first_relation"], "left_of");
+    let shard = datagen::read_shard(&path).unwrap();
+    let goal = shard.tensors["goal_pose"].as_f32().unwrap();
+    let py_goal: Vec<f32> = v["first_goal"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap() as f32)
+        .collect();
+    assert_eq!(py_goal, goal[..9].to_vec());
+    assert_eq!(
+        v["first_instruction"],
+        shard.instances[0].instruction.as_str()
+    );
+}
+
+#[test]
+fn held_out_phrasings_never_appear_in_training_instructions() {
+    let (train, held) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    gen(&cfg(9), 12, train.path(), (0, 1));
+    gen(
+        &GenConfig {
+            phrasing: Phrasing::HeldOut,
+            ..cfg(9)
+        },
+        12,
+        held.path(),
+        (0, 1),
+    );
+    let metas = |d: &Path| {
+        datagen::read_dataset(d)
+            .unwrap()
+            .into_iter()
+            .flat_map(|(_, c)| c.instances)
+            .collect::<Vec<_>>()
+    };
+    for m in metas(train.path()) {
+        assert!(m.template_id < 100, "{}", m.instruction);
+        let lower = m.instruction.to_lowercase();
+        for word in [
+            "relocate",
+            "shift",
+            "transfer",
+            "atop",
+            "upon",
+            "left hand side",
+            "at the back of",
+            "coffee mug",
+            "saucer",
+        ] {
+            assert!(
+                !lower.contains(word),
+                "training instruction uses held-out '{word}': {}",
+                m.instruction
+            );
+        }
+    }
+    let held_metas = metas(held.path());
+    assert!(held_metas.iter().all(|m| m.template_id >= 100));
+    assert!(held_metas
+        .iter()
+        .any(|m| m.relation == Relation::Between
+            && m.instruction.to_lowercase().contains("in between")));
+}
+
+#[test]
+fn dataset_show_rebuilds_an_instance_as_a_scene_with_its_goal() {
+    let dir = tempfile::tempdir().unwrap();
+    gen(&cfg(6), 6, dir.path(), (0, 1));
+    let (scene, meta, goal) = datagen::show_instance(dir.path(), 3).unwrap();
+    assert_eq!(scene.instructions[0].text, meta.instruction);
+    assert_eq!(
+        scene.instructions[0].goal,
+        Some(sport_viz::geometry::pose_to_xyzw(&goal))
+    );
+    assert!(matches!(
+        datagen::show_instance(dir.path(), 99),
+        Err(datagen::GenError::NoSuchInstance(99, 6))
+    ));
+}
