@@ -161,3 +161,197 @@ pub fn run(scenes: usize, checks: usize, threads: usize) -> Result<BenchReport, 
         realistic_fraction: realistic as f64 / checks as f64,
     })
 }
+
+/// One instance of the generation workload, as exported to the PyBullet peer.
+#[derive(serde::Serialize)]
+struct WorkloadJob {
+    table_size_m: [f32; 2],
+    objects: Vec<WorkloadObject>,
+    movable_id: u16,
+    goal: crate::geometry::PoseJson,
+    camera: WorkloadCamera,
+}
+
+#[derive(serde::Serialize)]
+struct WorkloadObject {
+    id: u16,
+    shape: crate::geometry::Shape,
+    start: crate::geometry::PoseJson,
+}
+
+#[derive(serde::Serialize)]
+struct WorkloadCamera {
+    width: u32,
+    height: u32,
+    fy: f32,
+    world_from_camera: crate::geometry::PoseJson,
+}
+
+/// Figures of the generation benchmark.
+#[derive(Debug, Clone)]
+pub struct GenBenchReport {
+    pub instances: usize,
+    /// Full generation (scene, instruction, sampling, physics, render, clouds), valid instances per second on one core.
+    pub full_per_sec_per_core: f64,
+    /// The physics-and-render workload alone (settle initial scene, render, settle check), per second on one core.
+    pub workload_per_sec: f64,
+    /// The same workload in PyBullet, per second on one core.
+    pub pybullet_per_sec: Option<f64>,
+    /// How many goal placements PyBullet found realistic (all of them passed rapier's check).
+    pub pybullet_realistic: Option<u64>,
+    pub pybullet_note: Option<String>,
+}
+
+impl std::fmt::Display for GenBenchReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        writeln!(
+            f,
+            "generation, full pipeline:     {:.1} valid instances/s/core ({} instances, 1 thread)",
+            self.full_per_sec_per_core, self.instances
+        )?;
+        writeln!(
+            f,
+            "workload (settle, render, check) in sport-viz/rapier: {:.1} instances/s",
+            self.workload_per_sec
+        )?;
+        match (self.pybullet_per_sec, &self.pybullet_note) {
+            (Some(pb), _) => write!(
+                f,
+                "same workload in PyBullet 3.2.7:                       {:.1} instances/s  -> sport-viz is {:.2}x PyBullet\n(PyBullet agrees that {}/{} goal placements are at rest with nothing displaced)",
+                pb,
+                self.workload_per_sec / pb,
+                self.pybullet_realistic.unwrap_or(0),
+                self.instances
+            ),
+            (None, Some(note)) => write!(f, "PyBullet peer not run: {note}"),
+            (None, None) => write!(f, "PyBullet peer not run"),
+        }
+    }
+}
+
+/// Generates `n` valid instances (timed, one thread), then times the physics-and-render
+/// workload of those instances in sport-viz and, when `python` is given, in PyBullet.
+pub fn run_generation(
+    n: usize,
+    python: Option<(&std::path::Path, &std::path::Path)>,
+) -> Result<GenBenchReport, String> {
+    use crate::datagen::{self, GenConfig};
+    use crate::geometry::{pose_to_xyzw, Vec3};
+    let cfg = GenConfig {
+        seed: 4242,
+        ..Default::default()
+    };
+    let pb = bar(n as u64, "generating");
+    let t = Instant::now();
+    let mut instances = Vec::with_capacity(n);
+    for i in 0..n as u64 {
+        instances.push(
+            datagen::generate_instance(&cfg, i)
+                .0
+                .map_err(|e| e.to_string())?,
+        );
+        pb.inc(1);
+    }
+    let full = n as f64 / t.elapsed().as_secs_f64();
+    pb.finish_and_clear();
+
+    // The workload: from the settled poses lifted 5 mm (as objects are dropped), settle,
+    // render depth and mask, then the settle check of the goal placement.
+    let lift =
+        |p: &Pose3| Pose3::from_parts(p.translation + Vec3::new(0.0, 0.0, 0.005), p.rotation);
+    let thresholds = RealismThresholds::default();
+    let t = Instant::now();
+    for inst in &instances {
+        let mut objects = inst.scene.objects.clone();
+        for o in &mut objects {
+            o.world_from_object = lift(&o.world_from_object);
+        }
+        crate::sim::settle_in_place(&inst.scene.table, &mut objects).map_err(|e| e.to_string())?;
+        let renderer = Renderer::new(&inst.scene.table, &objects).map_err(|e| e.to_string())?;
+        let _ = renderer.render(&inst.scene.camera);
+        let movable = inst
+            .scene
+            .object(inst.meta.movable_id)
+            .ok_or("movable missing")?;
+        let others = BodySpec::all_except(&inst.scene.objects, movable.id);
+        check_placement(
+            &inst.scene.table,
+            &others,
+            &BodySpec::at(movable, inst.goal),
+            &thresholds,
+            &mut (),
+        )
+        .map_err(|e| e.to_string())?;
+    }
+    let workload = n as f64 / t.elapsed().as_secs_f64();
+
+    let (mut pybullet_per_sec, mut pybullet_realistic, mut pybullet_note) = (None, None, None);
+    if let Some((python, script)) = python {
+        let jobs: Vec<WorkloadJob> = instances
+            .iter()
+            .map(|inst| WorkloadJob {
+                table_size_m: inst.scene.table.size_m,
+                objects: inst
+                    .scene
+                    .objects
+                    .iter()
+                    .map(|o| WorkloadObject {
+                        id: o.id,
+                        shape: o.shape.clone(),
+                        start: pose_to_xyzw(&lift(&o.world_from_object)),
+                    })
+                    .collect(),
+                movable_id: inst.meta.movable_id,
+                goal: pose_to_xyzw(&inst.goal),
+                camera: WorkloadCamera {
+                    width: inst.scene.camera.intrinsics.width,
+                    height: inst.scene.camera.intrinsics.height,
+                    fy: inst.scene.camera.intrinsics.fy,
+                    world_from_camera: pose_to_xyzw(&inst.scene.camera.world_from_camera),
+                },
+            })
+            .collect();
+        let dir = std::env::temp_dir().join(format!("sport-viz-bench-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+        let jobs_path = dir.join("jobs.json");
+        std::fs::write(
+            &jobs_path,
+            serde_json::to_vec(&jobs).map_err(|e| e.to_string())?,
+        )
+        .map_err(|e| e.to_string())?;
+        let out = std::process::Command::new(python)
+            .arg(script)
+            .arg(&jobs_path)
+            .output()
+            .map_err(|e| format!("cannot run {}: {e}", python.display()))?;
+        let _ = std::fs::remove_dir_all(&dir);
+        if out.status.success() {
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+                .map_err(|e| format!("PyBullet peer printed no JSON: {e}"))?;
+            let secs = v["seconds"]
+                .as_f64()
+                .ok_or("PyBullet peer printed no 'seconds'")?;
+            pybullet_per_sec = Some(n as f64 / secs);
+            pybullet_realistic = v["realistic"].as_u64();
+        } else {
+            let err = String::from_utf8_lossy(&out.stderr);
+            pybullet_note = Some(if err.contains("No module named 'pybullet'") {
+                "pybullet is not installed in the venv: .venv/bin/pip install pybullet==3.2.7"
+                    .to_string()
+            } else {
+                format!(
+                    "the PyBullet peer failed: {}",
+                    err.lines().last().unwrap_or("")
+                )
+            });
+        }
+    }
+    Ok(GenBenchReport {
+        instances: n,
+        full_per_sec_per_core: full,
+        workload_per_sec: workload,
+        pybullet_per_sec,
+        pybullet_realistic,
+        pybullet_note,
+    })
+}

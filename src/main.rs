@@ -106,6 +106,10 @@ enum Command {
         /// Threads of the parallel pass (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
+        /// Also benchmark dataset generation on this many instances, with the same workload
+        /// run in PyBullet side by side (needs pybullet in .venv).
+        #[arg(long)]
+        generation: Option<usize>,
     },
 }
 
@@ -226,6 +230,7 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             scenes,
             checks,
             threads,
+            generation,
         }) => {
             let threads = threads.unwrap_or_else(|| {
                 std::thread::available_parallelism()
@@ -237,6 +242,22 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             }
             let report = bench::run(scenes, checks, threads).map_err(anyhow::Error::msg)?;
             println!("{report}");
+            if let Some(n) = generation.filter(|&n| n > 0) {
+                let root = std::env::current_dir()?;
+                let (py, script) = (
+                    root.join(".venv/bin/python"),
+                    root.join("tests/py/pybullet_workload.py"),
+                );
+                let peer =
+                    (py.exists() && script.exists()).then_some((py.as_path(), script.as_path()));
+                if peer.is_none() {
+                    eprintln!("note: no .venv/bin/python or tests/py/pybullet_workload.py here (run from the repository after `bash .ci/setup`): PyBullet peer skipped");
+                }
+                println!(
+                    "{}",
+                    bench::run_generation(n, peer).map_err(anyhow::Error::msg)?
+                );
+            }
             Ok(ExitCode::SUCCESS)
         }
         Some(Command::Gen {
