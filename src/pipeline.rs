@@ -196,20 +196,16 @@ fn run_stages(
         .reference_ids
         .iter()
         .filter_map(|&id| {
-            scene.object(id).map(|o| Body {
-                mesh: &o.mesh,
-                world_from_object: settled_of(id).unwrap_or(o.world_from_object),
-            })
+            scene
+                .object(id)
+                .map(|o| Body::at(o, settled_of(id).unwrap_or(o.world_from_object)))
         })
         .collect();
     let view = ViewFrame::from_camera(&scene.camera);
     let settled_verdict = relation::evaluate(
         grounded.parsed.relation,
         &view,
-        &Body {
-            mesh: &movable.mesh,
-            world_from_object: settled_pose,
-        },
+        &Body::at(movable, settled_pose),
         &references,
     )?;
 

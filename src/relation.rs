@@ -149,7 +149,22 @@ pub struct Body<'a> {
     pub world_from_object: Pose3,
 }
 
-impl Body<'_> {
+impl<'a> Body<'a> {
+    /// A scene object at its scene pose.
+    pub fn of(o: &'a crate::scene::SceneObject) -> Self {
+        Body {
+            mesh: &o.mesh,
+            world_from_object: o.world_from_object,
+        }
+    }
+    /// A scene object at another pose.
+    pub fn at(o: &'a crate::scene::SceneObject, world_from_object: Pose3) -> Self {
+        Body {
+            mesh: &o.mesh,
+            world_from_object,
+        }
+    }
+
     fn xy(&self) -> Vec2 {
         self.world_from_object.translation.truncate()
     }

@@ -100,10 +100,7 @@ impl RegionSampler {
             .map(|&id| {
                 scene
                     .object(id)
-                    .map(|o| Body {
-                        mesh: &o.mesh,
-                        world_from_object: o.world_from_object,
-                    })
+                    .map(Body::of)
                     .ok_or(SamplerError::MissingObject(id))
             })
             .collect::<Result<Vec<_>, _>>()?;
@@ -134,15 +131,8 @@ impl RegionSampler {
                 Vec3::new(xy.x, xy.y, region.base_z_m() + PLACEMENT_CLEARANCE_M),
                 rotation,
             );
-            let verdict = relation::evaluate(
-                relation,
-                &view,
-                &Body {
-                    mesh: &movable.mesh,
-                    world_from_object: pose,
-                },
-                &references,
-            )?;
+            let verdict =
+                relation::evaluate(relation, &view, &Body::at(movable, pose), &references)?;
             let (penetration_m, _) = obstacles.penetration_m(shape.as_ref(), &pose);
             let on_table = {
                 let bb = movable.mesh.world_aabb(&pose);

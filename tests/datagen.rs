@@ -97,27 +97,10 @@ fn every_stored_goal_satisfies_its_relation_and_passes_physics() {
             let refs: Vec<Body> = meta
                 .reference_ids
                 .iter()
-                .map(|&id| {
-                    scene
-                        .object(id)
-                        .map(|o| Body {
-                            mesh: &o.mesh,
-                            world_from_object: o.world_from_object,
-                        })
-                        .unwrap()
-                })
+                .map(|&id| Body::of(scene.object(id).unwrap()))
                 .collect();
             let view = ViewFrame::from_camera(&scene.camera);
-            let verdict = evaluate(
-                meta.relation,
-                &view,
-                &Body {
-                    mesh: &movable.mesh,
-                    world_from_object: goal,
-                },
-                &refs,
-            )
-            .unwrap();
+            let verdict = evaluate(meta.relation, &view, &Body::at(movable, goal), &refs).unwrap();
             assert!(
                 verdict.holds,
                 "instance {} '{}': margin {}",

@@ -48,81 +48,75 @@ pub enum ShapeError {
 }
 
 impl Shape {
+    /// (radius, height) of a surface-of-revolution shape; `None` for boxes and meshes.
+    pub fn round_dims(&self) -> Option<(f32, f32)> {
+        match *self {
+            Shape::Cylinder { radius_m, height_m }
+            | Shape::Cup { radius_m, height_m }
+            | Shape::Bowl { radius_m, height_m }
+            | Shape::Plate { radius_m, height_m }
+            | Shape::Bottle { radius_m, height_m } => Some((radius_m, height_m)),
+            Shape::Box { .. } | Shape::Mesh { .. } => None,
+        }
+    }
+
     /// The triangle mesh of this shape (outward-facing, counter-clockwise triangles).
     pub fn to_mesh(&self) -> Result<Mesh, ShapeError> {
         let dims_ok = |d: &[f32]| d.iter().all(|x| x.is_finite() && *x > 0.0);
-        let mesh = match self {
+        if let Some((r, h)) = self.round_dims() {
+            if !dims_ok(&[r, h]) {
+                return Err(ShapeError::BadDimension);
+            }
+            // Profiles run from the axis at the bottom to the axis at the top (r, z).
+            let profile: Vec<(f32, f32)> = match self {
+                Shape::Cylinder { .. } => vec![(0.0, 0.0), (r, 0.0), (r, h), (0.0, h)],
+                Shape::Cup { .. } => vec![
+                    (0.0, 0.0),
+                    (r, 0.0),
+                    (r, h),
+                    (0.88 * r, h),
+                    (0.88 * r, 0.12 * h),
+                    (0.0, 0.12 * h),
+                ],
+                Shape::Bowl { .. } => vec![
+                    (0.0, 0.0),
+                    (0.5 * r, 0.0),
+                    (0.85 * r, 0.45 * h),
+                    (r, h),
+                    (0.92 * r, h),
+                    (0.75 * r, 0.5 * h),
+                    (0.42 * r, 0.18 * h),
+                    (0.0, 0.18 * h),
+                ],
+                Shape::Plate { .. } => vec![
+                    (0.0, 0.0),
+                    (0.65 * r, 0.0),
+                    (r, h),
+                    (0.93 * r, h),
+                    (0.62 * r, 0.35 * h),
+                    (0.0, 0.35 * h),
+                ],
+                Shape::Bottle { .. } => vec![
+                    (0.0, 0.0),
+                    (r, 0.0),
+                    (r, 0.62 * h),
+                    (0.45 * r, 0.82 * h),
+                    (0.38 * r, 0.84 * h),
+                    (0.38 * r, h),
+                    (0.0, h),
+                ],
+                Shape::Box { .. } | Shape::Mesh { .. } => {
+                    unreachable!("round_dims is None for these")
+                }
+            };
+            return Ok(Mesh::revolve(&profile, REVOLVE_SEGMENTS));
+        }
+        match self {
             Shape::Box { size_m } => {
                 if !dims_ok(size_m) {
                     return Err(ShapeError::BadDimension);
                 }
-                Mesh::cuboid(Vec3::from_array(*size_m))
-            }
-            Shape::Cylinder {
-                radius_m: r,
-                height_m: h,
-            }
-            | Shape::Cup {
-                radius_m: r,
-                height_m: h,
-            }
-            | Shape::Bowl {
-                radius_m: r,
-                height_m: h,
-            }
-            | Shape::Plate {
-                radius_m: r,
-                height_m: h,
-            }
-            | Shape::Bottle {
-                radius_m: r,
-                height_m: h,
-            } => {
-                if !dims_ok(&[*r, *h]) {
-                    return Err(ShapeError::BadDimension);
-                }
-                let (r, h) = (*r, *h);
-                // Profiles run from the axis at the bottom to the axis at the top (r, z).
-                let profile: Vec<(f32, f32)> = match self {
-                    Shape::Cylinder { .. } => vec![(0.0, 0.0), (r, 0.0), (r, h), (0.0, h)],
-                    Shape::Cup { .. } => vec![
-                        (0.0, 0.0),
-                        (r, 0.0),
-                        (r, h),
-                        (0.88 * r, h),
-                        (0.88 * r, 0.12 * h),
-                        (0.0, 0.12 * h),
-                    ],
-                    Shape::Bowl { .. } => vec![
-                        (0.0, 0.0),
-                        (0.5 * r, 0.0),
-                        (0.85 * r, 0.45 * h),
-                        (r, h),
-                        (0.92 * r, h),
-                        (0.75 * r, 0.5 * h),
-                        (0.42 * r, 0.18 * h),
-                        (0.0, 0.18 * h),
-                    ],
-                    Shape::Plate { .. } => vec![
-                        (0.0, 0.0),
-                        (0.65 * r, 0.0),
-                        (r, h),
-                        (0.93 * r, h),
-                        (0.62 * r, 0.35 * h),
-                        (0.0, 0.35 * h),
-                    ],
-                    Shape::Bottle { .. } => vec![
-                        (0.0, 0.0),
-                        (r, 0.0),
-                        (r, 0.62 * h),
-                        (0.45 * r, 0.82 * h),
-                        (0.38 * r, 0.84 * h),
-                        (0.38 * r, h),
-                        (0.0, h),
-                    ],
-                    _ => unreachable!("outer match arm lists only revolved shapes"),
-                };
-                Mesh::revolve(&profile, REVOLVE_SEGMENTS)
+                Ok(Mesh::cuboid(Vec3::from_array(*size_m)))
             }
             Shape::Mesh {
                 vertices_m,
@@ -133,10 +127,10 @@ impl Shape {
                     triangles: triangles.clone(),
                 };
                 mesh.validate()?;
-                return Ok(mesh);
+                Ok(mesh)
             }
-        };
-        Ok(mesh)
+            _ => unreachable!("round shapes returned above"),
+        }
     }
 }
 

@@ -111,40 +111,18 @@ pub fn collision_shape(id: u16, shape: &Shape) -> Result<SharedShape, PhysicsErr
             s,
         )])
     };
+    if let Some((r, h)) = shape.round_dims() {
+        // Native cylinders are y-up: turn them to z-up.
+        let z_up = glamx::Quat::from_rotation_x(std::f32::consts::FRAC_PI_2);
+        return Ok(centred(h / 2.0, SharedShape::cylinder(h / 2.0, r), z_up));
+    }
     Ok(match *shape {
         Shape::Box { size_m: [x, y, z] } => centred(
             z / 2.0,
             SharedShape::cuboid(x / 2.0, y / 2.0, z / 2.0),
             glamx::Quat::IDENTITY,
         ),
-        Shape::Cylinder {
-            radius_m: r,
-            height_m: h,
-        }
-        | Shape::Cup {
-            radius_m: r,
-            height_m: h,
-        }
-        | Shape::Bottle {
-            radius_m: r,
-            height_m: h,
-        }
-        | Shape::Bowl {
-            radius_m: r,
-            height_m: h,
-        }
-        | Shape::Plate {
-            radius_m: r,
-            height_m: h,
-        } => {
-            // Native cylinders are y-up: turn them to z-up.
-            centred(
-                h / 2.0,
-                SharedShape::cylinder(h / 2.0, r),
-                glamx::Quat::from_rotation_x(std::f32::consts::FRAC_PI_2),
-            )
-        }
-        Shape::Mesh { .. } => SharedShape::convex_hull(&mesh.vertices)
+        _ => SharedShape::convex_hull(&mesh.vertices)
             .ok_or_else(|| bad(&"its vertices span no volume"))?,
     })
 }
