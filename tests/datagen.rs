@@ -254,3 +254,15 @@ fn dataset_show_rebuilds_an_instance_as_a_scene_with_its_goal() {
         Err(datagen::GenError::NoSuchInstance(99, 6))
     ));
 }
+
+/// The committed sample is exactly what this generator makes: catches accidental changes to
+/// generation or the shard format. After an intended change, regenerate it with
+/// `sport-viz gen --split train --instances 12 --per-shard 12 --seed 2026 --out scenes/dataset-sample`.
+#[test]
+fn committed_sample_matches_the_generator() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = GenConfig { seed: 2026, per_shard: 12, ..Default::default() };
+    gen(&c, 12, dir.path(), (0, 1));
+    let sample = common::repo().join("scenes/dataset-sample");
+    assert!(bytes(dir.path()) == bytes(&sample), "scenes/dataset-sample is stale: regenerate it (see this test's doc)");
+}
