@@ -510,7 +510,7 @@ pub fn run(
     assets::library(cfg.split).map_err(GenError::Split)?;
     std::fs::create_dir_all(out).map_err(|e| GenError::Io {
         path: out.display().to_string(),
-        detail: e.to_string(),
+        detail: format!("cannot create the output folder: {e}"),
     })?;
     let per = cfg.per_shard.max(1) as u64;
     let shard_count = instances.div_ceil(per) as usize;
@@ -617,7 +617,7 @@ pub fn read_dataset(dir: &Path) -> Result<Vec<(PathBuf, ShardContents)>, GenErro
     let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| GenError::Io {
             path: dir.display().to_string(),
-            detail: e.to_string(),
+            detail: format!("cannot read the dataset folder: {e}"),
         })?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
