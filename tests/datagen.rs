@@ -261,8 +261,15 @@ fn dataset_show_rebuilds_an_instance_as_a_scene_with_its_goal() {
 #[test]
 fn committed_sample_matches_the_generator() {
     let dir = tempfile::tempdir().unwrap();
-    let c = GenConfig { seed: 2026, per_shard: 12, ..Default::default() };
+    let c = GenConfig {
+        seed: 2026,
+        per_shard: 12,
+        ..Default::default()
+    };
     gen(&c, 12, dir.path(), (0, 1));
     let sample = common::repo().join("scenes/dataset-sample");
-    assert!(bytes(dir.path()) == bytes(&sample), "scenes/dataset-sample is stale: regenerate it (see this test's doc)");
+    assert!(
+        bytes(dir.path()) == bytes(&sample),
+        "scenes/dataset-sample is stale: regenerate it (see this test's doc)"
+    );
 }

@@ -1,0 +1,38 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sport_train.data import MOVABLE, REFERENCE, RELATIONS, ShardFormatError, load_dataset, load_shard
+from sport_train.pose import pose9_to_matrix
+
+SAMPLE = Path(__file__).resolve().parents[2] / "scenes" / "dataset-sample"
+
+
+def test_sample_has_the_documented_layout():
+    t, instances = load_dataset(SAMPLE)
+    n = len(instances)
+    assert t["clouds"].shape == (n, 6, 256, 3) and t["clouds"].dtype == np.float32
+    assert t["goal_pose"].shape == (n, 9) and t["initial_pose"].shape == (n, 6, 9)
+    for i, meta in enumerate(instances):
+        types = t["object_type"][i]
+        assert (types == MOVABLE).sum() == 1
+        assert (types == REFERENCE).sum() == len(meta["reference_ids"]) == (2 if meta["relation"] == "between" else 1)
+        assert RELATIONS[t["relation"][i]] == meta["relation"]
+        slot = int(np.argmax(types == MOVABLE))
+        assert t["object_id"][i, slot] == meta["movable_id"]
+        # Valid rotations: the 9-D goal is a proper rotation (Gram-Schmidt is a no-op on it).
+        r = pose9_to_matrix(t["goal_pose"][i])[:3, :3]
+        np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-4)
+        # Clouds sit on or above the table (z >= 0, a few mm of slack) in real units.
+        real = t["clouds"][i][types > 0]
+        assert real[..., 2].min() > -0.01 and real[..., 2].max() < 0.5
+
+
+def test_not_a_shard_is_a_clear_error(tmp_path):
+    bad = tmp_path / "shard-00000.safetensors"
+    bad.write_bytes(b"\x08\x00\x00\x00\x00\x00\x00\x00{}      ")
+    with pytest.raises(Exception):
+        load_shard(bad)
+    with pytest.raises(FileNotFoundError):
+        load_dataset(tmp_path / "empty")
