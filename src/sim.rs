@@ -101,7 +101,8 @@ pub fn generate_from(cfg: &SceneConfig, library: &[assets::AssetSpec]) -> Result
             return Err(SimError::NoRoom(cfg.object_count));
         }
         let spec = library.choose(&mut rng).ok_or(SimError::EmptyLibrary)?;
-        let (color_name, color_rgb) = *PALETTE.choose(&mut rng).expect("palette is not empty");
+        let drawn = *PALETTE.choose(&mut rng).expect("palette is not empty");
+        let (color_name, color_rgb) = spec.color.unwrap_or(drawn);
         if objects
             .iter()
             .any(|o| o.label == spec.label && o.color_name == color_name)

@@ -221,7 +221,6 @@ fn held_out_phrasings_never_appear_in_training_instructions() {
             "upon",
             "left hand side",
             "at the back of",
-            "coffee mug",
             "saucer",
         ] {
             assert!(

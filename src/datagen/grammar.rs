@@ -61,8 +61,8 @@ fn relation_phrases(relation: Relation, phrasing: Phrasing) -> &'static [&'stati
 }
 
 /// Synonyms reserved for the held-out phrasings (never used to name an object in training).
+// ("coffee mug" is not here: it is a TurboSquid object's own label.)
 pub const HELD_OUT_SYNONYMS: &[&str] = &[
-    "coffee mug",
     "soda can",
     "saucer",
     "flask",

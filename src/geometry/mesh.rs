@@ -27,6 +27,8 @@ pub enum Shape {
     Plate { radius_m: f32, height_m: f32 },
     /// A bottle: a body, a shoulder and a neck.
     Bottle { radius_m: f32, height_m: f32 },
+    /// A mesh of the object library, by asset id (see [`crate::assets::registry`]).
+    Asset { asset_id: String },
     /// Any triangle mesh (object frame, metres).
     Mesh {
         vertices_m: Vec<[f32; 3]>,
@@ -45,6 +47,8 @@ pub enum ShapeError {
     BadIndex(usize, u32, usize),
     #[error("mesh vertex {0} is not finite")]
     NonFiniteVertex(usize),
+    #[error("asset '{0}' is not in the installed object library (install the mesh packages: bash .ci/setup)")]
+    UnknownAsset(String),
 }
 
 impl Shape {
@@ -56,7 +60,7 @@ impl Shape {
             | Shape::Bowl { radius_m, height_m }
             | Shape::Plate { radius_m, height_m }
             | Shape::Bottle { radius_m, height_m } => Some((radius_m, height_m)),
-            Shape::Box { .. } | Shape::Mesh { .. } => None,
+            Shape::Box { .. } | Shape::Mesh { .. } | Shape::Asset { .. } => None,
         }
     }
 
@@ -105,7 +109,7 @@ impl Shape {
                     (0.38 * r, h),
                     (0.0, h),
                 ],
-                Shape::Box { .. } | Shape::Mesh { .. } => {
+                Shape::Box { .. } | Shape::Mesh { .. } | Shape::Asset { .. } => {
                     unreachable!("round_dims is None for these")
                 }
             };
@@ -129,6 +133,9 @@ impl Shape {
                 mesh.validate()?;
                 Ok(mesh)
             }
+            Shape::Asset { asset_id } => crate::assets::registry::find(asset_id)
+                .map(|a| (*a.mesh).clone())
+                .ok_or_else(|| ShapeError::UnknownAsset(asset_id.clone())),
             _ => unreachable!("round shapes returned above"),
         }
     }

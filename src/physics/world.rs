@@ -103,6 +103,12 @@ pub struct World {
 /// body): objects put "in" a bowl rest at rim height, and nothing fits under a shoulder.
 pub fn collision_shape(id: u16, shape: &Shape) -> Result<SharedShape, PhysicsError> {
     let bad = |e: &dyn std::fmt::Display| PhysicsError::Shape(id, e.to_string());
+    if let Shape::Asset { asset_id } = shape {
+        // Library meshes collide as their conservative proxy (box or cylinder).
+        let asset = crate::assets::registry::find(asset_id)
+            .ok_or_else(|| bad(&format!("asset '{asset_id}' is not installed")))?;
+        return collision_shape(id, &asset.proxy);
+    }
     // Validates the dimensions (one place checks them) and serves the general mesh case.
     let mesh = shape.to_mesh().map_err(|e| bad(&e))?;
     let centred = |z_half: f32, s: SharedShape, rotation: glamx::Quat| {
