@@ -297,7 +297,13 @@ pub fn run_generation(
                     .iter()
                     .map(|o| WorkloadObject {
                         id: o.id,
-                        shape: o.shape.clone(),
+                        // Both engines simulate the same collision shapes (library meshes' proxies).
+                        shape: match &o.shape {
+                            crate::geometry::Shape::Asset { asset_id } => crate::assets::registry::find(asset_id)
+                                .map(|a| a.proxy.clone())
+                                .unwrap_or_else(|| o.shape.clone()),
+                            other => other.clone(),
+                        },
                         start: pose_to_xyzw(&lift(&o.world_from_object)),
                     })
                     .collect(),

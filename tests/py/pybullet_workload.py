@@ -2,7 +2,9 @@
 simulator) for a side-by-side figure. Reads the jobs sport-viz exported (JSON) and, per
 instance, does what sport-viz does: settle the initial scene, render depth and segmentation
 (TinyRenderer, CPU), then place the movable object at its goal and run the settle check.
-Same shapes (boxes; cylinders for round objects), density, friction, time step and rest rule.
+Same collision shapes (boxes; cylinders for round objects and library-mesh proxies), density,
+friction, time step and rest rule. PyBullet renders those collision shapes (no visual meshes are
+loaded), so its render is cheaper than sport-viz's ray cast of the full meshes.
 
 usage: pybullet_workload.py JOBS.json   -> prints {"seconds": .., "instances": .., "realistic": ..}
 """
