@@ -299,9 +299,11 @@ pub fn run_generation(
                         id: o.id,
                         // Both engines simulate the same collision shapes (library meshes' proxies).
                         shape: match &o.shape {
-                            crate::geometry::Shape::Asset { asset_id } => crate::assets::registry::find(asset_id)
-                                .map(|a| a.proxy.clone())
-                                .unwrap_or_else(|| o.shape.clone()),
+                            crate::geometry::Shape::Asset { asset_id } => {
+                                crate::assets::registry::find(asset_id)
+                                    .map(|a| a.proxy.clone())
+                                    .unwrap_or_else(|| o.shape.clone())
+                            }
                             other => other.clone(),
                         },
                         start: pose_to_xyzw(&lift(&o.world_from_object)),

@@ -55,6 +55,10 @@ pub struct MeshAsset {
     pub supports_objects: bool,
 }
 
+/// Grid of the vertex clustering applied to library meshes: 3 mm is below a pixel of the
+/// tabletop camera at 0.7 m, and it cuts scans from ~10k vertices to ~1-2k.
+const DECIMATION_CELL_M: f32 = 0.003;
+
 /// Folders that are not tabletop objects (furniture, faucets, stickers, racks) or that ship no OBJ.
 const EXCLUDED: &[&str] = &[
     "basin_faucet_base",
@@ -264,16 +268,16 @@ fn load_one(dir: &Path, name: &str, source: Source) -> Result<Option<MeshAsset>,
     if parts.is_empty() {
         return Ok(None);
     }
-    let mut mesh = Mesh {
+    let mut raw = Mesh {
         vertices: Vec::new(),
         triangles: Vec::new(),
     };
     for (obj_path, scale) in &parts {
         let text = std::fs::read_to_string(obj_path).map_err(|e| bad(obj_path, e.to_string()))?;
         let part = parse_obj(&text).map_err(|d| bad(obj_path, d))?;
-        let base = mesh.vertices.len() as u32;
+        let base = raw.vertices.len() as u32;
         // HOPE scans are y-up; the table frame is z-up.
-        mesh.vertices.extend(part.vertices.iter().map(|v| {
+        raw.vertices.extend(part.vertices.iter().map(|v| {
             let v = *v * *scale;
             if source == Source::Hope {
                 Vec3::new(v.x, -v.z, v.y)
@@ -281,9 +285,10 @@ fn load_one(dir: &Path, name: &str, source: Source) -> Result<Option<MeshAsset>,
                 v
             }
         }));
-        mesh.triangles
+        raw.triangles
             .extend(part.triangles.iter().map(|t| t.map(|i| i + base)));
     }
+    let mut mesh = raw.decimated(DECIMATION_CELL_M);
     let bb = mesh.aabb();
     let shift = Vec3::new(bb.center().x, bb.center().y, bb.min.z);
     for v in &mut mesh.vertices {

@@ -266,6 +266,46 @@ impl Mesh {
         }
     }
 
+    /// Vertex clustering on a grid of `cell_m`: vertices in one cell merge into their mean and
+    /// collapsed triangles are dropped. Scans carry far more detail than a tabletop camera or
+    /// the predicates need, and every geometric query is linear in the vertex count.
+    pub fn decimated(&self, cell_m: f32) -> Mesh {
+        use std::collections::HashMap;
+        let key = |v: Vec3| {
+            (
+                (v.x / cell_m).floor() as i64,
+                (v.y / cell_m).floor() as i64,
+                (v.z / cell_m).floor() as i64,
+            )
+        };
+        let mut cells: HashMap<(i64, i64, i64), u32> = HashMap::new();
+        let mut sums: Vec<(Vec3, u32)> = Vec::new();
+        let remap: Vec<u32> = self
+            .vertices
+            .iter()
+            .map(|&v| {
+                let id = *cells.entry(key(v)).or_insert_with(|| {
+                    sums.push((Vec3::ZERO, 0));
+                    (sums.len() - 1) as u32
+                });
+                sums[id as usize].0 += v;
+                sums[id as usize].1 += 1;
+                id
+            })
+            .collect();
+        let vertices = sums.iter().map(|(s, n)| *s / *n as f32).collect();
+        let triangles = self
+            .triangles
+            .iter()
+            .map(|t| t.map(|i| remap[i as usize]))
+            .filter(|[a, b, c]| a != b && b != c && a != c)
+            .collect();
+        Mesh {
+            vertices,
+            triangles,
+        }
+    }
+
     pub fn aabb(&self) -> Aabb {
         Aabb::from_points(self.vertices.iter().copied()).unwrap_or(Aabb {
             min: Vec3::ZERO,
@@ -387,6 +427,22 @@ mod tests {
             triangles: vec![[0, 1, 2]],
         };
         assert!(matches!(bad.to_mesh(), Err(ShapeError::BadIndex(0, 1, 1))));
+    }
+
+    #[test]
+    fn decimation_merges_close_vertices_and_keeps_the_shape() {
+        let fine = Shape::Bowl {
+            radius_m: 0.08,
+            height_m: 0.05,
+        }
+        .to_mesh()
+        .unwrap();
+        let coarse = fine.decimated(0.01);
+        assert!(coarse.vertices.len() < fine.vertices.len());
+        assert!(!coarse.triangles.is_empty());
+        assert!((coarse.aabb().size() - fine.aabb().size()).length() < 0.02);
+        // A grid finer than the vertex spacing changes nothing but order.
+        assert_eq!(fine.decimated(1e-5).triangles.len(), fine.triangles.len());
     }
 
     #[test]
