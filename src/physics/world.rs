@@ -239,22 +239,23 @@ mod tests {
         }
     }
 
+    /// Settles one body dropped at `start`.
+    fn settle_one(shape: &Shape, start: Pose3, cfg: &SettleConfig) -> SettleOutcome {
+        let body = BodySpec {
+            id: 1,
+            shape,
+            world_from_object: start,
+        };
+        World::new(&table(), &[body]).unwrap().settle(cfg, &mut ())
+    }
+
     #[test]
     fn dropped_box_lands_on_table_and_rests() {
         let shape = Shape::Box {
             size_m: [0.1, 0.1, 0.05],
         };
         let start = Pose3::from_translation(Vec3::new(0.0, 0.0, 0.05));
-        let mut w = World::new(
-            &table(),
-            &[BodySpec {
-                id: 1,
-                shape: &shape,
-                world_from_object: start,
-            }],
-        )
-        .unwrap();
-        let out = w.settle(&SettleConfig::default(), &mut ());
+        let out = settle_one(&shape, start, &SettleConfig::default());
         assert!(out.at_rest);
         let z = out.final_states[0].pose.translation.z;
         assert!(z.abs() < 0.005, "base should rest on z = 0, got {z}");
@@ -266,22 +267,11 @@ mod tests {
             size_m: [0.1, 0.1, 0.05],
         };
         let start = Pose3::from_translation(Vec3::new(0.9, 0.0, 0.0));
-        let mut w = World::new(
-            &table(),
-            &[BodySpec {
-                id: 1,
-                shape: &shape,
-                world_from_object: start,
-            }],
-        )
-        .unwrap();
-        let out = w.settle(
-            &SettleConfig {
-                max_duration_secs: 0.5,
-                ..Default::default()
-            },
-            &mut (),
-        );
+        let cfg = SettleConfig {
+            max_duration_secs: 0.5,
+            ..Default::default()
+        };
+        let out = settle_one(&shape, start, &cfg);
         assert!(!out.at_rest);
         assert!(out.final_states[0].pose.translation.z < -0.3);
     }
@@ -314,16 +304,7 @@ mod tests {
             },
         ] {
             let start = crate::geometry::yaw_pose(Vec3::new(0.1, 0.0, 0.005), 1.0);
-            let mut w = World::new(
-                &table(),
-                &[BodySpec {
-                    id: 1,
-                    shape: &shape,
-                    world_from_object: start,
-                }],
-            )
-            .unwrap();
-            let out = w.settle(&SettleConfig::default(), &mut ());
+            let out = settle_one(&shape, start, &SettleConfig::default());
             assert!(
                 out.at_rest && out.duration_secs < 1.0,
                 "{shape:?} still moving after {} s",
