@@ -18,7 +18,9 @@ fn splits_are_disjoint_by_source_and_asset() {
     for t in train {
         assert!(!test.iter().any(|s| s.asset_id == t.asset_id));
         assert!(
-            t.asset_id.starts_with("proc/") || t.asset_id.starts_with("libero/turbosquid_objects/"),
+            t.asset_id.starts_with("proc/")
+                || t.asset_id.starts_with("libero/turbosquid_objects/")
+                || t.asset_id.starts_with("robosuite/"),
             "{}",
             t.asset_id
         );
