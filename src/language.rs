@@ -192,6 +192,72 @@ fn names_object(o: &SceneObject, word: &str) -> bool {
 
 /// The scene object a phrase refers to.
 pub fn ground_phrase<'s>(scene: &'s Scene, phrase: &str) -> Result<&'s SceneObject, LanguageError> {
+    // "the mug near the plate": of the objects the head names, the one nearest the anchor.
+    let w = words(phrase);
+    if let Some((at, len)) = ANCHOR_WORDS.iter().find_map(|a| {
+        let aw: Vec<&str> = a.split(' ').collect();
+        (1..w.len())
+            .find(|&i| {
+                i + aw.len() < w.len() && w[i..i + aw.len()].iter().zip(&aw).all(|(x, y)| x == y)
+            })
+            .map(|i| (i, aw.len()))
+    }) {
+        let head = w[..at].join(" ");
+        let anchor = ground_phrase(scene, &w[at + len..].join(" "))?;
+        let mut near: Vec<(&SceneObject, f32)> = head_candidates(scene, &head)?
+            .into_iter()
+            .filter(|o| o.id != anchor.id)
+            .map(|o| {
+                (
+                    o,
+                    (o.world_from_object.translation - anchor.world_from_object.translation)
+                        .truncate()
+                        .length(),
+                )
+            })
+            .collect();
+        near.sort_by(|a, b| a.1.total_cmp(&b.1));
+        return match near.as_slice() {
+            [] => Err(LanguageError::Unknown {
+                phrase: phrase.to_string(),
+                listing: scene.object_listing(),
+            }),
+            [(one, _)] => Ok(one),
+            [(a, da), (b, db), ..] if db - da < ANCHOR_TIE_M => Err(LanguageError::Ambiguous {
+                phrase: phrase.to_string(),
+                candidates: format!("  - {}\n  - {}", a.display_name(), b.display_name()),
+            }),
+            [(one, _), ..] => Ok(one),
+        };
+    }
+    let candidates = head_candidates(scene, phrase)?;
+    match candidates.as_slice() {
+        [] => Err(LanguageError::Unknown {
+            phrase: phrase.to_string(),
+            listing: scene.object_listing(),
+        }),
+        [one] => Ok(one),
+        many => Err(LanguageError::Ambiguous {
+            phrase: phrase.to_string(),
+            candidates: many
+                .iter()
+                .map(|o| format!("  - {}", o.display_name()))
+                .collect::<Vec<_>>()
+                .join("\n"),
+        }),
+    }
+}
+
+/// Words that tie an object to a nearby one ("the cup near the plate").
+pub const ANCHOR_WORDS: &[&str] = &["near", "beside", "next to", "closest to"];
+/// Two candidates closer than this in distance to the anchor are a tie.
+const ANCHOR_TIE_M: f32 = 0.01;
+
+/// The objects a phrase without an anchor can mean (label, category, synonyms, colour, size).
+fn head_candidates<'s>(
+    scene: &'s Scene,
+    phrase: &str,
+) -> Result<Vec<&'s SceneObject>, LanguageError> {
     let content = content_words(phrase);
     let unknown = || LanguageError::Unknown {
         phrase: phrase.to_string(),
@@ -234,18 +300,7 @@ pub fn ground_phrase<'s>(scene: &'s Scene, phrase: &str) -> Result<&'s SceneObje
         };
         candidates = vec![pick];
     }
-    match candidates.as_slice() {
-        [] => Err(unknown()),
-        [one] => Ok(one),
-        many => Err(LanguageError::Ambiguous {
-            phrase: phrase.to_string(),
-            candidates: many
-                .iter()
-                .map(|o| format!("  - {}", o.display_name()))
-                .collect::<Vec<_>>()
-                .join("\n"),
-        }),
-    }
+    Ok(candidates)
 }
 
 /// A command resolved against a scene.
@@ -335,6 +390,14 @@ mod tests {
         let c = p("put the can on the left side of the box");
         assert_eq!(c.relation, Relation::LeftOf);
         assert_eq!(c.references, vec!["the box".to_string()]);
+    }
+
+    #[test]
+    fn anchored_phrases_stay_in_the_object_phrase() {
+        let c = p("put the mug near the plate to the left of the bowl");
+        assert_eq!(c.movable, "the mug near the plate");
+        assert_eq!(c.references, vec!["the bowl".to_string()]);
+        assert_eq!(c.relation, Relation::LeftOf);
     }
 
     #[test]

@@ -20,7 +20,8 @@ fn splits_are_disjoint_by_source_and_asset() {
         assert!(
             t.asset_id.starts_with("proc/")
                 || t.asset_id.starts_with("libero/turbosquid_objects/")
-                || t.asset_id.starts_with("robosuite/"),
+                || t.asset_id.starts_with("robosuite/")
+                || t.asset_id.starts_with("pybullet/"),
             "{}",
             t.asset_id
         );

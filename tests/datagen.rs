@@ -222,6 +222,8 @@ fn held_out_phrasings_never_appear_in_training_instructions() {
             "left hand side",
             "at the back of",
             "saucer",
+            "next to",
+            "closest to",
         ] {
             assert!(
                 !lower.contains(word),

@@ -64,3 +64,18 @@ fn moving_an_object_relative_to_itself_is_an_error() {
         Err(LanguageError::SelfReference(_))
     ));
 }
+
+#[test]
+fn clutter_phrases_pick_the_object_nearest_the_anchor() {
+    let scene = common::kitchen_scene();
+    // Mug 1 is at (-0.2, 0), mug 2 at (0.2, 0.1); the plate at (0.1, -0.15), the bowl at (0, 0).
+    let g = ground(&scene, "put the mug near the plate behind the bowl").unwrap();
+    assert_eq!((g.movable_id, g.reference_ids.clone()), (2, vec![3]));
+    let g = ground(&scene, "put the cup next to the blue bowl on the plate").unwrap();
+    // Both mugs are 0.2 m and ~0.22 m from the bowl: mug 1 is nearer.
+    assert_eq!((g.movable_id, g.reference_ids), (1, vec![4]));
+    assert!(matches!(
+        ground(&scene, "put the mug near the spaceship on the plate"),
+        Err(LanguageError::Unknown { .. })
+    ));
+}

@@ -24,6 +24,8 @@ pub enum Source {
     TurboSquid,
     /// robosuite's real-sized low-poly objects (MIT).
     Robosuite,
+    /// The named objects of `pybullet_data` (zlib).
+    PyBullet,
 }
 
 impl Source {
@@ -33,11 +35,12 @@ impl Source {
             Source::Hope => "stable_hope_objects",
             Source::TurboSquid => "turbosquid_objects",
             Source::Robosuite => "robosuite",
+            Source::PyBullet => "pybullet",
         }
     }
     pub fn split(self) -> super::Split {
         match self {
-            Source::TurboSquid | Source::Robosuite => super::Split::Train,
+            Source::TurboSquid | Source::Robosuite | Source::PyBullet => super::Split::Train,
             Source::GoogleScanned | Source::Hope => super::Split::Test,
         }
     }
@@ -188,6 +191,89 @@ pub fn find(asset_id: &str) -> Option<&'static MeshAsset> {
 /// The robosuite objects that are tabletop items (the others are doors, nuts, handles).
 const ROBOSUITE_OBJECTS: &[&str] = &["bottle", "bread", "can", "cereal", "lemon", "milk"];
 
+/// The named pybullet_data objects: (asset name, label, URDF). The tray is 1.2 m wide at its
+/// URDF scale and the soccer ball rolls forever, so neither is here.
+const PYBULLET_OBJECTS: &[(&str, &str, &str)] = &[
+    ("duck", "duck", "duck_vhacd.urdf"),
+    ("teddy", "teddy bear", "teddy_vhacd.urdf"),
+    ("mug", "mug", "objects/mug.urdf"),
+    ("lego", "lego brick", "lego/lego.urdf"),
+    ("jenga", "jenga block", "jenga/jenga.urdf"),
+    ("domino", "domino", "domino/domino.urdf"),
+];
+
+/// A URDF's first visual: its mesh (scaled, then placed by the visual origin) and colour.
+fn load_urdf(
+    root: &Path,
+    name: &str,
+    label: &str,
+    urdf: &str,
+) -> Result<Option<MeshAsset>, RegistryError> {
+    let path = root.join(urdf);
+    let bad = |detail: String| RegistryError::Bad {
+        path: path.display().to_string(),
+        detail,
+    };
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(None);
+    };
+    let Some(visual) = text
+        .split("<visual")
+        .nth(1)
+        .and_then(|v| v.split("</visual>").next())
+    else {
+        return Ok(None);
+    };
+    let tag = |t: &str| {
+        visual
+            .split(&format!("<{t}"))
+            .nth(1)
+            .and_then(|x| x.split('>').next())
+            .unwrap_or("")
+    };
+    let nums = |s: Option<&str>, n: usize, default: f32| -> Vec<f32> {
+        let v: Vec<f32> = s
+            .unwrap_or("")
+            .split_whitespace()
+            .filter_map(|x| x.parse().ok())
+            .collect();
+        if v.len() == n {
+            v
+        } else if v.len() == 1 {
+            vec![v[0]; n]
+        } else {
+            vec![default; n]
+        }
+    };
+    let mesh_tag = tag("mesh");
+    let Some(file) = attr(mesh_tag, "filename") else {
+        return Ok(None);
+    };
+    let scale = nums(attr(mesh_tag, "scale"), 3, 1.0);
+    let rpy = nums(attr(tag("origin"), "rpy"), 3, 0.0);
+    let xyz = nums(attr(tag("origin"), "xyz"), 3, 0.0);
+    let rgba = nums(attr(tag("color"), "rgba"), 4, 0.6);
+    let obj_path = path.parent().unwrap_or(root).join(file);
+    let obj = std::fs::read_to_string(&obj_path)
+        .map_err(|e| bad(format!("{}: {e}", obj_path.display())))?;
+    let mut raw = parse_obj(&obj).map_err(bad)?;
+    // URDF rpy: extrinsic roll (x), pitch (y), yaw (z).
+    let rotation = glamx::Quat::from_euler(glamx::EulerRot::ZYX, rpy[2], rpy[1], rpy[0]);
+    for v in &mut raw.vertices {
+        *v = rotation * (*v * Vec3::new(scale[0], scale[1], scale[2]))
+            + Vec3::new(xyz[0], xyz[1], xyz[2]);
+    }
+    let color_rgb = [rgba[0], rgba[1], rgba[2]].map(|c| (c.clamp(0.0, 1.0) * 255.0) as u8);
+    Ok(finish(
+        raw,
+        format!("pybullet/{name}"),
+        Source::PyBullet,
+        label.to_string(),
+        nearest_color_name(color_rgb).to_string(),
+        color_rgb,
+    ))
+}
+
 fn load(root: &Path) -> Result<Vec<MeshAsset>, RegistryError> {
     let mut out = Vec::new();
     // robosuite sits beside the LIBERO package in site-packages.
@@ -200,6 +286,17 @@ fn load(root: &Path) -> Result<Vec<MeshAsset>, RegistryError> {
     for name in ROBOSUITE_OBJECTS {
         if let Some(mut a) = load_one(&robosuite, name, Source::Robosuite)? {
             a.asset_id = format!("robosuite/{name}");
+            out.push(a);
+        }
+    }
+    let pybullet = root.join("../../pybullet_data");
+    if !pybullet.is_dir() {
+        return Err(RegistryError::NotInstalled {
+            searched: pybullet.display().to_string(),
+        });
+    }
+    for (name, label, urdf) in PYBULLET_OBJECTS {
+        if let Some(a) = load_urdf(&pybullet, name, label, urdf)? {
             out.push(a);
         }
     }
@@ -314,17 +411,6 @@ fn load_one(dir: &Path, name: &str, source: Source) -> Result<Option<MeshAsset>,
         raw.triangles
             .extend(part.triangles.iter().map(|t| t.map(|i| i + base)));
     }
-    let mut mesh = raw.decimated(DECIMATION_CELL_M);
-    let bb = mesh.aabb();
-    let shift = Vec3::new(bb.center().x, bb.center().y, bb.min.z);
-    for v in &mut mesh.vertices {
-        *v -= shift;
-    }
-    let size = mesh.aabb().size();
-    if size.min_element() < 0.005 || size.max_element() > 0.4 {
-        return Ok(None); // not a tabletop-sized object at this scale
-    }
-
     let words: Vec<&str> = name.split('_').collect();
     let color_word = words
         .iter()
@@ -343,7 +429,6 @@ fn load_one(dir: &Path, name: &str, source: Source) -> Result<Option<MeshAsset>,
         .find(|c| joined.ends_with(*c))
         .map(|c| c.to_string())
         .unwrap_or_else(|| kind_words.last().copied().unwrap_or(name).to_string());
-    let category = label.split(' ').next_back().unwrap_or(&label).to_string();
     let texture = xml
         .split("<texture ")
         .skip(1)
@@ -361,9 +446,33 @@ fn load_one(dir: &Path, name: &str, source: Source) -> Result<Option<MeshAsset>,
             (nearest_color_name(mean).to_string(), mean)
         }
     };
+    let asset_id = format!("libero/{}/{name}", source.folder());
+    Ok(finish(raw, asset_id, source, label, color_name, color_rgb))
+}
 
-    // Round footprint: near-square box whose points fill about pi/4 of it.
-    let half = mesh.aabb().size() * 0.5;
+/// Decimates, recentres (origin at the base centre), rejects what is not tabletop-sized, and
+/// derives the collision proxy.
+fn finish(
+    raw: Mesh,
+    asset_id: String,
+    source: Source,
+    label: String,
+    color_name: String,
+    color_rgb: [u8; 3],
+) -> Option<MeshAsset> {
+    let mut mesh = raw.decimated(DECIMATION_CELL_M);
+    let bb = mesh.aabb();
+    let shift = Vec3::new(bb.center().x, bb.center().y, bb.min.z);
+    for v in &mut mesh.vertices {
+        *v -= shift;
+    }
+    let size = mesh.aabb().size();
+    if size.min_element() < 0.005 || size.max_element() > 0.4 || mesh.triangles.is_empty() {
+        return None; // not a tabletop-sized object at this scale
+    }
+    let category = label.split(' ').next_back().unwrap_or(&label).to_string();
+    // Round footprint: near-square box whose points lie within its circumscribed circle.
+    let half = size * 0.5;
     let r = mesh
         .vertices
         .iter()
@@ -381,8 +490,8 @@ fn load_one(dir: &Path, name: &str, source: Source) -> Result<Option<MeshAsset>,
             size_m: size.to_array(),
         }
     };
-    Ok(Some(MeshAsset {
-        asset_id: format!("libero/{}/{name}", source.folder()),
+    Some(MeshAsset {
+        asset_id,
         source,
         synonyms: synonyms_of(&category),
         supports_objects: SUPPORTS.contains(&category.as_str()),
@@ -392,7 +501,7 @@ fn load_one(dir: &Path, name: &str, source: Source) -> Result<Option<MeshAsset>,
         color_rgb,
         mesh: Arc::new(mesh),
         proxy,
-    }))
+    })
 }
 
 /// A Wavefront OBJ's vertices and faces (polygons fanned into triangles; 1-based or negative indices).

@@ -123,6 +123,26 @@ fn object_names(
             names.push(format!("the {s} {} {noun}", target.color_name));
         }
     }
+    // Clutter: "the mug near the red plate" (only where that picks the target out).
+    let anchor_words: &[&str] = if phrasing == Phrasing::Train {
+        &["near", "beside"]
+    } else {
+        &["next to", "closest to"]
+    };
+    let plain: Vec<String> = names
+        .iter()
+        .filter(|n| n.split(' ').count() == 2)
+        .cloned()
+        .collect();
+    for anchor in scene.objects.iter().filter(|o| o.id != target.id) {
+        let (Some(head), Some(word)) = (plain.choose(rng), anchor_words.choose(rng)) else {
+            break;
+        };
+        names.push(format!(
+            "{head} {word} the {} {}",
+            anchor.color_name, anchor.label
+        ));
+    }
     names.retain(|n| language::ground_phrase(scene, n).is_ok_and(|o| o.id == target.id));
     names
 }

@@ -303,6 +303,10 @@ pub fn generate_instance(cfg: &GenConfig, index: u64) -> (Result<Instance, GenEr
             s.others_displaced += 1;
         } else if !(report.verdict.holds && report.settled_verdict.holds) {
             s.relation_lost_in_settle += 1;
+        } else if !stored_goal_is_valid(&scene, &report, relation) {
+            // The shard stores the goal as f32 9-D; a placement valid only to the last bit
+            // (a domino balanced on its edge) is too fragile to train on.
+            s.unstable += 1;
         } else {
             s.accepted += 1;
             let meta = InstanceMeta {
@@ -338,6 +342,44 @@ pub fn generate_instance(cfg: &GenConfig, index: u64) -> (Result<Instance, GenEr
         }
     }
     (Err(GenError::GaveUp { index }), stats)
+}
+
+/// Re-checks the goal as a trainer will read it: through the 9-D pose vector.
+fn stored_goal_is_valid(scene: &Scene, report: &pipeline::RunReport, relation: Relation) -> bool {
+    use crate::physics::{check_placement, BodySpec, RealismThresholds};
+    use crate::relation::{evaluate, Body, ViewFrame};
+    let Ok(goal) = crate::geometry::pose_from_pose9(&pose9_from_pose(&report.goal_pose)) else {
+        return false;
+    };
+    if goal == report.goal_pose {
+        return true;
+    }
+    let Some(movable) = scene.object(report.grounded.movable_id) else {
+        return false;
+    };
+    let refs: Vec<Body> = report
+        .grounded
+        .reference_ids
+        .iter()
+        .filter_map(|&id| scene.object(id).map(Body::of))
+        .collect();
+    let holds = evaluate(
+        relation,
+        &ViewFrame::from_camera(&scene.camera),
+        &Body::at(movable, goal),
+        &refs,
+    )
+    .is_ok_and(|v| v.holds);
+    let others = BodySpec::all_except(&scene.objects, movable.id);
+    holds
+        && check_placement(
+            &scene.table,
+            &others,
+            &BodySpec::at(movable, goal),
+            &RealismThresholds::default(),
+            &mut (),
+        )
+        .is_ok_and(|r| r.realistic)
 }
 
 /// The tensors and metadata of a shard of instances.
