@@ -344,8 +344,7 @@ pub fn run_generation(
         } else {
             let err = String::from_utf8_lossy(&out.stderr);
             pybullet_note = Some(if err.contains("No module named 'pybullet'") {
-                "pybullet is not installed in the venv: run bash .ci/setup"
-                    .to_string()
+                "pybullet is not installed in the venv: run bash .ci/setup".to_string()
             } else {
                 format!(
                     "the PyBullet peer failed: {}",
