@@ -58,6 +58,8 @@ pub enum SimError {
     NoRoom(usize),
     #[error("the object library is empty")]
     EmptyLibrary,
+    #[error("object '{0}': {1}")]
+    Shape(&'static str, String),
     #[error(transparent)]
     Physics(#[from] PhysicsError),
     #[error(transparent)]
@@ -110,9 +112,10 @@ pub fn generate_from(cfg: &SceneConfig, library: &[assets::AssetSpec]) -> Result
             continue;
         }
         let shape = spec.sample_shape(&mut rng);
+        // Library meshes resolve through the registry, which can be missing: an error, not a panic.
         let mesh = shape
             .to_mesh()
-            .expect("procedural shapes are valid by construction");
+            .map_err(|e| SimError::Shape(spec.asset_id, e.to_string()))?;
         let xy = [
             rng.random_range(-DROP_AREA_HALF_M[0]..DROP_AREA_HALF_M[0]),
             rng.random_range(-DROP_AREA_HALF_M[1]..DROP_AREA_HALF_M[1]),
