@@ -10,6 +10,9 @@
 //! reports to an observer; [`viz`] is the one observer that writes a Rerun recording, and the
 //! only module that knows about Rerun.
 //!
+//! [`model`] holds the DDPM sampler of the learned goal-pose model (the ONNX predictor is to come);
+//! [`datagen`] makes training data with the same pipeline.
+//!
 //! Simulated scenes come from [`sim`] (procedural objects from [`assets`], settled in rapier,
 //! rendered by [`render`]). Frames, units and pose conventions are in [`geometry`].
 
@@ -19,6 +22,7 @@ pub mod cloud;
 pub mod datagen;
 pub mod geometry;
 pub mod language;
+pub mod model;
 pub mod physics;
 pub mod pipeline;
 pub mod relation;

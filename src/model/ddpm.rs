@@ -1,0 +1,272 @@
+//! DDPM sampling of the movable object's 9-D pose (the paper's Algorithm 1).
+//!
+//! `x_T ~ N(0, I)`; for t = T..1: `x_{t-1} = (x_t - (1 - α_t) / sqrt(1 - ᾱ_t) · ε_θ(x_t, t)) / sqrt(α_t) + σ_t z`,
+//! `z ~ N(0, I)` for t > 1 and 0 at t = 1, `σ_t² = β_t`. (The paper prints `sqrt(1 - α_t)` in
+//! the denominator; DDPM's derivation, and any trained ε-model, need `sqrt(1 - ᾱ_t)`.)
+//! Timesteps are 1-based as in the paper: step t uses `β_t = betas[t - 1]`.
+
+use rand::Rng;
+
+/// Dimension of the pose vector: translation + two rotation columns.
+pub const POSE_DIM: usize = 9;
+pub type PoseVec = [f32; POSE_DIM];
+
+/// A DDPM noise schedule.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Schedule {
+    pub betas: Vec<f64>,
+    pub alphas: Vec<f64>,
+    pub alpha_bars: Vec<f64>,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ScheduleError {
+    #[error("a schedule needs at least one step")]
+    Empty,
+    #[error("beta {index} is {value}: every beta must lie in (0, 1)")]
+    BadBeta { index: usize, value: f64 },
+}
+
+impl Schedule {
+    /// DDPM's linear schedule: β from `beta_start` to `beta_end` over `steps` (the paper: 200).
+    pub fn linear(steps: usize, beta_start: f64, beta_end: f64) -> Result<Schedule, ScheduleError> {
+        let betas = (0..steps)
+            .map(|i| {
+                if steps == 1 {
+                    beta_start
+                } else {
+                    beta_start + (beta_end - beta_start) * i as f64 / (steps - 1) as f64
+                }
+            })
+            .collect();
+        Schedule::from_betas(betas)
+    }
+
+    /// A schedule from its betas (as a model's metadata stores them).
+    pub fn from_betas(betas: Vec<f64>) -> Result<Schedule, ScheduleError> {
+        if betas.is_empty() {
+            return Err(ScheduleError::Empty);
+        }
+        if let Some((index, &value)) = betas
+            .iter()
+            .enumerate()
+            .find(|(_, b)| !(**b > 0.0 && **b < 1.0))
+        {
+            return Err(ScheduleError::BadBeta { index, value });
+        }
+        let alphas: Vec<f64> = betas.iter().map(|b| 1.0 - b).collect();
+        let alpha_bars = alphas
+            .iter()
+            .scan(1.0, |acc, a| {
+                *acc *= a;
+                Some(*acc)
+            })
+            .collect();
+        Ok(Schedule {
+            betas,
+            alphas,
+            alpha_bars,
+        })
+    }
+
+    pub fn steps(&self) -> usize {
+        self.betas.len()
+    }
+}
+
+/// Predicts the noise in a batch of noisy poses at timestep t (1-based).
+pub trait NoisePredictor {
+    type Error;
+    fn predict(&mut self, x_t: &[PoseVec], t: usize) -> Result<Vec<PoseVec>, Self::Error>;
+}
+
+/// Sees the batch after every denoising step (`t` is the step just taken; the last is 1).
+pub trait DenoiseObserver {
+    fn on_step(&mut self, _t: usize, _x: &[PoseVec]) {}
+}
+
+impl DenoiseObserver for () {}
+
+/// A standard normal sample (Box–Muller; `rand` alone, so seeds stay portable).
+pub fn standard_normal(rng: &mut impl Rng) -> f32 {
+    let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
+    let u2: f64 = rng.random();
+    ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SampleError<E> {
+    #[error("noise predictor failed at step {t}: {source}")]
+    Predictor { t: usize, source: E },
+    #[error("noise predictor returned {got} poses for a batch of {expected} at step {t}")]
+    BatchSize {
+        t: usize,
+        expected: usize,
+        got: usize,
+    },
+    #[error("noise predictor returned a non-finite value at step {t}")]
+    NonFinite { t: usize },
+}
+
+/// Algorithm 1 for a batch of `batch` poses. Deterministic in `rng`.
+pub fn sample<P: NoisePredictor>(
+    schedule: &Schedule,
+    predictor: &mut P,
+    batch: usize,
+    rng: &mut impl Rng,
+    observer: &mut dyn DenoiseObserver,
+) -> Result<Vec<PoseVec>, SampleError<P::Error>> {
+    let mut x: Vec<PoseVec> = (0..batch)
+        .map(|_| std::array::from_fn(|_| standard_normal(rng)))
+        .collect();
+    for t in (1..=schedule.steps()).rev() {
+        let eps = predictor
+            .predict(&x, t)
+            .map_err(|source| SampleError::Predictor { t, source })?;
+        if eps.len() != batch {
+            return Err(SampleError::BatchSize {
+                t,
+                expected: batch,
+                got: eps.len(),
+            });
+        }
+        if eps.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(SampleError::NonFinite { t });
+        }
+        let (a, ab, b) = (
+            schedule.alphas[t - 1],
+            schedule.alpha_bars[t - 1],
+            schedule.betas[t - 1],
+        );
+        let coef = (1.0 - a) / (1.0 - ab).sqrt();
+        let sigma = if t > 1 { b.sqrt() } else { 0.0 };
+        for (xi, ei) in x.iter_mut().zip(&eps) {
+            for k in 0..POSE_DIM {
+                let z = if t > 1 {
+                    standard_normal(rng) as f64
+                } else {
+                    0.0
+                };
+                xi[k] = (((xi[k] as f64 - coef * ei[k] as f64) / a.sqrt()) + sigma * z) as f32;
+            }
+        }
+        observer.on_step(t, &x);
+    }
+    Ok(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// The exact ε-predictor for data ~ N(mean, std² I): E[ε | x_t] in closed form.
+    struct Gaussian {
+        schedule: Schedule,
+        mean: PoseVec,
+        std: f64,
+    }
+
+    impl NoisePredictor for Gaussian {
+        type Error = String;
+        fn predict(&mut self, x_t: &[PoseVec], t: usize) -> Result<Vec<PoseVec>, String> {
+            let ab = self.schedule.alpha_bars[t - 1];
+            let var = ab * self.std * self.std + 1.0 - ab;
+            Ok(x_t
+                .iter()
+                .map(|x| {
+                    std::array::from_fn(|k| {
+                        ((x[k] as f64 - ab.sqrt() * self.mean[k] as f64) * (1.0 - ab).sqrt() / var)
+                            as f32
+                    })
+                })
+                .collect())
+        }
+    }
+
+    fn gaussian() -> Gaussian {
+        Gaussian {
+            schedule: Schedule::linear(200, 1e-4, 0.02).unwrap(),
+            mean: [0.3, -0.2, 0.05, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+            std: 0.05,
+        }
+    }
+
+    #[test]
+    fn sampling_with_the_exact_predictor_recovers_the_data_distribution() {
+        let mut model = gaussian();
+        let schedule = model.schedule.clone();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let n = 4000;
+        let xs = sample(&schedule, &mut model, n, &mut rng, &mut ()).unwrap();
+        for k in 0..POSE_DIM {
+            let mean = xs.iter().map(|x| x[k] as f64).sum::<f64>() / n as f64;
+            let var = xs.iter().map(|x| (x[k] as f64 - mean).powi(2)).sum::<f64>() / n as f64;
+            assert!(
+                (mean - model.mean[k] as f64).abs() < 0.01,
+                "dim {k}: mean {mean}"
+            );
+            // 200 linear steps leave ᾱ_T ≈ 0.13, so a little prior remains: std within 20%.
+            assert!(
+                (var.sqrt() - model.std).abs() < 0.2 * model.std,
+                "dim {k}: std {}",
+                var.sqrt()
+            );
+        }
+    }
+
+    #[test]
+    fn same_seed_same_trajectory_and_every_step_is_observed() {
+        struct Steps(Vec<usize>);
+        impl DenoiseObserver for Steps {
+            fn on_step(&mut self, t: usize, _: &[PoseVec]) {
+                self.0.push(t);
+            }
+        }
+        let schedule = Schedule::linear(200, 1e-4, 0.02).unwrap();
+        let run = |seed| {
+            let mut steps = Steps(vec![]);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let x = sample(&schedule, &mut gaussian(), 3, &mut rng, &mut steps).unwrap();
+            (x, steps.0)
+        };
+        let (a, steps) = run(1);
+        assert_eq!(a, run(1).0);
+        assert_ne!(a, run(2).0);
+        assert_eq!(steps, (1..=200).rev().collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn bad_schedules_and_bad_predictions_are_errors() {
+        assert_eq!(Schedule::from_betas(vec![]), Err(ScheduleError::Empty));
+        assert!(matches!(
+            Schedule::from_betas(vec![0.1, 1.0]),
+            Err(ScheduleError::BadBeta { index: 1, .. })
+        ));
+        struct Broken(bool);
+        impl NoisePredictor for Broken {
+            type Error = String;
+            fn predict(&mut self, x: &[PoseVec], _: usize) -> Result<Vec<PoseVec>, String> {
+                Ok(if self.0 {
+                    vec![[f32::NAN; 9]; x.len()]
+                } else {
+                    vec![[0.0; 9]; x.len() + 1]
+                })
+            }
+        }
+        let s = Schedule::linear(10, 1e-4, 0.02).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        assert_eq!(
+            sample(&s, &mut Broken(true), 2, &mut rng, &mut ()),
+            Err(SampleError::NonFinite { t: 10 })
+        );
+        assert_eq!(
+            sample(&s, &mut Broken(false), 2, &mut rng, &mut ()),
+            Err(SampleError::BatchSize {
+                t: 10,
+                expected: 2,
+                got: 3
+            })
+        );
+    }
+}
