@@ -10,6 +10,8 @@
 //! reports to an observer; [`viz`] is the one observer that writes a Rerun recording, and the
 //! only module that knows about Rerun.
 //!
+//! [`segmentation`] finds the table plane and the objects in a depth image with no ground truth
+//! (the start of captured-scene support).
 //! [`model`] holds the DDPM sampler of the learned goal-pose model (the ONNX predictor is to come);
 //! [`datagen`] makes training data with the same pipeline.
 //!
@@ -29,6 +31,7 @@ pub mod relation;
 pub mod render;
 pub mod sampler;
 pub mod scene;
+pub mod segmentation;
 pub mod sim;
 pub mod util;
 pub mod viz;
