@@ -357,7 +357,7 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
                         for a in lib {
                             let size = a.nominal_size_m();
                             println!(
-                                "  {:<12} {:<8} {:<24} ~{:.3} x {:.3} x {:.3} m",
+                                "  {:<52} {:<18} {:<22} ~{:.3} x {:.3} x {:.3} m",
                                 a.asset_id,
                                 a.label,
                                 a.synonyms.join(", "),
