@@ -357,8 +357,9 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
                         for a in lib {
                             let size = a.nominal_size_m();
                             println!(
-                                "  {:<52} {:<18} {:<22} ~{:.3} x {:.3} x {:.3} m",
+                                "  {:<52} {:<8} {:<18} {:<22} ~{:.3} x {:.3} x {:.3} m",
                                 a.asset_id,
+                                a.color.map(|c| c.0).unwrap_or("any"),
                                 a.label,
                                 a.synonyms.join(", "),
                                 size[0],
