@@ -48,11 +48,43 @@ impl Plane {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Cluster {
     pub points: Vec<Vec3>,
+    /// The pixel of each point (empty when the points came without pixels).
+    pub pixels: Vec<usize>,
     pub centroid: Vec3,
+}
+
+/// A rough shape class from a cluster's extents.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ShapeClass {
+    /// Under 3 cm tall: plates, trays, books lying down.
+    Flat,
+    /// Taller than 1.5 times its widest footprint side: bottles, cans standing.
+    Tall,
+    Compact,
+}
+
+/// What a cluster looks like: the words grounding can match.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClusterDescription {
+    pub color_name: &'static str,
+    /// Footprint extents along the table frame's x and y, and height above the table.
+    pub size_m: [f32; 3],
+    pub shape: ShapeClass,
 }
 
 /// Back-projects valid depth (finite, > 0) into the camera frame (pixel centres).
 pub fn camera_points(k: &Intrinsics, depth_m: &[f32]) -> Result<Vec<Vec3>, SegmentError> {
+    Ok(camera_points_with_pixels(k, depth_m)?
+        .into_iter()
+        .map(|(p, _)| p)
+        .collect())
+}
+
+/// [`camera_points`], each with the index of its pixel (for colours).
+pub fn camera_points_with_pixels(
+    k: &Intrinsics,
+    depth_m: &[f32],
+) -> Result<Vec<(Vec3, usize)>, SegmentError> {
     let n = (k.width * k.height) as usize;
     if depth_m.len() != n {
         return Err(SegmentError::SizeMismatch(depth_m.len(), n));
@@ -62,10 +94,13 @@ pub fn camera_points(k: &Intrinsics, depth_m: &[f32]) -> Result<Vec<Vec3>, Segme
         .enumerate()
         .filter(|(_, d)| d.is_finite() && **d > 0.0)
         .map(|(i, &d)| {
-            k.ray_in_camera(
-                (i as u32 % k.width) as f32 + 0.5,
-                (i as u32 / k.width) as f32 + 0.5,
-            ) * d
+            (
+                k.ray_in_camera(
+                    (i as u32 % k.width) as f32 + 0.5,
+                    (i as u32 / k.width) as f32 + 0.5,
+                ) * d,
+                i,
+            )
         })
         .collect())
 }
@@ -152,6 +187,16 @@ pub fn camera_from_table(plane: &Plane) -> Pose3 {
 
 /// Clusters of the points more than [`ABOVE_TABLE_M`] above the plane, largest first.
 pub fn cluster_above(points: &[Vec3], plane: &Plane) -> Vec<Cluster> {
+    let with: Vec<(Vec3, usize)> = points.iter().map(|p| (*p, usize::MAX)).collect();
+    let mut clusters = cluster_above_with_pixels(&with, plane);
+    for c in &mut clusters {
+        c.pixels.clear();
+    }
+    clusters
+}
+
+/// [`cluster_above`] for points that carry their pixel index.
+pub fn cluster_above_with_pixels(points: &[(Vec3, usize)], plane: &Plane) -> Vec<Cluster> {
     let key = |p: Vec3| {
         (
             (p.x / CLUSTER_VOXEL_M).floor() as i32,
@@ -159,9 +204,12 @@ pub fn cluster_above(points: &[Vec3], plane: &Plane) -> Vec<Cluster> {
             (p.z / CLUSTER_VOXEL_M).floor() as i32,
         )
     };
-    let mut voxels: HashMap<(i32, i32, i32), Vec<Vec3>> = HashMap::new();
-    for p in points.iter().filter(|p| plane.height(**p) > ABOVE_TABLE_M) {
-        voxels.entry(key(*p)).or_default().push(*p);
+    let mut voxels: HashMap<(i32, i32, i32), Vec<(Vec3, usize)>> = HashMap::new();
+    for &(p, px) in points
+        .iter()
+        .filter(|(p, _)| plane.height(*p) > ABOVE_TABLE_M)
+    {
+        voxels.entry(key(p)).or_default().push((p, px));
     }
     let mut seen: HashMap<(i32, i32, i32), ()> = HashMap::new();
     let mut keys: Vec<_> = voxels.keys().copied().collect();
@@ -174,8 +222,12 @@ pub fn cluster_above(points: &[Vec3], plane: &Plane) -> Vec<Cluster> {
         seen.insert(start, ());
         let mut queue = VecDeque::from([start]);
         let mut pts = Vec::new();
+        let mut pixels = Vec::new();
         while let Some(v) = queue.pop_front() {
-            pts.extend(voxels[&v].iter().copied());
+            for &(p, px) in &voxels[&v] {
+                pts.push(p);
+                pixels.push(px);
+            }
             for dx in -1..=1 {
                 for dy in -1..=1 {
                     for dz in -1..=1 {
@@ -191,12 +243,84 @@ pub fn cluster_above(points: &[Vec3], plane: &Plane) -> Vec<Cluster> {
             let centroid = pts.iter().copied().sum::<Vec3>() / pts.len() as f32;
             clusters.push(Cluster {
                 points: pts,
+                pixels,
                 centroid,
             });
         }
     }
     clusters.sort_by(|a, b| b.points.len().cmp(&a.points.len()));
     clusters
+}
+
+/// Colour name (robust to shading: brightness is normalised away for chromatic pixels, and each
+/// pixel votes), extents in the table frame, and shape class of a cluster.
+pub fn describe(cluster: &Cluster, plane: &Plane, color_rgb: &[u8]) -> ClusterDescription {
+    let mut votes: HashMap<&'static str, usize> = HashMap::new();
+    for &px in &cluster.pixels {
+        if let Some(c) = color_rgb.get(px * 3..px * 3 + 3) {
+            *votes.entry(color_word([c[0], c[1], c[2]])).or_default() += 1;
+        }
+    }
+    let color_name = votes
+        .into_iter()
+        .max_by_key(|(n, v)| (*v, *n))
+        .map(|(n, _)| n)
+        .unwrap_or("unknown");
+    let table_from_camera = camera_from_table(plane).inverse();
+    let local: Vec<Vec3> = cluster
+        .points
+        .iter()
+        .map(|p| table_from_camera.transform_point(*p))
+        .collect();
+    let bb = crate::geometry::Aabb::from_points(local.iter().copied()).unwrap_or(
+        crate::geometry::Aabb {
+            min: Vec3::ZERO,
+            max: Vec3::ZERO,
+        },
+    );
+    let height = bb.max.z.max(0.0);
+    let (sx, sy) = (bb.size().x, bb.size().y);
+    let shape = if height < 0.03 {
+        ShapeClass::Flat
+    } else if height > 1.5 * sx.max(sy) {
+        ShapeClass::Tall
+    } else {
+        ShapeClass::Compact
+    };
+    ClusterDescription {
+        color_name,
+        size_m: [sx, sy, height],
+        shape,
+    }
+}
+
+/// The palette word for one pixel: achromatic by value, else the palette colour of nearest
+/// hue/saturation once brightness is divided out.
+fn color_word(rgb: [u8; 3]) -> &'static str {
+    let [r, g, b] = rgb.map(|c| c as f32 / 255.0);
+    let max = r.max(g).max(b);
+    let min = r.min(g).min(b);
+    let saturation = if max > 0.0 { (max - min) / max } else { 0.0 };
+    if saturation < 0.2 {
+        return if max < 0.35 { "black" } else { "white" };
+    }
+    let norm = |c: [f32; 3]| {
+        let m = c[0].max(c[1]).max(c[2]).max(1e-6);
+        c.map(|x| x / m)
+    };
+    let p = norm([r, g, b]);
+    crate::assets::PALETTE
+        .iter()
+        .filter(|(n, _)| *n != "black" && *n != "white")
+        .min_by(|(_, a), (_, b)| {
+            let d = |c: &[u8; 3]| {
+                let q = norm(c.map(|x| x as f32 / 255.0));
+                (0..3).map(|i| (q[i] - p[i]).powi(2)).sum::<f32>()
+            };
+            d(a).total_cmp(&d(b))
+        })
+        .map(|(n, _)| *n)
+        .unwrap_or("unknown")
 }
 
 #[cfg(test)]
@@ -272,6 +396,52 @@ mod tests {
                 .unwrap();
             assert!(table_from_camera.transform_point(*inlier).z.abs() < 0.002);
         }
+    }
+
+    #[test]
+    fn clusters_get_the_colour_size_and_shape_of_their_object() {
+        let (mut right, mut total) = (0, 0);
+        for seed in [6u64, 21, 3, 15] {
+            let (scene, depth) = captured(seed);
+            let img = scene.images.as_ref().unwrap();
+            let pts = camera_points_with_pixels(&scene.camera.intrinsics, &depth).unwrap();
+            let plain: Vec<Vec3> = pts.iter().map(|(p, _)| *p).collect();
+            let plane = fit_plane(&plain, 0).unwrap();
+            let camera_from_world = scene.camera.world_from_camera.inverse();
+            for cluster in cluster_above_with_pixels(&pts, &plane) {
+                // The object this cluster is (nearest centroid).
+                let o = scene
+                    .objects
+                    .iter()
+                    .min_by(|a, b| {
+                        let d = |o: &crate::scene::SceneObject| {
+                            (camera_from_world.transform_point(o.world_from_object.translation)
+                                - cluster.centroid)
+                                .length()
+                        };
+                        d(a).total_cmp(&d(b))
+                    })
+                    .unwrap();
+                let desc = describe(&cluster, &plane, &img.color_rgb);
+                total += 1;
+                right += (desc.color_name == o.color_name) as usize;
+                // Heights are seen from above: within 1.5 cm of the object's.
+                assert!(
+                    (desc.size_m[2] - o.size_m().z).abs() < 0.015,
+                    "{}: height {} vs {}",
+                    o.display_name(),
+                    desc.size_m[2],
+                    o.size_m().z
+                );
+                if o.size_m().z < 0.025 {
+                    assert_eq!(desc.shape, ShapeClass::Flat, "{}", o.display_name());
+                }
+            }
+        }
+        assert!(
+            right * 10 >= total * 8,
+            "colour named right for {right} of {total} clusters"
+        );
     }
 
     #[test]
