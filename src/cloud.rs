@@ -3,7 +3,7 @@
 //! captured scenes.
 
 use crate::geometry::Vec3;
-use crate::scene::{Camera, Images};
+use crate::scene::{Camera, Images, Intrinsics};
 
 /// Points per object cloud the model and the recording use.
 pub const DEFAULT_POINTS_PER_OBJECT: usize = 512;
@@ -28,22 +28,27 @@ pub fn back_project(camera: &Camera, images: &Images, id: u16) -> Result<Vec<Vec
     if images.depth_m.len() != n || mask.len() != n {
         return Err(CloudError::SizeMismatch(images.depth_m.len(), n));
     }
-    let mut points = Vec::new();
-    for (i, (&m, &d)) in mask.iter().zip(&images.depth_m).enumerate() {
-        if m != id || !(d.is_finite() && d > 0.0) {
-            continue;
-        }
-        let (u, v) = (
-            (i as u32 % k.width) as f32 + 0.5,
-            (i as u32 / k.width) as f32 + 0.5,
-        );
-        let point_in_camera = k.ray_in_camera(u, v) * d;
-        points.push(camera.world_from_camera.transform_point(point_in_camera));
-    }
+    let points: Vec<Vec3> = depth_points(k, &images.depth_m)
+        .filter(|(i, _)| mask[*i] == id)
+        .map(|(_, point_in_camera)| camera.world_from_camera.transform_point(point_in_camera))
+        .collect();
     if points.is_empty() {
         return Err(CloudError::NotVisible(id));
     }
     Ok(points)
+}
+
+/// Every pixel with valid depth (finite, > 0) as (pixel index, point in the camera frame).
+/// Callers check that `depth_m` matches the intrinsics' size.
+pub fn depth_points<'a>(
+    k: &'a Intrinsics,
+    depth_m: &'a [f32],
+) -> impl Iterator<Item = (usize, Vec3)> + 'a {
+    depth_m
+        .iter()
+        .enumerate()
+        .filter(|(_, d)| d.is_finite() && **d > 0.0)
+        .map(|(i, &d)| (i, k.ray_through_pixel(i) * d))
 }
 
 /// Farthest-point sampling to exactly `count` points, deterministic: it starts from the point

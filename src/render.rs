@@ -75,17 +75,13 @@ impl Renderer {
         let mut depth_m = Vec::with_capacity(n);
         let mut mask = Vec::with_capacity(n);
         let origin = camera.world_from_camera.translation;
-        for v in 0..k.height {
-            for u in 0..k.width {
-                let d_cam = k.ray_in_camera(u as f32 + 0.5, v as f32 + 0.5);
-                let dir = camera.world_from_camera.rotation * d_cam;
-                // With d_cam.z == 1, the hit's time of impact is its z-depth.
-                let ray = Ray::new(origin, dir);
-                let (rgb, depth, id) = self.shade(&ray);
-                color_rgb.extend(rgb.map(|c| c.round().clamp(0.0, 255.0) as u8));
-                depth_m.push(depth);
-                mask.push(id);
-            }
+        for index in 0..n {
+            let dir = camera.world_from_camera.rotation * k.ray_through_pixel(index);
+            // The camera-frame ray has z = 1, so the hit's time of impact is its z-depth.
+            let (rgb, depth, id) = self.shade(&Ray::new(origin, dir));
+            color_rgb.extend(rgb.map(|c| c.round().clamp(0.0, 255.0) as u8));
+            depth_m.push(depth);
+            mask.push(id);
         }
         Images {
             width: k.width,

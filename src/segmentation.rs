@@ -89,19 +89,8 @@ pub fn camera_points_with_pixels(
     if depth_m.len() != n {
         return Err(SegmentError::SizeMismatch(depth_m.len(), n));
     }
-    Ok(depth_m
-        .iter()
-        .enumerate()
-        .filter(|(_, d)| d.is_finite() && **d > 0.0)
-        .map(|(i, &d)| {
-            (
-                k.ray_in_camera(
-                    (i as u32 % k.width) as f32 + 0.5,
-                    (i as u32 / k.width) as f32 + 0.5,
-                ) * d,
-                i,
-            )
-        })
+    Ok(crate::cloud::depth_points(k, depth_m)
+        .map(|(i, p)| (p, i))
         .collect())
 }
 

@@ -49,6 +49,13 @@ impl Intrinsics {
     pub fn ray_in_camera(&self, u: f32, v: f32) -> Vec3 {
         Vec3::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0)
     }
+
+    /// The ray through the centre of pixel `index` (row-major): the one pixel convention that
+    /// rendering and back-projection share.
+    pub fn ray_through_pixel(&self, index: usize) -> Vec3 {
+        let (u, v) = (index as u32 % self.width, index as u32 / self.width);
+        self.ray_in_camera(u as f32 + 0.5, v as f32 + 0.5)
+    }
 }
 
 /// The camera: intrinsics and `world_from_camera` (camera optical frame, ROS convention).
