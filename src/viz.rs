@@ -42,6 +42,16 @@ pub const SIM_TIMELINE: &str = "sim_time";
 const MOVABLE_RGB: [u8; 3] = [255, 140, 0];
 const REFERENCE_RGB: [u8; 3] = [30, 144, 255];
 const IRRELEVANT_RGB: [u8; 3] = [150, 150, 150];
+const ACCEPTED_RGB: [u8; 3] = [40, 200, 60];
+const REJECTED_RGB: [u8; 3] = [220, 40, 40];
+
+fn candidate_rgb(accepted: bool) -> [u8; 3] {
+    if accepted {
+        ACCEPTED_RGB
+    } else {
+        REJECTED_RGB
+    }
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum VizError {
@@ -430,13 +440,7 @@ impl RunObserver for Recording {
         self.log_static(
             "/world/sampler/candidates",
             &rerun::Points3D::new(self.candidates.iter().map(|c| c.0))
-                .with_colors(self.candidates.iter().map(|c| {
-                    if c.1 {
-                        rgba([40, 200, 60])
-                    } else {
-                        rgba([220, 40, 40])
-                    }
-                }))
+                .with_colors(self.candidates.iter().map(|c| rgba(candidate_rgb(c.1))))
                 .with_radii([0.004]),
         );
         let yes = |b: bool| if b { "✅ yes" } else { "❌ no" };
@@ -508,12 +512,10 @@ impl SamplerObserver for Recording {
             .find(|(_, r)| **r == Role::Movable)
             .and_then(|(id, _)| self.meshes.get(id))
         {
-            let color = if c.accepted {
-                [40, 200, 60]
-            } else {
-                [220, 40, 40]
-            };
-            self.log("/world/sampler/candidate/mesh", &mesh3d(mesh, color));
+            self.log(
+                "/world/sampler/candidate/mesh",
+                &mesh3d(mesh, candidate_rgb(c.accepted)),
+            );
         }
         self.log(
             "/plots/candidates/margin_m",
