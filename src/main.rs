@@ -3,7 +3,10 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
-use sport_viz::{assets, bench, datagen, pipeline, scene, sim, viz};
+use sport_viz::sampler::diffusion::DiffusionSampler;
+use sport_viz::sampler::random::RandomSampler;
+use sport_viz::sampler::{GoalSampler, RegionSampler};
+use sport_viz::{assets, bench, datagen, eval, model, pipeline, scene, sim, viz};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -42,18 +45,65 @@ struct RunArgs {
     /// with --save, do both.
     #[arg(long, num_args = 0..=1, default_missing_value = "")]
     connect: Option<String>,
-    /// Goal-pose sampler.
-    #[arg(long, value_enum, default_value_t = SamplerArg::Region)]
-    sampler: SamplerArg,
+    #[command(flatten)]
+    sampler: SamplerArgs,
     /// Seed of the sampler.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Step the diffusion sampler from the terminal (n: next step, c: continue, t N: run to
+    /// step N, s SEED: resample with another seed, p: print the pose), streaming to the viewer.
+    #[arg(long)]
+    interactive: bool,
+}
+
+#[derive(Args, Clone)]
+struct SamplerArgs {
+    /// Goal-pose sampler.
+    #[arg(long, value_enum, default_value_t = SamplerArg::Diffusion)]
+    sampler: SamplerArg,
+    /// Model folder (encoder.onnx, denoiser.onnx) for the diffusion sampler (default: the
+    /// committed models/sport-minilm).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Diffusion samples drawn per placement (the least penetrating is used).
+    #[arg(long, default_value_t = 1)]
+    samples: usize,
+}
+
+impl SamplerArgs {
+    fn kind(&self) -> pipeline::SamplerKind {
+        match self.sampler {
+            SamplerArg::Diffusion => pipeline::SamplerKind::Diffusion,
+            SamplerArg::Region => pipeline::SamplerKind::Region,
+            SamplerArg::Random => pipeline::SamplerKind::Random,
+        }
+    }
+    fn model_dir(&self) -> PathBuf {
+        self.model
+            .clone()
+            .unwrap_or_else(model::sport::default_model_dir)
+    }
+    fn build(&self, seed: u64) -> Result<Box<dyn GoalSampler>> {
+        Ok(match self.sampler {
+            SamplerArg::Diffusion => Box::new(
+                DiffusionSampler::load(&self.model_dir())?
+                    .seed(seed)
+                    .samples(self.samples),
+            ),
+            SamplerArg::Region => Box::new(RegionSampler::default().seed(seed)),
+            SamplerArg::Random => Box::new(RandomSampler { seed }),
+        })
+    }
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum SamplerArg {
+    /// The learned SPORT model: DDPM over the movable object's pose (ONNX graphs).
+    Diffusion,
     /// Baseline: sample inside the relation's region, reject collisions.
     Region,
+    /// Baseline: a random pose on the table.
+    Random,
 }
 
 #[derive(Subcommand)]
@@ -92,6 +142,30 @@ enum Command {
     /// Look at a generated dataset.
     #[command(subcommand)]
     Dataset(DatasetCommand),
+    /// Measure pose accuracy, physical realism and overall success on unseen objects (Table 1).
+    Eval {
+        #[arg(long, value_enum, default_value_t = SplitArg::Test)]
+        split: SplitArg,
+        /// Phrasings of the instructions: those seen in training, or only held-out ones.
+        #[arg(long, value_enum, default_value_t = PhrasingArg::Train)]
+        phrasing: PhrasingArg,
+        #[arg(long, default_value_t = 200)]
+        instances: u64,
+        #[command(flatten)]
+        sampler: SamplerArgs,
+        /// Seed of the evaluation instances.
+        #[arg(long, default_value_t = eval::EVAL_SEED)]
+        seed: u64,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Print the full report (every instance) as JSON instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Write one recording per failure into this folder, named by failure kind.
+        #[arg(long)]
+        triage: Option<PathBuf>,
+    },
     /// The object library.
     #[command(subcommand)]
     Objects(ObjectsCommand),
@@ -311,6 +385,61 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             print_stats(&summary.stats);
             Ok(ExitCode::SUCCESS)
         }
+        Some(Command::Eval {
+            split,
+            phrasing,
+            instances,
+            sampler,
+            seed,
+            threads,
+            json,
+            triage,
+        }) => {
+            let threads = threads.unwrap_or_else(|| {
+                std::thread::available_parallelism()
+                    .map(|n| n.get())
+                    .unwrap_or(1)
+            });
+            let cfg = eval::EvalConfig {
+                split: split.into(),
+                phrasing: match phrasing {
+                    PhrasingArg::Train => datagen::grammar::Phrasing::Train,
+                    PhrasingArg::HeldOut => datagen::grammar::Phrasing::HeldOut,
+                },
+                instances,
+                seed,
+                sampler: sampler.kind(),
+                samples: sampler.samples.max(1),
+                threads,
+                model_dir: sampler.model_dir(),
+                triage,
+            };
+            let pb = indicatif::ProgressBar::new(instances);
+            pb.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{spinner} evaluating [{bar:40}] {pos}/{len} instances, {per_sec}, eta {eta}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            let report = eval::evaluate(&cfg, &|n| pb.set_position(n))?;
+            pb.finish_and_clear();
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", eval::format_table(&report));
+                if !report.triage.is_empty() {
+                    println!(
+                        "{} triage recording(s) in {}",
+                        report.triage.len(),
+                        cfg.triage
+                            .as_ref()
+                            .map(|p| p.display().to_string())
+                            .unwrap_or_default()
+                    );
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Some(Command::Dataset(DatasetCommand::Show { dir, instance, out })) => {
             let (s, meta, goal) = datagen::show_instance(&dir, instance)?;
             scene::write_scene(&s, &out)?;
@@ -448,25 +577,50 @@ fn run(args: RunArgs) -> Result<ExitCode> {
             ),
         },
     };
+    // --interactive streams to a viewer unless told to save.
+    let connect = match (&args.connect, args.interactive && args.save.is_none()) {
+        (Some(u), _) => Some(u.clone()),
+        (None, true) => Some(String::new()),
+        (None, false) => None,
+    };
     let sinks = viz::Sinks {
-        save: match (&args.save, &args.connect) {
+        save: match (&args.save, &connect) {
             (Some(p), _) => Some(p.clone()),
             (None, Some(_)) => None,
             (None, None) => Some(default_recording_path(&path, &command)?),
         },
-        connect: args
-            .connect
-            .map(|u| if u.is_empty() { None } else { Some(u) }),
+        connect: connect.map(|u| if u.is_empty() { None } else { Some(u) }),
     };
     let opts = pipeline::RunOptions {
-        sampler: match args.sampler {
-            SamplerArg::Region => pipeline::SamplerKind::Region,
-        },
+        sampler: args.sampler.kind(),
         seed: args.seed,
         ..Default::default()
     };
+    // Load the model before the recording starts: a bad model is an error, not a recording.
+    let mut sampler = args.sampler.build(args.seed)?;
     let mut recording = viz::Recording::start(&format!("{} — {}", s.name, command), &sinks)?;
-    let result = pipeline::run(&s, &command, &opts, &mut recording);
+    let result = if args.interactive {
+        let stdin = std::io::stdin();
+        let mut results = sport_viz::interactive::run(
+            &s,
+            &command,
+            &opts,
+            sampler.as_mut(),
+            &mut recording,
+            stdin.lock(),
+            std::io::stdout(),
+        );
+        let saved = recording.finish()?;
+        if let Some(p) = saved {
+            println!("recording: {}", p.display());
+        }
+        return Ok(match results.pop() {
+            Some(Ok(_)) => ExitCode::SUCCESS,
+            _ => ExitCode::from(2),
+        });
+    } else {
+        pipeline::run_with(&s, &command, &opts, sampler.as_mut(), &mut recording)
+    };
     // The recording is kept on failure too: it shows the scene and where the run stopped.
     let saved = recording.finish()?;
     let where_ = saved

@@ -9,7 +9,10 @@ use crate::physics::{
     self, BodySpec, PhysicsError, RealismReport, RealismThresholds, SettleObserver,
 };
 use crate::relation::{self, Body, Region, RelationError, Verdict, ViewFrame};
-use crate::sampler::{Candidate, RegionSampler, SamplerError, SamplerObserver};
+use crate::sampler::random::RandomSampler;
+use crate::sampler::{
+    Candidate, DenoiseStep, GoalSampler, RegionSampler, SamplerError, SamplerObserver,
+};
 use crate::scene::Scene;
 
 /// An object's part in a command.
@@ -42,8 +45,23 @@ impl Role {
 /// Which goal-pose sampler a run uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SamplerKind {
+    /// The learned model (see [`crate::sampler::diffusion::DiffusionSampler`]); needs a loaded
+    /// model, so it runs through [`run_with`].
+    Diffusion,
     /// The region baseline (see [`crate::sampler::RegionSampler`]).
     Region,
+    /// Uniformly random on the table (see [`crate::sampler::random::RandomSampler`]).
+    Random,
+}
+
+impl SamplerKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SamplerKind::Diffusion => "diffusion",
+            SamplerKind::Region => "region",
+            SamplerKind::Random => "random",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -109,6 +127,8 @@ pub enum RunError {
     Relation(#[from] RelationError),
     #[error("physics: {0}")]
     Physics(#[from] PhysicsError),
+    #[error("the diffusion sampler needs a loaded model: use pipeline::run_with with a DiffusionSampler")]
+    NeedsModel,
 }
 
 /// Sees every stage of a run.
@@ -123,15 +143,46 @@ pub trait RunObserver: SamplerObserver + SettleObserver {
 
 impl RunObserver for () {}
 
-/// Runs the whole pipeline on one scene and command.
+/// Runs the whole pipeline on one scene and command with a baseline sampler (`opts.sampler`).
 pub fn run(
     scene: &Scene,
     command: &str,
     opts: &RunOptions,
     observer: &mut dyn RunObserver,
 ) -> Result<RunReport, RunError> {
+    match opts.sampler {
+        SamplerKind::Region => run_with(
+            scene,
+            command,
+            opts,
+            &mut RegionSampler::default().seed(opts.seed),
+            observer,
+        ),
+        SamplerKind::Random => run_with(
+            scene,
+            command,
+            opts,
+            &mut RandomSampler { seed: opts.seed },
+            observer,
+        ),
+        SamplerKind::Diffusion => {
+            observer.on_scene(scene);
+            observer.on_error(&RunError::NeedsModel);
+            Err(RunError::NeedsModel)
+        }
+    }
+}
+
+/// Runs the whole pipeline on one scene and command with the given sampler.
+pub fn run_with(
+    scene: &Scene,
+    command: &str,
+    opts: &RunOptions,
+    sampler: &mut dyn GoalSampler,
+    observer: &mut dyn RunObserver,
+) -> Result<RunReport, RunError> {
     observer.on_scene(scene);
-    let result = run_stages(scene, command, opts, observer);
+    let result = run_stages(scene, command, opts, sampler, observer);
     if let Err(e) = &result {
         observer.on_error(e);
     }
@@ -142,6 +193,7 @@ fn run_stages(
     scene: &Scene,
     command: &str,
     opts: &RunOptions,
+    sampler: &mut dyn GoalSampler,
     observer: &mut dyn RunObserver,
 ) -> Result<RunReport, RunError> {
     let grounded = language::ground(scene, command)?;
@@ -160,13 +212,13 @@ fn run_stages(
         .collect();
     observer.on_clouds(&with_roles);
 
-    let placement = match opts.sampler {
-        SamplerKind::Region => RegionSampler::default().seed(opts.seed).sample(
-            scene,
-            &grounded,
-            &mut Forward(observer),
-        )?,
-    };
+    let placement = sampler.sample(
+        scene,
+        command,
+        &grounded,
+        &with_roles,
+        &mut Forward(observer),
+    )?;
 
     let movable = scene
         .object(grounded.movable_id)
@@ -232,6 +284,9 @@ impl SamplerObserver for Forward<'_> {
     }
     fn on_candidate(&mut self, candidate: &Candidate) {
         self.0.on_candidate(candidate)
+    }
+    fn on_denoise_step(&mut self, step: &DenoiseStep) {
+        self.0.on_denoise_step(step)
     }
 }
 

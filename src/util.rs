@@ -27,3 +27,30 @@ pub fn temp_sibling(path: &Path) -> std::path::PathBuf {
         .unwrap_or_else(|| "out".into());
     path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
 }
+
+/// Finds `relative` inside the `site-packages` of the project's `.venv` (made by `.ci/setup`),
+/// looking from the current directory and from the repository this binary was built from.
+/// On failure, returns the `.venv` folders searched (for the error message).
+pub fn find_in_venv(relative: &str) -> Result<std::path::PathBuf, String> {
+    let mut roots = vec![];
+    if let Ok(cwd) = std::env::current_dir() {
+        roots.push(cwd);
+    }
+    roots.push(std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    for root in &roots {
+        let Ok(entries) = std::fs::read_dir(root.join(".venv/lib")) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let cand = e.path().join("site-packages").join(relative);
+            if cand.exists() {
+                return Ok(cand);
+            }
+        }
+    }
+    Err(roots
+        .iter()
+        .map(|r| r.join(".venv").display().to_string())
+        .collect::<Vec<_>>()
+        .join(", "))
+}

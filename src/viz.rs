@@ -17,6 +17,9 @@
 //! | `/physics/objects/<id>` (+ `/mesh`) | every body during the settle | `sim_time` |
 //! | `/physics/plots/{linear_speed_mps,angular_speed_radps,displacement_m}/<id>` | per-body plots | `sim_time` |
 //! | `/plots/candidates/margin_m` | predicate margin per candidate | `candidate` |
+//! | `/world/denoise/<k>` (+ `/axes`, `/cloud`) | diffusion sample k's pose at every step, the movable cloud moved there | `denoise_step` |
+//! | `/world/denoise_path/<k>` | sample k's translation path so far | `denoise_step` |
+//! | `/plots/denoise/{margin_m,inside}/<k>` | the relation's margin at sample k's pose, and 1 inside / 0 outside | `denoise_step` |
 //! | `/world/ground_truth/goal` (+ `/mesh`) | a goal stored with the instruction (datasets) | static |
 //! | `/parse`, `/verdict` | markdown: parse and grounding; the final verdict | static |
 
@@ -25,7 +28,7 @@ use crate::language::GroundedCommand;
 use crate::physics::{BodyState, SettleObserver};
 use crate::pipeline::{Role, RunError, RunObserver, RunReport};
 use crate::relation::Region;
-use crate::sampler::{Candidate, SamplerObserver};
+use crate::sampler::{Candidate, DenoiseStep, SamplerObserver};
 use crate::scene::Scene;
 use rerun::blueprint::{
     Blueprint, BlueprintActivation, Horizontal, Spatial2DView, Spatial3DView, Tabs,
@@ -38,6 +41,8 @@ use std::path::{Path, PathBuf};
 pub const APPLICATION_ID: &str = "sport-viz";
 pub const CANDIDATE_TIMELINE: &str = "candidate";
 pub const SIM_TIMELINE: &str = "sim_time";
+/// 0 = `x_T` (noise) ... T = the final sample `x_0`.
+pub const DENOISE_TIMELINE: &str = "denoise_step";
 
 const MOVABLE_RGB: [u8; 3] = [255, 140, 0];
 const REFERENCE_RGB: [u8; 3] = [30, 144, 255];
@@ -80,6 +85,10 @@ pub struct Recording {
     movable_cloud: Option<Vec<Vec3>>,
     candidates: Vec<([f32; 3], bool)>,
     start_poses: BTreeMap<u16, Pose3>,
+    /// Each diffusion sample's translation path so far.
+    denoise_paths: Vec<Vec<[f32; 3]>>,
+    /// Every object's `world_from_object` in the scene as loaded.
+    scene_poses: BTreeMap<u16, Pose3>,
 }
 
 fn rgba(c: [u8; 3]) -> Rgba32 {
@@ -158,9 +167,15 @@ pub fn blueprint() -> Blueprint {
                 TextDocumentView::new("Parse").with_origin("/parse").into(),
             ])
             .into(),
-            TimeSeriesView::new("Candidates")
-                .with_origin("/plots/candidates")
-                .into(),
+            Tabs::new([
+                TimeSeriesView::new("Denoising")
+                    .with_origin("/plots/denoise")
+                    .into(),
+                TimeSeriesView::new("Candidates")
+                    .with_origin("/plots/candidates")
+                    .into(),
+            ])
+            .into(),
         ])
         .into(),
     ]))
@@ -232,7 +247,14 @@ impl Recording {
             movable_cloud: None,
             candidates: Vec::new(),
             start_poses: BTreeMap::new(),
+            denoise_paths: Vec::new(),
+            scene_poses: BTreeMap::new(),
         })
+    }
+
+    /// Sends what is buffered (the interactive mode calls this at every pause).
+    pub fn flush(&self) {
+        let _ = self.rec.flush_blocking();
     }
 
     /// Flushes and closes the stream; a saved file is renamed into place only now, so a crash
@@ -283,6 +305,11 @@ impl Recording {
 
 impl RunObserver for Recording {
     fn on_scene(&mut self, scene: &Scene) {
+        self.scene_poses = scene
+            .objects
+            .iter()
+            .map(|o| (o.id, o.world_from_object))
+            .collect();
         let cam = &scene.camera;
         let k = &cam.intrinsics;
         self.log_static("/camera", &transform(&cam.world_from_camera));
@@ -498,6 +525,63 @@ impl SamplerObserver for Recording {
             .with_colors([rgba([255, 215, 0])])
             .with_radii([0.002]),
         );
+    }
+
+    fn on_denoise_step(&mut self, step: &DenoiseStep) {
+        let _ = self.rec.reset_time();
+        if step.index == 0 {
+            self.denoise_paths = vec![Vec::new(); step.world_from_object.len()];
+            // The movable cloud in its own frame, static under each sample's moving transform.
+            if let Some((pts, id)) = self.movable_cloud.as_ref().zip(
+                self.roles
+                    .iter()
+                    .find(|(_, r)| **r == Role::Movable)
+                    .map(|(id, _)| *id),
+            ) {
+                if let Some(object_from_world) = self.scene_poses.get(&id).map(|p| p.inverse()) {
+                    let local: Vec<[f32; 3]> = pts
+                        .iter()
+                        .map(|p| object_from_world.transform_point(*p).to_array())
+                        .collect();
+                    for k in 0..step.world_from_object.len() {
+                        self.log_static(
+                            &format!("/world/denoise/{k}/cloud"),
+                            &rerun::Points3D::new(local.iter().copied())
+                                .with_colors([rgba(MOVABLE_RGB)])
+                                .with_radii([0.0015]),
+                        );
+                        self.log_static(
+                            &format!("/world/denoise/{k}/axes"),
+                            &rerun::TransformAxes3D::new(0.05),
+                        );
+                    }
+                }
+            }
+        }
+        self.rec
+            .set_time_sequence(DENOISE_TIMELINE, step.index as i64);
+        for (k, pose) in step.world_from_object.iter().enumerate() {
+            let Some(pose) = pose else { continue };
+            self.log(&format!("/world/denoise/{k}"), &transform(pose));
+            let t = pose.translation;
+            if let Some(path) = self.denoise_paths.get_mut(k) {
+                path.push([t.x, t.y, t.z]);
+                let strip = rerun::LineStrips3D::new([path.clone()])
+                    .with_colors([rgba([255, 0, 255])])
+                    .with_radii([0.001]);
+                self.log(&format!("/world/denoise_path/{k}"), &strip);
+            }
+            if let Some(Some(v)) = step.verdicts.get(k) {
+                self.log(
+                    &format!("/plots/denoise/margin_m/{k}"),
+                    &rerun::Scalars::single(v.margin_m as f64),
+                );
+                self.log(
+                    &format!("/plots/denoise/inside/{k}"),
+                    &rerun::Scalars::single(if v.holds { 1.0 } else { 0.0 }),
+                );
+            }
+        }
     }
 
     fn on_candidate(&mut self, c: &Candidate) {

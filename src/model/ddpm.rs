@@ -80,7 +80,8 @@ pub trait NoisePredictor {
     fn predict(&mut self, x_t: &[PoseVec], t: usize) -> Result<Vec<PoseVec>, Self::Error>;
 }
 
-/// Sees the batch after every denoising step (`t` is the step just taken; the last is 1).
+/// Sees the batch before the first step (`t` = T + 1: `x_T`) and after every denoising step
+/// (`t` is the step just taken, so the batch is `x_{t-1}`; the last is 1, giving `x_0`).
 pub trait DenoiseObserver {
     fn on_step(&mut self, _t: usize, _x: &[PoseVec]) {}
 }
@@ -108,6 +109,21 @@ pub enum SampleError<E> {
     NonFinite { t: usize },
 }
 
+/// Where Algorithm 1's standard normals come from. `step` is 0 for `x_T` and t for the noise
+/// added at step t (t >= 2); `sample` and `k` index the batch and the pose component.
+pub trait NoiseSource {
+    fn normal(&mut self, step: usize, sample: usize, k: usize) -> f32;
+}
+
+/// Draws from a seeded generator in loop order (x_T first, then step by step).
+pub struct RngNoise<'a, R: Rng>(pub &'a mut R);
+
+impl<R: Rng> NoiseSource for RngNoise<'_, R> {
+    fn normal(&mut self, _step: usize, _sample: usize, _k: usize) -> f32 {
+        standard_normal(self.0)
+    }
+}
+
 /// Algorithm 1 for a batch of `batch` poses. Deterministic in `rng`.
 pub fn sample<P: NoisePredictor>(
     schedule: &Schedule,
@@ -116,9 +132,21 @@ pub fn sample<P: NoisePredictor>(
     rng: &mut impl Rng,
     observer: &mut dyn DenoiseObserver,
 ) -> Result<Vec<PoseVec>, SampleError<P::Error>> {
+    sample_with_noise(schedule, predictor, batch, &mut RngNoise(rng), observer)
+}
+
+/// Algorithm 1 with the noise given (the PyTorch sampler, fed the same noise, must agree).
+pub fn sample_with_noise<P: NoisePredictor>(
+    schedule: &Schedule,
+    predictor: &mut P,
+    batch: usize,
+    noise: &mut dyn NoiseSource,
+    observer: &mut dyn DenoiseObserver,
+) -> Result<Vec<PoseVec>, SampleError<P::Error>> {
     let mut x: Vec<PoseVec> = (0..batch)
-        .map(|_| std::array::from_fn(|_| standard_normal(rng)))
+        .map(|i| std::array::from_fn(|k| noise.normal(0, i, k)))
         .collect();
+    observer.on_step(schedule.steps() + 1, &x);
     for t in (1..=schedule.steps()).rev() {
         let eps = predictor
             .predict(&x, t)
@@ -140,10 +168,10 @@ pub fn sample<P: NoisePredictor>(
         );
         let coef = (1.0 - a) / (1.0 - ab).sqrt();
         let sigma = if t > 1 { b.sqrt() } else { 0.0 };
-        for (xi, ei) in x.iter_mut().zip(&eps) {
+        for (i, (xi, ei)) in x.iter_mut().zip(&eps).enumerate() {
             for k in 0..POSE_DIM {
                 let z = if t > 1 {
-                    standard_normal(rng) as f64
+                    noise.normal(t, i, k) as f64
                 } else {
                     0.0
                 };
@@ -233,7 +261,11 @@ mod tests {
         let (a, steps) = run(1);
         assert_eq!(a, run(1).0);
         assert_ne!(a, run(2).0);
-        assert_eq!(steps, (1..=200).rev().collect::<Vec<_>>());
+        assert_eq!(
+            steps,
+            (1..=201).rev().collect::<Vec<_>>(),
+            "x_T, then every step"
+        );
     }
 
     #[test]

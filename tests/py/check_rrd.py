@@ -37,7 +37,8 @@ def main(path):
     entities = sorted(str(e) for e in schema.entity_paths())
     timelines = sorted(str(i).split("timeline:")[-1].rstrip(")") for i in schema.index_columns())
     rows = {}
-    for timeline, contents in [("sim_time", "/physics/objects/**"), ("candidate", "/world/sampler/candidate")]:
+    for timeline, contents in [("sim_time", "/physics/objects/**"), ("candidate", "/world/sampler/candidate"),
+                               ("denoise_step", "/world/denoise/0")]:
         if timeline in timelines:
             rows[timeline] = int(store.reader(index=timeline, contents=contents).to_pandas().shape[0])
     blueprints = reader.blueprints()

@@ -1,5 +1,7 @@
-//! Goal-pose samplers and the observer they report to.
+//! Goal-pose samplers ([`GoalSampler`]) and the observer they report to.
 //!
+//! [`diffusion::DiffusionSampler`] is the learned model (the paper's method).
+//! [`random::RandomSampler`] places at random on the table (the lower bound).
 //! [`RegionSampler`] is the honest baseline: it draws candidate poses inside the relation's
 //! region (upright, resting on the table, or on the reference for "on top of"), rejects those
 //! that collide, and returns the first that passes. It knows the relation's geometry, which the
@@ -11,6 +13,12 @@ use crate::physics::{collision_shape, BodySpec, Obstacles, PhysicsError, Realism
 use crate::relation::{self, Body, Region, RelationError, Verdict, ViewFrame};
 use crate::scene::Scene;
 use rand::{Rng, SeedableRng};
+
+pub mod diffusion;
+pub mod random;
+
+use crate::geometry::Vec3 as Point3;
+use crate::pipeline::Role;
 
 /// Clearance above the support a candidate is placed at, so "resting" never starts as contact.
 pub const PLACEMENT_CLEARANCE_M: f32 = 0.001;
@@ -25,11 +33,42 @@ pub struct Candidate {
     pub accepted: bool,
 }
 
+/// One denoising step of the diffusion sampler, for every sample in the batch.
+#[derive(Debug, Clone, Copy)]
+pub struct DenoiseStep<'a> {
+    /// 0 for `x_T` (pure noise), T for the final `x_0`.
+    pub index: usize,
+    /// The DDPM timestep just taken (T + 1 for `x_T`).
+    pub t: usize,
+    /// T, the number of steps.
+    pub steps: usize,
+    /// Each sample's pose (None while its rotation vectors are degenerate).
+    pub world_from_object: &'a [Option<Pose3>],
+    /// The relation at each sample's pose (reported, never used by the model).
+    pub verdicts: &'a [Option<Verdict>],
+}
+
 /// Receives what a sampler does, step by step.
 pub trait SamplerObserver {
     /// The region the relation defines for this movable object (drawn in the recording).
     fn on_region(&mut self, _region: &Region) {}
     fn on_candidate(&mut self, _candidate: &Candidate) {}
+    fn on_denoise_step(&mut self, _step: &DenoiseStep) {}
+}
+
+/// Anything that proposes a goal pose for the movable object of a grounded command.
+pub trait GoalSampler {
+    fn name(&self) -> &'static str;
+    /// Seeds the next [`GoalSampler::sample`] (evaluation seeds each instance).
+    fn set_seed(&mut self, seed: u64);
+    fn sample(
+        &mut self,
+        scene: &Scene,
+        command: &str,
+        cmd: &GroundedCommand,
+        clouds: &[(u16, Role, Vec<Point3>)],
+        observer: &mut dyn SamplerObserver,
+    ) -> Result<Placement, SamplerError>;
 }
 
 impl SamplerObserver for () {}
@@ -42,6 +81,10 @@ pub enum SamplerError {
     Relation(#[from] RelationError),
     #[error(transparent)]
     Physics(#[from] PhysicsError),
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
+    #[error("all {samples} diffusion samples ended with degenerate rotation vectors")]
+    Degenerate { samples: usize },
     #[error("no collision-free pose inside the '{relation}' region after {tried} candidates (the region may be occupied or off the table)")]
     NoValidPose {
         relation: &'static str,
@@ -164,5 +207,24 @@ impl RegionSampler {
             relation: relation.as_str(),
             tried: self.max_candidates,
         })
+    }
+}
+
+impl GoalSampler for RegionSampler {
+    fn name(&self) -> &'static str {
+        "region"
+    }
+    fn set_seed(&mut self, seed: u64) {
+        self.seed = seed;
+    }
+    fn sample(
+        &mut self,
+        scene: &Scene,
+        _command: &str,
+        cmd: &GroundedCommand,
+        _clouds: &[(u16, Role, Vec<Point3>)],
+        observer: &mut dyn SamplerObserver,
+    ) -> Result<Placement, SamplerError> {
+        RegionSampler::sample(self, scene, cmd, observer)
     }
 }

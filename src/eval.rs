@@ -1,0 +1,495 @@
+//! Evaluation: the paper's Table 1 on objects never seen in training.
+//!
+//! Instances come from the dataset generator on the test split (Google Scanned Objects and HOPE
+//! scans; optionally the held-out phrasings) with an evaluation seed of their own, so every
+//! instance is known to be solvable. Each is run through the same [`pipeline::run_with`] the
+//! debugger runs, with `()` as observer, ground-truth masks (the paper's SPORT* setting) and
+//! the parser's grounding. An instance counts for:
+//!
+//! - **pose accuracy**: the relation holds at the sampled pose;
+//! - **physical realism**: collision-free, stable, nothing else displaced (rapier settle);
+//! - **overall success**: both.
+//!
+//! Parse/grounding failures (the command did not resolve to the instance's objects) are
+//! reported separately and count as failures in every column.
+
+use crate::assets::Split;
+use crate::datagen::{self, grammar::Phrasing, GenConfig};
+use crate::model::ModelError;
+use crate::pipeline::{self, RunError, RunObserver, RunOptions, RunReport, SamplerKind};
+use crate::relation::Relation;
+use crate::sampler::diffusion::DiffusionSampler;
+use crate::sampler::random::RandomSampler;
+use crate::sampler::{GoalSampler, RegionSampler};
+use crate::scene::Scene;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Seed of the evaluation instances (distinct from the datasets' default seed 0).
+pub const EVAL_SEED: u64 = 7_000_001;
+
+#[derive(Debug, Clone)]
+pub struct EvalConfig {
+    pub split: Split,
+    pub phrasing: Phrasing,
+    pub instances: u64,
+    pub seed: u64,
+    pub sampler: SamplerKind,
+    pub samples: usize,
+    pub threads: usize,
+    pub model_dir: PathBuf,
+    /// Write a recording of every failure here.
+    pub triage: Option<PathBuf>,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            split: Split::Test,
+            phrasing: Phrasing::Train,
+            instances: 100,
+            seed: EVAL_SEED,
+            sampler: SamplerKind::Diffusion,
+            samples: 1,
+            threads: 1,
+            model_dir: crate::model::sport::default_model_dir(),
+            triage: None,
+        }
+    }
+}
+
+/// How one instance ended (the first failure in this order names a triage recording).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    Success,
+    GroundingFailed,
+    SamplerFailed,
+    WrongRegion,
+    Collision,
+    Unstable,
+    OthersDisplaced,
+}
+
+impl Outcome {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Outcome::Success => "success",
+            Outcome::GroundingFailed => "grounding-failed",
+            Outcome::SamplerFailed => "sampler-failed",
+            Outcome::WrongRegion => "wrong-region",
+            Outcome::Collision => "collision",
+            Outcome::Unstable => "unstable",
+            Outcome::OthersDisplaced => "others-displaced",
+        }
+    }
+
+    fn of(report: &RunReport) -> Outcome {
+        let r = &report.realism;
+        if !report.verdict.holds {
+            Outcome::WrongRegion
+        } else if !r.collision_free {
+            Outcome::Collision
+        } else if !r.stable {
+            Outcome::Unstable
+        } else if !r.others_undisturbed {
+            Outcome::OthersDisplaced
+        } else {
+            Outcome::Success
+        }
+    }
+}
+
+/// One evaluated instance.
+#[derive(Debug, Clone, Serialize)]
+pub struct InstanceResult {
+    pub index: u64,
+    pub relation: &'static str,
+    pub instruction: String,
+    pub outcome: Outcome,
+    pub pose_accurate: bool,
+    pub realistic: bool,
+    pub success: bool,
+    pub detail: String,
+}
+
+/// A rate with its 95% Wilson score interval.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Rate {
+    pub hits: u64,
+    pub n: u64,
+    pub rate: f64,
+    pub ci95_low: f64,
+    pub ci95_high: f64,
+}
+
+impl Rate {
+    pub fn new(hits: u64, n: u64) -> Rate {
+        if n == 0 {
+            return Rate {
+                hits,
+                n,
+                rate: 0.0,
+                ci95_low: 0.0,
+                ci95_high: 0.0,
+            };
+        }
+        let (p, nf, z) = (hits as f64 / n as f64, n as f64, 1.959964);
+        let denom = 1.0 + z * z / nf;
+        let centre = (p + z * z / (2.0 * nf)) / denom;
+        let half = z * ((p * (1.0 - p) / nf) + z * z / (4.0 * nf * nf)).sqrt() / denom;
+        Rate {
+            hits,
+            n,
+            rate: p,
+            ci95_low: (centre - half).max(0.0),
+            ci95_high: (centre + half).min(1.0),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    pub name: String,
+    pub pose_accuracy: Rate,
+    pub physical_realism: Rate,
+    pub overall: Rate,
+}
+
+impl Row {
+    fn of(name: &str, results: &[&InstanceResult]) -> Row {
+        let n = results.len() as u64;
+        let count =
+            |f: &dyn Fn(&InstanceResult) -> bool| results.iter().filter(|r| f(r)).count() as u64;
+        Row {
+            name: name.to_string(),
+            pose_accuracy: Rate::new(count(&|r| r.pose_accurate), n),
+            physical_realism: Rate::new(count(&|r| r.realistic), n),
+            overall: Rate::new(count(&|r| r.success), n),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    pub split: &'static str,
+    pub phrasing: &'static str,
+    pub sampler: &'static str,
+    pub samples: usize,
+    pub seed: u64,
+    pub model: Option<String>,
+    pub overall: Row,
+    pub per_relation: Vec<Row>,
+    /// Counts per outcome (grounding failures, wrong region, collision, ...).
+    pub outcomes: Vec<(Outcome, u64)>,
+    pub seconds: f64,
+    pub results: Vec<InstanceResult>,
+    pub triage: Vec<String>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error("instance {index}: {source}")]
+    Instance {
+        index: u64,
+        source: datagen::GenError,
+    },
+    #[error("triage recording {path}: {detail}")]
+    Triage { path: String, detail: String },
+}
+
+fn gen_config(cfg: &EvalConfig) -> GenConfig {
+    GenConfig {
+        split: cfg.split,
+        phrasing: cfg.phrasing,
+        seed: cfg.seed,
+        ..Default::default()
+    }
+}
+
+/// The sampler of one worker thread.
+fn make_sampler(cfg: &EvalConfig, seed: u64) -> Result<Box<dyn GoalSampler>, ModelError> {
+    Ok(match cfg.sampler {
+        SamplerKind::Diffusion => Box::new(
+            DiffusionSampler::load(&cfg.model_dir)?
+                .seed(seed)
+                .samples(cfg.samples),
+        ),
+        SamplerKind::Region => Box::new(RegionSampler::default().seed(seed)),
+        SamplerKind::Random => Box::new(RandomSampler { seed }),
+    })
+}
+
+/// Runs one instance's scene and command with `observer`.
+fn run_instance(
+    scene: &Scene,
+    command: &str,
+    expected: (u16, &[u16]),
+    sampler: &mut dyn GoalSampler,
+    observer: &mut dyn RunObserver,
+) -> (Outcome, Option<RunReport>, String) {
+    match pipeline::run_with(scene, command, &RunOptions::default(), sampler, observer) {
+        Ok(report) => {
+            let mut refs = report.grounded.reference_ids.clone();
+            let mut want = expected.1.to_vec();
+            refs.sort_unstable();
+            want.sort_unstable();
+            if report.grounded.movable_id != expected.0 || refs != want {
+                let d = format!(
+                    "grounded to movable {} / references {:?}, the instance means {} / {:?}",
+                    report.grounded.movable_id,
+                    report.grounded.reference_ids,
+                    expected.0,
+                    expected.1
+                );
+                return (Outcome::GroundingFailed, Some(report), d);
+            }
+            let outcome = Outcome::of(&report);
+            let d = report.realism.failures().join("; ");
+            (outcome, Some(report), d)
+        }
+        Err(RunError::Language(e)) => (Outcome::GroundingFailed, None, e.to_string()),
+        Err(e) => (Outcome::SamplerFailed, None, e.to_string()),
+    }
+}
+
+/// Evaluates `cfg.instances` test instances on `cfg.threads` threads; `progress` is called
+/// with the number done after each instance.
+pub fn evaluate(
+    cfg: &EvalConfig,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<EvalReport, EvalError> {
+    let started = std::time::Instant::now();
+    let gen = gen_config(cfg);
+    // Fail fast (and once) on a missing or bad model, before any thread starts.
+    if cfg.sampler == SamplerKind::Diffusion {
+        crate::model::sport::SportModel::load(&cfg.model_dir)?;
+    }
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let threads = cfg.threads.max(1);
+    let results: Vec<Result<Vec<(InstanceResult, Option<Scene>)>, EvalError>> =
+        std::thread::scope(|s| {
+            let handles: Vec<_> = (0..threads)
+                .map(|_| {
+                    s.spawn(
+                        || -> Result<Vec<(InstanceResult, Option<Scene>)>, EvalError> {
+                            let mut out = Vec::new();
+                            let mut sampler = make_sampler(cfg, cfg.seed)?;
+                            loop {
+                                let i = next.fetch_add(1, Ordering::Relaxed) as u64;
+                                if i >= cfg.instances {
+                                    break;
+                                }
+                                let (inst, _) = datagen::generate_instance(&gen, i);
+                                let inst = inst
+                                    .map_err(|source| EvalError::Instance { index: i, source })?;
+                                let seed = cfg.seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                                sampler.set_seed(seed);
+                                let command = inst.meta.instruction.clone();
+                                let (outcome, report, detail) = run_instance(
+                                    &inst.scene,
+                                    &command,
+                                    (inst.meta.movable_id, &inst.meta.reference_ids),
+                                    sampler.as_mut(),
+                                    &mut (),
+                                );
+                                let grounded_ok = outcome != Outcome::GroundingFailed;
+                                let pose_accurate =
+                                    grounded_ok && report.as_ref().is_some_and(|r| r.verdict.holds);
+                                let realistic = grounded_ok
+                                    && report.as_ref().is_some_and(|r| r.realism.realistic);
+                                let keep_scene =
+                                    cfg.triage.is_some() && outcome != Outcome::Success;
+                                out.push((
+                                    InstanceResult {
+                                        index: i,
+                                        relation: inst.meta.relation.as_str(),
+                                        instruction: command,
+                                        outcome,
+                                        pose_accurate,
+                                        realistic,
+                                        success: pose_accurate && realistic,
+                                        detail,
+                                    },
+                                    keep_scene.then_some(inst.scene),
+                                ));
+                                progress(done.fetch_add(1, Ordering::Relaxed) as u64 + 1);
+                            }
+                            Ok(out)
+                        },
+                    )
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|_| Ok(Vec::new())))
+                .collect()
+        });
+    let mut all = Vec::new();
+    for r in results {
+        all.extend(r?);
+    }
+    all.sort_by_key(|(r, _)| r.index);
+
+    let mut triage = Vec::new();
+    if let Some(dir) = &cfg.triage {
+        std::fs::create_dir_all(dir).map_err(|e| EvalError::Triage {
+            path: dir.display().to_string(),
+            detail: e.to_string(),
+        })?;
+        let mut sampler = make_sampler(cfg, cfg.seed)?;
+        for (r, scene) in &all {
+            let Some(scene) = scene else { continue };
+            let path = dir.join(format!("{:05}-{}.rrd", r.index, r.outcome.as_str()));
+            let seed = cfg.seed ^ r.index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            sampler.set_seed(seed);
+            write_triage(scene, r, sampler.as_mut(), &path)?;
+            triage.push(path.display().to_string());
+        }
+    }
+
+    let results: Vec<InstanceResult> = all.into_iter().map(|(r, _)| r).collect();
+    let refs: Vec<&InstanceResult> = results.iter().collect();
+    let per_relation = Relation::ALL
+        .iter()
+        .map(|rel| {
+            let rs: Vec<&InstanceResult> = results
+                .iter()
+                .filter(|r| r.relation == rel.as_str())
+                .collect();
+            Row::of(rel.as_str(), &rs)
+        })
+        .collect();
+    let kinds = [
+        Outcome::Success,
+        Outcome::GroundingFailed,
+        Outcome::SamplerFailed,
+        Outcome::WrongRegion,
+        Outcome::Collision,
+        Outcome::Unstable,
+        Outcome::OthersDisplaced,
+    ];
+    let outcomes = kinds
+        .iter()
+        .map(|k| {
+            (
+                *k,
+                results.iter().filter(|r| r.outcome == *k).count() as u64,
+            )
+        })
+        .collect();
+    Ok(EvalReport {
+        split: cfg.split.as_str(),
+        phrasing: match cfg.phrasing {
+            Phrasing::Train => "train",
+            Phrasing::HeldOut => "held-out",
+        },
+        sampler: cfg.sampler.as_str(),
+        samples: cfg.samples,
+        seed: cfg.seed,
+        model: (cfg.sampler == SamplerKind::Diffusion).then(|| cfg.model_dir.display().to_string()),
+        overall: Row::of("overall", &refs),
+        per_relation,
+        outcomes,
+        seconds: started.elapsed().as_secs_f64(),
+        results,
+        triage,
+    })
+}
+
+fn write_triage(
+    scene: &Scene,
+    r: &InstanceResult,
+    sampler: &mut dyn GoalSampler,
+    path: &Path,
+) -> Result<(), EvalError> {
+    let bad = |e: &dyn std::fmt::Display| EvalError::Triage {
+        path: path.display().to_string(),
+        detail: e.to_string(),
+    };
+    let sinks = crate::viz::Sinks {
+        save: Some(path.to_path_buf()),
+        connect: None,
+    };
+    let mut rec = crate::viz::Recording::start(
+        &format!(
+            "{} — {} ({})",
+            scene.name,
+            r.instruction,
+            r.outcome.as_str()
+        ),
+        &sinks,
+    )
+    .map_err(|e| bad(&e))?;
+    let expected = scene
+        .instructions
+        .first()
+        .map(|i| (i.movable_id, i.reference_ids.clone()))
+        .unwrap_or_default();
+    let _ = run_instance(
+        scene,
+        &r.instruction,
+        (expected.0, &expected.1),
+        sampler,
+        &mut rec,
+    );
+    rec.finish().map_err(|e| bad(&e))?;
+    Ok(())
+}
+
+fn pct(r: &Rate) -> String {
+    format!(
+        "{:5.1}% [{:4.1}, {:4.1}]",
+        r.rate * 100.0,
+        r.ci95_low * 100.0,
+        r.ci95_high * 100.0
+    )
+}
+
+/// The report as the paper's Table 1 (rates with 95% intervals), then per relation.
+pub fn format_table(report: &EvalReport) -> String {
+    let mut s = format!(
+        "sampler {} ({} sample(s) per instance), split {} (phrasings: {}), {} instances, seed {}\n\n",
+        report.sampler,
+        report.samples,
+        report.split,
+        report.phrasing,
+        report.overall.overall.n,
+        report.seed
+    );
+    s.push_str(&format!(
+        "| {:<12} | {:<24} | {:<24} | {:<24} |\n|{}|{}|{}|{}|\n",
+        "",
+        "pose accuracy",
+        "physical realism",
+        "overall success",
+        "-".repeat(14),
+        "-".repeat(26),
+        "-".repeat(26),
+        "-".repeat(26)
+    ));
+    for row in std::iter::once(&report.overall).chain(&report.per_relation) {
+        s.push_str(&format!(
+            "| {:<12} | {:<24} | {:<24} | {:<24} |\n",
+            format!("{} ({})", row.name, row.overall.n),
+            pct(&row.pose_accuracy),
+            pct(&row.physical_realism),
+            pct(&row.overall)
+        ));
+    }
+    s.push_str("\noutcomes: ");
+    s.push_str(
+        &report
+            .outcomes
+            .iter()
+            .map(|(k, n)| format!("{} {n}", k.as_str()))
+            .collect::<Vec<_>>()
+            .join(", "),
+    );
+    s.push_str(&format!("\n{:.1} s\n", report.seconds));
+    s
+}

@@ -1,0 +1,391 @@
+//! The trained SPORT graphs (`encoder.onnx`, `denoiser.onnx`, made by
+//! `training/sport_train/export.py`) and the inputs they take.
+//!
+//! The encoder runs once per scene: text hidden states, every object's partial cloud in its own
+//! frame, the object types and the camera pose -> context tokens and per-object shape features.
+//! The denoiser runs once per diffusion step: context, shapes, types, every object's pose (the
+//! movable one noisy, the others fixed) and t -> the noise on every pose. The graphs carry their
+//! schedule and pose scaling as metadata (`sport.*` keys), read here, so Rust and PyTorch
+//! cannot disagree.
+
+use super::ddpm::{NoisePredictor, PoseVec, Schedule, POSE_DIM};
+use super::runtime::{self, port};
+use super::text::{TextStates, TEXT_DIM};
+use super::ModelError;
+use crate::geometry::{pose9_from_pose, Pose3, Vec3};
+use crate::pipeline::Role;
+use ort::session::Session;
+use ort::value::{TensorElementType, TensorRef};
+use std::path::{Path, PathBuf};
+
+pub const MODEL_FORMAT: &str = "sport-viz-model";
+pub const MODEL_FORMAT_VERSION: &str = "1";
+pub const ENCODER_FILE: &str = "encoder.onnx";
+pub const DENOISER_FILE: &str = "denoiser.onnx";
+/// Object type codes of the graphs (as in the shards).
+pub const TYPE_MOVABLE: i64 = 1;
+pub const TYPE_REFERENCE: i64 = 2;
+pub const TYPE_IRRELEVANT: i64 = 3;
+
+/// What the graphs' metadata says.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelMeta {
+    pub schedule: Schedule,
+    /// Translations are divided by this (per axis) before they enter the model.
+    pub translation_scale_m: [f32; 3],
+    pub points_per_object: usize,
+    pub d_model: usize,
+    pub shape_dim: usize,
+    pub train_step: u64,
+    pub text_encoder: String,
+}
+
+/// One scene as the encoder takes it (batch 1).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneInputs {
+    pub text: TextStates,
+    /// `objects × points × 3`, each object's cloud in its own frame.
+    pub clouds: Vec<f32>,
+    pub points: usize,
+    pub object_type: Vec<i64>,
+    /// `objects × 9`, normalised (see [`ModelMeta::normalise`]); the movable slot is overwritten.
+    pub poses: Vec<f32>,
+    pub camera: [f32; POSE_DIM],
+    pub movable_slot: usize,
+    /// Scene object id of each slot.
+    pub ids: Vec<u16>,
+}
+
+impl SceneInputs {
+    pub fn objects(&self) -> usize {
+        self.object_type.len()
+    }
+}
+
+/// The encoder's output for one scene.
+#[derive(Debug, Clone)]
+pub struct Encoded {
+    pub context: Vec<f32>,
+    pub context_mask: Vec<f32>,
+    pub context_len: usize,
+    pub shape: Vec<f32>,
+}
+
+pub struct SportModel {
+    encoder: Session,
+    denoiser: Session,
+    pub meta: ModelMeta,
+    pub dir: PathBuf,
+}
+
+/// The committed model: `models/sport-minilm` in the repository (or the current directory).
+pub fn default_model_dir() -> PathBuf {
+    let rel = Path::new("models/sport-minilm");
+    if rel.join(ENCODER_FILE).is_file() {
+        return rel.to_path_buf();
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+fn meta_of(session: &Session, path: &Path) -> Result<ModelMeta, ModelError> {
+    let bad = |detail: String| ModelError::BadModel {
+        path: path.display().to_string(),
+        detail,
+    };
+    let md = session.metadata().map_err(|e| bad(e.to_string()))?;
+    let get = |key: &str| {
+        md.custom(key).ok_or_else(|| {
+            bad(format!(
+                "metadata '{key}' is missing: not a graph written by training/sport_train/export.py"
+            ))
+        })
+    };
+    let format = get("sport.format")?;
+    if format != MODEL_FORMAT {
+        return Err(bad(format!(
+            "metadata sport.format is '{format}', expected '{MODEL_FORMAT}'"
+        )));
+    }
+    let version = get("sport.format_version")?;
+    if version != MODEL_FORMAT_VERSION {
+        return Err(bad(format!("model format version {version}; this sport-viz reads version {MODEL_FORMAT_VERSION}: re-export it with this checkout's training/")));
+    }
+    let betas: Vec<f64> =
+        serde_json::from_str(&get("sport.betas")?).map_err(|e| bad(format!("sport.betas: {e}")))?;
+    let schedule = Schedule::from_betas(betas).map_err(|e| bad(format!("sport.betas: {e}")))?;
+    let scale: Vec<f32> = serde_json::from_str(&get("sport.translation_scale_m")?)
+        .map_err(|e| bad(format!("sport.translation_scale_m: {e}")))?;
+    let translation_scale_m: [f32; 3] = scale
+        .as_slice()
+        .try_into()
+        .ok()
+        .filter(|s: &[f32; 3]| s.iter().all(|v| v.is_finite() && *v > 0.0))
+        .ok_or_else(|| {
+            bad(format!(
+                "sport.translation_scale_m is {scale:?}, expected 3 positive numbers"
+            ))
+        })?;
+    let int = |key: &str| -> Result<u64, ModelError> {
+        get(key)?
+            .parse::<u64>()
+            .map_err(|e| bad(format!("{key}: {e}")))
+    };
+    Ok(ModelMeta {
+        schedule,
+        translation_scale_m,
+        points_per_object: int("sport.points_per_object")? as usize,
+        d_model: int("sport.d_model")? as usize,
+        shape_dim: int("sport.shape_dim")? as usize,
+        train_step: int("sport.train_step")?,
+        text_encoder: get("sport.text_encoder")?,
+    })
+}
+
+impl ModelMeta {
+    pub fn normalise(&self, pose: &[f32; POSE_DIM]) -> PoseVec {
+        let mut v = *pose;
+        for k in 0..3 {
+            v[k] /= self.translation_scale_m[k];
+        }
+        v
+    }
+    pub fn denormalise(&self, v: &PoseVec) -> [f32; POSE_DIM] {
+        let mut p = *v;
+        for k in 0..3 {
+            p[k] *= self.translation_scale_m[k];
+        }
+        p
+    }
+}
+
+impl SportModel {
+    /// Opens `dir/encoder.onnx` and `dir/denoiser.onnx` and checks their ports and metadata.
+    pub fn load(dir: &Path) -> Result<SportModel, ModelError> {
+        let f32t = TensorElementType::Float32;
+        let i64t = TensorElementType::Int64;
+        let enc_path = dir.join(ENCODER_FILE);
+        let den_path = dir.join(DENOISER_FILE);
+        let encoder = runtime::open_session(&enc_path, 1)?;
+        runtime::check_ports(
+            &encoder,
+            &enc_path,
+            &[
+                port("text_hidden", f32t, 3),
+                port("text_mask", f32t, 2),
+                port("clouds", f32t, 4),
+                port("object_type", i64t, 2),
+                port("camera_pose", f32t, 2),
+            ],
+            &[
+                port("context", f32t, 3),
+                port("context_mask", f32t, 2),
+                port("shape", f32t, 3),
+            ],
+        )?;
+        let denoiser = runtime::open_session(&den_path, 1)?;
+        runtime::check_ports(
+            &denoiser,
+            &den_path,
+            &[
+                port("context", f32t, 3),
+                port("context_mask", f32t, 2),
+                port("shape", f32t, 3),
+                port("object_type", i64t, 2),
+                port("poses", f32t, 3),
+                port("t", i64t, 1),
+            ],
+            &[port("eps", f32t, 3)],
+        )?;
+        let meta = meta_of(&encoder, &enc_path)?;
+        let den_meta = meta_of(&denoiser, &den_path)?;
+        if den_meta != meta {
+            return Err(ModelError::BadModel {
+                path: den_path.display().to_string(),
+                detail: format!(
+                    "its metadata differs from {}: the two graphs come from different exports",
+                    enc_path.display()
+                ),
+            });
+        }
+        Ok(SportModel {
+            encoder,
+            denoiser,
+            meta,
+            dir: dir.to_path_buf(),
+        })
+    }
+
+    /// Builds the encoder inputs of a scene: slots in scene order, each object's cloud moved
+    /// into its own frame (`object_from_world * p`) and cut to the model's point count (the
+    /// clouds are farthest-point samples in selection order, so a prefix is one too).
+    pub fn scene_inputs(
+        &self,
+        text: TextStates,
+        clouds: &[(u16, Role, Vec<Vec3>)],
+        world_from_objects: &[(u16, Pose3)],
+        world_from_camera: &Pose3,
+    ) -> Result<SceneInputs, ModelError> {
+        let p = self.meta.points_per_object;
+        let mut out_clouds = Vec::with_capacity(clouds.len() * p * 3);
+        let mut types = Vec::new();
+        let mut poses = Vec::new();
+        let mut ids = Vec::new();
+        let mut movable_slot = None;
+        for (slot, (id, role, pts)) in clouds.iter().enumerate() {
+            if pts.is_empty() {
+                return Err(ModelError::Inputs(format!(
+                    "object {id} has an empty cloud: it is not visible to the camera"
+                )));
+            }
+            let pose = world_from_objects
+                .iter()
+                .find(|(i, _)| i == id)
+                .map(|(_, p)| *p)
+                .ok_or_else(|| ModelError::Inputs(format!("object {id} has no pose")))?;
+            let object_from_world = pose.inverse();
+            // Repeat the last points when an object shows fewer than p (as the shards do).
+            for k in 0..p {
+                let q = object_from_world * pts[k.min(pts.len() - 1)];
+                out_clouds.extend_from_slice(&q.to_array());
+            }
+            types.push(match role {
+                Role::Movable => TYPE_MOVABLE,
+                Role::Reference => TYPE_REFERENCE,
+                Role::Irrelevant => TYPE_IRRELEVANT,
+            });
+            if *role == Role::Movable {
+                movable_slot = Some(slot);
+            }
+            poses.extend_from_slice(&self.meta.normalise(&pose9_from_pose(&pose)));
+            ids.push(*id);
+        }
+        let movable_slot = movable_slot.ok_or_else(|| {
+            ModelError::Inputs("the scene's clouds have no movable object".into())
+        })?;
+        if out_clouds.iter().chain(&poses).any(|v| !v.is_finite()) {
+            return Err(ModelError::Inputs(
+                "a cloud or pose holds NaN or infinity".into(),
+            ));
+        }
+        Ok(SceneInputs {
+            text,
+            clouds: out_clouds,
+            points: p,
+            object_type: types,
+            poses,
+            camera: pose9_from_pose(world_from_camera),
+            movable_slot,
+            ids,
+        })
+    }
+
+    /// Runs the scene encoder (once per scene).
+    pub fn encode(&mut self, inputs: &SceneInputs) -> Result<Encoded, ModelError> {
+        let inf = |e: ort::Error| ModelError::Inference(format!("encoder: {e}"));
+        let (l, o, p) = (inputs.text.tokens, inputs.objects(), inputs.points);
+        let mask = vec![1f32; l];
+        let outputs = self
+            .encoder
+            .run(ort::inputs![
+                "text_hidden" => TensorRef::from_array_view(([1, l, TEXT_DIM], &inputs.text.hidden[..])).map_err(inf)?,
+                "text_mask" => TensorRef::from_array_view(([1, l], &mask[..])).map_err(inf)?,
+                "clouds" => TensorRef::from_array_view(([1, o, p, 3], &inputs.clouds[..])).map_err(inf)?,
+                "object_type" => TensorRef::from_array_view(([1, o], &inputs.object_type[..])).map_err(inf)?,
+                "camera_pose" => TensorRef::from_array_view(([1, POSE_DIM], &inputs.camera[..])).map_err(inf)?,
+            ])
+            .map_err(inf)?;
+        let take = |name: &str, want: &[usize]| -> Result<Vec<f32>, ModelError> {
+            let (shape, data) = outputs[name].try_extract_tensor::<f32>().map_err(inf)?;
+            let got: Vec<usize> = shape.iter().map(|&d| d as usize).collect();
+            if got != want {
+                return Err(ModelError::Inference(format!(
+                    "encoder output '{name}' has shape {got:?}, expected {want:?}"
+                )));
+            }
+            Ok(data.to_vec())
+        };
+        let n = l + 1;
+        Ok(Encoded {
+            context: take("context", &[1, n, self.meta.d_model])?,
+            context_mask: take("context_mask", &[1, n])?,
+            context_len: n,
+            shape: take("shape", &[1, o, self.meta.shape_dim])?,
+        })
+    }
+
+    /// One denoiser call for `x_t.len()` samples of the same scene: every sample's movable slot
+    /// holds its noisy pose, the other slots the fixed poses. Returns the movable slot's noise.
+    pub fn denoise(
+        &mut self,
+        inputs: &SceneInputs,
+        encoded: &Encoded,
+        x_t: &[PoseVec],
+        t: usize,
+    ) -> Result<Vec<PoseVec>, ModelError> {
+        let inf = |e: ort::Error| ModelError::Inference(format!("denoiser: {e}"));
+        let (b, o, n, d, s) = (
+            x_t.len(),
+            inputs.objects(),
+            encoded.context_len,
+            self.meta.d_model,
+            self.meta.shape_dim,
+        );
+        let tile =
+            |v: &[f32]| -> Vec<f32> { v.iter().copied().cycle().take(v.len() * b).collect() };
+        let context = tile(&encoded.context);
+        let cmask = tile(&encoded.context_mask);
+        let shape = tile(&encoded.shape);
+        let types: Vec<i64> = inputs
+            .object_type
+            .iter()
+            .copied()
+            .cycle()
+            .take(o * b)
+            .collect();
+        let mut poses = tile(&inputs.poses);
+        for (i, x) in x_t.iter().enumerate() {
+            let at = (i * o + inputs.movable_slot) * POSE_DIM;
+            poses[at..at + POSE_DIM].copy_from_slice(x);
+        }
+        let ts = vec![t as i64; b];
+        let outputs = self
+            .denoiser
+            .run(ort::inputs![
+                "context" => TensorRef::from_array_view(([b, n, d], &context[..])).map_err(inf)?,
+                "context_mask" => TensorRef::from_array_view(([b, n], &cmask[..])).map_err(inf)?,
+                "shape" => TensorRef::from_array_view(([b, o, s], &shape[..])).map_err(inf)?,
+                "object_type" => TensorRef::from_array_view(([b, o], &types[..])).map_err(inf)?,
+                "poses" => TensorRef::from_array_view(([b, o, POSE_DIM], &poses[..])).map_err(inf)?,
+                "t" => TensorRef::from_array_view(([b], &ts[..])).map_err(inf)?,
+            ])
+            .map_err(inf)?;
+        let (shape_out, data) = outputs["eps"].try_extract_tensor::<f32>().map_err(inf)?;
+        let got: Vec<usize> = shape_out.iter().map(|&d| d as usize).collect();
+        if got != [b, o, POSE_DIM] {
+            return Err(ModelError::Inference(format!(
+                "denoiser output 'eps' has shape {got:?}, expected {:?}",
+                [b, o, POSE_DIM]
+            )));
+        }
+        Ok((0..b)
+            .map(|i| {
+                let at = (i * o + inputs.movable_slot) * POSE_DIM;
+                std::array::from_fn(|k| data[at + k])
+            })
+            .collect())
+    }
+}
+
+/// The denoiser of one encoded scene as a [`NoisePredictor`] for [`super::ddpm::sample`].
+pub struct ScenePredictor<'a> {
+    pub model: &'a mut SportModel,
+    pub inputs: &'a SceneInputs,
+    pub encoded: &'a Encoded,
+}
+
+impl NoisePredictor for ScenePredictor<'_> {
+    type Error = ModelError;
+    fn predict(&mut self, x_t: &[PoseVec], t: usize) -> Result<Vec<PoseVec>, ModelError> {
+        self.model.denoise(self.inputs, self.encoded, x_t, t)
+    }
+}

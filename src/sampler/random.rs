@@ -1,0 +1,90 @@
+//! The random-placement baseline of Table 1: a uniformly random upright pose resting on the
+//! table (random yaw), knowing nothing of the instruction. It bounds from below what any
+//! sampler should reach.
+
+use super::{
+    Candidate, GoalSampler, Placement, SamplerError, SamplerObserver, PLACEMENT_CLEARANCE_M,
+};
+use crate::geometry::{Pose3, Quat, Vec3};
+use crate::language::GroundedCommand;
+use crate::physics::{collision_shape, BodySpec, Obstacles};
+use crate::pipeline::Role;
+use crate::relation::{self, Body, ViewFrame};
+use crate::scene::Scene;
+use rand::{Rng, SeedableRng};
+
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RandomSampler {
+    pub seed: u64,
+}
+
+impl GoalSampler for RandomSampler {
+    fn name(&self) -> &'static str {
+        "random"
+    }
+    fn set_seed(&mut self, seed: u64) {
+        self.seed = seed;
+    }
+
+    fn sample(
+        &mut self,
+        scene: &Scene,
+        _command: &str,
+        cmd: &GroundedCommand,
+        _clouds: &[(u16, Role, Vec<Vec3>)],
+        observer: &mut dyn SamplerObserver,
+    ) -> Result<Placement, SamplerError> {
+        let movable = scene
+            .object(cmd.movable_id)
+            .ok_or(SamplerError::MissingObject(cmd.movable_id))?;
+        let references = cmd
+            .reference_ids
+            .iter()
+            .map(|&id| {
+                scene
+                    .object(id)
+                    .map(Body::of)
+                    .ok_or(SamplerError::MissingObject(id))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
+        let half = scene.table.size_m.map(|s| s * 0.5);
+        // Keep the footprint on the table: margin = the object's horizontal radius.
+        let bb = movable.mesh.aabb();
+        let r = (bb.max.x - bb.min.x).max(bb.max.y - bb.min.y) * 0.5;
+        let (mx, my) = ((half[0] - r).max(0.0), (half[1] - r).max(0.0));
+        let pose = Pose3::from_parts(
+            Vec3::new(
+                rng.random_range(-mx..=mx),
+                rng.random_range(-my..=my),
+                PLACEMENT_CLEARANCE_M,
+            ),
+            Quat::from_rotation_z(rng.random_range(-std::f32::consts::PI..std::f32::consts::PI)),
+        );
+        let view = ViewFrame::from_camera(&scene.camera);
+        let verdict = relation::evaluate(
+            cmd.parsed.relation,
+            &view,
+            &Body::at(movable, pose),
+            &references,
+        )?;
+        let obstacles = Obstacles::new(
+            &scene.table,
+            &BodySpec::all_except(&scene.objects, movable.id),
+        )?;
+        let (penetration_m, _) =
+            obstacles.penetration_m(collision_shape(movable.id, &movable.shape)?.as_ref(), &pose);
+        observer.on_candidate(&Candidate {
+            index: 0,
+            world_from_object: pose,
+            verdict: verdict.clone(),
+            penetration_m,
+            accepted: true,
+        });
+        Ok(Placement {
+            world_from_object: pose,
+            verdict,
+            candidates_tried: 1,
+        })
+    }
+}

@@ -1,0 +1,128 @@
+"""Training tensors from generated shards: object-frame clouds, poses, cached text states.
+
+Clouds are stored in the table frame; the model sees each object's cloud in the object's own
+frame (`object_from_world * p`), so the shape feature does not depend on where the object
+stands, and the pose token carries where it is. The shard's clouds are farthest-point samples in
+selection order, so the first `points` of them are themselves a farthest-point sample: the Rust
+sampler takes the same `points` from the scene (src/model/onnx.rs).
+"""
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .data import load_dataset, MOVABLE
+from .pose import gram_schmidt
+
+CACHE_NAME = "text-cache-minilm-int8.npz"
+
+
+def object_frame_clouds(clouds, poses):
+    """clouds (N, O, P, 3) world, poses (N, O, 9) world_from_object -> clouds in object frames.
+    Empty slots (all-zero poses) stay zero."""
+    out = np.zeros_like(clouds)
+    real = np.abs(poses[..., 3:]).sum(-1) > 0
+    r = gram_schmidt(poses[real][:, 3:6], poses[real][:, 6:9]).astype(np.float32)
+    t = poses[real][:, :3]
+    # p_obj = R^T (p - t)
+    out[real] = np.einsum("nji,npj->npi", r, clouds[real] - t[:, None, :])
+    return out
+
+
+def text_cache(folder, sentences, encoder_factory, batch=256, progress=True):
+    """Hidden states of each distinct instruction, cached beside the dataset."""
+    folder = Path(folder)
+    unique = sorted(set(sentences))
+    key = hashlib.sha256("\n".join(unique).encode()).hexdigest()
+    path = folder / CACHE_NAME
+    if path.exists():
+        data = np.load(path, allow_pickle=False)
+        if str(data["key"]) == key:
+            return unique, data["hidden"], data["lengths"]
+    enc = encoder_factory()
+    chunks, lengths = [], []
+    it = range(0, len(unique), batch)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="text encoder", unit="batch")
+    for s in it:
+        h, m = enc.encode(unique[s : s + batch])
+        chunks.append(h)
+        lengths.extend(m.sum(1).astype(np.int32).tolist())
+    width = max(c.shape[1] for c in chunks)
+    hidden = np.zeros((len(unique), width, chunks[0].shape[2]), dtype=np.float16)
+    row = 0
+    for c in chunks:
+        hidden[row : row + len(c), : c.shape[1]] = c
+        row += len(c)
+    lengths = np.asarray(lengths, dtype=np.int32)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, key=np.asarray(key), hidden=hidden, lengths=lengths)
+    tmp.replace(path)
+    return unique, hidden, lengths
+
+
+class PlacementData:
+    """All instances of a dataset folder, ready to batch."""
+
+    def __init__(self, folder, points=128, encoder_factory=None, fraction=1.0, progress=True):
+        tensors, instances = load_dataset(folder)
+        n = len(instances)
+        if fraction < 1.0:  # the "fraction of data" ablation: a deterministic prefix
+            n = max(1, int(round(n * fraction)))
+            tensors = {k: v[:n] for k, v in tensors.items()}
+            instances = instances[:n]
+        self.n = n
+        self.points = points
+        types = tensors["object_type"].astype(np.int64)
+        poses = tensors["initial_pose"].astype(np.float32).copy()
+        self.clouds = object_frame_clouds(tensors["clouds"][:, :, :points].astype(np.float32), poses)
+        # The movable slot holds the goal (x_0); the other slots their (fixed) initial poses.
+        mov = types == MOVABLE
+        poses[mov] = tensors["goal_pose"].astype(np.float32)
+        self.poses = poses
+        self.types = types
+        self.camera = tensors["camera_pose"].astype(np.float32)
+        self.relation = tensors["relation"].astype(np.int64)
+        sentences = [i["instruction"] for i in instances]
+        if encoder_factory is None:
+            from .text import TextEncoder
+
+            encoder_factory = TextEncoder
+        unique, self.hidden, self.lengths = text_cache(folder, sentences, encoder_factory, progress=progress)
+        index = {s: i for i, s in enumerate(unique)}
+        self.text_index = np.asarray([index[s] for s in sentences], dtype=np.int64)
+        self.instances = instances
+
+    def batch(self, idx, device="cpu"):
+        idx = np.asarray(idx)
+        ti = self.text_index[idx]
+        length = int(self.lengths[ti].max())
+        hidden = self.hidden[ti, :length].astype(np.float32)
+        mask = (np.arange(length)[None] < self.lengths[ti][:, None]).astype(np.float32)
+        # Trim object slots no instance in the batch uses.
+        o = int((self.types[idx] != 0).sum(1).max())
+        t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(device)
+        return {
+            "text_hidden": t(hidden),
+            "text_mask": t(mask),
+            "clouds": t(self.clouds[idx, :o]),
+            "object_type": t(self.types[idx, :o]),
+            "poses": t(self.poses[idx, :o]),
+            "camera_pose": t(self.camera[idx]),
+        }
+
+
+def split_indices(n, val_fraction, seed=0):
+    """A deterministic train/validation split of instance indices."""
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(n)
+    n_val = max(1, int(round(n * val_fraction))) if val_fraction > 0 else 0
+    return np.sort(perm[n_val:]), np.sort(perm[:n_val])
+
+
+def describe(data):
+    return json.dumps({"instances": data.n, "points": data.points, "distinct_instructions": int(len(data.hidden))})

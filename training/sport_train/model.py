@@ -1,0 +1,271 @@
+"""The SPORT goal-pose model (paper section III-B), split for CPU training and for Rust inference.
+
+Two graphs:
+
+- `SceneEncoder` (independent of the diffusion step, run once per scene): text hidden states of
+  the frozen text encoder -> text tokens (+ position and "text" type embeddings); a camera token
+  (the viewpoint, as the paper's extra token); a per-object shape feature from a point encoder
+  over the object's partial cloud expressed in its own frame.
+- `Denoiser` (run once per diffusion step): every object's pose (noisy for the noised objects,
+  fixed for the others) through an MLP, concatenated with its shape feature, plus its type
+  embedding (movable / reference / irrelevant); a timestep token; a transformer over
+  [text, camera, timestep, objects]; a head that predicts the noise on each object's 9-D pose.
+
+Only the noised objects' outputs enter the loss (by default only the movable one; the "free
+reference poses" ablation noises the references too). The point encoder is a PointNet (shared
+MLP + max pool): the stack notes measured it 3x cheaper than a Point Cloud Transformer on these
+CPUs; see the model card for what that costs in accuracy.
+
+Poses are `world_from_object` 9-vectors (translation, first two rotation columns). Translations
+are divided per axis by `translation_scale_m` (x, y, z) so the data has about unit scale for
+the DDPM (z is finer: resting heights matter to the millimetre).
+"""
+import math
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+TEXT_DIM = 384  # all-MiniLM-L6-v2 hidden size
+POSE_DIM = 9
+EMPTY, MOVABLE, REFERENCE, IRRELEVANT = 0, 1, 2, 3
+# Learned type embeddings: 0 text, 1 movable, 2 reference, 3 irrelevant, 4 camera, 5 timestep.
+TYPE_TEXT, TYPE_CAMERA, TYPE_TIME = 0, 4, 5
+MAX_TEXT_TOKENS = 64
+CLOUD_SCALE = 10.0  # object-frame clouds are ~0.1 m across: scale to ~unit
+
+
+def linear_betas(steps=200, beta_start=1e-4, beta_end=0.02):
+    """DDPM's linear schedule, in float64 (the metadata and the Rust sampler use these values)."""
+    if steps == 1:
+        return torch.tensor([beta_start], dtype=torch.float64)
+    return torch.linspace(beta_start, beta_end, steps, dtype=torch.float64)
+
+
+class ModelConfig:
+    def __init__(self, d_model=128, shape_dim=64, heads=4, layers=4, ff=256, dropout=0.0,
+                 steps=200, beta_start=1e-4, beta_end=0.02, translation_scale_m=(0.25, 0.25, 0.05)):
+        self.d_model = d_model
+        self.shape_dim = shape_dim
+        self.heads = heads
+        self.layers = layers
+        self.ff = ff
+        self.dropout = dropout
+        self.steps = steps
+        self.beta_start = beta_start
+        self.beta_end = beta_end
+        self.translation_scale_m = [float(v) for v in translation_scale_m]
+
+    def to_dict(self):
+        return dict(self.__dict__)
+
+    @staticmethod
+    def from_dict(d):
+        return ModelConfig(**d)
+
+
+def mlp(sizes, final_act=False):
+    layers = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2 or final_act:
+            layers.append(nn.GELU())
+    return nn.Sequential(*layers)
+
+
+class PointNet(nn.Module):
+    """Shared per-point MLP and a max pool: (N, P, 3) -> (N, out)."""
+
+    def __init__(self, out):
+        super().__init__()
+        self.point_mlp = mlp([3, 64, 128, 256], final_act=True)
+        self.head = mlp([256, 128, out])
+
+    def forward(self, points):
+        return self.head(self.point_mlp(points * CLOUD_SCALE).amax(dim=1))
+
+
+class SceneEncoder(nn.Module):
+    def __init__(self, cfg):
+        super().__init__()
+        d = cfg.d_model
+        self.text_proj = nn.Linear(TEXT_DIM, d)
+        self.text_pos = nn.Embedding(MAX_TEXT_TOKENS, d)
+        self.type_emb = nn.Embedding(6, d)
+        self.camera_mlp = mlp([POSE_DIM, d, d])
+        self.points = PointNet(cfg.shape_dim)
+        self.register_buffer("scale", torch.tensor(cfg.translation_scale_m, dtype=torch.float32), persistent=False)
+
+    def forward(self, text_hidden, text_mask, clouds, object_type, camera_pose):
+        """text_hidden (B, L, 384) f32, text_mask (B, L) f32 (1 real, 0 padding), clouds
+        (B, O, P, 3) in each object's frame, object_type (B, O) int64, camera_pose (B, 9)
+        `world_from_camera` -> context (B, L + 1, d), context_mask (B, L + 1), shape (B, O, S)."""
+        b, length, _ = text_hidden.shape
+        positions = torch.arange(length, device=text_hidden.device)
+        text = self.text_proj(text_hidden) + self.text_pos(positions)[None] + self.type_emb.weight[TYPE_TEXT]
+        cam = camera_pose.clone()
+        cam_t = cam[:, :3] / self.scale
+        camera = self.camera_mlp(torch.cat([cam_t, cam[:, 3:]], dim=-1)) + self.type_emb.weight[TYPE_CAMERA]
+        context = torch.cat([text, camera[:, None]], dim=1)
+        context_mask = torch.cat([text_mask, torch.ones_like(text_mask[:, :1])], dim=1)
+        o, p = clouds.shape[1], clouds.shape[2]
+        shape = self.points(clouds.reshape(b * o, p, 3)).reshape(b, o, -1)
+        shape = shape * (object_type != EMPTY).to(shape.dtype)[..., None]
+        return context, context_mask, shape
+
+    def encode_packed(self, text_hidden, text_mask, clouds, object_type, camera_pose):
+        """Training path: the point encoder sees only real objects (empty slots skipped)."""
+        b, length, _ = text_hidden.shape
+        positions = torch.arange(length, device=text_hidden.device)
+        text = self.text_proj(text_hidden) + self.text_pos(positions)[None] + self.type_emb.weight[TYPE_TEXT]
+        cam_t = camera_pose[:, :3] / self.scale
+        camera = self.camera_mlp(torch.cat([cam_t, camera_pose[:, 3:]], dim=-1)) + self.type_emb.weight[TYPE_CAMERA]
+        context = torch.cat([text, camera[:, None]], dim=1)
+        context_mask = torch.cat([text_mask, torch.ones_like(text_mask[:, :1])], dim=1)
+        real = object_type != EMPTY
+        feats = self.points(clouds[real])
+        shape = torch.zeros(real.shape + (feats.shape[-1],), dtype=feats.dtype, device=feats.device)
+        shape[real] = feats
+        return context, context_mask, shape
+
+
+def timestep_features(t, dim):
+    """Sinusoidal features of integer timesteps t (B,) -> (B, dim)."""
+    half = dim // 2
+    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32, device=t.device) / half)
+    args = t.to(torch.float32)[:, None] * freqs[None]
+    return torch.cat([torch.sin(args), torch.cos(args)], dim=-1)
+
+
+class Block(nn.Module):
+    """Pre-norm transformer layer with an explicit additive key mask (exports at any shape)."""
+
+    def __init__(self, d, heads, ff, dropout):
+        super().__init__()
+        self.heads = heads
+        self.norm1 = nn.LayerNorm(d)
+        self.qkv = nn.Linear(d, 3 * d)
+        self.out = nn.Linear(d, d)
+        self.norm2 = nn.LayerNorm(d)
+        self.ff = nn.Sequential(nn.Linear(d, ff), nn.GELU(), nn.Linear(ff, d))
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x, key_bias):
+        b, n, d = x.shape
+        h = self.heads
+        q, k, v = self.qkv(self.norm1(x)).reshape(b, n, 3, h, d // h).permute(2, 0, 3, 1, 4)
+        scores = (q @ k.transpose(-1, -2)) / math.sqrt(d // h) + key_bias[:, None, None, :]
+        attn = torch.softmax(scores, dim=-1)
+        y = (attn @ v).transpose(1, 2).reshape(b, n, d)
+        x = x + self.drop(self.out(y))
+        return x + self.drop(self.ff(self.norm2(x)))
+
+
+class Denoiser(nn.Module):
+    def __init__(self, cfg):
+        super().__init__()
+        d = cfg.d_model
+        self.cfg = cfg
+        self.pose_mlp = mlp([POSE_DIM, d, d - cfg.shape_dim])
+        self.type_emb = nn.Embedding(6, d)
+        self.time_mlp = mlp([d, d, d])
+        self.blocks = nn.ModuleList([Block(d, cfg.heads, cfg.ff, cfg.dropout) for _ in range(cfg.layers)])
+        self.norm = nn.LayerNorm(d)
+        self.head = nn.Linear(d, POSE_DIM)
+
+    def forward(self, context, context_mask, shape, object_type, poses, t):
+        """poses (B, O, 9) normalised (translation / scale), t (B,) int64 in 1..T ->
+        predicted noise (B, O, 9)."""
+        objects = torch.cat([shape, self.pose_mlp(poses)], dim=-1) + self.type_emb(object_type)
+        time = self.time_mlp(timestep_features(t, context.shape[-1])) + self.type_emb.weight[TYPE_TIME]
+        x = torch.cat([context, time[:, None], objects], dim=1)
+        real = torch.cat([context_mask, torch.ones_like(context_mask[:, :1]),
+                          (object_type != EMPTY).to(context_mask.dtype)], dim=1)
+        key_bias = (1.0 - real) * -1e9
+        for block in self.blocks:
+            x = block(x, key_bias)
+        o = object_type.shape[1]
+        return self.head(self.norm(x[:, -o:]))
+
+
+class SportModel(nn.Module):
+    def __init__(self, cfg):
+        super().__init__()
+        self.cfg = cfg
+        self.encoder = SceneEncoder(cfg)
+        self.denoiser = Denoiser(cfg)
+        betas = linear_betas(cfg.steps, cfg.beta_start, cfg.beta_end)
+        self.register_buffer("betas", betas, persistent=False)
+        self.register_buffer("alpha_bars", torch.cumprod(1.0 - betas, dim=0), persistent=False)
+
+
+def normalise_poses(poses, scale):
+    """Metres -> model units: translation / scale (per axis); rotation columns unchanged."""
+    scale = torch.as_tensor(scale, dtype=poses.dtype, device=poses.device)
+    return torch.cat([poses[..., :3] / scale, poses[..., 3:]], dim=-1)
+
+
+def denormalise_poses(poses, scale):
+    scale = torch.as_tensor(scale, dtype=poses.dtype, device=poses.device)
+    return torch.cat([poses[..., :3] * scale, poses[..., 3:]], dim=-1)
+
+
+def noise_poses(x0, noised, t, alpha_bars, eps):
+    """Forward diffusion q(x_t | x_0) on the noised objects only; the others stay x0.
+    x0 (B, O, 9), noised (B, O) bool, t (B,) 1-based, eps (B, O, 9)."""
+    ab = alpha_bars[t - 1].to(x0.dtype)[:, None, None]
+    xt = ab.sqrt() * x0 + (1.0 - ab).sqrt() * eps
+    return torch.where(noised[..., None], xt, x0)
+
+
+def diffusion_loss(model, batch, draws, generator=None, free_references=False):
+    """L1 on the predicted noise of the noised objects, `draws` noise draws per encoder pass."""
+    enc = model.encoder
+    context, cmask, shape = enc.encode_packed(batch["text_hidden"], batch["text_mask"], batch["clouds"],
+                                              batch["object_type"], batch["camera_pose"])
+    rep = lambda x: x.repeat_interleave(draws, dim=0)
+    context, cmask, shape = rep(context), rep(cmask), rep(shape)
+    types = rep(batch["object_type"])
+    x0 = normalise_poses(rep(batch["poses"]), model.cfg.translation_scale_m)
+    noised = types == MOVABLE
+    if free_references:
+        noised = noised | (types == REFERENCE)
+    n = types.shape[0]
+    t = torch.randint(1, model.cfg.steps + 1, (n,), generator=generator, device=x0.device)
+    eps = torch.randn(x0.shape, generator=generator, device=x0.device)
+    xt = noise_poses(x0, noised, t, model.alpha_bars, eps)
+    pred = model.denoiser(context, cmask, shape, types, xt, t)
+    err = (pred - eps).abs().sum(-1) * noised.to(pred.dtype)
+    return err.sum() / (noised.sum() * 9).clamp(min=1)
+
+
+@torch.no_grad()
+def sample(model, inputs, noise_init, noise_steps, noised=None):
+    """Algorithm 1 (DDPM ancestral sampling), in float64 coefficients like the Rust sampler.
+    inputs: the encoder inputs plus `poses` (B, O, 9, metres; the movable slot is ignored);
+    noise_init (B, O, 9) and noise_steps (T, B, O, 9) standard normals (step t uses
+    noise_steps[t - 1]; t = 1 adds none). Returns the trajectory (T + 1, B, O, 9) in metres,
+    x_T first."""
+    cfg = model.cfg
+    context, cmask, shape = model.encoder(inputs["text_hidden"], inputs["text_mask"], inputs["clouds"],
+                                          inputs["object_type"], inputs["camera_pose"])
+    types = inputs["object_type"]
+    if noised is None:
+        noised = types == MOVABLE
+    fixed = normalise_poses(inputs["poses"], cfg.translation_scale_m)
+    x = torch.where(noised[..., None], noise_init, fixed)
+    traj = [x]
+    betas = model.betas
+    alpha_bars = model.alpha_bars
+    for t in range(cfg.steps, 0, -1):
+        tt = torch.full((x.shape[0],), t, dtype=torch.int64)
+        eps = model.denoiser(context, cmask, shape, types, x, tt).to(torch.float64)
+        a = 1.0 - betas[t - 1]
+        ab = alpha_bars[t - 1]
+        coef = (1.0 - a) / (1.0 - ab).sqrt()
+        x_new = (x.to(torch.float64) - coef * eps) / a.sqrt()
+        if t > 1:
+            x_new = x_new + betas[t - 1].sqrt() * noise_steps[t - 1].to(torch.float64)
+        x = torch.where(noised[..., None], x_new.to(torch.float32), fixed)
+        traj.append(x)
+    return denormalise_poses(torch.stack(traj), cfg.translation_scale_m)

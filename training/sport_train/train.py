@@ -1,0 +1,171 @@
+"""Train the SPORT model on generated shards. Resumable, logs loss curves, shows progress.
+
+    python -m sport_train.train --data DATA_DIR --out runs/NAME [--minutes M] [--steps N]
+
+Each step encodes `--batch` scenes once and reuses the encoding for `--draws` noise draws
+(timesteps); the point encoder only sees real objects. A checkpoint (`checkpoint.pt`: model,
+optimiser, RNG states, step) is written every `--checkpoint-every` steps and when `--minutes`
+runs out, atomically; running the same command again resumes from it. `log.jsonl` holds one
+line per logged step (train loss) and per validation (loss on a held-out split at fixed noise).
+Runs unchanged on a GPU, and on several (`torchrun --nproc_per_node K -m sport_train.train ...`:
+gradients averaged across ranks, each rank draws its own batches).
+
+Ablations (the paper's Table 1 rows): `--free-references` noises the reference poses too,
+`--fraction F` trains on the first F of the data. A trainable text encoder is not offered: the
+shipped encoder is an int8 ONNX graph shared with the Rust sampler (see the model card).
+"""
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .dataset import PlacementData, split_indices
+from .model import ModelConfig, SportModel, diffusion_loss
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", required=True, help="folder of shard-*.safetensors (sport-viz gen)")
+    p.add_argument("--out", required=True, help="run folder: checkpoint.pt, log.jsonl, config.json")
+    p.add_argument("--steps", type=int, default=100000, help="stop after this many optimiser steps")
+    p.add_argument("--minutes", type=float, default=None, help="stop (with a checkpoint) after this long")
+    p.add_argument("--batch", type=int, default=64, help="scenes per step")
+    p.add_argument("--draws", type=int, default=8, help="noise draws per encoded scene")
+    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--points", type=int, default=128, help="points per object cloud")
+    p.add_argument("--d-model", type=int, default=128)
+    p.add_argument("--layers", type=int, default=4)
+    p.add_argument("--val-fraction", type=float, default=0.05)
+    p.add_argument("--val-every", type=int, default=250)
+    p.add_argument("--log-every", type=int, default=25)
+    p.add_argument("--checkpoint-every", type=int, default=250)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--free-references", action="store_true", help="ablation: noise reference poses too")
+    p.add_argument("--fraction", type=float, default=1.0, help="ablation: fraction of the data used")
+    p.add_argument("--no-progress", action="store_true")
+    return p.parse_args(argv)
+
+
+def atomic_save(obj, path):
+    tmp = Path(str(path) + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+@torch.no_grad()
+def validation_loss(model, data, val_idx, args, device, batches=8):
+    """Mean loss over fixed validation batches and fixed noise: comparable across steps."""
+    model.eval()
+    g = torch.Generator(device="cpu").manual_seed(1234)
+    total, count = 0.0, 0
+    for b in range(batches):
+        idx = val_idx[b * args.batch : (b + 1) * args.batch]
+        if len(idx) == 0:
+            break
+        loss = diffusion_loss(model, data.batch(idx, device), args.draws, generator=g,
+                              free_references=args.free_references)
+        total += float(loss)
+        count += 1
+    model.train()
+    return total / max(count, 1)
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    if world > 1:
+        torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}" if torch.cuda.is_available() else "cpu")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = PlacementData(args.data, points=args.points, fraction=args.fraction, progress=rank == 0 and not args.no_progress)
+    train_idx, val_idx = split_indices(data.n, args.val_fraction, seed=args.seed)
+
+    cfg = ModelConfig(d_model=args.d_model, shape_dim=args.d_model // 2, layers=args.layers)
+    model = SportModel(cfg).to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=args.lr)
+    step = 0
+    ckpt_path = out / "checkpoint.pt"
+    rng = np.random.default_rng(args.seed + 1000 * rank)
+    torch.manual_seed(args.seed + 1000 * rank)
+    if ckpt_path.exists():
+        ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
+        if ckpt["config"] != cfg.to_dict():
+            raise SystemExit(f"{ckpt_path} was trained with {ckpt['config']}, not {cfg.to_dict()}: use another --out")
+        model.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        step = ckpt["step"]
+        rng.bit_generator.state = ckpt["numpy_rng"]
+        torch.set_rng_state(ckpt["torch_rng"])
+        if rank == 0:
+            print(f"resumed from {ckpt_path} at step {step}")
+    run_info = {"config": cfg.to_dict(), "args": vars(args), "train_instances": int(len(train_idx)),
+                "val_instances": int(len(val_idx)), "world_size": world, "device": str(device),
+                "torch": torch.__version__, "threads": torch.get_num_threads()}
+    if rank == 0:
+        (out / "config.json").write_text(json.dumps(run_info, indent=2))
+    def save():
+        if rank == 0:
+            atomic_save({"model": model.state_dict(), "optimizer": opt.state_dict(), "step": step,
+                         "config": cfg.to_dict(), "numpy_rng": rng.bit_generator.state,
+                         "torch_rng": torch.get_rng_state(), "args": vars(args)}, ckpt_path)
+
+    log = open(out / "log.jsonl", "a") if rank == 0 else None
+    started = time.time()
+    bar = None
+    if rank == 0 and not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.steps, initial=step, desc="training", unit="step")
+    running = []
+    while step < args.steps:
+        if args.minutes is not None and time.time() - started > args.minutes * 60:
+            break
+        idx = rng.choice(train_idx, size=min(args.batch, len(train_idx)), replace=False)
+        batch = data.batch(idx, device)
+        loss = diffusion_loss(model, batch, args.draws, free_references=args.free_references)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if world > 1:  # data parallel: average the gradients of all ranks (what DDP does)
+            for p in model.parameters():
+                if p.grad is not None:
+                    torch.distributed.all_reduce(p.grad)
+                    p.grad /= world
+        opt.step()
+        step += 1
+        running.append(loss.item())
+        if bar:
+            bar.update(1)
+            bar.set_postfix(loss=f"{np.mean(running[-50:]):.4f}")
+        if log and step % args.log_every == 0:
+            log.write(json.dumps({"step": step, "train_loss": float(np.mean(running[-args.log_every:])),
+                                  "elapsed_s": round(time.time() - started, 1)}) + "\n")
+            log.flush()
+        if log and (step % args.val_every == 0 or step == args.steps):
+            v = validation_loss(model, data, val_idx, args, device)
+            log.write(json.dumps({"step": step, "val_loss": v}) + "\n")
+            log.flush()
+            if bar:
+                bar.write(f"step {step}: validation loss {v:.4f}")
+        if step % args.checkpoint_every == 0:
+            save()
+    save()
+    if bar:
+        bar.close()
+    if log:
+        log.close()
+    if world > 1:
+        torch.distributed.destroy_process_group()
+    return step
+
+
+if __name__ == "__main__":
+    main()

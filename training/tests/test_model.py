@@ -1,0 +1,147 @@
+"""The SPORT model: shapes, what is noised, the sampler, the Gram-Schmidt pose, export parity."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from sport_train import model as M
+from sport_train.dataset import PlacementData, object_frame_clouds, split_indices
+from sport_train.export import check_parity, example_inputs, export, ENCODER_INPUTS
+from sport_train.pose import gram_schmidt
+from sport_train.train import main as train_main
+
+SAMPLE = Path(__file__).resolve().parents[2] / "scenes" / "dataset-sample"
+
+
+def small_model(seed=0):
+    torch.manual_seed(seed)
+    return M.SportModel(M.ModelConfig(d_model=32, shape_dim=16, heads=2, layers=2, ff=64, steps=20)).eval()
+
+
+def test_shapes_at_several_batch_object_and_text_sizes():
+    m = small_model()
+    for b, length, o, p in [(1, 3, 1, 8), (4, 9, 6, 32)]:
+        ex = example_inputs(m.cfg, b, length, o, p)
+        context, cmask, shape = m.encoder(*[ex[k] for k in ENCODER_INPUTS])
+        assert context.shape == (b, length + 1, 32) and cmask.shape == (b, length + 1)
+        assert shape.shape == (b, o, 16)
+        eps = m.denoiser(context, cmask, shape, ex["object_type"], ex["poses"], ex["t"])
+        assert eps.shape == (b, o, M.POSE_DIM)
+
+
+def test_packed_encoder_equals_padded_encoder():
+    m = small_model()
+    ex = example_inputs(m.cfg, 3, 5, 4, 16)
+    a = m.encoder(*[ex[k] for k in ENCODER_INPUTS])
+    b = m.encoder.encode_packed(*[ex[k] for k in ENCODER_INPUTS])
+    for x, y in zip(a, b):
+        assert torch.allclose(x, y, atol=1e-6)
+
+
+def test_empty_object_slots_do_not_change_the_prediction():
+    m = small_model()
+    ex = example_inputs(m.cfg, 1, 4, 3, 16)
+    ex["object_type"][0, 2] = M.EMPTY
+    ctx, cm, sh = m.encoder(*[ex[k] for k in ENCODER_INPUTS])
+    eps = m.denoiser(ctx, cm, sh, ex["object_type"], ex["poses"], ex["t"])
+    poses2 = ex["poses"].clone()
+    poses2[0, 2] = 5.0  # garbage in the empty slot
+    eps2 = m.denoiser(ctx, cm, sh, ex["object_type"], poses2, ex["t"])
+    assert torch.allclose(eps[0, :2], eps2[0, :2], atol=1e-5)
+
+
+def test_only_the_movable_pose_is_noised():
+    x0 = torch.randn(2, 4, 9)
+    types = torch.tensor([[1, 2, 3, 0], [3, 1, 2, 2]])
+    m = small_model()
+    xt = M.noise_poses(x0, types == M.MOVABLE, torch.tensor([20, 5]), m.alpha_bars, torch.randn(2, 4, 9))
+    moved = (xt - x0).abs().sum(-1) > 0
+    assert torch.equal(moved, types == M.MOVABLE)
+
+
+def test_loss_ignores_predictions_on_fixed_objects():
+    """The loss reads only the movable slot: its gradient on every other slot's output is zero."""
+    m = small_model()
+    ex = example_inputs(m.cfg, 2, 4, 3, 8)
+    batch = {k: ex[k] for k in ENCODER_INPUTS}
+    batch["poses"] = ex["poses"]
+    grads = {}
+    def keep_grad(module, inputs, out):
+        out.register_hook(lambda g: grads.setdefault("g", g))
+
+    hook = m.denoiser.head.register_forward_hook(keep_grad)
+    loss = M.diffusion_loss(m, batch, draws=2, generator=torch.Generator().manual_seed(0))
+    loss.backward()
+    hook.remove()
+    g = grads["g"]
+    types = ex["object_type"].repeat_interleave(2, 0)
+    assert torch.all(g[types != M.MOVABLE] == 0)
+    assert torch.any(g[types == M.MOVABLE] != 0)
+
+
+def test_sampler_keeps_fixed_poses_and_is_deterministic_in_its_noise():
+    m = small_model()
+    ex = example_inputs(m.cfg, 2, 4, 3, 8)
+    g = torch.Generator().manual_seed(3)
+    n0, ns = torch.randn(2, 3, 9, generator=g), torch.randn(m.cfg.steps, 2, 3, 9, generator=g)
+    a = M.sample(m, ex, n0, ns)
+    b = M.sample(m, ex, n0, ns)
+    assert a.shape == (m.cfg.steps + 1, 2, 3, 9)
+    assert torch.equal(a, b)
+    fixed = ex["object_type"] != M.MOVABLE
+    assert torch.allclose(a[:, fixed], ex["poses"][fixed].expand(a.shape[0], -1, -1), atol=1e-6)
+
+
+def test_gram_schmidt_of_sampled_rotation_vectors_is_a_rotation():
+    v = np.random.default_rng(0).normal(size=(50, 6))
+    r = gram_schmidt(v[:, :3], v[:, 3:])
+    assert np.allclose(np.einsum("nji,njk->nik", r, r), np.eye(3), atol=1e-9)
+    assert np.allclose(np.linalg.det(r), 1.0)
+
+
+def test_object_frame_clouds_invert_the_pose():
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=3)
+    b = rng.normal(size=3)
+    r = gram_schmidt(a, b)
+    pose = np.concatenate([[0.1, -0.2, 0.03], r[:, 0], r[:, 1]]).astype(np.float32)
+    local = rng.normal(size=(5, 3)).astype(np.float32) * 0.05
+    world = local @ r.T.astype(np.float32) + pose[:3]
+    back = object_frame_clouds(world[None, None], pose[None, None])[0, 0]
+    assert np.allclose(back, local, atol=1e-5)
+
+
+def test_split_is_deterministic_and_disjoint():
+    a, b = split_indices(100, 0.1, seed=4)
+    c, d = split_indices(100, 0.1, seed=4)
+    assert np.array_equal(a, c) and np.array_equal(b, d)
+    assert len(b) == 10 and not set(a) & set(b)
+
+
+def test_dataset_batches_from_the_committed_sample():
+    data = PlacementData(SAMPLE, points=64, progress=False)
+    batch = data.batch(np.arange(4))
+    assert batch["clouds"].shape[2] == 64 and batch["clouds"].shape[-1] == 3
+    mov = batch["object_type"] == M.MOVABLE
+    assert torch.all(mov.sum(1) == 1)
+    # Object-frame clouds are centred near the object's origin (objects are < 0.5 m).
+    real = batch["object_type"] != M.EMPTY
+    assert batch["clouds"][real].abs().max() < 0.5
+
+
+def test_training_resumes_and_export_matches_onnxruntime(tmp_path):
+    out = tmp_path / "run"
+    args = ["--data", str(SAMPLE), "--out", str(out), "--batch", "4", "--draws", "2", "--d-model", "32",
+            "--layers", "1", "--val-fraction", "0.25", "--val-every", "2", "--log-every", "1",
+            "--checkpoint-every", "2", "--no-progress", "--points", "32"]
+    assert train_main(args + ["--steps", "2"]) == 2
+    assert train_main(args + ["--steps", "3"]) == 3  # resumed, one more step
+    lines = (out / "log.jsonl").read_text().splitlines()
+    assert any('"val_loss"' in line for line in lines)
+    from sport_train.export import load_checkpoint
+
+    model, ckpt = load_checkpoint(out / "checkpoint.pt")
+    assert ckpt["step"] == 3
+    export(model, ckpt, tmp_path / "model", check=False)
+    assert check_parity(model, tmp_path / "model") < 2e-4
