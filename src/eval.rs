@@ -462,19 +462,19 @@ pub fn format_table(report: &EvalReport) -> String {
         report.seed
     );
     s.push_str(&format!(
-        "| {:<12} | {:<24} | {:<24} | {:<24} |\n|{}|{}|{}|{}|\n",
+        "| {:<17} | {:<24} | {:<24} | {:<24} |\n|{}|{}|{}|{}|\n",
         "",
         "pose accuracy",
         "physical realism",
         "overall success",
-        "-".repeat(14),
+        "-".repeat(19),
         "-".repeat(26),
         "-".repeat(26),
         "-".repeat(26)
     ));
     for row in std::iter::once(&report.overall).chain(&report.per_relation) {
         s.push_str(&format!(
-            "| {:<12} | {:<24} | {:<24} | {:<24} |\n",
+            "| {:<17} | {:<24} | {:<24} | {:<24} |\n",
             format!("{} ({})", row.name, row.overall.n),
             pct(&row.pose_accuracy),
             pct(&row.physical_realism),

@@ -2,7 +2,7 @@
 
     python -m sport_train.export --checkpoint runs/NAME/checkpoint.pt --out models/sport-minilm
 
-Writes `encoder.onnx` (text states, clouds, types, camera -> context, shape features) and
+Writes `model.pt` (the weights, for PyTorch), `encoder.onnx` (text states, clouds, types, camera -> context, shape features) and
 `denoiser.onnx` (context, shapes, types, poses, t -> noise), opset 18, dynamic batch, text length,
 object count and point count. Both carry the metadata the Rust side needs (`sport.*` keys: the
 betas of the schedule, the translation scale, points per object, the text encoder), so the two
@@ -122,6 +122,11 @@ def export(model, ckpt, out, extra_meta=None, check=True):
         den_dyn = ({0: B, 1: N}, {0: B, 1: N}, {0: B, 1: O}, {0: B, 1: O}, {0: B, 1: O}, {0: B})
         _export(model.denoiser, [context, cmask, shape, ex["object_type"], ex["poses"], ex["t"]],
                 DENOISER_INPUTS, DENOISER_OUTPUTS, den_dyn, out / "denoiser.onnx", meta)
+    # The weights alone (no optimiser state), so PyTorch can rerun the committed model.
+    atomic = out / "model.pt.tmp"
+    torch.save({"config": cfg.to_dict(), "model": model.state_dict(), "step": ckpt.get("step", 0),
+                "args": ckpt.get("args", {})}, atomic)
+    os.replace(atomic, out / "model.pt")
     if check:
         check_parity(model, out)
     return out

@@ -1,0 +1,288 @@
+//! The learned sampler end to end: the committed ONNX model, Rust/PyTorch parity, bad model
+//! files, a freshly trained export loaded from Rust, and the recording of every step.
+
+mod common;
+
+use sport_viz::geometry::pose9_from_pose;
+use sport_viz::model::ddpm::{DenoiseObserver, NoiseSource, PoseVec, Schedule};
+use sport_viz::model::sport::{default_model_dir, SportModel};
+use sport_viz::model::ModelError;
+use sport_viz::pipeline::{self, RunOptions};
+use sport_viz::sampler::diffusion::DiffusionSampler;
+use sport_viz::scene::read_scene;
+use std::path::Path;
+
+fn demo() -> sport_viz::scene::Scene {
+    read_scene(&common::repo().join("scenes/demo.mcap")).expect("demo scene reads")
+}
+
+const DEMO_CMD: &str = "put the orange can on the blue plate";
+
+#[test]
+fn committed_model_reads_its_ddpm_schedule_from_metadata() {
+    let model = SportModel::load(&default_model_dir()).expect("committed model loads");
+    assert_eq!(model.meta.schedule.steps(), 200, "the paper's 200 DDPM steps");
+    let linear = Schedule::linear(200, 1e-4, 0.02).unwrap();
+    for (a, b) in model.meta.schedule.betas.iter().zip(&linear.betas) {
+        assert!((a - b).abs() < 1e-12, "betas {a} vs {b}");
+    }
+    assert!(model.meta.translation_scale_m.iter().all(|s| *s > 0.0));
+    assert!(model.meta.points_per_object > 0);
+}
+
+/// Fixed standard normals from a table: x_T in row 0, the noise of step t in row t.
+struct TableNoise(Vec<[f32; 9]>);
+
+impl NoiseSource for TableNoise {
+    fn normal(&mut self, step: usize, _sample: usize, k: usize) -> f32 {
+        self.0[step][k]
+    }
+}
+
+struct Trajectory(Vec<PoseVec>);
+
+impl DenoiseObserver for Trajectory {
+    fn on_step(&mut self, _t: usize, x: &[PoseVec]) {
+        self.0.push(x[0]);
+    }
+}
+
+#[test]
+fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
+    let scene = demo();
+    let mut sampler = DiffusionSampler::load(&default_model_dir()).expect("model loads");
+    let grounded = sport_viz::language::ground(&scene, DEMO_CMD).unwrap();
+    let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
+    let clouds = sport_viz::cloud::object_clouds(
+        &scene.camera,
+        scene.images.as_ref(),
+        &ids,
+        sport_viz::cloud::DEFAULT_POINTS_PER_OBJECT,
+    )
+    .unwrap();
+    let clouds: Vec<_> = clouds
+        .into_iter()
+        .map(|(id, pts)| (id, pipeline::Role::of(id, &grounded), pts))
+        .collect();
+    let inputs = sampler.inputs(&scene, DEMO_CMD, &clouds).unwrap();
+    let steps = sampler.model.meta.schedule.steps();
+    // Deterministic "normals" (any fixed numbers do: both sides read the same table).
+    let noise: Vec<[f32; 9]> = (0..=steps)
+        .map(|s| std::array::from_fn(|k| ((s * 9 + k) as f32 * 0.618).sin() * 1.3))
+        .collect();
+    let mut traj = Trajectory(vec![]);
+    sampler
+        .run_steps(&inputs, &mut TableNoise(noise.clone()), &mut traj)
+        .unwrap();
+    let meta = sampler.model.meta.clone();
+    let rust: Vec<[f32; 9]> = traj.0.iter().map(|v| meta.denormalise(v)).collect();
+    assert_eq!(rust.len(), steps + 1);
+
+    let dir = tempfile::tempdir().unwrap();
+    let poses: Vec<[f32; 9]> = inputs
+        .ids
+        .iter()
+        .map(|id| pose9_from_pose(&scene.object(*id).unwrap().world_from_object))
+        .collect();
+    let p = inputs.points;
+    let input = serde_json::json!({
+        "model_dir": default_model_dir(),
+        "command": DEMO_CMD,
+        "text_hidden": inputs.text.hidden.chunks(384).collect::<Vec<_>>(),
+        "clouds": inputs.clouds.chunks(p * 3).map(|c| c.chunks(3).collect::<Vec<_>>()).collect::<Vec<_>>(),
+        "object_type": inputs.object_type,
+        "poses": poses,
+        "camera": inputs.camera,
+        "movable_slot": inputs.movable_slot,
+        "noise_init": noise[0],
+        "noise_steps": noise[1..].to_vec(),
+    });
+    let (inp, outp) = (dir.path().join("in.json"), dir.path().join("out.json"));
+    std::fs::write(&inp, serde_json::to_vec(&input).unwrap()).unwrap();
+    common::run_python("torch_sampler.py", &[&inp, &outp]);
+    let out: serde_json::Value = serde_json::from_slice(&std::fs::read(&outp).unwrap()).unwrap();
+    // The same ONNX text encoder and tokenizer on both sides.
+    assert_eq!(out["python_tokens"].as_u64().unwrap() as usize, inputs.text.tokens);
+    let text_diff = out["text_hidden_max_abs_diff"].as_f64().unwrap();
+    assert!(text_diff < 1e-4, "text states differ by {text_diff}");
+    let torch: Vec<Vec<f64>> = serde_json::from_value(out["trajectory"].clone()).unwrap();
+    assert_eq!(torch.len(), rust.len());
+    let mut worst = 0.0f64;
+    for (r, t) in rust.iter().zip(&torch) {
+        for k in 0..9 {
+            worst = worst.max((r[k] as f64 - t[k]).abs());
+        }
+    }
+    eprintln!("max |Rust - PyTorch| over 201 steps: {worst:.2e}; text states: {text_diff:.2e}");
+    assert!(worst < 1e-3, "Rust and PyTorch trajectories differ by {worst}");
+}
+
+#[test]
+fn a_diffusion_run_records_all_200_denoising_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("demo.rrd");
+    let out = common::sport_viz()
+        .args(["scenes/demo.mcap", "--cmd", DEMO_CMD, "--save"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", common::text(&out));
+    let check = common::run_python("check_rrd.py", &[&rrd]);
+    let v: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+    assert_eq!(v["verify_rc"], 0);
+    assert_eq!(v["rows"]["denoise_step"], 201, "x_T and 200 steps: {v}");
+    let entities: Vec<String> = serde_json::from_value(v["entities"].clone()).unwrap();
+    for e in [
+        "/world/denoise/0",
+        "/world/denoise/0/cloud",
+        "/world/denoise/0/axes",
+        "/world/denoise_path/0",
+        "/plots/denoise/margin_m/0",
+        "/plots/denoise/inside/0",
+    ] {
+        assert!(entities.iter().any(|x| x == e), "{e} missing: {entities:?}");
+    }
+    assert!(v["rows"]["sim_time"].as_u64().unwrap() > 1, "the settle follows");
+}
+
+#[test]
+fn same_seed_same_placement_other_seed_other_placement() {
+    let scene = demo();
+    let run = |seed| {
+        let mut s = DiffusionSampler::load(&default_model_dir()).unwrap().seed(seed);
+        pipeline::run_with(&scene, DEMO_CMD, &RunOptions::default(), &mut s, &mut ())
+            .unwrap()
+            .goal_pose
+    };
+    assert_eq!(run(3), run(3));
+    assert_ne!(run(3), run(4));
+}
+
+fn copy_model(to: &Path) {
+    for f in ["encoder.onnx", "denoiser.onnx", "model.pt"] {
+        std::fs::copy(default_model_dir().join(f), to.join(f)).unwrap();
+    }
+}
+
+#[test]
+fn bad_model_files_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    // Missing folder / file.
+    let e = SportModel::load(&dir.path().join("nope")).err().unwrap();
+    assert!(matches!(e, ModelError::FileMissing { .. }), "{e}");
+    assert!(e.to_string().contains("--model"), "{e}");
+    // Not an ONNX file at all.
+    copy_model(dir.path());
+    std::fs::write(dir.path().join("denoiser.onnx"), b"not a model").unwrap();
+    let e = SportModel::load(dir.path()).err().unwrap();
+    assert!(matches!(e, ModelError::BadModel { .. }), "{e}");
+    // A real ONNX graph of the wrong kind (the encoder where the denoiser should be).
+    copy_model(dir.path());
+    std::fs::copy(dir.path().join("encoder.onnx"), dir.path().join("denoiser.onnx")).unwrap();
+    let e = SportModel::load(dir.path()).err().unwrap().to_string();
+    assert!(e.contains("denoiser.onnx") && e.contains("has no input"), "{e}");
+    // Truncated graph.
+    copy_model(dir.path());
+    let bytes = std::fs::read(dir.path().join("encoder.onnx")).unwrap();
+    std::fs::write(dir.path().join("encoder.onnx"), &bytes[..bytes.len() / 2]).unwrap();
+    let e = SportModel::load(dir.path()).err().unwrap();
+    assert!(matches!(e, ModelError::BadModel { .. }), "{e}");
+
+    // The CLI says so and exits 1 without a panic or a recording.
+    let rrd = dir.path().join("x.rrd");
+    let out = common::sport_viz()
+        .args(["scenes/demo.mcap", "--cmd", DEMO_CMD, "--model"])
+        .arg(dir.path())
+        .arg("--save")
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(log.contains("error:") && log.contains("encoder.onnx"), "{log}");
+    assert!(!log.contains("panicked"), "{log}");
+    assert!(!rrd.exists());
+}
+
+#[test]
+fn a_missing_onnx_runtime_is_a_clear_error() {
+    let out = common::sport_viz()
+        .args(["scenes/demo.mcap", "--cmd", DEMO_CMD])
+        .env("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so")
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(log.contains("ONNX Runtime") && log.contains("ORT_DYLIB_PATH"), "{log}");
+    assert!(!log.contains("panicked"), "{log}");
+}
+
+/// The CI smoke test of the whole model path: train a few steps on the committed 12-instance
+/// sample, export, and sample with the export from Rust.
+#[test]
+fn a_freshly_trained_export_loads_and_samples_from_rust() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let model = dir.path().join("model");
+    let train = std::process::Command::new(common::python())
+        .current_dir(common::repo().join("training"))
+        .args(["-m", "sport_train.train", "--data", "../scenes/dataset-sample", "--steps", "3"])
+        .args(["--batch", "4", "--draws", "2", "--d-model", "32", "--layers", "1"])
+        .args(["--val-fraction", "0.25", "--val-every", "3", "--no-progress", "--out"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(train.status.success(), "{}", common::text(&train));
+    let export = std::process::Command::new(common::python())
+        .current_dir(common::repo().join("training"))
+        .args(["-m", "sport_train.export", "--checkpoint"])
+        .arg(run.join("checkpoint.pt"))
+        .arg("--out")
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert!(export.status.success(), "{}", common::text(&export));
+    let mut s = DiffusionSampler::load(&model).expect("fresh export loads");
+    assert_eq!(s.model.meta.d_model, 32);
+    let report = pipeline::run_with(&demo(), DEMO_CMD, &RunOptions::default(), &mut s, &mut ())
+        .expect("an untrained model still yields a pose");
+    assert!(report.goal_pose.translation.is_finite());
+}
+
+#[test]
+fn interactive_mode_steps_prints_and_resamples() {
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("i.rrd");
+    let scene = demo();
+    let mut sampler = DiffusionSampler::load(&default_model_dir()).unwrap();
+    let mut rec = sport_viz::viz::Recording::start(
+        "interactive",
+        &sport_viz::viz::Sinks {
+            save: Some(rrd.clone()),
+            connect: None,
+        },
+    )
+    .unwrap();
+    let script = "n\np\nt 150\nbogus\ns 9\nq\n";
+    let mut out = Vec::new();
+    let results = sport_viz::interactive::run(
+        &scene,
+        DEMO_CMD,
+        &RunOptions::default(),
+        &mut sampler,
+        &mut rec,
+        script.as_bytes(),
+        &mut out,
+    );
+    rec.finish().unwrap();
+    let out = String::from_utf8(out).unwrap();
+    assert_eq!(results.len(), 2, "one run, then the resample:\n{out}");
+    assert!(results.iter().all(|r| r.is_ok()));
+    assert!(out.contains("step 0/200"), "{out}");
+    assert!(out.contains("step 1/200"), "{out}");
+    assert!(out.contains("sample 0: t = ("), "p prints the pose:\n{out}");
+    assert!(out.contains("step 150/200"), "t 150 runs to step 150:\n{out}");
+    assert!(out.contains("commands:"), "an unknown command shows the help:\n{out}");
+    assert!(out.contains("resampling with seed 9"), "{out}");
+    assert!(rrd.exists());
+}

@@ -1,0 +1,58 @@
+"""The PyTorch side of the Rust/PyTorch sampler parity test (tests/model.rs).
+
+usage: torch_sampler.py INPUT.json OUTPUT.json
+
+INPUT (written by the Rust test): model_dir (with model.pt), command, text_hidden (tokens x 384,
+as the Rust text encoder computed it), clouds (objects x points x 3, object frames),
+object_type, poses (objects x 9, metres), camera (9), movable_slot, noise_init (9) and
+noise_steps (T x 9) for the movable slot. OUTPUT: the PyTorch trajectory of the movable pose
+(T + 1 x 9, metres) with the same noise, and the text states Python computes for the command.
+"""
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "training"))
+from sport_train.model import ModelConfig, SportModel, sample  # noqa: E402
+from sport_train.text import TextEncoder  # noqa: E402
+
+
+def main(inp, outp):
+    d = json.loads(Path(inp).read_text())
+    ckpt = torch.load(Path(d["model_dir"]) / "model.pt", map_location="cpu", weights_only=False)
+    model = SportModel(ModelConfig.from_dict(ckpt["config"]))
+    model.load_state_dict(ckpt["model"])
+    model.eval()
+    f = lambda k: torch.tensor(np.asarray(d[k], dtype=np.float32))[None]
+    o = len(d["object_type"])
+    hidden = f("text_hidden")
+    inputs = {
+        "text_hidden": hidden,
+        "text_mask": torch.ones(1, hidden.shape[1]),
+        "clouds": f("clouds"),
+        "object_type": torch.tensor([d["object_type"]], dtype=torch.int64),
+        "camera_pose": f("camera"),
+        "poses": f("poses"),
+    }
+    steps = model.cfg.steps
+    slot = d["movable_slot"]
+    noise_init = torch.zeros(1, o, 9)
+    noise_init[0, slot] = torch.tensor(d["noise_init"], dtype=torch.float32)
+    noise_steps = torch.zeros(steps, 1, o, 9)
+    noise_steps[:, 0, slot] = torch.tensor(np.asarray(d["noise_steps"], dtype=np.float32))
+    traj = sample(model, inputs, noise_init, noise_steps)[:, 0, slot]
+    py_hidden, _ = TextEncoder().encode([d["command"]])
+    out = {
+        "trajectory": traj.numpy().astype(float).tolist(),
+        "text_hidden_max_abs_diff": float(np.abs(py_hidden[0] - np.asarray(d["text_hidden"])).max())
+        if py_hidden.shape[1] == len(d["text_hidden"]) else None,
+        "python_tokens": int(py_hidden.shape[1]),
+    }
+    Path(outp).write_text(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2])
