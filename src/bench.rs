@@ -362,3 +362,122 @@ pub fn run_generation(
         pybullet_note,
     })
 }
+
+/// Latency of the learned sampler on the bundled demo scene, single-threaded ONNX Runtime.
+#[derive(Debug, Clone)]
+pub struct DiffusionBenchReport {
+    pub steps: usize,
+    pub repeats: usize,
+    pub text_ms: f64,
+    pub encoder_ms: f64,
+    /// One full sample at batch 1: text encoding + encoder + every denoiser step (median).
+    pub sample_ms: f64,
+    /// (batch, full-sample wall time in ms, samples per second).
+    pub batches: Vec<(usize, f64, f64)>,
+}
+
+impl std::fmt::Display for DiffusionBenchReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "diffusion sampler ({} steps, 1 core, median of {}): text encoder {:.2} ms, scene encoder {:.2} ms, one full sample at batch 1 {:.1} ms",
+            self.steps, self.repeats, self.text_ms, self.encoder_ms, self.sample_ms
+        )?;
+        for (b, ms, per_s) in &self.batches {
+            writeln!(
+                f,
+                "  batch {b:>3}: {ms:8.1} ms per call, {per_s:7.1} samples/s"
+            )?;
+        }
+        Ok(())
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+pub fn diffusion_latency(
+    model_dir: &std::path::Path,
+    repeats: usize,
+    batches: &[usize],
+) -> Result<DiffusionBenchReport, String> {
+    use crate::model::ddpm::{sample_with_noise, RngNoise};
+    use crate::model::sport::ScenePredictor;
+    use crate::sampler::diffusion::DiffusionSampler;
+    use rand::SeedableRng;
+    let repeats = repeats.max(1);
+    let scene = crate::scene::read_scene(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/demo.mcap"),
+    )
+    .map_err(|e| e.to_string())?;
+    let command = "put the orange can on the blue plate";
+    let grounded = language::ground(&scene, command).map_err(|e| e.to_string())?;
+    let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
+    let clouds: Vec<_> = crate::cloud::object_clouds(
+        &scene.camera,
+        scene.images.as_ref(),
+        &ids,
+        crate::cloud::DEFAULT_POINTS_PER_OBJECT,
+    )
+    .map_err(|e| e.to_string())?
+    .into_iter()
+    .map(|(id, p)| (id, crate::pipeline::Role::of(id, &grounded), p))
+    .collect();
+    let mut s = DiffusionSampler::load(model_dir).map_err(|e| e.to_string())?;
+    let inputs = s
+        .inputs(&scene, command, &clouds)
+        .map_err(|e| e.to_string())?;
+    let schedule = s.model.meta.schedule.clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+    let (mut text, mut enc, mut full) = (vec![], vec![], vec![]);
+    let pb = bar((repeats * (1 + batches.len())) as u64, "diffusion");
+    for _ in 0..repeats {
+        let t0 = Instant::now();
+        let _ = s.text.encode(command).map_err(|e| e.to_string())?;
+        text.push(ms(t0));
+        let t1 = Instant::now();
+        let encoded = s.model.encode(&inputs).map_err(|e| e.to_string())?;
+        enc.push(ms(t1));
+        let mut p = ScenePredictor {
+            model: &mut s.model,
+            inputs: &inputs,
+            encoded: &encoded,
+        };
+        sample_with_noise(&schedule, &mut p, 1, &mut RngNoise(&mut rng), &mut ())
+            .map_err(|e| e.to_string())?;
+        full.push(ms(t0));
+        pb.inc(1);
+    }
+    let mut rows = vec![];
+    for &b in batches {
+        let mut times = vec![];
+        for _ in 0..repeats {
+            let t0 = Instant::now();
+            let _ = s.text.encode(command).map_err(|e| e.to_string())?;
+            let encoded = s.model.encode(&inputs).map_err(|e| e.to_string())?;
+            let mut p = ScenePredictor {
+                model: &mut s.model,
+                inputs: &inputs,
+                encoded: &encoded,
+            };
+            sample_with_noise(&schedule, &mut p, b, &mut RngNoise(&mut rng), &mut ())
+                .map_err(|e| e.to_string())?;
+            times.push(ms(t0));
+            pb.inc(1);
+        }
+        let m = median(times);
+        rows.push((b, m, b as f64 / (m / 1e3)));
+    }
+    pb.finish_and_clear();
+    Ok(DiffusionBenchReport {
+        steps: schedule.steps(),
+        repeats,
+        text_ms: median(text),
+        encoder_ms: median(enc),
+        sample_ms: median(full),
+        batches: rows,
+    })
+}

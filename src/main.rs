@@ -184,6 +184,16 @@ enum Command {
         /// run in PyBullet side by side (needs pybullet in .venv).
         #[arg(long)]
         generation: Option<usize>,
+        /// Only time the diffusion sampler (text encoder + scene encoder + every step) at batch
+        /// 1 on one core, and its throughput at larger batches.
+        #[arg(long)]
+        diffusion: bool,
+        /// Model folder for --diffusion (default: the committed models/sport-minilm).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Repeats per figure of --diffusion (the median is printed).
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
     },
 }
 
@@ -305,7 +315,17 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             checks,
             threads,
             generation,
+            diffusion,
+            model: model_dir,
+            repeats,
         }) => {
+            if diffusion {
+                let dir = model_dir.unwrap_or_else(model::sport::default_model_dir);
+                let report = bench::diffusion_latency(&dir, repeats, &[8, 32, 128])
+                    .map_err(anyhow::Error::msg)?;
+                print!("{report}");
+                return Ok(ExitCode::SUCCESS);
+            }
             let threads = threads.unwrap_or_else(|| {
                 std::thread::available_parallelism()
                     .map(|n| n.get())

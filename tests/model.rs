@@ -21,7 +21,11 @@ const DEMO_CMD: &str = "put the orange can on the blue plate";
 #[test]
 fn committed_model_reads_its_ddpm_schedule_from_metadata() {
     let model = SportModel::load(&default_model_dir()).expect("committed model loads");
-    assert_eq!(model.meta.schedule.steps(), 200, "the paper's 200 DDPM steps");
+    assert_eq!(
+        model.meta.schedule.steps(),
+        200,
+        "the paper's 200 DDPM steps"
+    );
     let linear = Schedule::linear(200, 1e-4, 0.02).unwrap();
     for (a, b) in model.meta.schedule.betas.iter().zip(&linear.betas) {
         assert!((a - b).abs() < 1e-12, "betas {a} vs {b}");
@@ -102,7 +106,10 @@ fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
     common::run_python("torch_sampler.py", &[&inp, &outp]);
     let out: serde_json::Value = serde_json::from_slice(&std::fs::read(&outp).unwrap()).unwrap();
     // The same ONNX text encoder and tokenizer on both sides.
-    assert_eq!(out["python_tokens"].as_u64().unwrap() as usize, inputs.text.tokens);
+    assert_eq!(
+        out["python_tokens"].as_u64().unwrap() as usize,
+        inputs.text.tokens
+    );
     let text_diff = out["text_hidden_max_abs_diff"].as_f64().unwrap();
     assert!(text_diff < 1e-4, "text states differ by {text_diff}");
     let torch: Vec<Vec<f64>> = serde_json::from_value(out["trajectory"].clone()).unwrap();
@@ -114,7 +121,10 @@ fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
         }
     }
     eprintln!("max |Rust - PyTorch| over 201 steps: {worst:.2e}; text states: {text_diff:.2e}");
-    assert!(worst < 1e-3, "Rust and PyTorch trajectories differ by {worst}");
+    assert!(
+        worst < 1e-3,
+        "Rust and PyTorch trajectories differ by {worst}"
+    );
 }
 
 #[test]
@@ -142,14 +152,19 @@ fn a_diffusion_run_records_all_200_denoising_steps() {
     ] {
         assert!(entities.iter().any(|x| x == e), "{e} missing: {entities:?}");
     }
-    assert!(v["rows"]["sim_time"].as_u64().unwrap() > 1, "the settle follows");
+    assert!(
+        v["rows"]["sim_time"].as_u64().unwrap() > 1,
+        "the settle follows"
+    );
 }
 
 #[test]
 fn same_seed_same_placement_other_seed_other_placement() {
     let scene = demo();
     let run = |seed| {
-        let mut s = DiffusionSampler::load(&default_model_dir()).unwrap().seed(seed);
+        let mut s = DiffusionSampler::load(&default_model_dir())
+            .unwrap()
+            .seed(seed);
         pipeline::run_with(&scene, DEMO_CMD, &RunOptions::default(), &mut s, &mut ())
             .unwrap()
             .goal_pose
@@ -178,9 +193,16 @@ fn bad_model_files_are_clear_errors() {
     assert!(matches!(e, ModelError::BadModel { .. }), "{e}");
     // A real ONNX graph of the wrong kind (the encoder where the denoiser should be).
     copy_model(dir.path());
-    std::fs::copy(dir.path().join("encoder.onnx"), dir.path().join("denoiser.onnx")).unwrap();
+    std::fs::copy(
+        dir.path().join("encoder.onnx"),
+        dir.path().join("denoiser.onnx"),
+    )
+    .unwrap();
     let e = SportModel::load(dir.path()).err().unwrap().to_string();
-    assert!(e.contains("denoiser.onnx") && e.contains("has no input"), "{e}");
+    assert!(
+        e.contains("denoiser.onnx") && e.contains("has no input"),
+        "{e}"
+    );
     // Truncated graph.
     copy_model(dir.path());
     let bytes = std::fs::read(dir.path().join("encoder.onnx")).unwrap();
@@ -199,7 +221,10 @@ fn bad_model_files_are_clear_errors() {
         .unwrap();
     let log = common::text(&out);
     assert_eq!(out.status.code(), Some(1), "{log}");
-    assert!(log.contains("error:") && log.contains("encoder.onnx"), "{log}");
+    assert!(
+        log.contains("error:") && log.contains("encoder.onnx"),
+        "{log}"
+    );
     assert!(!log.contains("panicked"), "{log}");
     assert!(!rrd.exists());
 }
@@ -213,22 +238,47 @@ fn a_missing_onnx_runtime_is_a_clear_error() {
         .unwrap();
     let log = common::text(&out);
     assert_eq!(out.status.code(), Some(1), "{log}");
-    assert!(log.contains("ONNX Runtime") && log.contains("ORT_DYLIB_PATH"), "{log}");
+    assert!(
+        log.contains("ONNX Runtime") && log.contains("ORT_DYLIB_PATH"),
+        "{log}"
+    );
     assert!(!log.contains("panicked"), "{log}");
 }
 
-/// The CI smoke test of the whole model path: train a few steps on the committed 12-instance
-/// sample, export, and sample with the export from Rust.
-#[test]
-fn a_freshly_trained_export_loads_and_samples_from_rust() {
+/// Trains a tiny model for 3 steps on the committed 12-instance sample and exports it.
+fn train_and_export(extra: &[&str]) -> (tempfile::TempDir, std::path::PathBuf) {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
     let model = dir.path().join("model");
     let train = std::process::Command::new(common::python())
         .current_dir(common::repo().join("training"))
-        .args(["-m", "sport_train.train", "--data", "../scenes/dataset-sample", "--steps", "3"])
-        .args(["--batch", "4", "--draws", "2", "--d-model", "32", "--layers", "1"])
-        .args(["--val-fraction", "0.25", "--val-every", "3", "--no-progress", "--out"])
+        .args([
+            "-m",
+            "sport_train.train",
+            "--data",
+            "../scenes/dataset-sample",
+            "--steps",
+            "3",
+        ])
+        .args([
+            "--batch",
+            "4",
+            "--draws",
+            "2",
+            "--d-model",
+            "32",
+            "--layers",
+            "1",
+        ])
+        .args([
+            "--val-fraction",
+            "0.25",
+            "--val-every",
+            "3",
+            "--no-progress",
+        ])
+        .args(extra)
+        .arg("--out")
         .arg(&run)
         .output()
         .unwrap();
@@ -242,12 +292,60 @@ fn a_freshly_trained_export_loads_and_samples_from_rust() {
         .output()
         .unwrap();
     assert!(export.status.success(), "{}", common::text(&export));
+    (dir, model)
+}
+
+/// The CI smoke test of the whole model path: train a few steps on the committed 12-instance
+/// sample, export, and sample with the export from Rust.
+#[test]
+fn a_freshly_trained_export_loads_and_samples_from_rust() {
+    let (_dir, model) = train_and_export(&[]);
     let mut s = DiffusionSampler::load(&model).expect("fresh export loads");
     assert_eq!(s.model.meta.d_model, 32);
+    assert!(!s.model.meta.free_references);
     let report = pipeline::run_with(&demo(), DEMO_CMD, &RunOptions::default(), &mut s, &mut ())
         .expect("an untrained model still yields a pose");
     assert!(report.goal_pose.translation.is_finite());
 }
+
+/// The ablation hooks end to end: free reference poses, a fine-tuned text encoder (exported
+/// beside the model and picked up by Rust), a fraction of the data.
+#[test]
+fn an_ablation_export_samples_from_rust() {
+    let (_dir, model) = train_and_export(&[
+        "--free-references",
+        "--train-text-encoder",
+        "--fraction",
+        "0.5",
+    ]);
+    assert!(model.join("text_encoder.onnx").is_file());
+    let mut s = DiffusionSampler::load(&model).expect("ablation export loads");
+    assert!(s.model.meta.free_references);
+    assert!(s.model.meta.text_encoder.contains("fine-tuned"));
+    let scene = demo();
+    let mut steps = StepCount(0, 0);
+    let report = pipeline::run_with(&scene, DEMO_CMD, &RunOptions::default(), &mut s, &mut steps)
+        .expect("samples");
+    assert!(report.goal_pose.translation.is_finite());
+    assert_eq!(steps.0, 201, "every step reported");
+    assert_eq!(
+        steps.1, 1,
+        "one movable pose per step (references are denoised, not reported)"
+    );
+}
+
+struct StepCount(usize, usize);
+
+impl sport_viz::sampler::SamplerObserver for StepCount {
+    fn on_denoise_step(&mut self, step: &sport_viz::sampler::DenoiseStep) {
+        self.0 += 1;
+        self.1 = step.world_from_object.len();
+    }
+}
+impl sport_viz::physics::SettleObserver for StepCount {
+    fn on_step(&mut self, _: usize, _: f32, _: &[sport_viz::physics::BodyState]) {}
+}
+impl sport_viz::pipeline::RunObserver for StepCount {}
 
 #[test]
 fn interactive_mode_steps_prints_and_resamples() {
@@ -281,8 +379,14 @@ fn interactive_mode_steps_prints_and_resamples() {
     assert!(out.contains("step 0/200"), "{out}");
     assert!(out.contains("step 1/200"), "{out}");
     assert!(out.contains("sample 0: t = ("), "p prints the pose:\n{out}");
-    assert!(out.contains("step 150/200"), "t 150 runs to step 150:\n{out}");
-    assert!(out.contains("commands:"), "an unknown command shows the help:\n{out}");
+    assert!(
+        out.contains("step 150/200"),
+        "t 150 runs to step 150:\n{out}"
+    );
+    assert!(
+        out.contains("commands:"),
+        "an unknown command shows the help:\n{out}"
+    );
     assert!(out.contains("resampling with seed 9"), "{out}");
     assert!(rrd.exists());
 }

@@ -38,6 +38,8 @@ pub struct ModelMeta {
     pub shape_dim: usize,
     pub train_step: u64,
     pub text_encoder: String,
+    /// Trained with the reference poses noised too (the "free reference poses" ablation).
+    pub free_references: bool,
 }
 
 /// One scene as the encoder takes it (batch 1).
@@ -52,6 +54,9 @@ pub struct SceneInputs {
     pub poses: Vec<f32>,
     pub camera: [f32; POSE_DIM],
     pub movable_slot: usize,
+    /// The slots the sampler denoises: the movable one first, then (free-reference models)
+    /// the references.
+    pub noised_slots: Vec<usize>,
     /// Scene object id of each slot.
     pub ids: Vec<u16>,
 }
@@ -138,6 +143,15 @@ fn meta_of(session: &Session, path: &Path) -> Result<ModelMeta, ModelError> {
         shape_dim: int("sport.shape_dim")? as usize,
         train_step: int("sport.train_step")?,
         text_encoder: get("sport.text_encoder")?,
+        free_references: match get("sport.noised")?.as_str() {
+            "movable" => false,
+            "free-references" => true,
+            other => {
+                return Err(bad(format!(
+                    "sport.noised is '{other}', expected 'movable' or 'free-references'"
+                )))
+            }
+        },
     })
 }
 
@@ -262,6 +276,10 @@ impl SportModel {
         let movable_slot = movable_slot.ok_or_else(|| {
             ModelError::Inputs("the scene's clouds have no movable object".into())
         })?;
+        let mut noised_slots = vec![movable_slot];
+        if self.meta.free_references {
+            noised_slots.extend((0..types.len()).filter(|&s| types[s] == TYPE_REFERENCE));
+        }
         if out_clouds.iter().chain(&poses).any(|v| !v.is_finite()) {
             return Err(ModelError::Inputs(
                 "a cloud or pose holds NaN or infinity".into(),
@@ -275,6 +293,7 @@ impl SportModel {
             poses,
             camera: pose9_from_pose(world_from_camera),
             movable_slot,
+            noised_slots,
             ids,
         })
     }
@@ -313,8 +332,9 @@ impl SportModel {
         })
     }
 
-    /// One denoiser call for `x_t.len()` samples of the same scene: every sample's movable slot
-    /// holds its noisy pose, the other slots the fixed poses. Returns the movable slot's noise.
+    /// One denoiser call for samples of the same scene: `x_t` holds `noised_slots.len()` noisy
+    /// poses per sample (in that order); the other slots keep their fixed poses. Returns the
+    /// predicted noise in the same layout.
     pub fn denoise(
         &mut self,
         inputs: &SceneInputs,
@@ -323,8 +343,15 @@ impl SportModel {
         t: usize,
     ) -> Result<Vec<PoseVec>, ModelError> {
         let inf = |e: ort::Error| ModelError::Inference(format!("denoiser: {e}"));
+        let per = inputs.noised_slots.len();
+        if per == 0 || x_t.len() % per != 0 {
+            return Err(ModelError::Inputs(format!(
+                "{} poses do not split into samples of {per}",
+                x_t.len()
+            )));
+        }
         let (b, o, n, d, s) = (
-            x_t.len(),
+            x_t.len() / per,
             inputs.objects(),
             encoded.context_len,
             self.meta.d_model,
@@ -343,8 +370,8 @@ impl SportModel {
             .take(o * b)
             .collect();
         let mut poses = tile(&inputs.poses);
-        for (i, x) in x_t.iter().enumerate() {
-            let at = (i * o + inputs.movable_slot) * POSE_DIM;
+        for (j, x) in x_t.iter().enumerate() {
+            let at = ((j / per) * o + inputs.noised_slots[j % per]) * POSE_DIM;
             poses[at..at + POSE_DIM].copy_from_slice(x);
         }
         let ts = vec![t as i64; b];
@@ -367,9 +394,9 @@ impl SportModel {
                 [b, o, POSE_DIM]
             )));
         }
-        Ok((0..b)
-            .map(|i| {
-                let at = (i * o + inputs.movable_slot) * POSE_DIM;
+        Ok((0..x_t.len())
+            .map(|j| {
+                let at = ((j / per) * o + inputs.noised_slots[j % per]) * POSE_DIM;
                 std::array::from_fn(|k| data[at + k])
             })
             .collect())

@@ -40,10 +40,24 @@ pub fn files() -> Result<(PathBuf, PathBuf), ModelError> {
     Ok((onnx, tok))
 }
 
+/// A model trained with the "trainable text encoder" ablation ships its own graph here.
+pub const MODEL_TEXT_ENCODER_FILE: &str = "text_encoder.onnx";
+
 impl TextEncoder {
     pub fn load() -> Result<TextEncoder, ModelError> {
         let (onnx, tok) = files()?;
         TextEncoder::from_files(&onnx, &tok)
+    }
+
+    /// The text encoder a model was trained with: its own `text_encoder.onnx` when it has one,
+    /// else the frozen shared one.
+    pub fn for_model(model_dir: &Path) -> Result<TextEncoder, ModelError> {
+        let own = model_dir.join(MODEL_TEXT_ENCODER_FILE);
+        if own.is_file() {
+            let (_, tok) = files()?;
+            return TextEncoder::from_files(&own, &tok);
+        }
+        TextEncoder::load()
     }
 
     pub fn from_files(onnx: &Path, tokenizer: &Path) -> Result<TextEncoder, ModelError> {

@@ -30,7 +30,7 @@ impl DiffusionSampler {
     pub fn load(model_dir: &Path) -> Result<DiffusionSampler, ModelError> {
         Ok(DiffusionSampler {
             model: SportModel::load(model_dir)?,
-            text: TextEncoder::load()?,
+            text: TextEncoder::for_model(model_dir)?,
             seed: 0,
             samples: 1,
         })
@@ -61,7 +61,8 @@ impl DiffusionSampler {
             .scene_inputs(text, clouds, &poses, &scene.camera.world_from_camera)
     }
 
-    /// Runs Algorithm 1 for `samples` poses with the given noise, reporting every step.
+    /// Runs Algorithm 1 for `samples` samples with the given noise, reporting every step. The
+    /// batch holds `noised_slots.len()` poses per sample (movable first); see [`Self::movable_poses`].
     pub fn run_steps(
         &mut self,
         inputs: &SceneInputs,
@@ -75,12 +76,14 @@ impl DiffusionSampler {
             inputs,
             encoded: &encoded,
         };
-        ddpm::sample_with_noise(&schedule, &mut predictor, self.samples, noise, observer).map_err(
-            |e| match e {
+        // Each sample holds one pose per noised object (the movable first).
+        let batch = self.samples * inputs.noised_slots.len();
+        ddpm::sample_with_noise(&schedule, &mut predictor, batch, noise, observer).map_err(|e| {
+            match e {
                 ddpm::SampleError::Predictor { source, .. } => source,
                 other => ModelError::Inference(other.to_string()),
-            },
-        )
+            }
+        })
     }
 }
 
@@ -88,6 +91,8 @@ impl DiffusionSampler {
 struct StepReporter<'a> {
     meta: &'a crate::model::sport::ModelMeta,
     steps: usize,
+    /// Poses per sample in the batch (the movable one first).
+    stride: usize,
     judge: &'a dyn Fn(&Pose3) -> Option<Verdict>,
     observer: &'a mut dyn SamplerObserver,
 }
@@ -96,6 +101,7 @@ impl DenoiseObserver for StepReporter<'_> {
     fn on_step(&mut self, t: usize, x: &[PoseVec]) {
         let poses: Vec<Option<Pose3>> = x
             .iter()
+            .step_by(self.stride)
             .map(|v| pose_from_pose9(&self.meta.denormalise(v)).ok())
             .collect();
         let verdicts: Vec<Option<Verdict>> = poses
@@ -162,6 +168,7 @@ impl GoalSampler for DiffusionSampler {
             let mut reporter = StepReporter {
                 meta: &meta,
                 steps,
+                stride: inputs.noised_slots.len(),
                 judge: &judge,
                 observer,
             };
@@ -175,7 +182,7 @@ impl GoalSampler for DiffusionSampler {
         )?;
         let shape = collision_shape(movable.id, &movable.shape)?;
         let mut best: Option<(f32, Pose3, Verdict, usize)> = None;
-        for (index, v) in finals.iter().enumerate() {
+        for (index, v) in finals.iter().step_by(inputs.noised_slots.len()).enumerate() {
             let Ok(pose) = pose_from_pose9(&meta.denormalise(v)) else {
                 continue;
             };

@@ -68,7 +68,8 @@ def text_cache(folder, sentences, encoder_factory, batch=256, progress=True):
 class PlacementData:
     """All instances of a dataset folder, ready to batch."""
 
-    def __init__(self, folder, points=128, encoder_factory=None, fraction=1.0, progress=True):
+    def __init__(self, folder, points=128, encoder_factory=None, fraction=1.0, progress=True, tokens=False):
+        """`tokens`: keep token ids instead of cached frozen states (trainable text encoder)."""
         tensors, instances = load_dataset(folder)
         n = len(instances)
         if fraction < 1.0:  # the "fraction of data" ablation: a deterministic prefix
@@ -88,11 +89,23 @@ class PlacementData:
         self.camera = tensors["camera_pose"].astype(np.float32)
         self.relation = tensors["relation"].astype(np.int64)
         sentences = [i["instruction"] for i in instances]
-        if encoder_factory is None:
-            from .text import TextEncoder
+        self.tokens = tokens
+        if tokens:
+            from .text import load_tokenizer
 
-            encoder_factory = TextEncoder
-        unique, self.hidden, self.lengths = text_cache(folder, sentences, encoder_factory, progress=progress)
+            unique = sorted(set(sentences))
+            encs = load_tokenizer().encode_batch(unique)
+            self.lengths = np.asarray([len(e.ids) for e in encs], dtype=np.int32)
+            self.token_ids = np.zeros((len(unique), int(self.lengths.max())), dtype=np.int64)
+            for i, e in enumerate(encs):
+                self.token_ids[i, : len(e.ids)] = e.ids
+            self.hidden = self.token_ids  # one row per distinct instruction, as with the cache
+        else:
+            if encoder_factory is None:
+                from .text import TextEncoder
+
+                encoder_factory = TextEncoder
+            unique, self.hidden, self.lengths = text_cache(folder, sentences, encoder_factory, progress=progress)
         index = {s: i for i, s in enumerate(unique)}
         self.text_index = np.asarray([index[s] for s in sentences], dtype=np.int64)
         self.instances = instances
@@ -101,13 +114,14 @@ class PlacementData:
         idx = np.asarray(idx)
         ti = self.text_index[idx]
         length = int(self.lengths[ti].max())
-        hidden = self.hidden[ti, :length].astype(np.float32)
         mask = (np.arange(length)[None] < self.lengths[ti][:, None]).astype(np.float32)
         # Trim object slots no instance in the batch uses.
         o = int((self.types[idx] != 0).sum(1).max())
         t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(device)
+        text = {"text_ids": t(self.token_ids[ti, :length])} if self.tokens else \
+            {"text_hidden": t(self.hidden[ti, :length].astype(np.float32))}
         return {
-            "text_hidden": t(hidden),
+            **text,
             "text_mask": t(mask),
             "clouds": t(self.clouds[idx, :o]),
             "object_type": t(self.types[idx, :o]),

@@ -11,8 +11,9 @@ Runs unchanged on a GPU, and on several (`torchrun --nproc_per_node K -m sport_t
 gradients averaged across ranks, each rank draws its own batches).
 
 Ablations (the paper's Table 1 rows): `--free-references` noises the reference poses too,
-`--fraction F` trains on the first F of the data. A trainable text encoder is not offered: the
-shipped encoder is an int8 ONNX graph shared with the Rust sampler (see the model card).
+`--fraction F` trains on the first F of the data, `--train-text-encoder` fine-tunes a PyTorch
+copy of the text encoder (fp32 MiniLM, `bert.py`) instead of reading frozen cached states; its
+export then carries its own `text_encoder.onnx`, which the Rust sampler uses.
 """
 import argparse
 import json
@@ -47,6 +48,7 @@ def parse_args(argv=None):
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--free-references", action="store_true", help="ablation: noise reference poses too")
     p.add_argument("--fraction", type=float, default=1.0, help="ablation: fraction of the data used")
+    p.add_argument("--train-text-encoder", action="store_true", help="ablation: fine-tune the text encoder")
     p.add_argument("--no-progress", action="store_true")
     return p.parse_args(argv)
 
@@ -57,8 +59,17 @@ def atomic_save(obj, path):
     os.replace(tmp, path)
 
 
+def with_text(batch, text_encoder):
+    """Fills `text_hidden` from token ids when the text encoder is trained."""
+    if text_encoder is not None:
+        ids = batch.pop("text_ids")
+        mask = batch["text_mask"]
+        batch["text_hidden"] = text_encoder(ids, mask.to(torch.int64), torch.zeros_like(ids)) * mask[..., None]
+    return batch
+
+
 @torch.no_grad()
-def validation_loss(model, data, val_idx, args, device, batches=8):
+def validation_loss(model, data, val_idx, args, device, batches=8, text_encoder=None):
     """Mean loss over fixed validation batches and fixed noise: comparable across steps."""
     model.eval()
     g = torch.Generator(device="cpu").manual_seed(1234)
@@ -67,7 +78,7 @@ def validation_loss(model, data, val_idx, args, device, batches=8):
         idx = val_idx[b * args.batch : (b + 1) * args.batch]
         if len(idx) == 0:
             break
-        loss = diffusion_loss(model, data.batch(idx, device), args.draws, generator=g,
+        loss = diffusion_loss(model, with_text(data.batch(idx, device), text_encoder), args.draws, generator=g,
                               free_references=args.free_references)
         total += float(loss)
         count += 1
@@ -86,12 +97,20 @@ def main(argv=None):
         torch.set_num_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    data = PlacementData(args.data, points=args.points, fraction=args.fraction, progress=rank == 0 and not args.no_progress)
+    data = PlacementData(args.data, points=args.points, fraction=args.fraction,
+                         progress=rank == 0 and not args.no_progress, tokens=args.train_text_encoder)
     train_idx, val_idx = split_indices(data.n, args.val_fraction, seed=args.seed)
 
     cfg = ModelConfig(d_model=args.d_model, shape_dim=args.d_model // 2, layers=args.layers)
     model = SportModel(cfg).to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=args.lr)
+    text_encoder = None
+    params = list(model.parameters())
+    if args.train_text_encoder:
+        from .bert import MiniLM
+
+        text_encoder = MiniLM.pretrained().to(device)
+        params += list(text_encoder.parameters())
+    opt = torch.optim.Adam(params, lr=args.lr)
     step = 0
     ckpt_path = out / "checkpoint.pt"
     rng = np.random.default_rng(args.seed + 1000 * rank)
@@ -101,6 +120,8 @@ def main(argv=None):
         if ckpt["config"] != cfg.to_dict():
             raise SystemExit(f"{ckpt_path} was trained with {ckpt['config']}, not {cfg.to_dict()}: use another --out")
         model.load_state_dict(ckpt["model"])
+        if text_encoder is not None:
+            text_encoder.load_state_dict(ckpt["text_encoder"])
         opt.load_state_dict(ckpt["optimizer"])
         step = ckpt["step"]
         rng.bit_generator.state = ckpt["numpy_rng"]
@@ -116,7 +137,9 @@ def main(argv=None):
         if rank == 0:
             atomic_save({"model": model.state_dict(), "optimizer": opt.state_dict(), "step": step,
                          "config": cfg.to_dict(), "numpy_rng": rng.bit_generator.state,
-                         "torch_rng": torch.get_rng_state(), "args": vars(args)}, ckpt_path)
+                         "torch_rng": torch.get_rng_state(), "args": vars(args),
+                         **({"text_encoder": text_encoder.state_dict()} if text_encoder is not None else {})},
+                        ckpt_path)
 
     log = open(out / "log.jsonl", "a") if rank == 0 else None
     started = time.time()
@@ -130,12 +153,12 @@ def main(argv=None):
         if args.minutes is not None and time.time() - started > args.minutes * 60:
             break
         idx = rng.choice(train_idx, size=min(args.batch, len(train_idx)), replace=False)
-        batch = data.batch(idx, device)
+        batch = with_text(data.batch(idx, device), text_encoder)
         loss = diffusion_loss(model, batch, args.draws, free_references=args.free_references)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if world > 1:  # data parallel: average the gradients of all ranks (what DDP does)
-            for p in model.parameters():
+            for p in params:
                 if p.grad is not None:
                     torch.distributed.all_reduce(p.grad)
                     p.grad /= world
@@ -150,7 +173,7 @@ def main(argv=None):
                                   "elapsed_s": round(time.time() - started, 1)}) + "\n")
             log.flush()
         if log and (step % args.val_every == 0 or step == args.steps):
-            v = validation_loss(model, data, val_idx, args, device)
+            v = validation_loss(model, data, val_idx, args, device, text_encoder=text_encoder)
             log.write(json.dumps({"step": step, "val_loss": v}) + "\n")
             log.flush()
             if bar:

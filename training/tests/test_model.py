@@ -145,3 +145,20 @@ def test_training_resumes_and_export_matches_onnxruntime(tmp_path):
     assert ckpt["step"] == 3
     export(model, ckpt, tmp_path / "model", check=False)
     assert check_parity(model, tmp_path / "model") < 2e-4
+
+
+def test_torch_minilm_matches_the_frozen_onnx_encoder():
+    """The trainable-encoder ablation starts from the same weights the int8 graph quantised."""
+    from sport_train.bert import MiniLM
+    from sport_train.text import TextEncoder
+
+    enc = TextEncoder()
+    sentences = ["put the red mug to the left of the bowl", "place the can on top of the plate"]
+    ids, mask = enc.tokenize(sentences)
+    onnx_hidden, _ = enc.encode(sentences)
+    with torch.no_grad():
+        ours = MiniLM.pretrained()(torch.from_numpy(ids), torch.from_numpy(mask), torch.zeros_like(torch.from_numpy(ids))).numpy()
+    m = mask.astype(bool)
+    a, b = ours[m], onnx_hidden[m]
+    cos = (a * b).sum(-1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+    assert cos.min() > 0.98, cos.min()
