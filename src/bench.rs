@@ -374,6 +374,8 @@ pub struct DiffusionBenchReport {
     pub sample_ms: f64,
     /// (batch, full-sample wall time in ms, samples per second).
     pub batches: Vec<(usize, f64, f64)>,
+    /// (scenes, samples per scene, wall time in ms, samples per second): several scenes per call.
+    pub multi_scene: Option<(usize, usize, f64, f64)>,
 }
 
 impl std::fmt::Display for DiffusionBenchReport {
@@ -471,8 +473,45 @@ pub fn diffusion_latency(
         let m = median(times);
         rows.push((b, m, b as f64 / (m / 1e3)));
     }
+    // Several scenes per denoiser call (the demo scene and its twin with another command).
+    let other = s
+        .inputs(
+            &scene,
+            "place the orange can to the left of the blue plate",
+            &clouds,
+        )
+        .map_err(|e| e.to_string())?;
+    let (scenes_n, k) = (4usize, 8usize);
+    let mut times = vec![];
+    for _ in 0..repeats {
+        let t0 = Instant::now();
+        let all: Vec<&crate::model::sport::SceneInputs> = (0..scenes_n)
+            .map(|i| if i % 2 == 0 { &inputs } else { &other })
+            .collect();
+        let encs = all
+            .iter()
+            .map(|i| s.model.encode(i))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| e.to_string())?;
+        let mut p = crate::model::sport::MultiScenePredictor {
+            model: &mut s.model,
+            scenes: all.iter().copied().zip(encs.iter()).collect(),
+            samples: vec![k; scenes_n],
+        };
+        sample_with_noise(
+            &schedule,
+            &mut p,
+            scenes_n * k,
+            &mut RngNoise(&mut rng),
+            &mut (),
+        )
+        .map_err(|e| e.to_string())?;
+        times.push(ms(t0));
+    }
+    let m = median(times);
     pb.finish_and_clear();
     Ok(DiffusionBenchReport {
+        multi_scene: Some((scenes_n, k, m, (scenes_n * k) as f64 / (m / 1e3))),
         steps: schedule.steps(),
         repeats,
         text_ms: median(text),

@@ -390,3 +390,54 @@ fn interactive_mode_steps_prints_and_resamples() {
     assert!(out.contains("resampling with seed 9"), "{out}");
     assert!(rrd.exists());
 }
+
+fn scene_inputs(
+    sampler: &mut DiffusionSampler,
+    file: &str,
+    cmd: &str,
+) -> sport_viz::model::sport::SceneInputs {
+    let scene = read_scene(&common::repo().join(file)).unwrap();
+    let grounded = sport_viz::language::ground(&scene, cmd).unwrap();
+    let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
+    let clouds: Vec<_> =
+        sport_viz::cloud::object_clouds(&scene.camera, scene.images.as_ref(), &ids, 512)
+            .unwrap()
+            .into_iter()
+            .map(|(id, p)| (id, pipeline::Role::of(id, &grounded), p))
+            .collect();
+    sampler.inputs(&scene, cmd, &clouds).unwrap()
+}
+
+#[test]
+fn several_scenes_in_one_denoiser_call_match_separate_calls() {
+    let mut s = DiffusionSampler::load(&default_model_dir()).unwrap();
+    let a = scene_inputs(&mut s, "scenes/demo.mcap", DEMO_CMD);
+    let clutter = read_scene(&common::repo().join("scenes/clutter.mcap")).unwrap();
+    let cmd_b = clutter.instructions[0].text.clone();
+    let b = scene_inputs(&mut s, "scenes/clutter.mcap", &cmd_b);
+    assert!(
+        a.objects() != b.objects() || a.text.tokens != b.text.tokens,
+        "the test needs padding"
+    );
+    let (ea, eb) = (s.model.encode(&a).unwrap(), s.model.encode(&b).unwrap());
+    let xa: Vec<PoseVec> = (0..3)
+        .map(|i| std::array::from_fn(|k| (i * 9 + k) as f32 * 0.1 - 1.0))
+        .collect();
+    let xb: Vec<PoseVec> = (0..2)
+        .map(|i| std::array::from_fn(|k| 0.5 - (i + k) as f32 * 0.07))
+        .collect();
+    let alone_a = s.model.denoise(&a, &ea, &xa, 120).unwrap();
+    let alone_b = s.model.denoise(&b, &eb, &xb, 120).unwrap();
+    let both = s
+        .model
+        .denoise_scenes(&[(&a, &ea, &xa), (&b, &eb, &xb)], 120)
+        .unwrap();
+    for (one, batched) in [(&alone_a, &both[0]), (&alone_b, &both[1])] {
+        assert_eq!(one.len(), batched.len());
+        for (u, v) in one.iter().zip(batched.iter()) {
+            for k in 0..9 {
+                assert!((u[k] - v[k]).abs() < 1e-4, "{} vs {}", u[k], v[k]);
+            }
+        }
+    }
+}

@@ -342,37 +342,61 @@ impl SportModel {
         x_t: &[PoseVec],
         t: usize,
     ) -> Result<Vec<PoseVec>, ModelError> {
+        Ok(self
+            .denoise_scenes(&[(inputs, encoded, x_t)], t)?
+            .pop()
+            .unwrap_or_default())
+    }
+
+    /// One denoiser call for several scenes at once (each with its samples, laid out as in
+    /// [`SportModel::denoise`]): text and object slots are padded to the longest scene and
+    /// masked, so every scene gets what it would get alone.
+    pub fn denoise_scenes(
+        &mut self,
+        scenes: &[(&SceneInputs, &Encoded, &[PoseVec])],
+        t: usize,
+    ) -> Result<Vec<Vec<PoseVec>>, ModelError> {
         let inf = |e: ort::Error| ModelError::Inference(format!("denoiser: {e}"));
-        let per = inputs.noised_slots.len();
-        if per == 0 || x_t.len() % per != 0 {
-            return Err(ModelError::Inputs(format!(
-                "{} poses do not split into samples of {per}",
-                x_t.len()
-            )));
+        let (d, sd) = (self.meta.d_model, self.meta.shape_dim);
+        let n = scenes.iter().map(|s| s.1.context_len).max().unwrap_or(0);
+        let o = scenes.iter().map(|s| s.0.objects()).max().unwrap_or(0);
+        let mut rows = 0;
+        for (inputs, _, x_t) in scenes {
+            let per = inputs.noised_slots.len();
+            if per == 0 || x_t.len() % per != 0 {
+                return Err(ModelError::Inputs(format!(
+                    "{} poses do not split into samples of {per}",
+                    x_t.len()
+                )));
+            }
+            rows += x_t.len() / per;
         }
-        let (b, o, n, d, s) = (
-            x_t.len() / per,
-            inputs.objects(),
-            encoded.context_len,
-            self.meta.d_model,
-            self.meta.shape_dim,
-        );
-        let tile =
-            |v: &[f32]| -> Vec<f32> { v.iter().copied().cycle().take(v.len() * b).collect() };
-        let context = tile(&encoded.context);
-        let cmask = tile(&encoded.context_mask);
-        let shape = tile(&encoded.shape);
-        let types: Vec<i64> = inputs
-            .object_type
-            .iter()
-            .copied()
-            .cycle()
-            .take(o * b)
-            .collect();
-        let mut poses = tile(&inputs.poses);
-        for (j, x) in x_t.iter().enumerate() {
-            let at = ((j / per) * o + inputs.noised_slots[j % per]) * POSE_DIM;
-            poses[at..at + POSE_DIM].copy_from_slice(x);
+        if rows == 0 {
+            return Ok(scenes.iter().map(|_| Vec::new()).collect());
+        }
+        let b = rows;
+        let mut context = vec![0f32; b * n * d];
+        let mut cmask = vec![0f32; b * n];
+        let mut shape = vec![0f32; b * o * sd];
+        let mut types = vec![0i64; b * o];
+        let mut poses = vec![0f32; b * o * POSE_DIM];
+        let mut row = 0;
+        for (inputs, enc, x_t) in scenes {
+            let per = inputs.noised_slots.len();
+            let (ns, os) = (enc.context_len, inputs.objects());
+            for i in 0..x_t.len() / per {
+                let r = row + i;
+                context[r * n * d..r * n * d + ns * d].copy_from_slice(&enc.context);
+                cmask[r * n..r * n + ns].copy_from_slice(&enc.context_mask);
+                shape[r * o * sd..r * o * sd + os * sd].copy_from_slice(&enc.shape);
+                types[r * o..r * o + os].copy_from_slice(&inputs.object_type);
+                poses[r * o * POSE_DIM..(r * o + os) * POSE_DIM].copy_from_slice(&inputs.poses);
+                for j in 0..per {
+                    let at = (r * o + inputs.noised_slots[j]) * POSE_DIM;
+                    poses[at..at + POSE_DIM].copy_from_slice(&x_t[i * per + j]);
+                }
+            }
+            row += x_t.len() / per;
         }
         let ts = vec![t as i64; b];
         let outputs = self
@@ -380,7 +404,7 @@ impl SportModel {
             .run(ort::inputs![
                 "context" => TensorRef::from_array_view(([b, n, d], &context[..])).map_err(inf)?,
                 "context_mask" => TensorRef::from_array_view(([b, n], &cmask[..])).map_err(inf)?,
-                "shape" => TensorRef::from_array_view(([b, o, s], &shape[..])).map_err(inf)?,
+                "shape" => TensorRef::from_array_view(([b, o, sd], &shape[..])).map_err(inf)?,
                 "object_type" => TensorRef::from_array_view(([b, o], &types[..])).map_err(inf)?,
                 "poses" => TensorRef::from_array_view(([b, o, POSE_DIM], &poses[..])).map_err(inf)?,
                 "t" => TensorRef::from_array_view(([b], &ts[..])).map_err(inf)?,
@@ -394,12 +418,21 @@ impl SportModel {
                 [b, o, POSE_DIM]
             )));
         }
-        Ok((0..x_t.len())
-            .map(|j| {
-                let at = ((j / per) * o + inputs.noised_slots[j % per]) * POSE_DIM;
-                std::array::from_fn(|k| data[at + k])
-            })
-            .collect())
+        let mut out = Vec::with_capacity(scenes.len());
+        let mut row = 0;
+        for (inputs, _, x_t) in scenes {
+            let per = inputs.noised_slots.len();
+            out.push(
+                (0..x_t.len())
+                    .map(|j| {
+                        let at = ((row + j / per) * o + inputs.noised_slots[j % per]) * POSE_DIM;
+                        std::array::from_fn(|k| data[at + k])
+                    })
+                    .collect(),
+            );
+            row += x_t.len() / per;
+        }
+        Ok(out)
     }
 }
 
@@ -414,5 +447,38 @@ impl NoisePredictor for ScenePredictor<'_> {
     type Error = ModelError;
     fn predict(&mut self, x_t: &[PoseVec], t: usize) -> Result<Vec<PoseVec>, ModelError> {
         self.model.denoise(self.inputs, self.encoded, x_t, t)
+    }
+}
+
+/// Several encoded scenes sampled together: the batch is scene-major, `samples[i]` samples
+/// (of `noised_slots.len()` poses each) for scene i, and every step is one denoiser call.
+pub struct MultiScenePredictor<'a> {
+    pub model: &'a mut SportModel,
+    pub scenes: Vec<(&'a SceneInputs, &'a Encoded)>,
+    pub samples: Vec<usize>,
+}
+
+impl NoisePredictor for MultiScenePredictor<'_> {
+    type Error = ModelError;
+    fn predict(&mut self, x_t: &[PoseVec], t: usize) -> Result<Vec<PoseVec>, ModelError> {
+        let mut parts = Vec::with_capacity(self.scenes.len());
+        let mut at = 0;
+        for ((inputs, enc), &k) in self.scenes.iter().zip(&self.samples) {
+            let len = k * inputs.noised_slots.len();
+            let chunk = x_t.get(at..at + len).ok_or_else(|| {
+                ModelError::Inputs(format!(
+                    "batch of {} poses is too short for the scenes",
+                    x_t.len()
+                ))
+            })?;
+            parts.push((*inputs, *enc, chunk));
+            at += len;
+        }
+        Ok(self
+            .model
+            .denoise_scenes(&parts, t)?
+            .into_iter()
+            .flatten()
+            .collect())
     }
 }
