@@ -21,10 +21,12 @@ fn gen(cfg: &GenConfig, n: u64, dir: &Path, part: (usize, usize)) -> datagen::Ge
     datagen::run(cfg, n, dir, part, 2, &indicatif::ProgressBar::hidden()).unwrap()
 }
 
+/// The shard files of a dataset folder (a trainer may have left its text cache beside them).
 fn bytes(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
         .map(|p| {
             (
                 p.file_name().unwrap().to_string_lossy().into_owned(),
