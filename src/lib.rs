@@ -20,6 +20,7 @@
 
 pub mod assets;
 pub mod bench;
+pub mod capture;
 pub mod cloud;
 pub mod datagen;
 pub mod eval;

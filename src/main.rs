@@ -262,6 +262,26 @@ enum SceneCommand {
     },
     /// List a scene's objects and instructions.
     Info { scene: PathBuf },
+    /// Import a captured RGB-D frame: undistort, find the table and the objects, write a scene.
+    /// Depth must be registered to the colour camera (same size and intrinsics).
+    Import {
+        /// Colour image (PNG or JPEG).
+        #[arg(long)]
+        color: PathBuf,
+        /// Depth image: 16-bit PNG (units of --depth-scale metres) or a float .npy in metres.
+        #[arg(long)]
+        depth: PathBuf,
+        /// Intrinsics: JSON (fx, fy, cx, cy, width, height, distortion_model, distortion) or a
+        /// ROS camera_info YAML (plumb_bob / rational_polynomial).
+        #[arg(long)]
+        intrinsics: PathBuf,
+        /// Metres per depth unit of a 16-bit depth PNG.
+        #[arg(long, default_value_t = 0.001)]
+        depth_scale: f32,
+        /// Output scene file (.mcap).
+        #[arg(short, long)]
+        out: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -303,6 +323,45 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
                 s.objects.len(),
                 s.instructions.len()
             );
+            print_info(&s);
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Command::Scene(SceneCommand::Import {
+            color,
+            depth,
+            intrinsics,
+            depth_scale,
+            out,
+        })) => {
+            if !(depth_scale.is_finite() && depth_scale > 0.0) {
+                bail!("--depth-scale must be a positive number of metres per unit");
+            }
+            let name = out
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "captured".into());
+            let (s, report) =
+                sport_viz::capture::import(&color, &depth, &intrinsics, depth_scale, &name)?;
+            scene::write_scene(&s, &out)?;
+            println!(
+                "wrote {}: table plane from {} of {} valid pixels, {} object(s)",
+                out.display(),
+                report.plane_inliers,
+                report.valid_pixels,
+                s.objects.len()
+            );
+            for c in &report.clusters {
+                let p = c.centroid_world_m;
+                println!(
+                    "  cluster at ({:.3}, {:.3}, {:.3}) m, {} points: {} {}",
+                    p.x,
+                    p.y,
+                    p.z,
+                    c.points,
+                    if c.kept { "kept," } else { "dropped:" },
+                    c.reason
+                );
+            }
             print_info(&s);
             Ok(ExitCode::SUCCESS)
         }

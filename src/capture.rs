@@ -1,0 +1,619 @@
+//! Captured RGB-D frames into scenes: no meshes, no ground-truth poses, no masks.
+//!
+//! [`import`] reads a colour image (PNG or JPEG), a depth image (16-bit PNG in depth units, or a
+//! float `.npy` in metres) and pinhole intrinsics with lens distortion (JSON, or a ROS
+//! `CameraInfo` YAML: `plumb_bob` / `rational_polynomial`, i.e. OpenCV's `k1..k6, p1, p2`). The
+//! depth is assumed **registered to the colour camera** (same size, same intrinsics: what
+//! RealSense `aligned_depth_to_color` and Azure Kinect `depth_to_rgb` publish); other sizes are
+//! rejected. Both images are undistorted to the ideal pinhole, then [`crate::segmentation`]
+//! finds the table plane (which defines the world frame) and clusters the points above it into
+//! objects. Each object gets a colour name, a size, a rough shape class, and a collision mesh:
+//! the convex hull of its cloud extended straight down to the table (the camera sees only the
+//! front). The result is an ordinary [`Scene`]: the pipeline, physics and recording run on it as
+//! on simulated ones, and it is written as the usual ROS 2 MCAP scene file.
+
+use crate::geometry::{Pose3, Shape, Vec3};
+use crate::scene::{Camera, Images, Intrinsics, Scene, SceneObject, Table};
+use crate::segmentation::{self, ShapeClass};
+use std::path::Path;
+
+/// Lens distortion, OpenCV's Brown–Conrady model: radial `k1..k6` (rational), tangential `p1, p2`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Distortion {
+    pub k: [f64; 6],
+    pub p: [f64; 2],
+}
+
+impl Distortion {
+    pub fn is_none(&self) -> bool {
+        self.k.iter().chain(&self.p).all(|v| *v == 0.0)
+    }
+
+    /// Ideal normalised coordinates -> distorted normalised coordinates.
+    pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
+        let [k1, k2, k3, k4, k5, k6] = self.k;
+        let [p1, p2] = self.p;
+        let r2 = x * x + y * y;
+        let radial =
+            (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)));
+        (
+            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+        )
+    }
+
+    /// Distorted -> ideal normalised coordinates (fixed-point iteration, as OpenCV does).
+    pub fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..20 {
+            let (dx, dy) = self.distort(x, y);
+            x -= dx - xd;
+            y -= dy - yd;
+        }
+        (x, y)
+    }
+}
+
+/// A camera as captured: pinhole intrinsics and distortion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraModel {
+    pub intrinsics: Intrinsics,
+    pub distortion: Distortion,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CaptureError {
+    #[error("{path}: {detail}")]
+    Read { path: String, detail: String },
+    #[error("intrinsics {path}: {detail}")]
+    Intrinsics { path: String, detail: String },
+    #[error("the colour image is {color_w}x{color_h} but the depth image is {depth_w}x{depth_h}: sport-viz expects depth registered to the colour camera (e.g. RealSense aligned_depth_to_color); register it first")]
+    SizeMismatch {
+        color_w: u32,
+        color_h: u32,
+        depth_w: u32,
+        depth_h: u32,
+    },
+    #[error("the intrinsics are for {iw}x{ih} images but the images are {w}x{h}")]
+    IntrinsicsSize { iw: u32, ih: u32, w: u32, h: u32 },
+    #[error("the depth image has no valid pixel (all 0 or NaN): nothing to import")]
+    EmptyDepth,
+    #[error("segmentation: {0}")]
+    Segment(#[from] segmentation::SegmentError),
+    #[error("no object found above the table (clusters need {min} points)", min = segmentation::MIN_CLUSTER_POINTS)]
+    NoObjects,
+}
+
+fn read_err(path: &Path, detail: impl std::fmt::Display) -> CaptureError {
+    CaptureError::Read {
+        path: path.display().to_string(),
+        detail: detail.to_string(),
+    }
+}
+
+/// Reads a colour image: PNG (8-bit grey, RGB or RGBA) or JPEG. Returns (width, height, rgb8).
+pub fn read_color(path: &Path) -> Result<(u32, u32, Vec<u8>), CaptureError> {
+    let bytes = std::fs::read(path).map_err(|e| read_err(path, e))?;
+    if bytes.starts_with(&[0xFF, 0xD8]) {
+        let mut dec = zune_jpeg::JpegDecoder::new(zune_core::bytestream::ZCursor::new(&bytes));
+        let pixels = dec
+            .decode()
+            .map_err(|e| read_err(path, format!("not a readable JPEG: {e:?}")))?;
+        let info = dec
+            .info()
+            .ok_or_else(|| read_err(path, "JPEG without a header"))?;
+        let (w, h) = (info.width as u32, info.height as u32);
+        let channels = pixels.len() / (w as usize * h as usize).max(1);
+        return Ok((
+            w,
+            h,
+            to_rgb(&pixels, channels)
+                .ok_or_else(|| read_err(path, format!("{channels} colour channels")))?,
+        ));
+    }
+    let (w, h, channels, depth16, data) = decode_png(path, &bytes)?;
+    if depth16 {
+        return Err(read_err(
+            path,
+            "a 16-bit image: give an 8-bit colour image as --color (16-bit PNGs are depth)",
+        ));
+    }
+    Ok((
+        w,
+        h,
+        to_rgb(&data, channels)
+            .ok_or_else(|| read_err(path, format!("{channels} colour channels")))?,
+    ))
+}
+
+fn to_rgb(data: &[u8], channels: usize) -> Option<Vec<u8>> {
+    match channels {
+        1 => Some(data.iter().flat_map(|&g| [g, g, g]).collect()),
+        3 => Some(data.to_vec()),
+        4 => Some(
+            data.chunks_exact(4)
+                .flat_map(|c| [c[0], c[1], c[2]])
+                .collect(),
+        ),
+        _ => None,
+    }
+}
+
+/// (width, height, channels, 16-bit?, samples as bytes: big-endian pairs when 16-bit).
+fn decode_png(path: &Path, bytes: &[u8]) -> Result<(u32, u32, usize, bool, Vec<u8>), CaptureError> {
+    let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
+    dec.set_transformations(png::Transformations::EXPAND);
+    let mut reader = dec
+        .read_info()
+        .map_err(|e| read_err(path, format!("not a readable PNG: {e}")))?;
+    let mut buf = vec![0; reader.output_buffer_size().unwrap_or(0)];
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| read_err(path, format!("truncated or corrupt PNG: {e}")))?;
+    buf.truncate(info.buffer_size());
+    let channels = info.color_type.samples();
+    Ok((
+        info.width,
+        info.height,
+        channels,
+        info.bit_depth == png::BitDepth::Sixteen,
+        buf,
+    ))
+}
+
+/// Reads depth in metres: a 16-bit PNG (value × `depth_scale` metres; 0 = invalid) or a `.npy`
+/// of float32/float64 metres (NaN or 0 = invalid) or uint16 (× `depth_scale`).
+pub fn read_depth(path: &Path, depth_scale: f32) -> Result<(u32, u32, Vec<f32>), CaptureError> {
+    let bytes = std::fs::read(path).map_err(|e| read_err(path, e))?;
+    let valid = |m: f32| {
+        if m.is_finite() && m > 0.0 {
+            m
+        } else {
+            f32::NAN
+        }
+    };
+    if bytes.starts_with(b"\x93NUMPY") {
+        return read_npy(path, &bytes, depth_scale, valid);
+    }
+    let (w, h, channels, depth16, data) = decode_png(path, &bytes)?;
+    if !depth16 || channels != 1 {
+        return Err(read_err(path, "depth must be a single-channel 16-bit PNG (mm with the default --depth-scale 0.001) or a float .npy in metres"));
+    }
+    let m = data
+        .chunks_exact(2)
+        .map(|c| {
+            let v = u16::from_be_bytes([c[0], c[1]]);
+            valid(v as f32 * depth_scale)
+        })
+        .collect();
+    Ok((w, h, m))
+}
+
+fn read_npy(
+    path: &Path,
+    bytes: &[u8],
+    depth_scale: f32,
+    valid: impl Fn(f32) -> f32,
+) -> Result<(u32, u32, Vec<f32>), CaptureError> {
+    let bad = |d: &str| read_err(path, format!("not a usable .npy depth array: {d}"));
+    if bytes.len() < 10 {
+        return Err(bad("truncated header"));
+    }
+    let (header_len, start) = if bytes[6] == 1 {
+        (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10)
+    } else {
+        if bytes.len() < 12 {
+            return Err(bad("truncated header"));
+        }
+        (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        )
+    };
+    let header = std::str::from_utf8(
+        bytes
+            .get(start..start + header_len)
+            .ok_or_else(|| bad("truncated header"))?,
+    )
+    .map_err(|_| bad("header is not text"))?;
+    if header.contains("'fortran_order': True") {
+        return Err(bad("Fortran order; save it C-contiguous"));
+    }
+    let descr = header
+        .split("'descr':")
+        .nth(1)
+        .and_then(|s| s.split('\'').nth(1))
+        .ok_or_else(|| bad("no dtype"))?;
+    let shape: Vec<usize> = header
+        .split("'shape':")
+        .nth(1)
+        .and_then(|s| s.split('(').nth(1))
+        .and_then(|s| s.split(')').next())
+        .map(|s| s.split(',').filter_map(|d| d.trim().parse().ok()).collect())
+        .ok_or_else(|| bad("no shape"))?;
+    let [h, w] = shape[..] else {
+        return Err(bad(&format!("shape {shape:?}, expected (height, width)")));
+    };
+    let data = &bytes[start + header_len..];
+    let n = w * h;
+    let vals: Vec<f32> = match descr {
+        "<f4" if data.len() >= n * 4 => data
+            .chunks_exact(4)
+            .take(n)
+            .map(|c| valid(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
+            .collect(),
+        "<f8" if data.len() >= n * 8 => data
+            .chunks_exact(8)
+            .take(n)
+            .map(|c| valid(f64::from_le_bytes(c.try_into().unwrap_or([0; 8])) as f32))
+            .collect(),
+        "<u2" if data.len() >= n * 2 => data
+            .chunks_exact(2)
+            .take(n)
+            .map(|c| valid(u16::from_le_bytes([c[0], c[1]]) as f32 * depth_scale))
+            .collect(),
+        "<f4" | "<f8" | "<u2" => return Err(bad("truncated data")),
+        other => {
+            return Err(bad(&format!(
+                "dtype {other}; use float32/float64 metres or uint16"
+            )))
+        }
+    };
+    Ok((w as u32, h as u32, vals))
+}
+
+/// Reads intrinsics: JSON (`{"width", "height", "fx", "fy", "cx", "cy", "distortion_model",
+/// "distortion": [k1, k2, p1, p2, k3, k4, k5, k6]}`, also ROS-style `"K"`/`"D"` arrays) or a ROS
+/// `camera_info` YAML (`image_width`, `image_height`, `camera_matrix.data`,
+/// `distortion_model`, `distortion_coefficients.data`). Coefficients are in OpenCV order.
+pub fn read_intrinsics(path: &Path) -> Result<CameraModel, CaptureError> {
+    let text = std::fs::read_to_string(path).map_err(|e| read_err(path, e))?;
+    let bad = |d: String| CaptureError::Intrinsics {
+        path: path.display().to_string(),
+        detail: d,
+    };
+    let (w, h, k, model, d): (f64, f64, Vec<f64>, String, Vec<f64>) =
+        if text.trim_start().starts_with('{') {
+            let v: serde_json::Value =
+                serde_json::from_str(&text).map_err(|e| bad(format!("not JSON: {e}")))?;
+            let num = |key: &str| v.get(key).and_then(|x| x.as_f64());
+            let arr = |key: &str| {
+                v.get(key)
+                    .and_then(|x| x.as_array())
+                    .map(|a| a.iter().filter_map(|x| x.as_f64()).collect::<Vec<_>>())
+            };
+            let k = match (num("fx"), num("fy"), num("cx"), num("cy")) {
+                (Some(fx), Some(fy), Some(cx), Some(cy)) => {
+                    vec![fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
+                }
+                _ => arr("K")
+                    .or_else(|| arr("k"))
+                    .ok_or_else(|| bad("needs fx, fy, cx, cy (or a 9-element K)".into()))?,
+            };
+            (
+                num("width").ok_or_else(|| bad("needs width".into()))?,
+                num("height").ok_or_else(|| bad("needs height".into()))?,
+                k,
+                v.get("distortion_model")
+                    .and_then(|x| x.as_str())
+                    .unwrap_or("plumb_bob")
+                    .to_string(),
+                arr("distortion")
+                    .or_else(|| arr("D"))
+                    .or_else(|| arr("d"))
+                    .unwrap_or_default(),
+            )
+        } else {
+            let scalar = |key: &str| -> Option<String> {
+                text.lines().find_map(|l| {
+                    l.trim()
+                        .strip_prefix(key)
+                        .and_then(|r| r.trim().strip_prefix(':'))
+                        .map(|r| r.trim().trim_matches('"').to_string())
+                })
+            };
+            let data = |block: &str| -> Option<Vec<f64>> {
+                let at = text.find(&format!("{block}:"))?;
+                let rest = &text[at..];
+                let open = rest.find("data:")? + 5;
+                let inner = rest[open..].split('[').nth(1)?.split(']').next()?;
+                Some(
+                    inner
+                        .split(',')
+                        .filter_map(|x| x.trim().parse().ok())
+                        .collect(),
+                )
+            };
+            (
+                scalar("image_width")
+                    .and_then(|s| s.parse().ok())
+                    .ok_or_else(|| bad("needs image_width".into()))?,
+                scalar("image_height")
+                    .and_then(|s| s.parse().ok())
+                    .ok_or_else(|| bad("needs image_height".into()))?,
+                data("camera_matrix").ok_or_else(|| bad("needs camera_matrix.data".into()))?,
+                scalar("distortion_model").unwrap_or_else(|| "plumb_bob".into()),
+                data("distortion_coefficients").unwrap_or_default(),
+            )
+        };
+    if k.len() != 9 {
+        return Err(bad(format!(
+            "camera matrix has {} values, expected 9",
+            k.len()
+        )));
+    }
+    let (fx, fy, cx, cy) = (k[0], k[4], k[2], k[5]);
+    if !(fx > 0.0 && fy > 0.0 && w >= 1.0 && h >= 1.0)
+        || [fx, fy, cx, cy].iter().any(|v| !v.is_finite())
+    {
+        return Err(bad(format!(
+            "focal lengths must be positive and the size at least 1x1 (fx {fx}, fy {fy}, {w}x{h})"
+        )));
+    }
+    let mut dist = Distortion::default();
+    match (model.as_str(), d.len()) {
+        (_, 0) => {}
+        ("plumb_bob" | "rational_polynomial" | "opencv", n) if n == 4 || n == 5 || n == 8 => {
+            dist.k[0] = d[0];
+            dist.k[1] = d[1];
+            dist.p = [d[2], d[3]];
+            if n >= 5 {
+                dist.k[2] = d[4];
+            }
+            if n == 8 {
+                dist.k[3..6].copy_from_slice(&d[5..8]);
+            }
+        }
+        ("plumb_bob" | "rational_polynomial" | "opencv", n) => {
+            return Err(bad(format!(
+                "{n} distortion coefficients; expected 4, 5 (plumb_bob) or 8 (rational_polynomial)"
+            )))
+        }
+        (other, _) => return Err(bad(format!(
+            "distortion model '{other}' is not supported (use plumb_bob or rational_polynomial)"
+        ))),
+    }
+    Ok(CameraModel {
+        intrinsics: Intrinsics {
+            width: w as u32,
+            height: h as u32,
+            fx: fx as f32,
+            fy: fy as f32,
+            cx: cx as f32,
+            cy: cy as f32,
+        },
+        distortion: dist,
+    })
+}
+
+/// Resamples a distorted image onto the ideal pinhole of the same intrinsics (nearest pixel,
+/// so depth edges are not blended). `channels` values per pixel.
+pub fn undistort<T: Copy>(cam: &CameraModel, data: &[T], channels: usize, fill: T) -> Vec<T> {
+    let k = &cam.intrinsics;
+    if cam.distortion.is_none() {
+        return data.to_vec();
+    }
+    let (w, h) = (k.width as usize, k.height as usize);
+    let mut out = vec![fill; w * h * channels];
+    for v in 0..h {
+        for u in 0..w {
+            // Pixel centres, as everywhere in the crate.
+            let x = ((u as f64 + 0.5) - k.cx as f64) / k.fx as f64;
+            let y = ((v as f64 + 0.5) - k.cy as f64) / k.fy as f64;
+            let (xd, yd) = cam.distortion.distort(x, y);
+            let (su, sv) = (
+                xd * k.fx as f64 + k.cx as f64,
+                yd * k.fy as f64 + k.cy as f64,
+            );
+            if su >= 0.0 && sv >= 0.0 && (su as usize) < w && (sv as usize) < h {
+                let (src, dst) = (
+                    ((sv as usize) * w + su as usize) * channels,
+                    (v * w + u) * channels,
+                );
+                out[dst..dst + channels].copy_from_slice(&data[src..src + channels]);
+            }
+        }
+    }
+    out
+}
+
+/// Why a cluster was kept or dropped (the recording shows it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClusterVerdict {
+    pub centroid_world_m: Vec3,
+    pub points: usize,
+    pub kept: bool,
+    pub reason: String,
+}
+
+/// What the import found.
+#[derive(Debug, Clone)]
+pub struct CaptureReport {
+    pub plane_inliers: usize,
+    pub valid_pixels: usize,
+    pub clusters: Vec<ClusterVerdict>,
+}
+
+fn shape_word(c: ShapeClass) -> &'static str {
+    match c {
+        ShapeClass::Flat => "flat object",
+        ShapeClass::Tall => "tall object",
+        ShapeClass::Compact => "object",
+    }
+}
+
+/// Builds a scene from an undistorted, registered RGB-D frame (no ground truth used).
+pub fn scene_from_frame(
+    name: &str,
+    k: Intrinsics,
+    rgb: Vec<u8>,
+    depth_m: Vec<f32>,
+    seed: u64,
+) -> Result<(Scene, CaptureReport), CaptureError> {
+    let pts = segmentation::camera_points_with_pixels(&k, &depth_m)?;
+    if pts.is_empty() {
+        return Err(CaptureError::EmptyDepth);
+    }
+    let cam_pts: Vec<Vec3> = pts.iter().map(|p| p.0).collect();
+    let plane = segmentation::fit_plane(&cam_pts, seed)?;
+    let world_from_camera = segmentation::camera_from_table(&plane).inverse();
+    // The table's extent: its inliers in the table frame (crops clusters off the table).
+    let inliers: Vec<Vec3> = cam_pts
+        .iter()
+        .filter(|p| plane.height(**p).abs() < segmentation::PLANE_INLIER_M)
+        .map(|p| world_from_camera * *p)
+        .collect();
+    let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+    for p in &inliers {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    // Centre the world on the visible table so the table rectangle is centred at the origin.
+    let centre = Vec3::new((lo.x + hi.x) * 0.5, (lo.y + hi.y) * 0.5, 0.0);
+    let world_from_camera = Pose3::from_translation(-centre) * world_from_camera;
+    let half = [(hi.x - lo.x) * 0.5, (hi.y - lo.y) * 0.5];
+    let clusters = segmentation::cluster_above_with_pixels(&pts, &plane);
+    let mut mask = vec![0u16; depth_m.len()];
+    let mut objects = Vec::new();
+    let mut verdicts = Vec::new();
+    for c in &clusters {
+        let world: Vec<Vec3> = c.points.iter().map(|p| world_from_camera * *p).collect();
+        let centroid = world.iter().copied().sum::<Vec3>() / world.len().max(1) as f32;
+        let on_table = centroid.x.abs() <= half[0] && centroid.y.abs() <= half[1];
+        let mut verdict = ClusterVerdict {
+            centroid_world_m: centroid,
+            points: world.len(),
+            kept: false,
+            reason: String::new(),
+        };
+        if !on_table {
+            verdict.reason = "centroid outside the table's extent".into();
+            verdicts.push(verdict);
+            continue;
+        }
+        let id = objects.len() as u16 + 1;
+        let desc = segmentation::describe(c, &plane, &rgb);
+        let origin = Vec3::new(centroid.x, centroid.y, 0.0);
+        // Hull of the seen points and their shadow on the table: fills the unseen back.
+        let mut hull_in: Vec<Vec3> = world.iter().map(|p| *p - origin).collect();
+        hull_in.extend(
+            world
+                .iter()
+                .map(|p| Vec3::new(p.x - origin.x, p.y - origin.y, 0.0)),
+        );
+        let (v, t) = parry3d::transformation::convex_hull(&hull_in);
+        let shape = Shape::Mesh {
+            vertices_m: v.iter().map(|p| p.to_array()).collect(),
+            triangles: t,
+        };
+        let Ok(mesh) = shape.to_mesh() else {
+            verdict.reason = "too thin for a hull".into();
+            verdicts.push(verdict);
+            continue;
+        };
+        for &px in &c.pixels {
+            mask[px] = id;
+        }
+        let rgb_mean = mean_rgb(&rgb, &c.pixels);
+        let label = shape_word(desc.shape);
+        verdict.kept = true;
+        verdict.reason = format!(
+            "{} {} ({:.0}x{:.0}x{:.0} cm) as object {id}",
+            desc.color_name,
+            label,
+            desc.size_m[0] * 100.0,
+            desc.size_m[1] * 100.0,
+            desc.size_m[2] * 100.0
+        );
+        verdicts.push(verdict);
+        objects.push(SceneObject {
+            id,
+            asset_id: format!("captured/cluster-{id}"),
+            label: label.rsplit(' ').next().unwrap_or("object").to_string(),
+            category: "object".into(),
+            synonyms: vec!["thing".into(), "item".into(), label.into()],
+            color_name: desc.color_name.to_string(),
+            color_rgb: rgb_mean,
+            shape,
+            mesh,
+            world_from_object: Pose3::from_translation(origin),
+        });
+    }
+    if objects.is_empty() {
+        return Err(CaptureError::NoObjects);
+    }
+    let scene = Scene {
+        name: name.to_string(),
+        seed: None,
+        table: Table {
+            size_m: [half[0] * 2.0, half[1] * 2.0],
+            color_rgb: [200, 200, 200],
+        },
+        camera: Camera {
+            intrinsics: k,
+            world_from_camera,
+        },
+        objects,
+        instructions: vec![],
+        images: Some(Images {
+            width: k.width,
+            height: k.height,
+            color_rgb: rgb,
+            depth_m,
+            instance_mask: Some(mask),
+        }),
+    };
+    let report = CaptureReport {
+        plane_inliers: plane.inliers,
+        valid_pixels: pts.len(),
+        clusters: verdicts,
+    };
+    Ok((scene, report))
+}
+
+fn mean_rgb(rgb: &[u8], pixels: &[usize]) -> [u8; 3] {
+    let mut s = [0u64; 3];
+    for &p in pixels {
+        for c in 0..3 {
+            s[c] += rgb.get(p * 3 + c).copied().unwrap_or(0) as u64;
+        }
+    }
+    let n = pixels.len().max(1) as u64;
+    [(s[0] / n) as u8, (s[1] / n) as u8, (s[2] / n) as u8]
+}
+
+/// Reads the three files, checks them against each other, undistorts, segments.
+pub fn import(
+    color: &Path,
+    depth: &Path,
+    intrinsics: &Path,
+    depth_scale: f32,
+    name: &str,
+) -> Result<(Scene, CaptureReport), CaptureError> {
+    let cam = read_intrinsics(intrinsics)?;
+    let (cw, ch, rgb) = read_color(color)?;
+    let (dw, dh, depth_m) = read_depth(depth, depth_scale)?;
+    if (cw, ch) != (dw, dh) {
+        return Err(CaptureError::SizeMismatch {
+            color_w: cw,
+            color_h: ch,
+            depth_w: dw,
+            depth_h: dh,
+        });
+    }
+    let k = cam.intrinsics;
+    if (k.width, k.height) != (cw, ch) {
+        return Err(CaptureError::IntrinsicsSize {
+            iw: k.width,
+            ih: k.height,
+            w: cw,
+            h: ch,
+        });
+    }
+    if !depth_m.iter().any(|d| d.is_finite()) {
+        return Err(CaptureError::EmptyDepth);
+    }
+    let rgb = undistort(&cam, &rgb, 3, 0u8);
+    let depth_m = undistort(&cam, &depth_m, 1, f32::NAN);
+    scene_from_frame(name, k, rgb, depth_m, 0)
+}

@@ -1,0 +1,290 @@
+//! Captured scenes: a simulated frame is degraded like a real one (lens distortion, depth noise,
+//! invalid pixels), written as PNGs + a ROS camera_info YAML, imported with no ground truth, and
+//! checked against the simulation; bad input is a clear error.
+
+mod common;
+
+use rand::{Rng, SeedableRng};
+use sport_viz::capture::{CameraModel, Distortion};
+use sport_viz::geometry::Vec3;
+use sport_viz::scene::{read_scene, Scene};
+use std::path::Path;
+
+const DIST: Distortion = Distortion {
+    k: [-0.12, 0.05, 0.0, 0.0, 0.0, 0.0],
+    p: [0.001, -0.0005],
+};
+
+fn write_png(
+    path: &Path,
+    w: u32,
+    h: u32,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+) {
+    let f = std::fs::File::create(path).unwrap();
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(f), w, h);
+    enc.set_color(color);
+    enc.set_depth(depth);
+    enc.write_header().unwrap().write_image_data(data).unwrap();
+}
+
+/// Renders the distorted view a real lens would give of the simulated frame.
+fn distort<T: Copy>(cam: &CameraModel, ideal: &[T], channels: usize, fill: T) -> Vec<T> {
+    let k = &cam.intrinsics;
+    let (w, h) = (k.width as usize, k.height as usize);
+    let mut out = vec![fill; ideal.len()];
+    for v in 0..h {
+        for u in 0..w {
+            let xd = ((u as f64 + 0.5) - k.cx as f64) / k.fx as f64;
+            let yd = ((v as f64 + 0.5) - k.cy as f64) / k.fy as f64;
+            let (x, y) = cam.distortion.undistort(xd, yd);
+            let (su, sv) = (x * k.fx as f64 + k.cx as f64, y * k.fy as f64 + k.cy as f64);
+            if su >= 0.0 && sv >= 0.0 && (su as usize) < w && (sv as usize) < h {
+                let (s, d) = (
+                    ((sv as usize) * w + su as usize) * channels,
+                    (v * w + u) * channels,
+                );
+                out[d..d + channels].copy_from_slice(&ideal[s..s + channels]);
+            }
+        }
+    }
+    out
+}
+
+/// Writes a degraded capture of a simulated scene; returns the scene (ground truth).
+fn capture(dir: &Path, seed: u64) -> Scene {
+    let truth = sport_viz::sim::generate(
+        &sport_viz::sim::SceneConfig::default()
+            .seed(seed)
+            .object_count(3)
+            .image_size(320, 240),
+    )
+    .unwrap();
+    let img = truth.images.as_ref().unwrap();
+    let k = truth.camera.intrinsics;
+    let cam = CameraModel {
+        intrinsics: k,
+        distortion: DIST,
+    };
+    let rgb = distort(&cam, &img.color_rgb, 3, 0u8);
+    let depth = distort(&cam, &img.depth_m, 1, f32::NAN);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let depth_mm: Vec<u8> = depth
+        .iter()
+        .flat_map(|d| {
+            let mm = if !d.is_finite() || rng.random::<f32>() < 0.03 {
+                0 // invalid: no return, or a dropout
+            } else {
+                ((d + 0.002 * sport_viz::model::ddpm::standard_normal(&mut rng)) * 1000.0).round()
+                    as u16
+            };
+            mm.to_be_bytes()
+        })
+        .collect();
+    write_png(
+        &dir.join("rgb.png"),
+        k.width,
+        k.height,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+        &rgb,
+    );
+    write_png(
+        &dir.join("depth.png"),
+        k.width,
+        k.height,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &depth_mm,
+    );
+    std::fs::write(
+        dir.join("camera_info.yaml"),
+        format!(
+            "image_width: {}\nimage_height: {}\ncamera_name: color\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [{}, 0.0, {}, 0.0, {}, {}, 0.0, 0.0, 1.0]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [{}, {}, {}, {}, 0.0]\n",
+            k.width, k.height, k.fx, k.cx, k.fy, k.cy, DIST.k[0], DIST.k[1], DIST.p[0], DIST.p[1]
+        ),
+    )
+    .unwrap();
+    truth
+}
+
+fn import(dir: &Path) -> std::process::Output {
+    common::sport_viz()
+        .args(["scene", "import", "--color"])
+        .arg(dir.join("rgb.png"))
+        .arg("--depth")
+        .arg(dir.join("depth.png"))
+        .arg("--intrinsics")
+        .arg(dir.join("camera_info.yaml"))
+        .arg("-o")
+        .arg(dir.join("captured.mcap"))
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn a_degraded_simulated_capture_recovers_plane_objects_and_places() {
+    for seed in [3u64, 11] {
+        let dir = tempfile::tempdir().unwrap();
+        let truth = capture(dir.path(), seed);
+        let out = import(dir.path());
+        assert!(out.status.success(), "{}", common::text(&out));
+        let got = read_scene(&dir.path().join("captured.mcap")).unwrap();
+
+        // The table plane, seen from the camera: normal within 2°, camera height within 1 cm.
+        let up = |s: &Scene| s.camera.world_from_camera.rotation.inverse() * Vec3::Z;
+        let angle = up(&truth).angle_between(up(&got)).to_degrees();
+        assert!(angle < 2.0, "seed {seed}: plane normal off by {angle}°");
+        let dz = (truth.camera.world_from_camera.translation.z
+            - got.camera.world_from_camera.translation.z)
+            .abs();
+        assert!(dz < 0.01, "seed {seed}: camera height off by {dz} m");
+
+        // One object per simulated object, each base centre within 4 cm (in the camera frame:
+        // the imported world frame is the plane's, not the simulator's).
+        assert_eq!(
+            got.objects.len(),
+            truth.objects.len(),
+            "seed {seed}: {}",
+            common::text(&out)
+        );
+        let in_cam = |s: &Scene, p: Vec3| s.camera.world_from_camera.inverse() * p;
+        for o in &truth.objects {
+            let t = in_cam(&truth, o.world_from_object.translation);
+            let nearest = got
+                .objects
+                .iter()
+                .map(|g| in_cam(&got, g.world_from_object.translation).distance(t))
+                .fold(f32::INFINITY, f32::min);
+            assert!(
+                nearest < 0.04,
+                "seed {seed}: object {} is {nearest} m from any cluster",
+                o.id
+            );
+        }
+
+        // An instruction on the captured scene grounds by colour and places validly.
+        let colours: Vec<&str> = got.objects.iter().map(|o| o.color_name.as_str()).collect();
+        let distinct: Vec<&str> = colours
+            .iter()
+            .copied()
+            .filter(|c| colours.iter().filter(|d| *d == c).count() == 1)
+            .collect();
+        assert!(
+            distinct.len() >= 2,
+            "seed {seed}: test scenes have distinct colours: {colours:?}"
+        );
+        {
+            let cmd = format!(
+                "put the {} object to the left of the {} object",
+                distinct[0], distinct[1]
+            );
+            let opts = sport_viz::pipeline::RunOptions {
+                sampler: sport_viz::pipeline::SamplerKind::Region,
+                ..Default::default()
+            };
+            let report = sport_viz::pipeline::run(&got, &cmd, &opts, &mut ()).unwrap();
+            assert!(report.verdict.holds, "seed {seed}: {cmd}");
+            assert!(
+                report.realism.collision_free,
+                "seed {seed}: {:?}",
+                report.realism.failures()
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_captures_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    capture(dir.path(), 3);
+    let p = dir.path();
+    // Mismatched sizes.
+    write_png(
+        &p.join("small.png"),
+        10,
+        10,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &[0u8; 200],
+    );
+    let out = common::sport_viz()
+        .args(["scene", "import", "--color"])
+        .arg(p.join("rgb.png"))
+        .arg("--depth")
+        .arg(p.join("small.png"))
+        .arg("--intrinsics")
+        .arg(p.join("camera_info.yaml"))
+        .arg("-o")
+        .arg(p.join("x.mcap"))
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(log.contains("registered") && log.contains("10x10"), "{log}");
+    // Missing intrinsics; empty depth; corrupt colour.
+    let zeros = vec![0u8; 320 * 240 * 2];
+    write_png(
+        &p.join("empty.png"),
+        320,
+        240,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &zeros,
+    );
+    std::fs::write(p.join("corrupt.png"), b"\x89PNG\r\n\x1a\nnot really").unwrap();
+    for (color, depth, intr, want) in [
+        ("rgb.png", "depth.png", "missing.yaml", "missing.yaml"),
+        ("rgb.png", "empty.png", "camera_info.yaml", "no valid pixel"),
+        (
+            "corrupt.png",
+            "depth.png",
+            "camera_info.yaml",
+            "not a readable PNG",
+        ),
+        ("depth.png", "depth.png", "camera_info.yaml", "16-bit"),
+    ] {
+        let out = common::sport_viz()
+            .args(["scene", "import", "--color"])
+            .arg(p.join(color))
+            .arg("--depth")
+            .arg(p.join(depth))
+            .arg("--intrinsics")
+            .arg(p.join(intr))
+            .arg("-o")
+            .arg(p.join("x.mcap"))
+            .output()
+            .unwrap();
+        let log = common::text(&out);
+        assert_eq!(out.status.code(), Some(1), "{log}");
+        assert!(
+            log.contains(want) && !log.contains("panicked"),
+            "want '{want}': {log}"
+        );
+    }
+    assert!(!p.join("x.mcap").exists(), "nothing written on bad input");
+}
+
+#[test]
+fn intrinsics_json_with_rational_polynomial_distortion_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("cam.json");
+    std::fs::write(&f, r#"{"width": 640, "height": 480, "K": [600, 0, 320, 0, 601, 240, 0, 0, 1], "distortion_model": "rational_polynomial", "D": [0.1, -0.2, 0.001, 0.002, 0.03, 0.4, -0.5, 0.06]}"#).unwrap();
+    let cam = sport_viz::capture::read_intrinsics(&f).unwrap();
+    assert_eq!(cam.intrinsics.fy, 601.0);
+    assert_eq!(cam.distortion.k, [0.1, -0.2, 0.03, 0.4, -0.5, 0.06]);
+    assert_eq!(cam.distortion.p, [0.001, 0.002]);
+    let (x, y) = cam.distortion.distort(0.3, -0.2);
+    let (u, v) = cam.distortion.undistort(x, y);
+    assert!(
+        (u - 0.3).abs() < 1e-9 && (v + 0.2).abs() < 1e-9,
+        "undistort inverts distort"
+    );
+    std::fs::write(&f, r#"{"width": 640, "height": 480, "fx": 600, "fy": 600, "cx": 320, "cy": 240, "distortion_model": "fisheye", "D": [0.1, 0.1, 0.1, 0.1]}"#).unwrap();
+    let e = sport_viz::capture::read_intrinsics(&f)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("fisheye"), "{e}");
+}
