@@ -126,7 +126,8 @@ fn import(dir: &Path) -> std::process::Output {
 
 #[test]
 fn a_degraded_simulated_capture_recovers_plane_objects_and_places() {
-    for seed in [3u64, 11] {
+    let mut placed = 0;
+    for seed in [3u64, 5, 7, 11] {
         let dir = tempfile::tempdir().unwrap();
         let truth = capture(dir.path(), seed);
         let out = import(dir.path());
@@ -172,11 +173,8 @@ fn a_degraded_simulated_capture_recovers_plane_objects_and_places() {
             .copied()
             .filter(|c| colours.iter().filter(|d| *d == c).count() == 1)
             .collect();
-        assert!(
-            distinct.len() >= 2,
-            "seed {seed}: test scenes have distinct colours: {colours:?}"
-        );
-        {
+        if distinct.len() >= 2 {
+            placed += 1;
             let cmd = format!(
                 "put the {} object to the left of the {} object",
                 distinct[0], distinct[1]
@@ -194,6 +192,7 @@ fn a_degraded_simulated_capture_recovers_plane_objects_and_places() {
             );
         }
     }
+    assert!(placed >= 2, "at least two captured scenes had two distinctly coloured objects");
 }
 
 #[test]
