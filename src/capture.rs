@@ -369,9 +369,11 @@ pub fn read_intrinsics(path: &Path) -> Result<CameraModel, CaptureError> {
                 "{n} distortion coefficients; expected 4, 5 (plumb_bob) or 8 (rational_polynomial)"
             )))
         }
-        (other, _) => return Err(bad(format!(
+        (other, _) => {
+            return Err(bad(format!(
             "distortion model '{other}' is not supported (use plumb_bob or rational_polynomial)"
-        ))),
+        )))
+        }
     }
     Ok(CameraModel {
         intrinsics: Intrinsics {

@@ -19,6 +19,7 @@
 //! rendered by [`render`]). Frames, units and pose conventions are in [`geometry`].
 
 pub mod assets;
+pub mod bag;
 pub mod bench;
 pub mod capture;
 pub mod cloud;

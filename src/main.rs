@@ -54,6 +54,19 @@ struct RunArgs {
     /// step N, s SEED: resample with another seed, p: print the pose), streaming to the viewer.
     #[arg(long)]
     interactive: bool,
+    /// For a ROS 2 bag: the colour image topic (default: detected from driver names).
+    #[arg(long)]
+    color_topic: Option<String>,
+    /// For a ROS 2 bag: the registered depth topic.
+    #[arg(long)]
+    depth_topic: Option<String>,
+    /// For a ROS 2 bag: the colour camera_info topic.
+    #[arg(long)]
+    info_topic: Option<String>,
+    /// For a ROS 2 bag: use the frame nearest to this many seconds after the bag's start
+    /// (default: the first colour frame).
+    #[arg(long)]
+    at: Option<f64>,
 }
 
 #[derive(Args, Clone)]
@@ -641,7 +654,30 @@ fn slug(text: &str) -> String {
 
 fn run(args: RunArgs) -> Result<ExitCode> {
     let path = args.scene.context("give a scene file (.mcap)")?;
-    let s = scene::read_scene(&path)?;
+    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let s = if sport_viz::bag::is_bag(&bytes) {
+        // A ROS 2 bag: import the frame (table plane, clusters) instead of a scene description.
+        let choice = sport_viz::bag::TopicChoice {
+            color: args.color_topic.clone(),
+            depth: args.depth_topic.clone(),
+            info: args.info_topic.clone(),
+        };
+        let (s, report, topics) =
+            sport_viz::bag::scene_from_bag(&bytes, &path.display().to_string(), &choice, args.at)?;
+        println!(
+            "bag: colour {}, depth {}, camera_info {}; {} object(s) found",
+            topics[0],
+            topics[1],
+            topics[2],
+            s.objects.len()
+        );
+        for c in report.clusters.iter().filter(|c| c.kept) {
+            println!("  {}", c.reason);
+        }
+        s
+    } else {
+        scene::read_scene_bytes(&bytes, &path.display().to_string())?
+    };
     let command = match args.cmd {
         Some(c) => c,
         None => match s.instructions.get(args.instruction) {

@@ -83,6 +83,19 @@ fn capture(dir: &Path, seed: u64) -> Scene {
             mm.to_be_bytes()
         })
         .collect();
+    // The same frame raw, for the ROS 2 bag writer (tests/py/write_ros2_bag.py).
+    std::fs::write(dir.join("rgb.raw"), &rgb).unwrap();
+    let le: Vec<u8> = depth_mm
+        .chunks_exact(2)
+        .flat_map(|c| [c[1], c[0]])
+        .collect();
+    std::fs::write(dir.join("depth_mm.raw"), le).unwrap();
+    std::fs::write(
+        dir.join("cam.json"),
+        serde_json::json!({"width": k.width, "height": k.height, "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+            "d": [DIST.k[0], DIST.k[1], DIST.p[0], DIST.p[1], 0.0]}).to_string(),
+    )
+    .unwrap();
     write_png(
         &dir.join("rgb.png"),
         k.width,
@@ -192,7 +205,10 @@ fn a_degraded_simulated_capture_recovers_plane_objects_and_places() {
             );
         }
     }
-    assert!(placed >= 2, "at least two captured scenes had two distinctly coloured objects");
+    assert!(
+        placed >= 2,
+        "at least two captured scenes had two distinctly coloured objects"
+    );
 }
 
 #[test]
@@ -286,4 +302,106 @@ fn intrinsics_json_with_rational_polynomial_distortion_reads() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("fisheye"), "{e}");
+}
+
+fn bag(dir: &Path, variant: &str) -> std::path::PathBuf {
+    let out = dir.join(format!("{variant}.mcap"));
+    common::run_python("write_ros2_bag.py", &[dir, &out, Path::new(variant)]);
+    out
+}
+
+#[test]
+fn ros2_bags_written_by_python_are_read_and_recorded_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let truth = capture(dir.path(), 5);
+    for variant in ["realsense", "kinect"] {
+        let bag = bag(dir.path(), variant);
+        // Ground by colour: pick two objects of distinct colours from a plain import.
+        let rrd = dir.path().join(format!("{variant}.rrd"));
+        let imported = import(dir.path());
+        assert!(imported.status.success());
+        let got = read_scene(&dir.path().join("captured.mcap")).unwrap();
+        let c: Vec<&str> = got.objects.iter().map(|o| o.color_name.as_str()).collect();
+        let cmd = format!("put the {} object behind the {} object", c[0], c[1]);
+        assert_ne!(c[0], c[1], "seed 5 has distinct colours");
+        let out = common::sport_viz()
+            .arg(&bag)
+            .args([
+                "--cmd",
+                &cmd,
+                "--sampler",
+                "region",
+                "--at",
+                "0.6",
+                "--save",
+            ])
+            .arg(&rrd)
+            .output()
+            .unwrap();
+        let log = common::text(&out);
+        assert!(out.status.success(), "{variant}: {log}");
+        assert!(
+            log.contains(&format!("{} object(s) found", truth.objects.len())),
+            "{variant}: {log}"
+        );
+        let want = if variant == "realsense" {
+            "/camera/camera/aligned_depth_to_color/image_raw"
+        } else {
+            "/depth_to_rgb/image_raw"
+        };
+        assert!(log.contains(want), "{variant}: depth topic detected: {log}");
+        let check = common::run_python("check_rrd.py", &[&rrd]);
+        let v: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+        assert_eq!(v["verify_rc"], 0, "{variant}");
+    }
+}
+
+#[test]
+fn bags_with_unclear_or_missing_topics_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    capture(dir.path(), 5);
+    let amb = bag(dir.path(), "ambiguous");
+    let run = |extra: &[&str]| {
+        common::sport_viz()
+            .arg(&amb)
+            .args([
+                "--cmd",
+                "put the red object left of the blue object",
+                "--sampler",
+                "region",
+            ])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let out = run(&[]);
+    let log = common::text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(
+        log.contains("--color-topic")
+            && log.contains("/cam_a/image")
+            && log.contains("/cam_b/image"),
+        "{log}"
+    );
+    // Naming the topics resolves it (the run itself may then fail to ground: exit 2, not 1).
+    let out = run(&[
+        "--color-topic",
+        "/cam_a/image",
+        "--depth-topic",
+        "/depth/image_raw",
+    ]);
+    let log = common::text(&out);
+    assert!(log.contains("object(s) found"), "{log}");
+    let none = bag(dir.path(), "no-images");
+    let out = common::sport_viz()
+        .arg(&none)
+        .args(["--cmd", "put it left of that"])
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(
+        log.contains("colour image") && log.contains("camera_info"),
+        "{log}"
+    );
 }

@@ -90,7 +90,7 @@ pub struct TfMessage {
 
 /// CDR: a `uint8[]` is a u32 length then the bytes. serde's default for `Vec<u8>` goes element
 /// by element, which is correct but slow for images; this writes and reads it as one block.
-mod serde_bytes_vec {
+pub mod serde_bytes_vec {
     use serde::de::{Deserializer, SeqAccess, Visitor};
     use serde::ser::Serializer;
 

@@ -1,0 +1,431 @@
+//! ROS 2 bags (`.mcap` from `ros2 bag record`) as captured frames: `sensor_msgs/msg/Image` or
+//! `CompressedImage` colour, registered depth (`16UC1` millimetres or `32FC1` metres, raw or
+//! PNG-compressed), `sensor_msgs/msg/CameraInfo` with its distortion. Topics are detected from
+//! the usual driver names (RealSense `.../color/image_raw`, `.../aligned_depth_to_color/image_raw`,
+//! `.../color/camera_info`; Azure Kinect `/rgb/image_raw`, `/depth_to_rgb/image_raw`,
+//! `/rgb/camera_info`) or given explicitly; when that is not enough, the error lists the topics.
+//! The frame nearest to `--at` seconds after the bag's start is imported with
+//! [`crate::capture`] (TF is not needed: the table plane defines the world frame).
+
+use crate::capture::{self, CameraModel, CaptureError, CaptureReport, Distortion};
+use crate::scene::ros::{self, CameraInfo, Header, Image};
+use crate::scene::{Intrinsics, Scene};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+
+/// `sensor_msgs/msg/CompressedImage`.
+#[derive(Debug, Clone, Deserialize)]
+pub struct CompressedImage {
+    pub header: Header,
+    pub format: String,
+    #[serde(with = "crate::scene::ros::serde_bytes_vec")]
+    pub data: Vec<u8>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BagError {
+    #[error("{path}: not a readable MCAP file: {detail}")]
+    Mcap { path: String, detail: String },
+    #[error("{path}: cannot tell which topic holds the {what}; pass {flag} TOPIC. Topics in the bag:\n{listing}")]
+    Ambiguous {
+        path: String,
+        what: &'static str,
+        flag: &'static str,
+        listing: String,
+    },
+    #[error("{path}: topic {topic}: {detail}")]
+    BadMessage {
+        path: String,
+        topic: String,
+        detail: String,
+    },
+    #[error(transparent)]
+    Capture(#[from] CaptureError),
+}
+
+/// A topic of the bag: name, message type, count.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TopicInfo {
+    pub topic: String,
+    pub schema: String,
+    pub messages: usize,
+}
+
+/// Topic choices (None: detect).
+#[derive(Debug, Clone, Default)]
+pub struct TopicChoice {
+    pub color: Option<String>,
+    pub depth: Option<String>,
+    pub info: Option<String>,
+}
+
+struct Msg {
+    log_time_ns: u64,
+    schema: String,
+    data: Vec<u8>,
+}
+
+/// Whether MCAP bytes are a bag rather than a sport-viz scene file (no `/sport/scene` topic).
+pub fn is_bag(bytes: &[u8]) -> bool {
+    let Ok(summary) = mcap::Summary::read(bytes) else {
+        return false;
+    };
+    summary.is_some_and(|s| {
+        let topics: Vec<&str> = s.channels.values().map(|c| c.topic.as_str()).collect();
+        !topics.contains(&crate::scene::topics::SCENE)
+            && s.channels.values().any(|c| {
+                c.schema
+                    .as_ref()
+                    .is_some_and(|sc| sc.name.starts_with("sensor_msgs/msg/"))
+            })
+    })
+}
+
+fn listing(topics: &[TopicInfo]) -> String {
+    topics
+        .iter()
+        .map(|t| format!("  {} ({}, {} messages)", t.topic, t.schema, t.messages))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn pick(
+    path: &str,
+    topics: &[TopicInfo],
+    given: &Option<String>,
+    schemas: &[&str],
+    suffixes: &[&str],
+    what: &'static str,
+    flag: &'static str,
+) -> Result<String, BagError> {
+    let ambiguous = || BagError::Ambiguous {
+        path: path.into(),
+        what,
+        flag,
+        listing: listing(topics),
+    };
+    if let Some(t) = given {
+        return topics
+            .iter()
+            .find(|x| &x.topic == t)
+            .map(|x| x.topic.clone())
+            .ok_or_else(ambiguous);
+    }
+    // A colour stream is never a depth one (".../aligned_depth_to_color/image_raw").
+    let typed: Vec<&TopicInfo> = topics
+        .iter()
+        .filter(|t| schemas.contains(&t.schema.as_str()))
+        .filter(|t| flag != "--color-topic" || !t.topic.contains("depth"))
+        .collect();
+    for suffix in suffixes {
+        // Whole path components only.
+        let hits: Vec<&&TopicInfo> = typed
+            .iter()
+            .filter(|t| t.topic == *suffix || t.topic.ends_with(&format!("/{suffix}")))
+            .collect();
+        if hits.len() == 1 {
+            return Ok(hits[0].topic.clone());
+        }
+        if hits.len() > 1 {
+            return Err(ambiguous());
+        }
+    }
+    Err(ambiguous())
+}
+
+const IMAGE: &str = "sensor_msgs/msg/Image";
+const COMPRESSED: &str = "sensor_msgs/msg/CompressedImage";
+const INFO: &str = "sensor_msgs/msg/CameraInfo";
+
+/// Reads the frame nearest to `at_secs` after the start (default: the first colour frame).
+pub fn scene_from_bag(
+    bytes: &[u8],
+    path: &str,
+    choice: &TopicChoice,
+    at_secs: Option<f64>,
+) -> Result<(Scene, CaptureReport, [String; 3]), BagError> {
+    let mcap_err = |e: mcap::McapError| BagError::Mcap {
+        path: path.into(),
+        detail: e.to_string(),
+    };
+    let mut by_topic: BTreeMap<String, Vec<Msg>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(bytes).map_err(mcap_err)? {
+        let m = m.map_err(mcap_err)?;
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.clone())
+            .unwrap_or_default();
+        by_topic
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push(Msg {
+                log_time_ns: m.log_time,
+                schema,
+                data: m.data.into_owned(),
+            });
+    }
+    let topics: Vec<TopicInfo> = by_topic
+        .iter()
+        .map(|(t, ms)| TopicInfo {
+            topic: t.clone(),
+            schema: ms.first().map(|m| m.schema.clone()).unwrap_or_default(),
+            messages: ms.len(),
+        })
+        .collect();
+    let color = pick(
+        path,
+        &topics,
+        &choice.color,
+        &[IMAGE, COMPRESSED],
+        &[
+            "color/image_raw",
+            "rgb/image_raw",
+            "color/image_raw/compressed",
+            "rgb/image_raw/compressed",
+            "color/image_rect_color",
+            "image_raw",
+        ],
+        "colour image",
+        "--color-topic",
+    )?;
+    let depth = pick(
+        path,
+        &topics,
+        &choice.depth,
+        &[IMAGE, COMPRESSED],
+        &[
+            "aligned_depth_to_color/image_raw",
+            "depth_to_rgb/image_raw",
+            "aligned_depth_to_color/image_raw/compressedDepth",
+            "depth_to_rgb/image_raw/compressedDepth",
+            "depth/image_raw",
+        ],
+        "registered depth image",
+        "--depth-topic",
+    )?;
+    let info = pick(
+        path,
+        &topics,
+        &choice.info,
+        &[INFO],
+        &["color/camera_info", "rgb/camera_info", "camera_info"],
+        "colour camera_info",
+        "--info-topic",
+    )?;
+    let start = by_topic
+        .values()
+        .flat_map(|v| v.iter().map(|m| m.log_time_ns))
+        .min()
+        .unwrap_or(0);
+    let target = match at_secs {
+        Some(s) => start + (s.max(0.0) * 1e9) as u64,
+        None => by_topic[&color][0].log_time_ns,
+    };
+    let nearest = |t: &str| -> &Msg {
+        by_topic[t]
+            .iter()
+            .min_by_key(|m| m.log_time_ns.abs_diff(target))
+            .expect("detected topics have messages")
+    };
+    let bad = |topic: &str, detail: String| BagError::BadMessage {
+        path: path.into(),
+        topic: topic.into(),
+        detail,
+    };
+
+    let info_msg: CameraInfo =
+        ros::decode(&nearest(&info).data).map_err(|e| bad(&info, e.to_string()))?;
+    let cam = camera_model(&info_msg).map_err(|d| bad(&info, d))?;
+    let (cw, ch, rgb) = decode_color(nearest(&color)).map_err(|d| bad(&color, d))?;
+    let (dw, dh, depth_m) = decode_depth(nearest(&depth)).map_err(|d| bad(&depth, d))?;
+    if (cw, ch) != (dw, dh) {
+        return Err(CaptureError::SizeMismatch {
+            color_w: cw,
+            color_h: ch,
+            depth_w: dw,
+            depth_h: dh,
+        }
+        .into());
+    }
+    let k = cam.intrinsics;
+    if (k.width, k.height) != (cw, ch) {
+        return Err(CaptureError::IntrinsicsSize {
+            iw: k.width,
+            ih: k.height,
+            w: cw,
+            h: ch,
+        }
+        .into());
+    }
+    if !depth_m.iter().any(|d| d.is_finite()) {
+        return Err(CaptureError::EmptyDepth.into());
+    }
+    let rgb = capture::undistort(&cam, &rgb, 3, 0u8);
+    let depth_m = capture::undistort(&cam, &depth_m, 1, f32::NAN);
+    let name = std::path::Path::new(path)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "bag".into());
+    let (scene, report) = capture::scene_from_frame(&name, k, rgb, depth_m, 0)?;
+    Ok((scene, report, [color, depth, info]))
+}
+
+fn camera_model(info: &CameraInfo) -> Result<CameraModel, String> {
+    let k = Intrinsics {
+        width: info.width,
+        height: info.height,
+        fx: info.k[0] as f32,
+        fy: info.k[4] as f32,
+        cx: info.k[2] as f32,
+        cy: info.k[5] as f32,
+    };
+    if !(k.fx > 0.0 && k.fy > 0.0) || k.width == 0 || k.height == 0 {
+        return Err("camera_info has a zero size or focal length".into());
+    }
+    let d = &info.d;
+    let mut dist = Distortion::default();
+    match (info.distortion_model.as_str(), d.len()) {
+        (_, 0) => {}
+        ("plumb_bob" | "rational_polynomial", n) if n == 5 || n == 8 || n == 4 => {
+            dist.k[0] = d[0];
+            dist.k[1] = d[1];
+            dist.p = [d[2], d[3]];
+            if n >= 5 {
+                dist.k[2] = d[4];
+            }
+            if n == 8 {
+                dist.k[3..6].copy_from_slice(&d[5..8]);
+            }
+        }
+        (m, n) => return Err(format!("distortion model '{m}' with {n} coefficients is not supported (plumb_bob, rational_polynomial)")),
+    }
+    Ok(CameraModel {
+        intrinsics: k,
+        distortion: dist,
+    })
+}
+
+/// Image bytes of a raw or compressed message (PNG/JPEG inside CompressedImage).
+fn image_payload(m: &Msg) -> Result<Result<Image, Vec<u8>>, String> {
+    if m.schema == COMPRESSED {
+        let c: CompressedImage = ros::decode(&m.data).map_err(|e| e.to_string())?;
+        // compressedDepth prefixes the PNG with a 12-byte config header.
+        let png_at = c.data.windows(8).position(|w| w == b"\x89PNG\r\n\x1a\n");
+        let payload = match png_at {
+            Some(i) => c.data[i..].to_vec(),
+            None => c.data,
+        };
+        return Ok(Err(payload));
+    }
+    ros::decode::<Image>(&m.data)
+        .map(Ok)
+        .map_err(|e| e.to_string())
+}
+
+fn with_temp<T>(
+    bytes: &[u8],
+    f: impl FnOnce(&std::path::Path) -> Result<T, CaptureError>,
+) -> Result<T, String> {
+    let dir = std::env::temp_dir().join(format!("sport-viz-bag-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+    let p = dir.join(format!("frame-{}", bytes.len()));
+    std::fs::write(&p, bytes).map_err(|e| e.to_string())?;
+    let r = f(&p).map_err(|e| e.to_string());
+    let _ = std::fs::remove_file(&p);
+    r
+}
+
+fn decode_color(m: &Msg) -> Result<(u32, u32, Vec<u8>), String> {
+    match image_payload(m)? {
+        Err(compressed) => with_temp(&compressed, capture::read_color),
+        Ok(img) => {
+            let (w, h) = (img.width as usize, img.height as usize);
+            let ch =
+                match img.encoding.as_str() {
+                    "rgb8" | "bgr8" => 3,
+                    "rgba8" | "bgra8" => 4,
+                    "mono8" => 1,
+                    e => return Err(format!(
+                        "colour encoding '{e}' is not supported (rgb8, bgr8, rgba8, bgra8, mono8)"
+                    )),
+                };
+            let step = (img.step as usize).max(w * ch);
+            if img.data.len() < step * h {
+                return Err(format!(
+                    "{} bytes for a {w}x{h} {} image",
+                    img.data.len(),
+                    img.encoding
+                ));
+            }
+            let bgr = img.encoding.starts_with("bgr");
+            let mut out = Vec::with_capacity(w * h * 3);
+            for row in 0..h {
+                for col in 0..w {
+                    let px = &img.data[row * step + col * ch..row * step + col * ch + ch];
+                    let (r, g, b) = match ch {
+                        1 => (px[0], px[0], px[0]),
+                        _ if bgr => (px[2], px[1], px[0]),
+                        _ => (px[0], px[1], px[2]),
+                    };
+                    out.extend_from_slice(&[r, g, b]);
+                }
+            }
+            Ok((img.width, img.height, out))
+        }
+    }
+}
+
+fn decode_depth(m: &Msg) -> Result<(u32, u32, Vec<f32>), String> {
+    match image_payload(m)? {
+        Err(compressed) => with_temp(&compressed, |p| capture::read_depth(p, 0.001)),
+        Ok(img) => {
+            let (w, h) = (img.width as usize, img.height as usize);
+            let (bytes_per, metres): (usize, fn(&[u8], bool) -> f32) =
+                match img.encoding.as_str() {
+                    "16UC1" | "mono16" => (2, |b, be| {
+                        let v = if be {
+                            u16::from_be_bytes([b[0], b[1]])
+                        } else {
+                            u16::from_le_bytes([b[0], b[1]])
+                        };
+                        v as f32 * 0.001
+                    }),
+                    "32FC1" => (4, |b, be| {
+                        let a = [b[0], b[1], b[2], b[3]];
+                        if be {
+                            f32::from_be_bytes(a)
+                        } else {
+                            f32::from_le_bytes(a)
+                        }
+                    }),
+                    e => return Err(format!(
+                        "depth encoding '{e}' is not supported (16UC1 millimetres, 32FC1 metres)"
+                    )),
+                };
+            let step = (img.step as usize).max(w * bytes_per);
+            if img.data.len() < step * h {
+                return Err(format!(
+                    "{} bytes for a {w}x{h} {} image",
+                    img.data.len(),
+                    img.encoding
+                ));
+            }
+            let be = img.is_bigendian != 0;
+            let mut out = Vec::with_capacity(w * h);
+            for row in 0..h {
+                for col in 0..w {
+                    let at = row * step + col * bytes_per;
+                    let v = metres(&img.data[at..at + bytes_per], be);
+                    out.push(if v.is_finite() && v > 0.0 {
+                        v
+                    } else {
+                        f32::NAN
+                    });
+                }
+            }
+            Ok((img.width, img.height, out))
+        }
+    }
+}
