@@ -342,15 +342,16 @@ fn decode_color(m: &Msg) -> Result<(u32, u32, Vec<u8>), String> {
         Err(compressed) => with_temp(&compressed, capture::read_color),
         Ok(img) => {
             let (w, h) = (img.width as usize, img.height as usize);
-            let ch =
-                match img.encoding.as_str() {
-                    "rgb8" | "bgr8" => 3,
-                    "rgba8" | "bgra8" => 4,
-                    "mono8" => 1,
-                    e => return Err(format!(
+            let ch = match img.encoding.as_str() {
+                "rgb8" | "bgr8" => 3,
+                "rgba8" | "bgra8" => 4,
+                "mono8" => 1,
+                e => {
+                    return Err(format!(
                         "colour encoding '{e}' is not supported (rgb8, bgr8, rgba8, bgra8, mono8)"
-                    )),
-                };
+                    ))
+                }
+            };
             let step = (img.step as usize).max(w * ch);
             if img.data.len() < step * h {
                 return Err(format!(
@@ -382,28 +383,29 @@ fn decode_depth(m: &Msg) -> Result<(u32, u32, Vec<f32>), String> {
         Err(compressed) => with_temp(&compressed, |p| capture::read_depth(p, 0.001)),
         Ok(img) => {
             let (w, h) = (img.width as usize, img.height as usize);
-            let (bytes_per, metres): (usize, fn(&[u8], bool) -> f32) =
-                match img.encoding.as_str() {
-                    "16UC1" | "mono16" => (2, |b, be| {
-                        let v = if be {
-                            u16::from_be_bytes([b[0], b[1]])
-                        } else {
-                            u16::from_le_bytes([b[0], b[1]])
-                        };
-                        v as f32 * 0.001
-                    }),
-                    "32FC1" => (4, |b, be| {
-                        let a = [b[0], b[1], b[2], b[3]];
-                        if be {
-                            f32::from_be_bytes(a)
-                        } else {
-                            f32::from_le_bytes(a)
-                        }
-                    }),
-                    e => return Err(format!(
+            let (bytes_per, metres): (usize, fn(&[u8], bool) -> f32) = match img.encoding.as_str() {
+                "16UC1" | "mono16" => (2, |b, be| {
+                    let v = if be {
+                        u16::from_be_bytes([b[0], b[1]])
+                    } else {
+                        u16::from_le_bytes([b[0], b[1]])
+                    };
+                    v as f32 * 0.001
+                }),
+                "32FC1" => (4, |b, be| {
+                    let a = [b[0], b[1], b[2], b[3]];
+                    if be {
+                        f32::from_be_bytes(a)
+                    } else {
+                        f32::from_le_bytes(a)
+                    }
+                }),
+                e => {
+                    return Err(format!(
                         "depth encoding '{e}' is not supported (16UC1 millimetres, 32FC1 metres)"
-                    )),
-                };
+                    ))
+                }
+            };
             let step = (img.step as usize).max(w * bytes_per);
             if img.data.len() < step * h {
                 return Err(format!(

@@ -424,6 +424,8 @@ pub fn undistort<T: Copy>(cam: &CameraModel, data: &[T], channels: usize, fill: 
 pub struct ClusterVerdict {
     pub centroid_world_m: Vec3,
     pub points: usize,
+    /// The cluster's points in the world (table) frame.
+    pub points_world_m: Vec<Vec3>,
     pub kept: bool,
     pub reason: String,
 }
@@ -431,6 +433,8 @@ pub struct ClusterVerdict {
 /// What the import found.
 #[derive(Debug, Clone)]
 pub struct CaptureReport {
+    /// A sample of the table plane's inlier points, world frame (for the recording).
+    pub plane_points_world_m: Vec<Vec3>,
     pub plane_inliers: usize,
     pub valid_pixels: usize,
     pub clusters: Vec<ClusterVerdict>,
@@ -485,6 +489,7 @@ pub fn scene_from_frame(
         let mut verdict = ClusterVerdict {
             centroid_world_m: centroid,
             points: world.len(),
+            points_world_m: world.clone(),
             kept: false,
             reason: String::new(),
         };
@@ -565,7 +570,14 @@ pub fn scene_from_frame(
             instance_mask: Some(mask),
         }),
     };
+    let to_world = Pose3::from_translation(-centre);
+    let step = (inliers.len() / 4000).max(1);
     let report = CaptureReport {
+        plane_points_world_m: inliers
+            .iter()
+            .step_by(step)
+            .map(|p| to_world * *p)
+            .collect(),
         plane_inliers: plane.inliers,
         valid_pixels: pts.len(),
         clusters: verdicts,

@@ -655,6 +655,7 @@ fn slug(text: &str) -> String {
 fn run(args: RunArgs) -> Result<ExitCode> {
     let path = args.scene.context("give a scene file (.mcap)")?;
     let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut capture_report = None;
     let s = if sport_viz::bag::is_bag(&bytes) {
         // A ROS 2 bag: import the frame (table plane, clusters) instead of a scene description.
         let choice = sport_viz::bag::TopicChoice {
@@ -674,6 +675,7 @@ fn run(args: RunArgs) -> Result<ExitCode> {
         for c in report.clusters.iter().filter(|c| c.kept) {
             println!("  {}", c.reason);
         }
+        capture_report = Some(report);
         s
     } else {
         scene::read_scene_bytes(&bytes, &path.display().to_string())?
@@ -714,6 +716,9 @@ fn run(args: RunArgs) -> Result<ExitCode> {
     // Load the model before the recording starts: a bad model is an error, not a recording.
     let mut sampler = args.sampler.build(args.seed)?;
     let mut recording = viz::Recording::start(&format!("{} — {}", s.name, command), &sinks)?;
+    if let Some(report) = &capture_report {
+        recording.log_capture(report);
+    }
     let result = if args.interactive {
         let stdin = std::io::stdin();
         let mut results = sport_viz::interactive::run(

@@ -22,6 +22,9 @@
 //! | `/plots/denoise/{margin_m,inside}/<k>` | the relation's margin at sample k's pose, and 1 inside / 0 outside | `denoise_step` |
 //! | `/world/ground_truth/goal` (+ `/mesh`) | a goal stored with the instruction (datasets) | static |
 //! | `/parse`, `/verdict` | markdown: parse and grounding; the final verdict | static |
+//! | `/world/capture/plane` | captured scenes: the table plane's inlier points | static |
+//! | `/world/capture/clusters/<k>` | every cluster above the table, green kept / red dropped | static |
+//! | `/capture` | markdown: the plane and why each cluster was kept or dropped | static |
 
 use crate::geometry::{Mesh, Pose3, Vec3};
 use crate::language::GroundedCommand;
@@ -165,6 +168,9 @@ pub fn blueprint() -> Blueprint {
                     .with_origin("/verdict")
                     .into(),
                 TextDocumentView::new("Parse").with_origin("/parse").into(),
+                TextDocumentView::new("Capture")
+                    .with_origin("/capture")
+                    .into(),
             ])
             .into(),
             Tabs::new([
@@ -250,6 +256,40 @@ impl Recording {
             denoise_paths: Vec::new(),
             scene_poses: BTreeMap::new(),
         })
+    }
+
+    /// What the import of a captured frame found: the plane, every cluster and its verdict.
+    pub fn log_capture(&mut self, report: &crate::capture::CaptureReport) {
+        let _ = self.rec.reset_time();
+        self.log_static(
+            "/world/capture/plane",
+            &rerun::Points3D::new(report.plane_points_world_m.iter().map(|p| p.to_array()))
+                .with_colors([rgba([120, 120, 120])])
+                .with_radii([0.001]),
+        );
+        let mut md = format!(
+            "# Captured frame\n\nTable plane from {} of {} valid pixels.\n\n| cluster | points | centroid (m) | verdict |\n|---|---|---|---|\n",
+            report.plane_inliers, report.valid_pixels
+        );
+        for (k, c) in report.clusters.iter().enumerate() {
+            self.log_static(
+                &format!("/world/capture/clusters/{k}"),
+                &rerun::Points3D::new(c.points_world_m.iter().map(|p| p.to_array()))
+                    .with_colors([rgba(candidate_rgb(c.kept))])
+                    .with_radii([0.0015]),
+            );
+            let p = c.centroid_world_m;
+            md.push_str(&format!(
+                "| {k} | {} | ({:.3}, {:.3}, {:.3}) | {} {} |\n",
+                c.points,
+                p.x,
+                p.y,
+                p.z,
+                if c.kept { "kept:" } else { "dropped:" },
+                c.reason
+            ));
+        }
+        self.log_static("/capture", &rerun::TextDocument::from_markdown(md));
     }
 
     /// Sends what is buffered (the interactive mode calls this at every pause).

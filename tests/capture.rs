@@ -353,6 +353,18 @@ fn ros2_bags_written_by_python_are_read_and_recorded_end_to_end() {
         let check = common::run_python("check_rrd.py", &[&rrd]);
         let v: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
         assert_eq!(v["verify_rc"], 0, "{variant}");
+        let entities: Vec<String> = serde_json::from_value(v["entities"].clone()).unwrap();
+        for e in [
+            "/capture",
+            "/world/capture/plane",
+            "/world/capture/clusters/0",
+            "/world/objects/1/cloud",
+        ] {
+            assert!(
+                entities.iter().any(|x| x == e),
+                "{variant}: {e} missing from {entities:?}"
+            );
+        }
     }
 }
 
