@@ -53,12 +53,41 @@ const LEADING_FILLER: &[&str] = &[
 const DETERMINERS: &[&str] = &[
     "the", "a", "an", "that", "this", "those", "these", "one", "object", "thing", "item",
 ];
-const SIZE_SMALL: &[&str] = &[
-    "small", "smaller", "smallest", "little", "tiny", "short", "shorter", "shortest",
-];
+const SIZE_SMALL: &[&str] = &["small", "smaller", "smallest", "little", "tiny"];
 const SIZE_LARGE: &[&str] = &[
-    "big", "bigger", "biggest", "large", "larger", "largest", "tall", "taller", "tallest", "huge",
+    "big", "bigger", "biggest", "large", "larger", "largest", "huge",
 ];
+/// Superlatives over height and over position as the camera sees the table.
+const PICK_WORDS: &[(&str, Pick)] = &[
+    ("tall", Pick::Tallest),
+    ("taller", Pick::Tallest),
+    ("tallest", Pick::Tallest),
+    ("highest", Pick::Tallest),
+    ("short", Pick::Shortest),
+    ("shorter", Pick::Shortest),
+    ("shortest", Pick::Shortest),
+    ("lowest", Pick::Shortest),
+    ("left", Pick::Leftmost),
+    ("leftmost", Pick::Leftmost),
+    ("right", Pick::Rightmost),
+    ("rightmost", Pick::Rightmost),
+    ("nearest", Pick::Nearest),
+    ("closest", Pick::Nearest),
+    ("frontmost", Pick::Nearest),
+    ("farthest", Pick::Farthest),
+    ("furthest", Pick::Farthest),
+    ("backmost", Pick::Farthest),
+];
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Pick {
+    Tallest,
+    Shortest,
+    Leftmost,
+    Rightmost,
+    Nearest,
+    Farthest,
+}
 
 /// What a command asks for, before grounding.
 #[derive(Debug, Clone, PartialEq)]
@@ -269,12 +298,15 @@ fn head_candidates<'s>(
         .collect();
     let small = content.iter().any(|w| SIZE_SMALL.contains(&w.as_str()));
     let large = content.iter().any(|w| SIZE_LARGE.contains(&w.as_str()));
+    let pick_of = |w: &str| PICK_WORDS.iter().find(|(p, _)| *p == w).map(|(_, k)| *k);
+    let pick = content.iter().find_map(|w| pick_of(w));
     let nouns: Vec<&String> = content
         .iter()
         .filter(|w| {
             !colors.contains(w)
                 && !SIZE_SMALL.contains(&w.as_str())
                 && !SIZE_LARGE.contains(&w.as_str())
+                && pick_of(w).is_none()
         })
         .collect();
     let mut candidates: Vec<&SceneObject> = scene
@@ -287,8 +319,24 @@ fn head_candidates<'s>(
                 .all(|c| o.color_name == **c || (c.as_str() == "gray" && o.color_name == "grey"))
         })
         .collect();
-    if nouns.is_empty() && colors.is_empty() {
+    if nouns.is_empty() && colors.is_empty() && pick.is_none() && !small && !large {
         return Err(unknown());
+    }
+    if let (Some(pick), true) = (pick, candidates.len() > 1) {
+        let view = crate::relation::ViewFrame::from_camera(&scene.camera);
+        let key = |o: &&SceneObject| -> f32 {
+            let xy = o.world_from_object.translation.truncate();
+            match pick {
+                Pick::Tallest => -o.mesh.world_aabb(&o.world_from_object).max.z,
+                Pick::Shortest => o.mesh.world_aabb(&o.world_from_object).max.z,
+                Pick::Leftmost => xy.dot(view.right),
+                Pick::Rightmost => -xy.dot(view.right),
+                Pick::Nearest => xy.dot(view.forward),
+                Pick::Farthest => -xy.dot(view.forward),
+            }
+        };
+        candidates.sort_by(|a, b| key(a).total_cmp(&key(b)));
+        candidates.truncate(1);
     }
     if candidates.len() > 1 && (small || large) {
         let volume = |o: &&SceneObject| o.size_m().x * o.size_m().y * o.size_m().z;

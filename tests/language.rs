@@ -79,3 +79,35 @@ fn clutter_phrases_pick_the_object_nearest_the_anchor() {
         Err(LanguageError::Unknown { .. })
     ));
 }
+
+/// Captured scenes have no labels: superlatives of height and of position (as the camera sees
+/// the table) pick one object out.
+#[test]
+fn grounds_by_height_and_position_superlatives() {
+    let scene = common::kitchen_scene();
+    // Camera at y = -0.6 looking at the origin: +x is right, +y is away from the viewer.
+    let g = |cmd: &str| ground(&scene, cmd).unwrap().movable_id;
+    assert_eq!(
+        g("put the tallest object behind the bowl"),
+        2,
+        "mug 2 is 10 cm tall"
+    );
+    assert_eq!(
+        g("put the shortest thing behind the bowl"),
+        4,
+        "the plate is lowest"
+    );
+    assert_eq!(g("move the leftmost mug right of the bowl"), 1);
+    assert_eq!(g("move the right cup left of the bowl"), 2);
+    assert_eq!(
+        g("put the nearest red mug behind the plate"),
+        1,
+        "mug 1 is at y = 0"
+    );
+    assert_eq!(g("put the farthest mug in front of the plate"), 2);
+    // Without a superlative the two mugs stay ambiguous.
+    assert!(matches!(
+        ground(&scene, "put the mug behind the bowl"),
+        Err(LanguageError::Ambiguous { .. })
+    ));
+}
