@@ -448,12 +448,33 @@ fn shape_word(c: ShapeClass) -> &'static str {
     }
 }
 
+/// Instance masks from an external segmenter (LISA, Grounded-SAM, ...): per-pixel ids (0 =
+/// none) and, where it named them, a label per id.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ExternalMasks {
+    pub ids: Vec<u16>,
+    pub labels: std::collections::BTreeMap<u16, String>,
+}
+
 /// Builds a scene from an undistorted, registered RGB-D frame (no ground truth used).
 pub fn scene_from_frame(
     name: &str,
     k: Intrinsics,
     rgb: Vec<u8>,
     depth_m: Vec<f32>,
+    seed: u64,
+) -> Result<(Scene, CaptureReport), CaptureError> {
+    scene_from_frame_with_masks(name, k, rgb, depth_m, None, seed)
+}
+
+/// As [`scene_from_frame`]; with `masks`, objects are the masks' instances (points above the
+/// table only) with their labels instead of the geometric clusters.
+pub fn scene_from_frame_with_masks(
+    name: &str,
+    k: Intrinsics,
+    rgb: Vec<u8>,
+    depth_m: Vec<f32>,
+    masks: Option<&ExternalMasks>,
     seed: u64,
 ) -> Result<(Scene, CaptureReport), CaptureError> {
     let pts = segmentation::camera_points_with_pixels(&k, &depth_m)?;
@@ -478,11 +499,44 @@ pub fn scene_from_frame(
     let centre = Vec3::new((lo.x + hi.x) * 0.5, (lo.y + hi.y) * 0.5, 0.0);
     let world_from_camera = Pose3::from_translation(-centre) * world_from_camera;
     let half = [(hi.x - lo.x) * 0.5, (hi.y - lo.y) * 0.5];
-    let clusters = segmentation::cluster_above_with_pixels(&pts, &plane);
+    let (clusters, labels): (Vec<segmentation::Cluster>, Vec<Option<String>>) = match masks {
+        None => {
+            let c = segmentation::cluster_above_with_pixels(&pts, &plane);
+            let n = c.len();
+            (c, vec![None; n])
+        }
+        Some(m) => {
+            let mut groups: std::collections::BTreeMap<u16, (Vec<Vec3>, Vec<usize>)> =
+                Default::default();
+            for (p, px) in &pts {
+                let id = m.ids.get(*px).copied().unwrap_or(0);
+                if id != 0 && plane.height(*p) > segmentation::ABOVE_TABLE_M {
+                    let g = groups.entry(id).or_default();
+                    g.0.push(*p);
+                    g.1.push(*px);
+                }
+            }
+            groups
+                .into_iter()
+                .filter(|(_, (p, _))| p.len() >= segmentation::MIN_CLUSTER_POINTS)
+                .map(|(id, (points, pixels))| {
+                    let centroid = points.iter().copied().sum::<Vec3>() / points.len() as f32;
+                    (
+                        segmentation::Cluster {
+                            points,
+                            pixels,
+                            centroid,
+                        },
+                        m.labels.get(&id).cloned(),
+                    )
+                })
+                .unzip()
+        }
+    };
     let mut mask = vec![0u16; depth_m.len()];
     let mut objects = Vec::new();
     let mut verdicts = Vec::new();
-    for c in &clusters {
+    for (c, given_label) in clusters.iter().zip(&labels) {
         let world: Vec<Vec3> = c.points.iter().map(|p| world_from_camera * *p).collect();
         let centroid = world.iter().copied().sum::<Vec3>() / world.len().max(1) as f32;
         let on_table = centroid.x.abs() <= half[0] && centroid.y.abs() <= half[1];
@@ -522,7 +576,9 @@ pub fn scene_from_frame(
             mask[px] = id;
         }
         let rgb_mean = mean_rgb(&rgb, &c.pixels);
-        let label = shape_word(desc.shape);
+        let label = given_label
+            .clone()
+            .unwrap_or_else(|| shape_word(desc.shape).to_string());
         verdict.kept = true;
         verdict.reason = format!(
             "{} {} ({:.0}x{:.0}x{:.0} cm) as object {id}",
@@ -538,7 +594,7 @@ pub fn scene_from_frame(
             asset_id: format!("captured/cluster-{id}"),
             label: label.rsplit(' ').next().unwrap_or("object").to_string(),
             category: "object".into(),
-            synonyms: vec!["thing".into(), "item".into(), label.into()],
+            synonyms: vec!["thing".into(), "item".into(), label.clone()],
             color_name: desc.color_name.to_string(),
             color_rgb: rgb_mean,
             shape,
@@ -596,12 +652,68 @@ fn mean_rgb(rgb: &[u8], pixels: &[usize]) -> [u8; 3] {
     [(s[0] / n) as u8, (s[1] / n) as u8, (s[2] / n) as u8]
 }
 
+/// Reads an instance mask (8- or 16-bit single-channel PNG of ids, 0 = none) and optional labels
+/// (JSON object: id -> label, as a segmenter writes them).
+pub fn read_masks(
+    mask: &Path,
+    labels: Option<&Path>,
+) -> Result<(u32, u32, ExternalMasks), CaptureError> {
+    let bytes = std::fs::read(mask).map_err(|e| read_err(mask, e))?;
+    let (w, h, channels, sixteen, data) = decode_png(mask, &bytes)?;
+    if channels != 1 {
+        return Err(read_err(
+            mask,
+            "an instance mask must be a single-channel PNG of ids",
+        ));
+    }
+    let ids = if sixteen {
+        data.chunks_exact(2)
+            .map(|c| u16::from_be_bytes([c[0], c[1]]))
+            .collect()
+    } else {
+        data.iter().map(|&v| v as u16).collect()
+    };
+    let mut out = ExternalMasks {
+        ids,
+        labels: Default::default(),
+    };
+    if let Some(l) = labels {
+        let text = std::fs::read_to_string(l).map_err(|e| read_err(l, e))?;
+        let map: std::collections::BTreeMap<String, String> =
+            serde_json::from_str(&text).map_err(|e| {
+                read_err(
+                    l,
+                    format!("labels must be a JSON object of id -> label: {e}"),
+                )
+            })?;
+        for (id, label) in map {
+            let id: u16 = id
+                .parse()
+                .map_err(|_| read_err(l, format!("'{id}' is not an instance id")))?;
+            out.labels.insert(id, label);
+        }
+    }
+    Ok((w, h, out))
+}
+
 /// Reads the three files, checks them against each other, undistorts, segments.
 pub fn import(
     color: &Path,
     depth: &Path,
     intrinsics: &Path,
     depth_scale: f32,
+    name: &str,
+) -> Result<(Scene, CaptureReport), CaptureError> {
+    import_with_masks(color, depth, intrinsics, depth_scale, None, name)
+}
+
+/// As [`import`], with an external mask (and labels) replacing the geometric clustering.
+pub fn import_with_masks(
+    color: &Path,
+    depth: &Path,
+    intrinsics: &Path,
+    depth_scale: f32,
+    masks: Option<(&Path, Option<&Path>)>,
     name: &str,
 ) -> Result<(Scene, CaptureReport), CaptureError> {
     let cam = read_intrinsics(intrinsics)?;
@@ -627,7 +739,21 @@ pub fn import(
     if !depth_m.iter().any(|d| d.is_finite()) {
         return Err(CaptureError::EmptyDepth);
     }
+    let masks = match masks {
+        None => None,
+        Some((m, labels)) => {
+            let (mw, mh, mut masks) = read_masks(m, labels)?;
+            if (mw, mh) != (cw, ch) {
+                return Err(read_err(
+                    m,
+                    format!("the mask is {mw}x{mh}, the images {cw}x{ch}"),
+                ));
+            }
+            masks.ids = undistort(&cam, &masks.ids, 1, 0u16);
+            Some(masks)
+        }
+    };
     let rgb = undistort(&cam, &rgb, 3, 0u8);
     let depth_m = undistort(&cam, &depth_m, 1, f32::NAN);
-    scene_from_frame(name, k, rgb, depth_m, 0)
+    scene_from_frame_with_masks(name, k, rgb, depth_m, masks.as_ref(), 0)
 }

@@ -291,6 +291,13 @@ enum SceneCommand {
         /// Metres per depth unit of a 16-bit depth PNG.
         #[arg(long, default_value_t = 0.001)]
         depth_scale: f32,
+        /// Instance masks from an external segmenter (single-channel PNG of ids, 0 = none):
+        /// objects are these instead of the geometric clusters.
+        #[arg(long)]
+        mask: Option<PathBuf>,
+        /// Labels of the mask's ids (JSON object, e.g. {"1": "mug", "2": "plate"}).
+        #[arg(long, requires = "mask")]
+        labels: Option<PathBuf>,
         /// Output scene file (.mcap).
         #[arg(short, long)]
         out: PathBuf,
@@ -344,6 +351,8 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             depth,
             intrinsics,
             depth_scale,
+            mask,
+            labels,
             out,
         })) => {
             if !(depth_scale.is_finite() && depth_scale > 0.0) {
@@ -353,8 +362,14 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_else(|| "captured".into());
-            let (s, report) =
-                sport_viz::capture::import(&color, &depth, &intrinsics, depth_scale, &name)?;
+            let (s, report) = sport_viz::capture::import_with_masks(
+                &color,
+                &depth,
+                &intrinsics,
+                depth_scale,
+                mask.as_deref().map(|m| (m, labels.as_deref())),
+                &name,
+            )?;
             scene::write_scene(&s, &out)?;
             println!(
                 "wrote {}: table plane from {} of {} valid pixels, {} object(s)",

@@ -83,6 +83,27 @@ fn capture(dir: &Path, seed: u64) -> Scene {
             mm.to_be_bytes()
         })
         .collect();
+    // An external segmenter's output: the (distorted) instance mask and its labels.
+    let mask = distort(&cam, img.instance_mask.as_ref().unwrap(), 1, 0u16);
+    let mask_be: Vec<u8> = mask.iter().flat_map(|v| v.to_be_bytes()).collect();
+    write_png(
+        &dir.join("mask.png"),
+        k.width,
+        k.height,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &mask_be,
+    );
+    let labels: std::collections::BTreeMap<String, String> = truth
+        .objects
+        .iter()
+        .map(|o| (o.id.to_string(), o.label.clone()))
+        .collect();
+    std::fs::write(
+        dir.join("labels.json"),
+        serde_json::to_string(&labels).unwrap(),
+    )
+    .unwrap();
     // The same frame raw, for the ROS 2 bag writer (tests/py/write_ros2_bag.py).
     std::fs::write(dir.join("rgb.raw"), &rgb).unwrap();
     let le: Vec<u8> = depth_mm
@@ -416,4 +437,61 @@ fn bags_with_unclear_or_missing_topics_are_clear_errors() {
         log.contains("colour image") && log.contains("camera_info"),
         "{log}"
     );
+}
+
+#[test]
+fn external_masks_with_labels_replace_the_clusters() {
+    let grounded = [3u64, 5, 11, 13]
+        .into_iter()
+        .filter(|&s| masked_import(s))
+        .count();
+    assert!(
+        grounded >= 1,
+        "some scene had two distinctly labelled objects to ground"
+    );
+}
+
+/// Imports with the mask; returns whether the scene had two unique labels to ground on.
+fn masked_import(seed: u64) -> bool {
+    let dir = tempfile::tempdir().unwrap();
+    let truth = capture(dir.path(), seed);
+    let p = dir.path();
+    let out = common::sport_viz()
+        .args(["scene", "import", "--color"])
+        .arg(p.join("rgb.png"))
+        .arg("--depth")
+        .arg(p.join("depth.png"))
+        .arg("--intrinsics")
+        .arg(p.join("camera_info.yaml"))
+        .arg("--mask")
+        .arg(p.join("mask.png"))
+        .arg("--labels")
+        .arg(p.join("labels.json"))
+        .arg("-o")
+        .arg(p.join("masked.mcap"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", common::text(&out));
+    let got = read_scene(&p.join("masked.mcap")).unwrap();
+    assert_eq!(got.objects.len(), truth.objects.len());
+    let mut want: Vec<String> = truth.objects.iter().map(|o| o.label.clone()).collect();
+    let mut have: Vec<String> = got.objects.iter().map(|o| o.label.clone()).collect();
+    want.sort();
+    have.sort();
+    assert_eq!(have, want, "the segmenter's labels name the objects");
+    let unique: Vec<&String> = have
+        .iter()
+        .filter(|l| have.iter().filter(|m| m == l).count() == 1)
+        .collect();
+    if unique.len() < 2 {
+        return false;
+    }
+    let cmd = format!("put the {} behind the {}", unique[0], unique[1]);
+    let g = sport_viz::language::ground(&got, &cmd).unwrap();
+    let name = |id: u16| got.object(id).unwrap().label.clone();
+    assert_eq!(
+        (name(g.movable_id), name(g.reference_ids[0])),
+        (unique[0].clone(), unique[1].clone())
+    );
+    true
 }
