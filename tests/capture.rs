@@ -375,6 +375,24 @@ fn ros2_bags_written_by_python_are_read_and_recorded_end_to_end() {
         let v: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
         assert_eq!(v["verify_rc"], 0, "{variant}");
         let entities: Vec<String> = serde_json::from_value(v["entities"].clone()).unwrap();
+        if variant == "realsense" {
+            // The learned sampler runs on captured scenes too (whatever its verdict).
+            let drrd = dir.path().join("diffusion.rrd");
+            let out = common::sport_viz()
+                .arg(&bag)
+                .args(["--cmd", &cmd, "--save"])
+                .arg(&drrd)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "diffusion on a bag: {}",
+                common::text(&out)
+            );
+            let check = common::run_python("check_rrd.py", &[&drrd]);
+            let d: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+            assert_eq!(d["rows"]["denoise_step"], 201);
+        }
         for e in [
             "/capture",
             "/world/capture/plane",
