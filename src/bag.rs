@@ -9,7 +9,7 @@
 
 use crate::capture::{self, CameraModel, CaptureError, CaptureReport, Distortion};
 use crate::scene::ros::{self, CameraInfo, Header, Image};
-use crate::scene::{Intrinsics, Scene};
+use crate::scene::Scene;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 
@@ -273,37 +273,11 @@ pub fn scene_from_bag(
 }
 
 fn camera_model(info: &CameraInfo) -> Result<CameraModel, String> {
-    let k = Intrinsics {
-        width: info.width,
-        height: info.height,
-        fx: info.k[0] as f32,
-        fy: info.k[4] as f32,
-        cx: info.k[2] as f32,
-        cy: info.k[5] as f32,
-    };
-    if !(k.fx > 0.0 && k.fy > 0.0) || k.width == 0 || k.height == 0 {
-        return Err("camera_info has a zero size or focal length".into());
-    }
-    let d = &info.d;
-    let mut dist = Distortion::default();
-    match (info.distortion_model.as_str(), d.len()) {
-        (_, 0) => {}
-        ("plumb_bob" | "rational_polynomial", n) if n == 5 || n == 8 || n == 4 => {
-            dist.k[0] = d[0];
-            dist.k[1] = d[1];
-            dist.p = [d[2], d[3]];
-            if n >= 5 {
-                dist.k[2] = d[4];
-            }
-            if n == 8 {
-                dist.k[3..6].copy_from_slice(&d[5..8]);
-            }
-        }
-        (m, n) => return Err(format!("distortion model '{m}' with {n} coefficients is not supported (plumb_bob, rational_polynomial)")),
-    }
     Ok(CameraModel {
-        intrinsics: k,
-        distortion: dist,
+        intrinsics: info
+            .intrinsics()
+            .ok_or("camera_info has a zero size or focal length")?,
+        distortion: Distortion::from_coefficients(&info.distortion_model, &info.d)?,
     })
 }
 

@@ -25,6 +25,36 @@ pub struct Distortion {
 }
 
 impl Distortion {
+    /// From a ROS `CameraInfo` / OpenCV model name and coefficients `k1 k2 p1 p2 [k3 [k4 k5 k6]]`.
+    pub fn from_coefficients(model: &str, d: &[f64]) -> Result<Distortion, String> {
+        let mut dist = Distortion::default();
+        match (model, d.len()) {
+            (_, 0) => {}
+            ("plumb_bob" | "rational_polynomial" | "opencv", n) if n == 4 || n == 5 || n == 8 => {
+                dist.k[0] = d[0];
+                dist.k[1] = d[1];
+                dist.p = [d[2], d[3]];
+                if n >= 5 {
+                    dist.k[2] = d[4];
+                }
+                if n == 8 {
+                    dist.k[3..6].copy_from_slice(&d[5..8]);
+                }
+            }
+            ("plumb_bob" | "rational_polynomial" | "opencv", n) => {
+                return Err(format!(
+                    "{n} distortion coefficients; expected 4, 5 (plumb_bob) or 8 (rational_polynomial)"
+                ))
+            }
+            (other, _) => {
+                return Err(format!(
+                    "distortion model '{other}' is not supported (use plumb_bob or rational_polynomial)"
+                ))
+            }
+        }
+        Ok(dist)
+    }
+
     pub fn is_none(&self) -> bool {
         self.k.iter().chain(&self.p).all(|v| *v == 0.0)
     }
@@ -350,31 +380,7 @@ pub fn read_intrinsics(path: &Path) -> Result<CameraModel, CaptureError> {
             "focal lengths must be positive and the size at least 1x1 (fx {fx}, fy {fy}, {w}x{h})"
         )));
     }
-    let mut dist = Distortion::default();
-    match (model.as_str(), d.len()) {
-        (_, 0) => {}
-        ("plumb_bob" | "rational_polynomial" | "opencv", n) if n == 4 || n == 5 || n == 8 => {
-            dist.k[0] = d[0];
-            dist.k[1] = d[1];
-            dist.p = [d[2], d[3]];
-            if n >= 5 {
-                dist.k[2] = d[4];
-            }
-            if n == 8 {
-                dist.k[3..6].copy_from_slice(&d[5..8]);
-            }
-        }
-        ("plumb_bob" | "rational_polynomial" | "opencv", n) => {
-            return Err(bad(format!(
-                "{n} distortion coefficients; expected 4, 5 (plumb_bob) or 8 (rational_polynomial)"
-            )))
-        }
-        (other, _) => {
-            return Err(bad(format!(
-            "distortion model '{other}' is not supported (use plumb_bob or rational_polynomial)"
-        )))
-        }
-    }
+    let dist = Distortion::from_coefficients(&model, &d).map_err(bad)?;
     Ok(CameraModel {
         intrinsics: Intrinsics {
             width: w as u32,

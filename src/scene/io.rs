@@ -307,20 +307,12 @@ pub fn read_scene_bytes(bytes: &[u8], path: &str) -> Result<Scene, SceneFileErro
 
     let info: CameraInfo = ros::decode(need(topics::CAMERA_INFO, "camera intrinsics")?)
         .map_err(|e| bad(topics::CAMERA_INFO, e.to_string()))?;
-    let intrinsics = Intrinsics {
-        width: info.width,
-        height: info.height,
-        fx: info.k[0] as f32,
-        fy: info.k[4] as f32,
-        cx: info.k[2] as f32,
-        cy: info.k[5] as f32,
-    };
-    if !(intrinsics.fx > 0.0 && intrinsics.fy > 0.0) || info.width == 0 || info.height == 0 {
-        return Err(bad(
+    let intrinsics = info.intrinsics().ok_or_else(|| {
+        bad(
             topics::CAMERA_INFO,
             "intrinsics have a zero size or focal length".into(),
-        ));
-    }
+        )
+    })?;
 
     let tf: TfMessage = ros::decode(need(topics::TF_STATIC, "the camera pose")?)
         .map_err(|e| bad(topics::TF_STATIC, e.to_string()))?;

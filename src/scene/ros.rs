@@ -54,6 +54,21 @@ pub struct CameraInfo {
     pub roi: RegionOfInterest,
 }
 
+impl CameraInfo {
+    /// The pinhole intrinsics (`k`); None for a zero size or a non-positive focal length.
+    pub fn intrinsics(&self) -> Option<super::Intrinsics> {
+        let k = super::Intrinsics {
+            width: self.width,
+            height: self.height,
+            fx: self.k[0] as f32,
+            fy: self.k[4] as f32,
+            cx: self.k[2] as f32,
+            cy: self.k[5] as f32,
+        };
+        (k.fx > 0.0 && k.fy > 0.0 && k.width > 0 && k.height > 0).then_some(k)
+    }
+}
+
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Vector3 {
     pub x: f64,
