@@ -3,16 +3,19 @@
 //! SPORT ("place something relative to something", see the paper in `shared/paper`) in Rust, and
 //! the visual debugger researchers use to find out why a placement went wrong.
 //!
-//! A run ([`pipeline::run`]) takes a scene ([`scene`]) and an English command; it parses and
+//! A run ([`pipeline::run_with`]) takes a scene ([`scene`]) and an English command; it parses and
 //! grounds the command ([`language`]), segments the objects into partial clouds ([`cloud`]),
 //! samples a goal pose for the movable object ([`sampler`]), checks the spatial relation
 //! ([`relation`]) and the physical realism of the placement in rapier ([`physics`]). Every stage
 //! reports to an observer; [`viz`] is the one observer that writes a Rerun recording, and the
 //! only module that knows about Rerun.
 //!
-//! [`segmentation`] finds the table plane and the objects in a depth image with no ground truth
-//! (the start of captured-scene support).
-//! [`model`] holds the DDPM sampler of the learned goal-pose model (the ONNX predictor is to come);
+//! The default sampler is the learned SPORT model ([`sampler::diffusion`] over [`model`]: DDPM,
+//! ONNX Runtime, the frozen text encoder); [`eval`] measures the paper's Table 1 with the same
+//! pipeline and no observer; [`interactive`] steps the sampler from a terminal.
+//!
+//! Captured frames become scenes through [`capture`] (RGB-D files) and [`bag`] (ROS 2 bags),
+//! using [`segmentation`] (table plane, clusters, their colour/size/shape).
 //! [`datagen`] makes training data with the same pipeline.
 //!
 //! Simulated scenes come from [`sim`] (procedural objects from [`assets`], settled in rapier,
