@@ -12,8 +12,10 @@ const DEMO_CMD: &str = "put the orange can on the blue plate";
 fn demo_recording_verifies_and_holds_every_part() {
     let dir = tempfile::tempdir().unwrap();
     let rrd = dir.path().join("demo.rrd");
+    // The region baseline: a known-valid placement whose candidates are in the recording too
+    // (the default diffusion sampler's recording is checked in tests/model.rs).
     let out = sport_viz()
-        .args([DEMO, "--cmd", DEMO_CMD, "--save"])
+        .args([DEMO, "--cmd", DEMO_CMD, "--sampler", "region", "--save"])
         .arg(&rrd)
         .output()
         .unwrap();
