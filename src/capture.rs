@@ -446,6 +446,15 @@ pub struct CaptureReport {
     pub clusters: Vec<ClusterVerdict>,
 }
 
+/// Nouns a user may call a cluster of this rough shape ("the blue cube", "the tall bottle").
+fn shape_synonyms(c: ShapeClass) -> &'static [&'static str] {
+    match c {
+        ShapeClass::Flat => &["plate", "tray", "book", "lid"],
+        ShapeClass::Tall => &["bottle", "can", "cylinder", "carton"],
+        ShapeClass::Compact => &["box", "cube", "block", "package"],
+    }
+}
+
 fn shape_word(c: ShapeClass) -> &'static str {
     match c {
         ShapeClass::Flat => "flat object",
@@ -600,7 +609,11 @@ pub fn scene_from_frame_with_masks(
             asset_id: format!("captured/cluster-{id}"),
             label: label.rsplit(' ').next().unwrap_or("object").to_string(),
             category: "object".into(),
-            synonyms: vec!["thing".into(), "item".into(), label.clone()],
+            synonyms: shape_synonyms(desc.shape)
+                .iter()
+                .map(|w| w.to_string())
+                .chain(["thing".to_string(), "item".to_string(), label.clone()])
+                .collect(),
             color_name: desc.color_name.to_string(),
             color_rgb: rgb_mean,
             shape,

@@ -125,9 +125,32 @@ fn words(s: &str) -> Vec<String> {
         .collect()
 }
 
+/// "the box on the left" names an object, not a relation: "on the left/right" not followed by
+/// "of"/"side"/"hand" becomes "leftmost"/"rightmost" before the relation is looked for.
+fn position_modifiers(w: Vec<String>) -> Vec<String> {
+    let mut out = Vec::with_capacity(w.len());
+    let mut i = 0;
+    while i < w.len() {
+        let side = w.get(i + 2).map(String::as_str);
+        let next = w.get(i + 3).map(String::as_str);
+        if w[i] == "on"
+            && w.get(i + 1).is_some_and(|x| x == "the")
+            && matches!(side, Some("left" | "right"))
+            && !matches!(next, Some("of" | "side" | "hand"))
+        {
+            out.push(format!("{}most", side.unwrap_or_default()));
+            i += 3;
+        } else {
+            out.push(w[i].clone());
+            i += 1;
+        }
+    }
+    out
+}
+
 /// Splits a command into movable phrase, relation and reference phrase(s).
 pub fn parse(command: &str) -> Result<ParsedCommand, LanguageError> {
-    let w = words(command);
+    let w = position_modifiers(words(command));
     if w.is_empty() {
         return Err(LanguageError::Empty);
     }

@@ -105,6 +105,19 @@ fn grounds_by_height_and_position_superlatives() {
         "mug 1 is at y = 0"
     );
     assert_eq!(g("put the farthest mug in front of the plate"), 2);
+    assert_eq!(g("put the small cup on the left behind the bowl"), 1);
+    assert_eq!(g("put the mug on the right on the plate"), 2);
+    assert_eq!(
+        ground(
+            &scene,
+            "put the mug on the left on the right side of the plate"
+        )
+        .unwrap()
+        .parsed
+        .relation,
+        Relation::RightOf,
+        "\"on the right side of\" stays a relation"
+    );
     // Without a superlative the two mugs stay ambiguous.
     assert!(matches!(
         ground(&scene, "put the mug behind the bowl"),
