@@ -609,11 +609,16 @@ pub fn scene_from_frame_with_masks(
             asset_id: format!("captured/cluster-{id}"),
             label: label.rsplit(' ').next().unwrap_or("object").to_string(),
             category: "object".into(),
-            synonyms: shape_synonyms(desc.shape)
-                .iter()
-                .map(|w| w.to_string())
-                .chain(["thing".to_string(), "item".to_string(), label.clone()])
-                .collect(),
+            // A segmenter's label names the object; shape nouns would make it ambiguous.
+            synonyms: (if given_label.is_some() {
+                &[][..]
+            } else {
+                shape_synonyms(desc.shape)
+            })
+            .iter()
+            .map(|w| w.to_string())
+            .chain(["thing".to_string(), "item".to_string(), label.clone()])
+            .collect(),
             color_name: desc.color_name.to_string(),
             color_rgb: rgb_mean,
             shape,
