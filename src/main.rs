@@ -669,7 +669,8 @@ fn slug(text: &str) -> String {
 
 fn run(args: RunArgs) -> Result<ExitCode> {
     let path = args.scene.context("give a scene file (.mcap)")?;
-    let bytes = std::fs::read(&path).with_context(|| format!("cannot read scene file {}", path.display()))?;
+    let bytes = std::fs::read(&path)
+        .with_context(|| format!("cannot read scene file {}", path.display()))?;
     let mut capture_report = None;
     let s = if sport_viz::bag::is_bag(&bytes) {
         // A ROS 2 bag: import the frame (table plane, clusters) instead of a scene description.
