@@ -162,3 +162,22 @@ def test_torch_minilm_matches_the_frozen_onnx_encoder():
     a, b = ours[m], onnx_hidden[m]
     cos = (a * b).sum(-1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
     assert cos.min() > 0.98, cos.min()
+
+
+def test_torchrun_data_parallel_on_two_cpu_processes(tmp_path):
+    """`torchrun --nproc_per_node 2` (gloo on CPU) trains and checkpoints once, from rank 0."""
+    import subprocess
+    import sys
+
+    torchrun = Path(sys.executable).with_name("torchrun")
+    out = tmp_path / "ddp"
+    r = subprocess.run(
+        [str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "sport_train.train", "--data", str(SAMPLE),
+         "--out", str(out), "--steps", "2", "--batch", "4", "--draws", "2", "--d-model", "32", "--layers", "1",
+         "--val-fraction", "0.25", "--val-every", "2", "--no-progress", "--threads", "1"],
+        cwd=Path(__file__).resolve().parents[1], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    import json
+
+    assert json.loads((out / "config.json").read_text())["world_size"] == 2
+    assert (out / "checkpoint.pt").exists()
