@@ -388,7 +388,13 @@ impl std::fmt::Display for DiffusionBenchReport {
         for (b, ms, per_s) in &self.batches {
             writeln!(
                 f,
-                "  batch {b:>3}: {ms:8.1} ms per call, {per_s:7.1} samples/s"
+                "  batch {b:>3}: {ms:8.1} ms per full sample of the batch, {per_s:7.1} samples/s"
+            )?;
+        }
+        if let Some((scenes, k, ms, per_s)) = self.multi_scene {
+            writeln!(
+                f,
+                "  {scenes} scenes x {k} samples per denoiser call: {ms:8.1} ms, {per_s:7.1} samples/s"
             )?;
         }
         Ok(())
