@@ -11,7 +11,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/train}
 RUN=${RUN:-runs/sport-minilm}
-STEPS=${STEPS:-1850}
+STEPS=${STEPS:-3059}  # what the committed model was trained for
 THREADS=${THREADS:-2}
 bash .ci/setup
 cargo run --release -- gen --split train --instances 40000 --out "$DATA"
