@@ -240,28 +240,8 @@ pub fn scene_from_bag(
     let cam = camera_model(&info_msg).map_err(|d| bad(&info, d))?;
     let (cw, ch, rgb) = decode_color(nearest(&color)).map_err(|d| bad(&color, d))?;
     let (dw, dh, depth_m) = decode_depth(nearest(&depth)).map_err(|d| bad(&depth, d))?;
-    if (cw, ch) != (dw, dh) {
-        return Err(CaptureError::SizeMismatch {
-            color_w: cw,
-            color_h: ch,
-            depth_w: dw,
-            depth_h: dh,
-        }
-        .into());
-    }
+    capture::check_frame(&cam, (cw, ch), (dw, dh), &depth_m)?;
     let k = cam.intrinsics;
-    if (k.width, k.height) != (cw, ch) {
-        return Err(CaptureError::IntrinsicsSize {
-            iw: k.width,
-            ih: k.height,
-            w: cw,
-            h: ch,
-        }
-        .into());
-    }
-    if !depth_m.iter().any(|d| d.is_finite()) {
-        return Err(CaptureError::EmptyDepth.into());
-    }
     let rgb = capture::undistort(&cam, &rgb, 3, 0u8);
     let depth_m = capture::undistort(&cam, &depth_m, 1, f32::NAN);
     let name = std::path::Path::new(path)

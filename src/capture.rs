@@ -676,6 +676,37 @@ fn mean_rgb(rgb: &[u8], pixels: &[usize]) -> [u8; 3] {
     [(s[0] / n) as u8, (s[1] / n) as u8, (s[2] / n) as u8]
 }
 
+/// Checks a frame before import: depth registered to colour (same size), intrinsics of that
+/// size, and some valid depth.
+pub fn check_frame(
+    cam: &CameraModel,
+    (cw, ch): (u32, u32),
+    (dw, dh): (u32, u32),
+    depth_m: &[f32],
+) -> Result<(), CaptureError> {
+    if (cw, ch) != (dw, dh) {
+        return Err(CaptureError::SizeMismatch {
+            color_w: cw,
+            color_h: ch,
+            depth_w: dw,
+            depth_h: dh,
+        });
+    }
+    let k = cam.intrinsics;
+    if (k.width, k.height) != (cw, ch) {
+        return Err(CaptureError::IntrinsicsSize {
+            iw: k.width,
+            ih: k.height,
+            w: cw,
+            h: ch,
+        });
+    }
+    if !depth_m.iter().any(|d| d.is_finite()) {
+        return Err(CaptureError::EmptyDepth);
+    }
+    Ok(())
+}
+
 /// Reads an instance mask (8- or 16-bit single-channel PNG of ids, 0 = none) and optional labels
 /// (JSON object: id -> label, as a segmenter writes them).
 pub fn read_masks(
@@ -743,26 +774,7 @@ pub fn import_with_masks(
     let cam = read_intrinsics(intrinsics)?;
     let (cw, ch, rgb) = read_color(color)?;
     let (dw, dh, depth_m) = read_depth(depth, depth_scale)?;
-    if (cw, ch) != (dw, dh) {
-        return Err(CaptureError::SizeMismatch {
-            color_w: cw,
-            color_h: ch,
-            depth_w: dw,
-            depth_h: dh,
-        });
-    }
-    let k = cam.intrinsics;
-    if (k.width, k.height) != (cw, ch) {
-        return Err(CaptureError::IntrinsicsSize {
-            iw: k.width,
-            ih: k.height,
-            w: cw,
-            h: ch,
-        });
-    }
-    if !depth_m.iter().any(|d| d.is_finite()) {
-        return Err(CaptureError::EmptyDepth);
-    }
+    check_frame(&cam, (cw, ch), (dw, dh), &depth_m)?;
     let masks = match masks {
         None => None,
         Some((m, labels)) => {
@@ -779,5 +791,5 @@ pub fn import_with_masks(
     };
     let rgb = undistort(&cam, &rgb, 3, 0u8);
     let depth_m = undistort(&cam, &depth_m, 1, f32::NAN);
-    scene_from_frame_with_masks(name, k, rgb, depth_m, masks.as_ref(), 0)
+    scene_from_frame_with_masks(name, cam.intrinsics, rgb, depth_m, masks.as_ref(), 0)
 }
