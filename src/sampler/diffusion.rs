@@ -134,19 +134,7 @@ impl GoalSampler for DiffusionSampler {
         clouds: &[(u16, Role, Vec<Vec3>)],
         observer: &mut dyn SamplerObserver,
     ) -> Result<Placement, SamplerError> {
-        let movable = scene
-            .object(cmd.movable_id)
-            .ok_or(SamplerError::MissingObject(cmd.movable_id))?;
-        let references = cmd
-            .reference_ids
-            .iter()
-            .map(|&id| {
-                scene
-                    .object(id)
-                    .map(Body::of)
-                    .ok_or(SamplerError::MissingObject(id))
-            })
-            .collect::<Result<Vec<_>, _>>()?;
+        let (movable, references) = super::movable_and_references(scene, cmd)?;
         let view = ViewFrame::from_camera(&scene.camera);
         let relation = cmd.parsed.relation;
         // The region is drawn for the researcher; the model never sees it.

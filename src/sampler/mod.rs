@@ -100,6 +100,27 @@ pub struct Placement {
     pub candidates_tried: usize,
 }
 
+/// The command's movable object and its references as bodies at their scene poses.
+pub fn movable_and_references<'s>(
+    scene: &'s Scene,
+    cmd: &GroundedCommand,
+) -> Result<(&'s crate::scene::SceneObject, Vec<Body<'s>>), SamplerError> {
+    let movable = scene
+        .object(cmd.movable_id)
+        .ok_or(SamplerError::MissingObject(cmd.movable_id))?;
+    let references = cmd
+        .reference_ids
+        .iter()
+        .map(|&id| {
+            scene
+                .object(id)
+                .map(Body::of)
+                .ok_or(SamplerError::MissingObject(id))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((movable, references))
+}
+
 /// The region baseline (see the module docs).
 #[derive(Debug, Clone, Copy)]
 pub struct RegionSampler {
@@ -134,19 +155,7 @@ impl RegionSampler {
         cmd: &GroundedCommand,
         observer: &mut dyn SamplerObserver,
     ) -> Result<Placement, SamplerError> {
-        let movable = scene
-            .object(cmd.movable_id)
-            .ok_or(SamplerError::MissingObject(cmd.movable_id))?;
-        let references = cmd
-            .reference_ids
-            .iter()
-            .map(|&id| {
-                scene
-                    .object(id)
-                    .map(Body::of)
-                    .ok_or(SamplerError::MissingObject(id))
-            })
-            .collect::<Result<Vec<_>, _>>()?;
+        let (movable, references) = movable_and_references(scene, cmd)?;
         let obstacles = Obstacles::new(
             &scene.table,
             &BodySpec::all_except(&scene.objects, movable.id),

@@ -34,19 +34,7 @@ impl GoalSampler for RandomSampler {
         _clouds: &[(u16, Role, Vec<Vec3>)],
         observer: &mut dyn SamplerObserver,
     ) -> Result<Placement, SamplerError> {
-        let movable = scene
-            .object(cmd.movable_id)
-            .ok_or(SamplerError::MissingObject(cmd.movable_id))?;
-        let references = cmd
-            .reference_ids
-            .iter()
-            .map(|&id| {
-                scene
-                    .object(id)
-                    .map(Body::of)
-                    .ok_or(SamplerError::MissingObject(id))
-            })
-            .collect::<Result<Vec<_>, _>>()?;
+        let (movable, references) = super::movable_and_references(scene, cmd)?;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
         let half = scene.table.size_m.map(|s| s * 0.5);
         // Keep the footprint on the table: margin = the object's horizontal radius.
