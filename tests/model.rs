@@ -302,9 +302,23 @@ fn a_freshly_trained_export_loads_and_samples_from_rust() {
     let (_dir, model) = train_and_export(&[]);
     let mut s = DiffusionSampler::load(&model).expect("fresh export loads");
     assert_eq!(s.model.meta.d_model, 32);
+    assert_eq!(s.model.meta.point_encoder, "pointnet");
     assert!(!s.model.meta.free_references);
     let report = pipeline::run_with(&demo(), DEMO_CMD, &RunOptions::default(), &mut s, &mut ())
         .expect("an untrained model still yields a pose");
+    assert!(report.goal_pose.translation.is_finite());
+}
+
+/// The Point Cloud Transformer encoder (kNN + offset-attention) exports to ONNX ops that the
+/// Rust runtime runs, at the 128 points per object Rust feeds it.
+#[test]
+fn a_point_cloud_transformer_export_samples_from_rust() {
+    let (_dir, model) = train_and_export(&["--point-encoder", "pct", "--points", "128"]);
+    let mut s = DiffusionSampler::load(&model).expect("PCT export loads");
+    assert_eq!(s.model.meta.point_encoder, "pct");
+    assert_eq!(s.model.meta.points_per_object, 128);
+    let report = pipeline::run_with(&demo(), DEMO_CMD, &RunOptions::default(), &mut s, &mut ())
+        .expect("samples");
     assert!(report.goal_pose.translation.is_finite());
 }
 

@@ -38,6 +38,9 @@ pub struct ModelMeta {
     pub shape_dim: usize,
     pub train_step: u64,
     pub text_encoder: String,
+    /// The per-object cloud encoder inside `encoder.onnx`: "pointnet" or "pct" (graphs exported
+    /// before the option carry no key and are PointNets).
+    pub point_encoder: String,
     /// Trained with the reference poses noised too (the "free reference poses" ablation).
     pub free_references: bool,
 }
@@ -143,6 +146,9 @@ fn meta_of(session: &Session, path: &Path) -> Result<ModelMeta, ModelError> {
         shape_dim: int("sport.shape_dim")? as usize,
         train_step: int("sport.train_step")?,
         text_encoder: get("sport.text_encoder")?,
+        point_encoder: md
+            .custom("sport.point_encoder")
+            .unwrap_or_else(|| "pointnet".to_owned()),
         free_references: match get("sport.noised")?.as_str() {
             "movable" => false,
             "free-references" => true,

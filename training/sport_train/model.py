@@ -12,9 +12,10 @@ Two graphs:
   [text, camera, timestep, objects]; a head that predicts the noise on each object's 9-D pose.
 
 Only the noised objects' outputs enter the loss (by default only the movable one; the "free
-reference poses" ablation noises the references too). The point encoder is a PointNet (shared
-MLP + max pool): the stack notes measured it 3x cheaper than a Point Cloud Transformer on these
-CPUs; see the model card for what that costs in accuracy.
+reference poses" ablation noises the references too). The point encoder is either a PointNet
+(shared MLP + max pool, the default) or a Point Cloud Transformer (`point_encoder="pct"`: kNN
+neighbour embedding + offset-attention, as in the paper); the model card compares the two
+trained on the same data for the same steps.
 
 Poses are `world_from_object` 9-vectors (translation, first two rotation columns). Translations
 are divided per axis by `translation_scale_m` (x, y, z) so the data has about unit scale for
@@ -44,7 +45,10 @@ def linear_betas(steps=200, beta_start=1e-4, beta_end=0.02):
 
 class ModelConfig:
     def __init__(self, d_model=128, shape_dim=64, heads=4, layers=4, ff=256, dropout=0.0,
-                 steps=200, beta_start=1e-4, beta_end=0.02, translation_scale_m=(0.25, 0.25, 0.05)):
+                 steps=200, beta_start=1e-4, beta_end=0.02, translation_scale_m=(0.25, 0.25, 0.05),
+                 point_encoder="pointnet"):
+        if point_encoder not in POINT_ENCODERS:
+            raise ValueError(f"point_encoder {point_encoder!r}: expected one of {sorted(POINT_ENCODERS)}")
         self.d_model = d_model
         self.shape_dim = shape_dim
         self.heads = heads
@@ -55,12 +59,14 @@ class ModelConfig:
         self.beta_start = beta_start
         self.beta_end = beta_end
         self.translation_scale_m = [float(v) for v in translation_scale_m]
+        self.point_encoder = point_encoder
 
     def to_dict(self):
         return dict(self.__dict__)
 
     @staticmethod
     def from_dict(d):
+        # Checkpoints from before the option had a PointNet: missing keys take their defaults.
         return ModelConfig(**d)
 
 
@@ -85,6 +91,78 @@ class PointNet(nn.Module):
         return self.head(self.point_mlp(points * CLOUD_SCALE).amax(dim=1))
 
 
+class OffsetAttention(nn.Module):
+    """PCT's offset-attention layer: self-attention whose output replaces the input by
+    `x + LBR(x - attention(x))`, with the attention map softmax-ed over keys and then
+    l1-normalised over queries (PCT, Guo et al. 2021, eq. 9-10)."""
+
+    def __init__(self, dim):
+        super().__init__()
+        self.qk = nn.Linear(dim, dim // 4, bias=False)  # shared query/key weights, as in PCT
+        self.v = nn.Linear(dim, dim)
+        self.trans = nn.Linear(dim, dim)
+        self.norm = nn.LayerNorm(dim)
+
+    def forward(self, x):
+        q = self.qk(x)
+        energy = q @ q.transpose(-1, -2)  # (N, P, P)
+        attn = torch.softmax(energy, dim=-1)
+        attn = attn / (1e-9 + attn.sum(dim=1, keepdim=True))
+        y = attn.transpose(-1, -2) @ self.v(x)
+        return x + F.gelu(self.norm(self.trans(x - y)))
+
+
+def knn_indices(points, k):
+    """Indices (N, P, k) of each point's k nearest neighbours (itself included)."""
+    d = (points[:, :, None, :] - points[:, None, :, :]).pow(2).sum(-1)
+    return torch.topk(d, k, dim=-1, largest=False).indices
+
+
+def gather_neighbours(features, idx):
+    """features (N, P, C), idx (N, P, k) -> (N, P, k, C). Indexes a flattened table: a gather on
+    an expanded view makes backward allocate a dense multi-GB gradient (stack notes)."""
+    n, p, c = features.shape
+    k = idx.shape[-1]
+    base = (torch.arange(n, device=idx.device) * p)[:, None, None]
+    flat = features.reshape(n * p, c)
+    return flat[(idx + base).reshape(-1)].reshape(n, p, k, c)
+
+
+class PointCloudTransformer(nn.Module):
+    """A Point Cloud Transformer sized for CPU: (N, P, 3) -> (N, out).
+
+    Point embedding (shared MLP), one neighbour-embedding layer (kNN grouping: each point's
+    feature from [f_j - f_i, f_i] over its k neighbours, max-pooled; PCT's local context), two
+    offset-attention layers whose outputs are concatenated, a shared linear layer, and max +
+    mean pooling. PCT's sampling step is skipped: clouds have only 128 points already."""
+
+    def __init__(self, out, dim=64, k=16, layers=2):
+        super().__init__()
+        self.k = k
+        self.embed = mlp([3, dim, dim], final_act=True)
+        self.local = mlp([2 * dim, dim, dim], final_act=True)
+        self.attention = nn.ModuleList([OffsetAttention(dim) for _ in range(layers)])
+        self.fuse = mlp([dim * layers, 256], final_act=True)
+        self.head = mlp([512, 128, out])
+
+    def forward(self, points):
+        x = points * CLOUD_SCALE
+        f = self.embed(x)
+        k = min(self.k, points.shape[1])
+        nb = gather_neighbours(f, knn_indices(x, k))
+        centre = f[:, :, None, :].expand_as(nb)
+        f = self.local(torch.cat([nb - centre, centre], dim=-1)).amax(dim=2)
+        outs = []
+        for layer in self.attention:
+            f = layer(f)
+            outs.append(f)
+        g = self.fuse(torch.cat(outs, dim=-1))
+        return self.head(torch.cat([g.amax(dim=1), g.mean(dim=1)], dim=-1))
+
+
+POINT_ENCODERS = {"pointnet": PointNet, "pct": PointCloudTransformer}
+
+
 class SceneEncoder(nn.Module):
     def __init__(self, cfg):
         super().__init__()
@@ -93,7 +171,7 @@ class SceneEncoder(nn.Module):
         self.text_pos = nn.Embedding(MAX_TEXT_TOKENS, d)
         self.type_emb = nn.Embedding(6, d)
         self.camera_mlp = mlp([POSE_DIM, d, d])
-        self.points = PointNet(cfg.shape_dim)
+        self.points = POINT_ENCODERS[cfg.point_encoder](cfg.shape_dim)
         self.register_buffer("scale", torch.tensor(cfg.translation_scale_m, dtype=torch.float32), persistent=False)
 
     def forward(self, text_hidden, text_mask, clouds, object_type, camera_pose):

@@ -40,6 +40,8 @@ def parse_args(argv=None):
     p.add_argument("--points", type=int, default=128, help="points per object cloud")
     p.add_argument("--d-model", type=int, default=128)
     p.add_argument("--layers", type=int, default=4)
+    p.add_argument("--point-encoder", choices=["pointnet", "pct"], default="pointnet",
+                   help="per-object cloud encoder: PointNet (default) or Point Cloud Transformer")
     p.add_argument("--val-fraction", type=float, default=0.05)
     p.add_argument("--val-every", type=int, default=250)
     p.add_argument("--log-every", type=int, default=25)
@@ -101,7 +103,8 @@ def main(argv=None):
                          progress=rank == 0 and not args.no_progress, tokens=args.train_text_encoder)
     train_idx, val_idx = split_indices(data.n, args.val_fraction, seed=args.seed)
 
-    cfg = ModelConfig(d_model=args.d_model, shape_dim=args.d_model // 2, layers=args.layers)
+    cfg = ModelConfig(d_model=args.d_model, shape_dim=args.d_model // 2, layers=args.layers,
+                      point_encoder=args.point_encoder)
     model = SportModel(cfg).to(device)
     text_encoder = None
     params = list(model.parameters())
@@ -117,7 +120,7 @@ def main(argv=None):
     torch.manual_seed(args.seed + 1000 * rank)
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
-        if ckpt["config"] != cfg.to_dict():
+        if ModelConfig.from_dict(ckpt["config"]).to_dict() != cfg.to_dict():
             raise SystemExit(f"{ckpt_path} was trained with {ckpt['config']}, not {cfg.to_dict()}: use another --out")
         model.load_state_dict(ckpt["model"])
         if text_encoder is not None:

@@ -14,13 +14,18 @@ from sport_train.train import main as train_main
 SAMPLE = Path(__file__).resolve().parents[2] / "scenes" / "dataset-sample"
 
 
-def small_model(seed=0):
+def small_model(seed=0, point_encoder="pointnet"):
     torch.manual_seed(seed)
-    return M.SportModel(M.ModelConfig(d_model=32, shape_dim=16, heads=2, layers=2, ff=64, steps=20)).eval()
+    return M.SportModel(M.ModelConfig(d_model=32, shape_dim=16, heads=2, layers=2, ff=64, steps=20,
+                                      point_encoder=point_encoder)).eval()
 
 
-def test_shapes_at_several_batch_object_and_text_sizes():
-    m = small_model()
+ENCODERS = pytest.mark.parametrize("point_encoder", ["pointnet", "pct"])
+
+
+@ENCODERS
+def test_shapes_at_several_batch_object_and_text_sizes(point_encoder):
+    m = small_model(point_encoder=point_encoder)
     for b, length, o, p in [(1, 3, 1, 8), (4, 9, 6, 32)]:
         ex = example_inputs(m.cfg, b, length, o, p)
         context, cmask, shape = m.encoder(*[ex[k] for k in ENCODER_INPUTS])
@@ -30,13 +35,44 @@ def test_shapes_at_several_batch_object_and_text_sizes():
         assert eps.shape == (b, o, M.POSE_DIM)
 
 
-def test_packed_encoder_equals_padded_encoder():
-    m = small_model()
+@ENCODERS
+def test_packed_encoder_equals_padded_encoder(point_encoder):
+    m = small_model(point_encoder=point_encoder)
     ex = example_inputs(m.cfg, 3, 5, 4, 16)
     a = m.encoder(*[ex[k] for k in ENCODER_INPUTS])
     b = m.encoder.encode_packed(*[ex[k] for k in ENCODER_INPUTS])
     for x, y in zip(a, b):
         assert torch.allclose(x, y, atol=1e-6)
+
+
+@ENCODERS
+def test_point_encoders_ignore_the_order_of_points(point_encoder):
+    m = small_model(point_encoder=point_encoder)
+    clouds = torch.randn(3, 40, 3) * 0.05
+    perm = torch.randperm(40)
+    a = m.encoder.points(clouds)
+    b = m.encoder.points(clouds[:, perm])
+    assert a.shape == (3, 16) and torch.allclose(a, b, atol=1e-5)
+
+
+def test_pct_neighbours_are_the_nearest_points_and_gather_matches_indexing():
+    points = torch.randn(2, 30, 3)
+    idx = M.knn_indices(points, 5)
+    d = torch.cdist(points, points)
+    assert torch.equal(idx[..., 0], torch.arange(30).expand(2, 30))  # itself first
+    kth = d.sort(dim=-1).values[..., 4]
+    assert torch.all(d.gather(-1, idx).amax(-1) <= kth + 1e-6)
+    feats = torch.randn(2, 30, 7)
+    nb = M.gather_neighbours(feats, idx)
+    assert torch.equal(nb[1, 3, 2], feats[1, idx[1, 3, 2]])
+
+
+def test_config_without_point_encoder_is_a_pointnet_and_unknown_encoders_are_refused():
+    d = M.ModelConfig().to_dict()
+    del d["point_encoder"]  # checkpoints from before the option
+    assert M.ModelConfig.from_dict(d).point_encoder == "pointnet"
+    with pytest.raises(ValueError, match="point_encoder"):
+        M.ModelConfig(point_encoder="dgcnn")
 
 
 def test_empty_object_slots_do_not_change_the_prediction():
@@ -130,11 +166,12 @@ def test_dataset_batches_from_the_committed_sample():
     assert batch["clouds"][real].abs().max() < 0.5
 
 
-def test_training_resumes_and_export_matches_onnxruntime(tmp_path):
+@ENCODERS
+def test_training_resumes_and_export_matches_onnxruntime(tmp_path, point_encoder):
     out = tmp_path / "run"
     args = ["--data", str(SAMPLE), "--out", str(out), "--batch", "4", "--draws", "2", "--d-model", "32",
             "--layers", "1", "--val-fraction", "0.25", "--val-every", "2", "--log-every", "1",
-            "--checkpoint-every", "2", "--no-progress", "--points", "32"]
+            "--checkpoint-every", "2", "--no-progress", "--points", "32", "--point-encoder", point_encoder]
     assert train_main(args + ["--steps", "2"]) == 2
     assert train_main(args + ["--steps", "3"]) == 3  # resumed, one more step
     lines = (out / "log.jsonl").read_text().splitlines()
@@ -142,7 +179,7 @@ def test_training_resumes_and_export_matches_onnxruntime(tmp_path):
     from sport_train.export import load_checkpoint
 
     model, ckpt = load_checkpoint(out / "checkpoint.pt")
-    assert ckpt["step"] == 3
+    assert ckpt["step"] == 3 and model.cfg.point_encoder == point_encoder
     export(model, ckpt, tmp_path / "model", check=False)
     assert check_parity(model, tmp_path / "model") < 2e-4
 
