@@ -18,9 +18,7 @@ use crate::datagen::{self, grammar::Phrasing, GenConfig};
 use crate::model::ModelError;
 use crate::pipeline::{self, RunError, RunObserver, RunOptions, RunReport, SamplerKind};
 use crate::relation::Relation;
-use crate::sampler::diffusion::DiffusionSampler;
-use crate::sampler::random::RandomSampler;
-use crate::sampler::{GoalSampler, RegionSampler};
+use crate::sampler::GoalSampler;
 use crate::scene::Scene;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -212,15 +210,7 @@ fn gen_config(cfg: &EvalConfig) -> GenConfig {
 
 /// The sampler of one worker thread.
 fn make_sampler(cfg: &EvalConfig, seed: u64) -> Result<Box<dyn GoalSampler>, ModelError> {
-    Ok(match cfg.sampler {
-        SamplerKind::Diffusion => Box::new(
-            DiffusionSampler::load(&cfg.model_dir)?
-                .seed(seed)
-                .samples(cfg.samples),
-        ),
-        SamplerKind::Region => Box::new(RegionSampler::default().seed(seed)),
-        SamplerKind::Random => Box::new(RandomSampler { seed }),
-    })
+    cfg.sampler.build(&cfg.model_dir, cfg.samples, seed)
 }
 
 /// Runs one instance's scene and command with `observer`.

@@ -3,9 +3,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
-use sport_viz::sampler::diffusion::DiffusionSampler;
-use sport_viz::sampler::random::RandomSampler;
-use sport_viz::sampler::{GoalSampler, RegionSampler};
+use sport_viz::sampler::GoalSampler;
 use sport_viz::{assets, bench, datagen, eval, model, pipeline, scene, sim, viz};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -51,7 +49,8 @@ struct RunArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Step the diffusion sampler from the terminal (n: next step, c: continue, t N: run to
-    /// step N, s SEED: resample with another seed, p: print the pose), streaming to the viewer.
+    /// step N, s SEED: resample with another seed, p: print the pose), streaming to the viewer
+    /// (saving a .rrd instead when none is running).
     #[arg(long)]
     interactive: bool,
     /// For a ROS 2 bag: the colour image topic (default: detected from driver names).
@@ -97,15 +96,7 @@ impl SamplerArgs {
             .unwrap_or_else(model::sport::default_model_dir)
     }
     fn build(&self, seed: u64) -> Result<Box<dyn GoalSampler>> {
-        Ok(match self.sampler {
-            SamplerArg::Diffusion => Box::new(
-                DiffusionSampler::load(&self.model_dir())?
-                    .seed(seed)
-                    .samples(self.samples),
-            ),
-            SamplerArg::Region => Box::new(RegionSampler::default().seed(seed)),
-            SamplerArg::Random => Box::new(RandomSampler { seed }),
-        })
+        Ok(self.kind().build(&self.model_dir(), self.samples, seed)?)
     }
 }
 
@@ -710,12 +701,33 @@ fn run(args: RunArgs) -> Result<ExitCode> {
             ),
         },
     };
-    // --interactive streams to a viewer unless told to save.
-    let connect = match (&args.connect, args.interactive && args.save.is_none()) {
+    // --interactive streams to a viewer unless told to save; with no viewer listening it saves
+    // instead (the gRPC sink would drop everything without a word).
+    let mut connect = match (&args.connect, args.interactive && args.save.is_none()) {
         (Some(u), _) => Some(u.clone()),
         (None, true) => Some(String::new()),
         (None, false) => None,
     };
+    if let Some(u) = &connect {
+        let url = if u.is_empty() {
+            viz::DEFAULT_VIEWER_URL
+        } else {
+            u.as_str()
+        };
+        if !viz::viewer_reachable(url)? {
+            if args.connect.is_some() {
+                anyhow::bail!(
+                    "no Rerun viewer is listening at {url}: start one first (`rerun`, from \
+                     pip install rerun-sdk==0.36.3), or leave out --connect to save a .rrd file"
+                );
+            }
+            eprintln!(
+                "note: no Rerun viewer is listening at {url} (start one with `rerun` to watch \
+                 live); saving the recording to a file instead"
+            );
+            connect = None;
+        }
+    }
     let sinks = viz::Sinks {
         save: match (&args.save, &connect) {
             (Some(p), _) => Some(p.clone()),

@@ -62,6 +62,25 @@ impl SamplerKind {
             SamplerKind::Random => "random",
         }
     }
+
+    /// The one place a sampler is made from its kind (the CLI and evaluation both call this):
+    /// `model_dir` and `samples` matter only to the diffusion sampler.
+    pub fn build(
+        self,
+        model_dir: &std::path::Path,
+        samples: usize,
+        seed: u64,
+    ) -> Result<Box<dyn GoalSampler>, crate::model::ModelError> {
+        Ok(match self {
+            SamplerKind::Diffusion => Box::new(
+                crate::sampler::diffusion::DiffusionSampler::load(model_dir)?
+                    .seed(seed)
+                    .samples(samples),
+            ),
+            SamplerKind::Region => Box::new(RegionSampler::default().seed(seed)),
+            SamplerKind::Random => Box::new(RandomSampler { seed }),
+        })
+    }
 }
 
 #[derive(Debug, Clone, Copy)]

@@ -78,6 +78,32 @@ pub struct Sinks {
     pub connect: Option<Option<String>>,
 }
 
+/// The viewer's default gRPC address (what `rerun` listens on when started plainly).
+pub const DEFAULT_VIEWER_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
+
+/// Whether something accepts TCP connections at a viewer URL's host and port: the gRPC sink
+/// itself queues silently when nobody listens, so a run streaming "to the viewer" would show
+/// nothing and say nothing.
+pub fn viewer_reachable(url: &str) -> Result<bool, VizError> {
+    use std::net::ToSocketAddrs;
+    let bad = || {
+        VizError::Start(format!(
+            "'{url}' is not a viewer URL like {DEFAULT_VIEWER_URL}"
+        ))
+    };
+    let rest = url.split_once("://").map_or(url, |(_, r)| r);
+    let authority = rest
+        .split('/')
+        .next()
+        .filter(|a| !a.is_empty())
+        .ok_or_else(bad)?;
+    let addrs = authority.to_socket_addrs().map_err(|_| bad())?;
+    let timeout = std::time::Duration::from_millis(500);
+    Ok(addrs
+        .into_iter()
+        .any(|a| std::net::TcpStream::connect_timeout(&a, timeout).is_ok()))
+}
+
 /// A Rerun recording of one run. Call [`Recording::finish`] to complete the file.
 pub struct Recording {
     rec: RecordingStream,
@@ -229,7 +255,7 @@ impl Recording {
                 let rec = builder.buffered().map_err(|e| start(&e))?;
                 let uri = url
                     .clone()
-                    .unwrap_or_else(|| "rerun+http://127.0.0.1:9876/proxy".to_string());
+                    .unwrap_or_else(|| DEFAULT_VIEWER_URL.to_string());
                 let uri = uri.parse().map_err(|e| start(&e))?;
                 let file = rerun::sink::FileSink::new(&tmp).map_err(|e| start(&e))?;
                 rec.set_sinks((file, rerun::sink::GrpcSink::new(uri)));

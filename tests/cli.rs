@@ -291,3 +291,53 @@ fn bench_prints_its_figures() {
         "{log}"
     );
 }
+
+/// Regression: `--interactive` with no viewer running streamed into a gRPC sink that dropped
+/// everything silently. Now it says so and saves the recording instead; an explicit
+/// `--connect` to an address where nothing listens is an error.
+#[test]
+fn interactive_without_a_viewer_saves_instead_of_streaming_nowhere() {
+    if sport_viz::viz::viewer_reachable(sport_viz::viz::DEFAULT_VIEWER_URL).unwrap() {
+        eprintln!("a Rerun viewer is listening on the default port: nothing to check here");
+        return;
+    }
+    let cmd = "put the blue plate left of the orange can";
+    let path = common::repo().join("recordings/demo-put-the-blue-plate-left-of-the-orange-can.rrd");
+    let _ = std::fs::remove_file(&path);
+    let mut child = sport_viz()
+        .args([DEMO, "--cmd", cmd, "--interactive"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::Write;
+        let mut stdin = child.stdin.take().unwrap();
+        stdin.write_all(b"c\nq\n").unwrap();
+    }
+    let out = child.wait_with_output().unwrap();
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("no Rerun viewer is listening"), "{log}");
+    assert!(path.is_file(), "{log}");
+    std::fs::remove_file(&path).unwrap();
+
+    let out = sport_viz()
+        .args([
+            DEMO,
+            "--cmd",
+            cmd,
+            "--connect",
+            "rerun+http://127.0.0.1:9/proxy",
+        ])
+        .output()
+        .unwrap();
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert!(
+        log.contains("no Rerun viewer is listening at rerun+http://127.0.0.1:9/proxy"),
+        "{log}"
+    );
+    assert!(!log.contains("panicked"), "{log}");
+}

@@ -126,11 +126,17 @@ def main(argv=None):
         if text_encoder is not None:
             text_encoder.load_state_dict(ckpt["text_encoder"])
         opt.load_state_dict(ckpt["optimizer"])
+        # load_state_dict restores the checkpoint's learning rate: --lr wins, so a resumed run can
+        # lower it (a step schedule) and the flag never silently does nothing.
+        previous_lr = opt.param_groups[0]["lr"]
+        for group in opt.param_groups:
+            group["lr"] = args.lr
         step = ckpt["step"]
         rng.bit_generator.state = ckpt["numpy_rng"]
         torch.set_rng_state(ckpt["torch_rng"])
         if rank == 0:
-            print(f"resumed from {ckpt_path} at step {step}")
+            print(f"resumed from {ckpt_path} at step {step}"
+                  + (f" (learning rate {previous_lr:g} -> {args.lr:g})" if previous_lr != args.lr else ""))
     run_info = {"config": cfg.to_dict(), "args": vars(args), "train_instances": int(len(train_idx)),
                 "val_instances": int(len(val_idx)), "world_size": world, "device": str(device),
                 "torch": torch.__version__, "threads": torch.get_num_threads()}
@@ -173,7 +179,7 @@ def main(argv=None):
             bar.set_postfix(loss=f"{np.mean(running[-50:]):.4f}")
         if log and step % args.log_every == 0:
             log.write(json.dumps({"step": step, "train_loss": float(np.mean(running[-args.log_every:])),
-                                  "elapsed_s": round(time.time() - started, 1)}) + "\n")
+                                  "elapsed_s": round(time.time() - started, 1), "lr": args.lr}) + "\n")
             log.flush()
         if log and (step % args.val_every == 0 or step == args.steps):
             v = validation_loss(model, data, val_idx, args, device, text_encoder=text_encoder)

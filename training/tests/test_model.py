@@ -173,7 +173,9 @@ def test_training_resumes_and_export_matches_onnxruntime(tmp_path, point_encoder
             "--layers", "1", "--val-fraction", "0.25", "--val-every", "2", "--log-every", "1",
             "--checkpoint-every", "2", "--no-progress", "--points", "32", "--point-encoder", point_encoder]
     assert train_main(args + ["--steps", "2"]) == 2
-    assert train_main(args + ["--steps", "3"]) == 3  # resumed, one more step
+    assert train_main(args + ["--steps", "3", "--lr", "5e-5"]) == 3  # resumed, one more step
+    resumed = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert resumed["optimizer"]["param_groups"][0]["lr"] == 5e-5  # --lr applies on resume
     lines = (out / "log.jsonl").read_text().splitlines()
     assert any('"val_loss"' in line for line in lines)
     from sport_train.export import load_checkpoint
