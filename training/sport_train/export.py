@@ -108,6 +108,7 @@ def _export(module, inputs, names_in, names_out, dynamic, path, meta):
 
 
 def export(model, ckpt, out, extra_meta=None, check=True):
+    model.eval()  # no dropout or batch norm today, but export what inference runs
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     meta = metadata(model, ckpt, extra_meta or {})
