@@ -11,14 +11,17 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/train}
 RUN=${RUN:-runs/sport-minilm}
-STEPS=${STEPS:-3059}  # what the committed model was trained for
+WARMUP_STEPS=${WARMUP_STEPS:-3059}  # the committed model: 3,059 steps at lr 3e-4 ...
+STEPS=${STEPS:-4750}                # ... then on to 4,750 at 1e-4 (a step schedule)
 THREADS=${THREADS:-2}
 bash .ci/setup
 cargo run --release -- gen --split train --instances 40000 --out "$DATA"
 (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --out "../$RUN" \
-  --steps "$STEPS" --batch 64 --draws 8 --lr 3e-4 --threads "$THREADS")
+  --steps "$WARMUP_STEPS" --batch 64 --draws 8 --lr 3e-4 --threads "$THREADS")
+(cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --out "../$RUN" \
+  --steps "$STEPS" --batch 64 --draws 8 --lr 1e-4 --threads "$THREADS")
 (cd training && ../.venv/bin/python -m sport_train.export --checkpoint "../$RUN/checkpoint.pt" \
   --out ../models/sport-minilm)
 cp "$RUN/log.jsonl" models/sport-minilm/training-log.jsonl
 cp "$RUN/config.json" models/sport-minilm/training-config.json
-echo "done: models/sport-minilm (evaluate with: cargo run --release -- eval --instances 600)"
+echo "done: models/sport-minilm (evaluate with: cargo run --release -- eval --instances 1200)"
