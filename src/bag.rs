@@ -291,6 +291,24 @@ fn with_temp<T>(
     r
 }
 
+/// A raw image's pixels in row-major order, `bytes_per_pixel` bytes each, honouring the row
+/// stride (rows may be padded); an error when the buffer is shorter than the header says.
+fn pixels(img: &Image, bytes_per_pixel: usize) -> Result<impl Iterator<Item = &[u8]>, String> {
+    let (w, h) = (img.width as usize, img.height as usize);
+    let step = (img.step as usize).max(w * bytes_per_pixel);
+    if img.data.len() < step * h {
+        return Err(format!(
+            "{} bytes for a {w}x{h} {} image",
+            img.data.len(),
+            img.encoding
+        ));
+    }
+    Ok((0..h).flat_map(move |row| {
+        let line = &img.data[row * step..row * step + w * bytes_per_pixel];
+        line.chunks_exact(bytes_per_pixel)
+    }))
+}
+
 fn decode_color(m: &Msg) -> Result<(u32, u32, Vec<u8>), String> {
     match image_payload(m)? {
         Err(compressed) => with_temp(&compressed, capture::read_color),
@@ -306,26 +324,15 @@ fn decode_color(m: &Msg) -> Result<(u32, u32, Vec<u8>), String> {
                     ))
                 }
             };
-            let step = (img.step as usize).max(w * ch);
-            if img.data.len() < step * h {
-                return Err(format!(
-                    "{} bytes for a {w}x{h} {} image",
-                    img.data.len(),
-                    img.encoding
-                ));
-            }
             let bgr = img.encoding.starts_with("bgr");
             let mut out = Vec::with_capacity(w * h * 3);
-            for row in 0..h {
-                for col in 0..w {
-                    let px = &img.data[row * step + col * ch..row * step + col * ch + ch];
-                    let (r, g, b) = match ch {
-                        1 => (px[0], px[0], px[0]),
-                        _ if bgr => (px[2], px[1], px[0]),
-                        _ => (px[0], px[1], px[2]),
-                    };
-                    out.extend_from_slice(&[r, g, b]);
-                }
+            for px in pixels(&img, ch)? {
+                let (r, g, b) = match ch {
+                    1 => (px[0], px[0], px[0]),
+                    _ if bgr => (px[2], px[1], px[0]),
+                    _ => (px[0], px[1], px[2]),
+                };
+                out.extend_from_slice(&[r, g, b]);
             }
             Ok((img.width, img.height, out))
         }
@@ -360,26 +367,15 @@ fn decode_depth(m: &Msg) -> Result<(u32, u32, Vec<f32>), String> {
                     ))
                 }
             };
-            let step = (img.step as usize).max(w * bytes_per);
-            if img.data.len() < step * h {
-                return Err(format!(
-                    "{} bytes for a {w}x{h} {} image",
-                    img.data.len(),
-                    img.encoding
-                ));
-            }
             let be = img.is_bigendian != 0;
             let mut out = Vec::with_capacity(w * h);
-            for row in 0..h {
-                for col in 0..w {
-                    let at = row * step + col * bytes_per;
-                    let v = metres(&img.data[at..at + bytes_per], be);
-                    out.push(if v.is_finite() && v > 0.0 {
-                        v
-                    } else {
-                        f32::NAN
-                    });
-                }
+            for px in pixels(&img, bytes_per)? {
+                let v = metres(px, be);
+                out.push(if v.is_finite() && v > 0.0 {
+                    v
+                } else {
+                    f32::NAN
+                });
             }
             Ok((img.width, img.height, out))
         }

@@ -144,18 +144,36 @@ fn capture(dir: &Path, seed: u64) -> Scene {
     truth
 }
 
-fn import(dir: &Path) -> std::process::Output {
-    common::sport_viz()
-        .args(["scene", "import", "--color"])
-        .arg(dir.join("rgb.png"))
+/// `sport-viz scene import` of files in `dir` (named relative to it), writing `dir/out`.
+fn import_command(
+    dir: &Path,
+    color: &str,
+    depth: &str,
+    intrinsics: &str,
+    out: &str,
+) -> std::process::Command {
+    let mut cmd = common::sport_viz();
+    cmd.args(["scene", "import", "--color"])
+        .arg(dir.join(color))
         .arg("--depth")
-        .arg(dir.join("depth.png"))
+        .arg(dir.join(depth))
         .arg("--intrinsics")
-        .arg(dir.join("camera_info.yaml"))
+        .arg(dir.join(intrinsics))
         .arg("-o")
-        .arg(dir.join("captured.mcap"))
-        .output()
-        .unwrap()
+        .arg(dir.join(out));
+    cmd
+}
+
+fn import(dir: &Path) -> std::process::Output {
+    import_command(
+        dir,
+        "rgb.png",
+        "depth.png",
+        "camera_info.yaml",
+        "captured.mcap",
+    )
+    .output()
+    .unwrap()
 }
 
 #[test]
@@ -246,15 +264,7 @@ fn bad_captures_are_clear_errors() {
         png::BitDepth::Sixteen,
         &[0u8; 200],
     );
-    let out = common::sport_viz()
-        .args(["scene", "import", "--color"])
-        .arg(p.join("rgb.png"))
-        .arg("--depth")
-        .arg(p.join("small.png"))
-        .arg("--intrinsics")
-        .arg(p.join("camera_info.yaml"))
-        .arg("-o")
-        .arg(p.join("x.mcap"))
+    let out = import_command(p, "rgb.png", "small.png", "camera_info.yaml", "x.mcap")
         .output()
         .unwrap();
     let log = common::text(&out);
@@ -282,15 +292,7 @@ fn bad_captures_are_clear_errors() {
         ),
         ("depth.png", "depth.png", "camera_info.yaml", "16-bit"),
     ] {
-        let out = common::sport_viz()
-            .args(["scene", "import", "--color"])
-            .arg(p.join(color))
-            .arg("--depth")
-            .arg(p.join(depth))
-            .arg("--intrinsics")
-            .arg(p.join(intr))
-            .arg("-o")
-            .arg(p.join("x.mcap"))
+        let out = import_command(p, color, depth, intr, "x.mcap")
             .output()
             .unwrap();
         let log = common::text(&out);
@@ -474,19 +476,11 @@ fn masked_import(seed: u64) -> bool {
     let dir = tempfile::tempdir().unwrap();
     let truth = capture(dir.path(), seed);
     let p = dir.path();
-    let out = common::sport_viz()
-        .args(["scene", "import", "--color"])
-        .arg(p.join("rgb.png"))
-        .arg("--depth")
-        .arg(p.join("depth.png"))
-        .arg("--intrinsics")
-        .arg(p.join("camera_info.yaml"))
+    let out = import_command(p, "rgb.png", "depth.png", "camera_info.yaml", "masked.mcap")
         .arg("--mask")
         .arg(p.join("mask.png"))
         .arg("--labels")
         .arg(p.join("labels.json"))
-        .arg("-o")
-        .arg(p.join("masked.mcap"))
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", common::text(&out));
