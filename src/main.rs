@@ -704,16 +704,11 @@ fn run(args: RunArgs) -> Result<ExitCode> {
     // --interactive streams to a viewer unless told to save; with no viewer listening it saves
     // instead (the gRPC sink would drop everything without a word).
     let mut connect = match (&args.connect, args.interactive && args.save.is_none()) {
-        (Some(u), _) => Some(u.clone()),
-        (None, true) => Some(String::new()),
+        (Some(u), _) if !u.is_empty() => Some(u.clone()),
+        (Some(_), _) | (None, true) => Some(viz::DEFAULT_VIEWER_URL.to_owned()),
         (None, false) => None,
     };
-    if let Some(u) = &connect {
-        let url = if u.is_empty() {
-            viz::DEFAULT_VIEWER_URL
-        } else {
-            u.as_str()
-        };
+    if let Some(url) = &connect {
         if !viz::viewer_reachable(url)? {
             if args.connect.is_some() {
                 anyhow::bail!(
@@ -734,7 +729,7 @@ fn run(args: RunArgs) -> Result<ExitCode> {
             (None, Some(_)) => None,
             (None, None) => Some(default_recording_path(&path, &command)?),
         },
-        connect: connect.map(|u| if u.is_empty() { None } else { Some(u) }),
+        connect,
     };
     let opts = pipeline::RunOptions {
         sampler: args.sampler.kind(),

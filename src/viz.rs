@@ -74,8 +74,8 @@ pub enum VizError {
 pub struct Sinks {
     /// Save to this `.rrd` (written to a temporary file and renamed when complete).
     pub save: Option<PathBuf>,
-    /// Stream to a running viewer (`rerun` listening on the default gRPC port, or this URL).
-    pub connect: Option<Option<String>>,
+    /// Stream to a running viewer at this gRPC URL (`rerun` listens on [`DEFAULT_VIEWER_URL`]).
+    pub connect: Option<String>,
 }
 
 /// The viewer's default gRPC address (what `rerun` listens on when started plainly).
@@ -243,20 +243,14 @@ impl Recording {
                 tmp_and_final = Some((tmp.clone(), path.clone()));
                 builder.save(&tmp).map_err(|e| start(&e))?
             }
-            (None, Some(url)) => match url {
-                None => builder.connect_grpc().map_err(|e| start(&e))?,
-                Some(url) => builder
-                    .connect_grpc_opts(url.clone())
-                    .map_err(|e| start(&e))?,
-            },
+            (None, Some(url)) => builder
+                .connect_grpc_opts(url.clone())
+                .map_err(|e| start(&e))?,
             (Some(path), Some(url)) => {
                 let tmp = crate::util::temp_sibling(path);
                 tmp_and_final = Some((tmp.clone(), path.clone()));
                 let rec = builder.buffered().map_err(|e| start(&e))?;
-                let uri = url
-                    .clone()
-                    .unwrap_or_else(|| DEFAULT_VIEWER_URL.to_string());
-                let uri = uri.parse().map_err(|e| start(&e))?;
+                let uri = url.parse().map_err(|e| start(&e))?;
                 let file = rerun::sink::FileSink::new(&tmp).map_err(|e| start(&e))?;
                 rec.set_sinks((file, rerun::sink::GrpcSink::new(uri)));
                 rec
