@@ -174,18 +174,23 @@ class SceneEncoder(nn.Module):
         self.points = POINT_ENCODERS[cfg.point_encoder](cfg.shape_dim)
         self.register_buffer("scale", torch.tensor(cfg.translation_scale_m, dtype=torch.float32), persistent=False)
 
+    def context(self, text_hidden, text_mask, camera_pose):
+        """Text tokens (+ position and type embeddings) and the camera token, with their mask."""
+        length = text_hidden.shape[1]
+        positions = torch.arange(length, device=text_hidden.device)
+        text = self.text_proj(text_hidden) + self.text_pos(positions)[None] + self.type_emb.weight[TYPE_TEXT]
+        cam_t = camera_pose[:, :3] / self.scale
+        camera = self.camera_mlp(torch.cat([cam_t, camera_pose[:, 3:]], dim=-1)) + self.type_emb.weight[TYPE_CAMERA]
+        context = torch.cat([text, camera[:, None]], dim=1)
+        context_mask = torch.cat([text_mask, torch.ones_like(text_mask[:, :1])], dim=1)
+        return context, context_mask
+
     def forward(self, text_hidden, text_mask, clouds, object_type, camera_pose):
         """text_hidden (B, L, 384) f32, text_mask (B, L) f32 (1 real, 0 padding), clouds
         (B, O, P, 3) in each object's frame, object_type (B, O) int64, camera_pose (B, 9)
         `world_from_camera` -> context (B, L + 1, d), context_mask (B, L + 1), shape (B, O, S)."""
-        b, length, _ = text_hidden.shape
-        positions = torch.arange(length, device=text_hidden.device)
-        text = self.text_proj(text_hidden) + self.text_pos(positions)[None] + self.type_emb.weight[TYPE_TEXT]
-        cam = camera_pose.clone()
-        cam_t = cam[:, :3] / self.scale
-        camera = self.camera_mlp(torch.cat([cam_t, cam[:, 3:]], dim=-1)) + self.type_emb.weight[TYPE_CAMERA]
-        context = torch.cat([text, camera[:, None]], dim=1)
-        context_mask = torch.cat([text_mask, torch.ones_like(text_mask[:, :1])], dim=1)
+        b = text_hidden.shape[0]
+        context, context_mask = self.context(text_hidden, text_mask, camera_pose)
         o, p = clouds.shape[1], clouds.shape[2]
         shape = self.points(clouds.reshape(b * o, p, 3)).reshape(b, o, -1)
         shape = shape * (object_type != EMPTY).to(shape.dtype)[..., None]
@@ -193,13 +198,7 @@ class SceneEncoder(nn.Module):
 
     def encode_packed(self, text_hidden, text_mask, clouds, object_type, camera_pose):
         """Training path: the point encoder sees only real objects (empty slots skipped)."""
-        b, length, _ = text_hidden.shape
-        positions = torch.arange(length, device=text_hidden.device)
-        text = self.text_proj(text_hidden) + self.text_pos(positions)[None] + self.type_emb.weight[TYPE_TEXT]
-        cam_t = camera_pose[:, :3] / self.scale
-        camera = self.camera_mlp(torch.cat([cam_t, camera_pose[:, 3:]], dim=-1)) + self.type_emb.weight[TYPE_CAMERA]
-        context = torch.cat([text, camera[:, None]], dim=1)
-        context_mask = torch.cat([text_mask, torch.ones_like(text_mask[:, :1])], dim=1)
+        context, context_mask = self.context(text_hidden, text_mask, camera_pose)
         real = object_type != EMPTY
         feats = self.points(clouds[real])
         shape = torch.zeros(real.shape + (feats.shape[-1],), dtype=feats.dtype, device=feats.device)

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from .dataset import PlacementData, split_indices
-from .model import ModelConfig, SportModel, diffusion_loss
+from .model import POINT_ENCODERS, ModelConfig, SportModel, diffusion_loss
 
 
 def parse_args(argv=None):
@@ -40,7 +40,7 @@ def parse_args(argv=None):
     p.add_argument("--points", type=int, default=128, help="points per object cloud")
     p.add_argument("--d-model", type=int, default=128)
     p.add_argument("--layers", type=int, default=4)
-    p.add_argument("--point-encoder", choices=["pointnet", "pct"], default="pointnet",
+    p.add_argument("--point-encoder", choices=sorted(POINT_ENCODERS), default="pointnet",
                    help="per-object cloud encoder: PointNet (default) or Point Cloud Transformer")
     p.add_argument("--val-fraction", type=float, default=0.05)
     p.add_argument("--val-every", type=int, default=250)
