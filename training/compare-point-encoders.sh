@@ -19,6 +19,7 @@ for enc in pointnet pct; do
   (cd training && ../.venv/bin/python -m sport_train.export --checkpoint "../$run/checkpoint.pt" \
     --out "../$run/model")
 done
+(cd training && ../.venv/bin/python -m sport_train.bench --data "../$DATA" --threads "$THREADS" --steps 11)
 for enc in pointnet pct; do
   echo "== $enc: validation loss"
   grep val_loss "runs/compare-$enc/log.jsonl"

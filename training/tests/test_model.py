@@ -220,3 +220,14 @@ def test_torchrun_data_parallel_on_two_cpu_processes(tmp_path):
 
     assert json.loads((out / "config.json").read_text())["world_size"] == 2
     assert (out / "checkpoint.pt").exists()
+
+
+def test_step_benchmark_times_both_point_encoders(capsys):
+    from sport_train.bench import main as bench_main
+
+    rows = bench_main(["--data", str(SAMPLE), "--steps", "2", "--batch", "4", "--draws", "2",
+                       "--points", "32", "--threads", "1"])
+    assert set(rows) == set(M.POINT_ENCODERS) and all(t > 0 for t in rows.values())
+    assert "pct / pointnet" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        bench_main(["--data", str(SAMPLE), "--steps", "1"])
