@@ -132,6 +132,24 @@ impl ViewFrame {
     pub fn from_camera(camera: &crate::scene::Camera) -> Self {
         Self::from_forward(camera.forward_on_table())
     }
+    pub fn from_world_from_camera(world_from_camera: &Pose3) -> Self {
+        Self::from_forward(crate::scene::forward_on_table(world_from_camera))
+    }
+    /// The canonical scene frame the learned model works in (`world_from_canonical`): origin
+    /// at the mean of the references' positions on the table (the reference, or the midpoint
+    /// for "between"; z = 0, the table), +x the viewer's right, +y the viewer's forward, +z up.
+    /// Each relation is then one region in every scene. `training/sport_train/frame.py` is the
+    /// Python twin (both are pinned to the same numbers by their tests).
+    pub fn canonical_frame(&self, reference_xy: &[Vec2]) -> Pose3 {
+        let origin = if reference_xy.is_empty() {
+            Vec2::ZERO
+        } else {
+            reference_xy.iter().copied().sum::<Vec2>() / reference_xy.len() as f32
+        };
+        // Yaw taking +x to `right` (= (f.y, -f.x)) and +y to `forward`.
+        let yaw_rad = self.right.y.atan2(self.right.x);
+        crate::geometry::yaw_pose(origin.extend(0.0), yaw_rad)
+    }
     /// World xy offset -> view coordinates.
     fn to_view(&self, d: Vec2) -> Vec2 {
         Vec2::new(d.dot(self.right), d.dot(self.forward))
@@ -550,6 +568,31 @@ impl Region {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The same numbers as training/tests/test_frame.py (the Python twin).
+    #[test]
+    fn canonical_frame_is_reference_centred_and_view_aligned() {
+        let camera = crate::scene::Camera::looking_at(
+            crate::scene::Intrinsics::from_fov(64, 48, 1.0),
+            Vec3::new(0.6, -0.8, 0.7),
+            Vec3::ZERO,
+        );
+        let view = ViewFrame::from_world_from_camera(&camera.world_from_camera);
+        assert_eq!(view, ViewFrame::from_camera(&camera));
+        let refs = [Vec2::new(0.1, 0.2), Vec2::new(0.3, -0.1)];
+        let world_from_canonical = view.canonical_frame(&refs);
+        let canonical_from_world = world_from_canonical.inverse();
+        // The viewer's right of the references' midpoint is +x; z is kept.
+        let p = canonical_from_world * Vec3::new(0.2 + 0.8, 0.05 + 0.6, 0.1);
+        assert!((p - Vec3::new(1.0, 0.0, 0.1)).length() < 1e-5, "{p:?}");
+        // The viewer's forward is +y, and world x turns with the yaw.
+        let f = canonical_from_world.rotation * Vec3::new(-0.6, 0.8, 0.0);
+        assert!((f - Vec3::Y).length() < 1e-5, "{f:?}");
+        let x = canonical_from_world.rotation * Vec3::X;
+        assert!((x - Vec3::new(0.8, -0.6, 0.0)).length() < 1e-5, "{x:?}");
+        // No references: the origin stays the world's.
+        assert!(view.canonical_frame(&[]).translation.length() < 1e-9);
+    }
     use crate::geometry::{yaw_pose, Mesh};
 
     fn cube(size: f32) -> Mesh {

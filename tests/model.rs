@@ -3,7 +3,7 @@
 
 mod common;
 
-use sport_viz::geometry::pose9_from_pose;
+use sport_viz::geometry::{pose9_from_pose, Vec3};
 use sport_viz::model::ddpm::{DenoiseObserver, NoiseSource, PoseVec, Schedule};
 use sport_viz::model::sport::{default_model_dir, SportModel};
 use sport_viz::model::ModelError;
@@ -79,7 +79,20 @@ fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
         .run_steps(&inputs, &mut TableNoise(noise.clone()), &mut traj)
         .unwrap();
     let meta = sampler.model.meta.clone();
-    let rust: Vec<[f32; 9]> = traj.0.iter().map(|v| meta.denormalise(v)).collect();
+    // In the world frame: the model frame's vectors moved back linearly (no Gram-Schmidt, so
+    // the noisy early steps compare too); Python computes its own frame from the world poses.
+    let m = inputs.world_from_model;
+    let rust: Vec<[f32; 9]> = traj
+        .0
+        .iter()
+        .map(|v| {
+            let p = meta.denormalise(v);
+            let t = m * Vec3::new(p[0], p[1], p[2]);
+            let a = m.rotation * Vec3::new(p[3], p[4], p[5]);
+            let b = m.rotation * Vec3::new(p[6], p[7], p[8]);
+            [t.x, t.y, t.z, a.x, a.y, a.z, b.x, b.y, b.z]
+        })
+        .collect();
     assert_eq!(rust.len(), steps + 1);
 
     let dir = tempfile::tempdir().unwrap();
@@ -96,7 +109,7 @@ fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
         "clouds": inputs.clouds.chunks(p * 3).map(|c| c.chunks(3).collect::<Vec<_>>()).collect::<Vec<_>>(),
         "object_type": inputs.object_type,
         "poses": poses,
-        "camera": inputs.camera,
+        "camera": pose9_from_pose(&scene.camera.world_from_camera),
         "movable_slot": inputs.movable_slot,
         "noise_init": noise[0],
         "noise_steps": noise[1..].to_vec(),

@@ -4,6 +4,11 @@
 # after an interruption and it goes on where it stopped (complete shards are kept, training
 # resumes from runs/sport-minilm/checkpoint.pt).
 #
+# The recipe (train.py's defaults; the model card's ablation table measures each lever):
+# canonical scene frame, x0 prediction, EMA weights (decay 0.995), the training-only auxiliary
+# relation loss (x 0.1); Adam at 3e-4 for WARMUP_STEPS, then 1e-4 to STEPS (a step schedule).
+# The paper-faithful recipe is `--paper-faithful` (see training/ablate.sh).
+#
 #   bash training/reproduce.sh                 # CPU, 2 threads (what made the committed model)
 #   THREADS=16 bash training/reproduce.sh      # more cores
 #   torchrun --nproc_per_node 4 -m sport_train.train ...   # several GPUs (see train.py)
@@ -11,8 +16,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/train}
 RUN=${RUN:-runs/sport-minilm}
-WARMUP_STEPS=${WARMUP_STEPS:-3059}  # the committed model: 3,059 steps at lr 3e-4 ...
-STEPS=${STEPS:-4750}                # ... then on to 4,750 at 1e-4 (a step schedule)
+WARMUP_STEPS=${WARMUP_STEPS:-2400}  # the committed model: 2,400 steps at lr 3e-4 ...
+STEPS=${STEPS:-3000}                # ... then on to 3,000 at 1e-4
 THREADS=${THREADS:-2}
 bash .ci/setup
 cargo run --release -- gen --split train --instances 40000 --out "$DATA"

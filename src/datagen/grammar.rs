@@ -22,7 +22,9 @@ pub enum Phrasing {
     HeldOut,
 }
 
-const TRAIN_VERBS: &[&str] = &["put", "place", "move", "set", "position", "bring"];
+const TRAIN_VERBS: &[&str] = &[
+    "put", "place", "move", "set", "position", "bring", "drop", "lay", "stand",
+];
 const HELD_OUT_VERBS: &[&str] = &["relocate", "shift", "transfer"];
 
 /// Templates: `{v}` verb, `{m}` movable, `{r}` relation phrase with reference(s), `{p}` politeness.
@@ -33,6 +35,9 @@ const TRAIN_TEMPLATES: &[&str] = &[
     "{p} {v} {m} {r}?",
     "now {v} {m} {r}",
     "{v} {m} so that it is {r}",
+    "{v} {m} {r}, thanks",
+    "{p} {v} {m} so that it is {r}",
+    "{v} {m} {r}.",
 ];
 const HELD_OUT_TEMPLATES: &[&str] = &[
     "i would like you to {v} {m} {r}",
@@ -45,15 +50,27 @@ fn relation_phrases(relation: Relation, phrasing: Phrasing) -> &'static [&'stati
     use Phrasing::*;
     use Relation::*;
     match (relation, phrasing) {
-        (LeftOf, Train) => &["to the left of", "left of", "on the left side of"],
+        (LeftOf, Train) => &[
+            "to the left of",
+            "left of",
+            "on the left side of",
+            "on the left of",
+            "at the left of",
+        ],
         (LeftOf, HeldOut) => &["on the left hand side of", "to the left side of"],
-        (RightOf, Train) => &["to the right of", "right of", "on the right side of"],
+        (RightOf, Train) => &[
+            "to the right of",
+            "right of",
+            "on the right side of",
+            "on the right of",
+            "at the right of",
+        ],
         (RightOf, HeldOut) => &["on the right hand side of", "to the right side of"],
-        (InFrontOf, Train) => &["in front of", "to the front of"],
+        (InFrontOf, Train) => &["in front of", "to the front of", "before"],
         (InFrontOf, HeldOut) => &["at the front of"],
         (Behind, Train) => &["behind", "in back of"],
         (Behind, HeldOut) => &["at the back of", "to the back of"],
-        (OnTopOf, Train) => &["on top of", "onto", "on"],
+        (OnTopOf, Train) => &["on top of", "onto", "on", "on to"],
         (OnTopOf, HeldOut) => &["atop", "upon"],
         (Between, Train) => &["between"],
         (Between, HeldOut) => &["in between"],

@@ -12,7 +12,8 @@ use super::ddpm::{NoisePredictor, PoseVec, Schedule, POSE_DIM};
 use super::runtime::{self, port};
 use super::text::{TextStates, TEXT_DIM};
 use super::ModelError;
-use crate::geometry::{pose9_from_pose, Pose3, Vec3};
+use crate::geometry::{pose9_from_pose, pose_from_pose9, Pose3, Vec2, Vec3};
+use crate::relation::ViewFrame;
 use crate::pipeline::Role;
 use ort::session::Session;
 use ort::value::{TensorElementType, TensorRef};
@@ -43,6 +44,20 @@ pub struct ModelMeta {
     pub point_encoder: String,
     /// Trained with the reference poses noised too (the "free reference poses" ablation).
     pub free_references: bool,
+    /// The frame the graphs' poses are in (`sport.frame`; absent = world).
+    pub frame: PoseFrame,
+    /// What the network's head predicts (`sport.prediction`: "eps" or "x0"; absent = eps). A
+    /// record only: the exported denoiser always outputs the noise.
+    pub prediction: String,
+}
+
+/// The frame of the poses the model reads and writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PoseFrame {
+    /// The table frame of the scene (the paper).
+    World,
+    /// [`crate::relation::ViewFrame::canonical_frame`]: reference-centred, view-aligned.
+    Canonical,
 }
 
 /// One scene as the encoder takes it (batch 1).
@@ -62,11 +77,22 @@ pub struct SceneInputs {
     pub noised_slots: Vec<usize>,
     /// Scene object id of each slot.
     pub ids: Vec<u16>,
+    /// Where the model's frame is: identity for world-frame models.
+    pub world_from_model: Pose3,
 }
 
 impl SceneInputs {
     pub fn objects(&self) -> usize {
         self.object_type.len()
+    }
+
+    /// A sampled (normalised) vector as the object's pose in the world.
+    pub fn world_from_object(
+        &self,
+        meta: &ModelMeta,
+        v: &PoseVec,
+    ) -> Result<Pose3, crate::geometry::Pose9Error> {
+        Ok(self.world_from_model * pose_from_pose9(&meta.denormalise(v))?)
     }
 }
 
@@ -149,6 +175,18 @@ fn meta_of(session: &Session, path: &Path) -> Result<ModelMeta, ModelError> {
         point_encoder: md
             .custom("sport.point_encoder")
             .unwrap_or_else(|| "pointnet".to_owned()),
+        frame: match md.custom("sport.frame").as_deref() {
+            None | Some("world") => PoseFrame::World,
+            Some("canonical") => PoseFrame::Canonical,
+            Some(other) => {
+                return Err(bad(format!(
+                    "sport.frame is '{other}', expected 'world' or 'canonical'"
+                )))
+            }
+        },
+        prediction: md
+            .custom("sport.prediction")
+            .unwrap_or_else(|| "eps".to_owned()),
         free_references: match get("sport.noised")?.as_str() {
             "movable" => false,
             "free-references" => true,
@@ -246,6 +284,26 @@ impl SportModel {
         world_from_camera: &Pose3,
     ) -> Result<SceneInputs, ModelError> {
         let p = self.meta.points_per_object;
+        let pose_of = |id: &u16| {
+            world_from_objects
+                .iter()
+                .find(|(i, _)| i == id)
+                .map(|(_, p)| *p)
+                .ok_or_else(|| ModelError::Inputs(format!("object {id} has no pose")))
+        };
+        let world_from_model = match self.meta.frame {
+            PoseFrame::World => Pose3::IDENTITY,
+            PoseFrame::Canonical => {
+                let mut refs: Vec<Vec2> = Vec::new();
+                for (id, role, _) in clouds {
+                    if *role == Role::Reference {
+                        refs.push(pose_of(id)?.translation.truncate());
+                    }
+                }
+                ViewFrame::from_world_from_camera(world_from_camera).canonical_frame(&refs)
+            }
+        };
+        let model_from_world = world_from_model.inverse();
         let mut out_clouds = Vec::with_capacity(clouds.len() * p * 3);
         let mut types = Vec::new();
         let mut poses = Vec::new();
@@ -257,11 +315,7 @@ impl SportModel {
                     "object {id} has an empty cloud: it is not visible to the camera"
                 )));
             }
-            let pose = world_from_objects
-                .iter()
-                .find(|(i, _)| i == id)
-                .map(|(_, p)| *p)
-                .ok_or_else(|| ModelError::Inputs(format!("object {id} has no pose")))?;
+            let pose = pose_of(id)?;
             let object_from_world = pose.inverse();
             // Repeat the last points when an object shows fewer than p (as the shards do).
             for k in 0..p {
@@ -276,7 +330,7 @@ impl SportModel {
             if *role == Role::Movable {
                 movable_slot = Some(slot);
             }
-            poses.extend_from_slice(&self.meta.normalise(&pose9_from_pose(&pose)));
+            poses.extend_from_slice(&self.meta.normalise(&pose9_from_pose(&(model_from_world * pose))));
             ids.push(*id);
         }
         let movable_slot = movable_slot.ok_or_else(|| {
@@ -297,10 +351,11 @@ impl SportModel {
             points: p,
             object_type: types,
             poses,
-            camera: pose9_from_pose(world_from_camera),
+            camera: pose9_from_pose(&(model_from_world * *world_from_camera)),
             movable_slot,
             noised_slots,
             ids,
+            world_from_model,
         })
     }
 

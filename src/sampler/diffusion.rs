@@ -4,7 +4,7 @@
 //! only evaluated to report, at every step, whether the sample is inside it.
 
 use super::{Candidate, DenoiseStep, GoalSampler, Placement, SamplerError, SamplerObserver};
-use crate::geometry::{pose_from_pose9, Pose3, Vec3};
+use crate::geometry::{Pose3, Vec3};
 use crate::language::GroundedCommand;
 use crate::model::ddpm::{self, DenoiseObserver, NoiseSource, PoseVec};
 use crate::model::sport::{SceneInputs, ScenePredictor, SportModel};
@@ -90,6 +90,7 @@ impl DiffusionSampler {
 /// Turns each step's normalised vectors into poses and verdicts for the sampler observer.
 struct StepReporter<'a> {
     meta: &'a crate::model::sport::ModelMeta,
+    inputs: &'a SceneInputs,
     steps: usize,
     /// Poses per sample in the batch (the movable one first).
     stride: usize,
@@ -102,7 +103,7 @@ impl DenoiseObserver for StepReporter<'_> {
         let poses: Vec<Option<Pose3>> = x
             .iter()
             .step_by(self.stride)
-            .map(|v| pose_from_pose9(&self.meta.denormalise(v)).ok())
+            .map(|v| self.inputs.world_from_object(self.meta, v).ok())
             .collect();
         let verdicts: Vec<Option<Verdict>> = poses
             .iter()
@@ -155,6 +156,7 @@ impl GoalSampler for DiffusionSampler {
         let finals = {
             let mut reporter = StepReporter {
                 meta: &meta,
+                inputs: &inputs,
                 steps,
                 stride: inputs.noised_slots.len(),
                 judge: &judge,
@@ -171,7 +173,7 @@ impl GoalSampler for DiffusionSampler {
         let shape = collision_shape(movable.id, &movable.shape)?;
         let mut best: Option<(f32, Pose3, Verdict, usize)> = None;
         for (index, v) in finals.iter().step_by(inputs.noised_slots.len()).enumerate() {
-            let Ok(pose) = pose_from_pose9(&meta.denormalise(v)) else {
+            let Ok(pose) = inputs.world_from_object(&meta, v) else {
                 continue;
             };
             let verdict =

@@ -80,16 +80,21 @@ impl Camera {
 
     /// The viewer's forward direction projected on the table (unit, xy): "behind" points along it.
     pub fn forward_on_table(&self) -> glamx::Vec2 {
-        let f = self.world_from_camera.rotation * Vec3::Z;
-        let f2 = f.truncate();
-        if f2.length() < 1e-6 {
-            // Looking straight down: image "up" (-y of the camera) is forward.
-            (self.world_from_camera.rotation * Vec3::NEG_Y)
-                .truncate()
-                .normalize()
-        } else {
-            f2.normalize()
-        }
+        forward_on_table(&self.world_from_camera)
+    }
+}
+
+/// The forward direction on the table of a camera at `world_from_camera` (optical frame): its
+/// optical axis projected on the table, unit; looking straight down, image "up" (-y).
+pub fn forward_on_table(world_from_camera: &Pose3) -> glamx::Vec2 {
+    let f = world_from_camera.rotation * Vec3::Z;
+    let f2 = f.truncate();
+    if f2.length() < 1e-6 {
+        (world_from_camera.rotation * Vec3::NEG_Y)
+            .truncate()
+            .normalize()
+    } else {
+        f2.normalize()
     }
 }
 

@@ -68,8 +68,11 @@ def text_cache(folder, sentences, encoder_factory, batch=256, progress=True):
 class PlacementData:
     """All instances of a dataset folder, ready to batch."""
 
-    def __init__(self, folder, points=128, encoder_factory=None, fraction=1.0, progress=True, tokens=False):
-        """`tokens`: keep token ids instead of cached frozen states (trainable text encoder)."""
+    def __init__(self, folder, points=128, encoder_factory=None, fraction=1.0, progress=True, tokens=False,
+                 frame="world"):
+        """`tokens`: keep token ids instead of cached frozen states (trainable text encoder).
+        `frame`: "world" (the table frame of the shards) or "canonical" (`frame.py`): poses and
+        camera moved into the reference-centred, view-aligned frame; clouds do not change."""
         tensors, instances = load_dataset(folder)
         n = len(instances)
         if fraction < 1.0:  # the "fraction of data" ablation: a deterministic prefix
@@ -84,9 +87,16 @@ class PlacementData:
         # The movable slot holds the goal (x_0); the other slots their (fixed) initial poses.
         mov = types == MOVABLE
         poses[mov] = tensors["goal_pose"].astype(np.float32)
-        self.poses = poses
         self.types = types
         self.camera = tensors["camera_pose"].astype(np.float32)
+        if frame == "canonical":
+            from .frame import to_canonical
+
+            poses, self.camera = to_canonical(poses, types, self.camera)
+        elif frame != "world":
+            raise ValueError(f"frame {frame!r}: expected 'world' or 'canonical'")
+        self.frame = frame
+        self.poses = poses
         self.relation = tensors["relation"].astype(np.int64)
         sentences = [i["instruction"] for i in instances]
         self.tokens = tokens
@@ -127,6 +137,7 @@ class PlacementData:
             "object_type": t(self.types[idx, :o]),
             "poses": t(self.poses[idx, :o]),
             "camera_pose": t(self.camera[idx]),
+            "relation": t(self.relation[idx]),
         }
 
 

@@ -17,7 +17,8 @@ reference poses" ablation noises the references too). The point encoder is eithe
 neighbour embedding + offset-attention, as in the paper); the model card compares the two
 trained on the same data for the same steps.
 
-Poses are `world_from_object` 9-vectors (translation, first two rotation columns). Translations
+Poses are `frame_from_object` 9-vectors (the world, or the canonical scene frame of
+`frame.py`) (translation, first two rotation columns). Translations
 are divided per axis by `translation_scale_m` (x, y, z) so the data has about unit scale for
 the DDPM (z is finer: resting heights matter to the millimetre).
 """
@@ -34,6 +35,9 @@ EMPTY, MOVABLE, REFERENCE, IRRELEVANT = 0, 1, 2, 3
 TYPE_TEXT, TYPE_CAMERA, TYPE_TIME = 0, 4, 5
 MAX_TEXT_TOKENS = 64
 CLOUD_SCALE = 10.0  # object-frame clouds are ~0.1 m across: scale to ~unit
+FRAMES = ("world", "canonical")  # see frame.py
+PREDICTIONS = ("eps", "x0")
+RELATION_COUNT = 6  # data.RELATIONS: the auxiliary loss's classes
 
 
 def linear_betas(steps=200, beta_start=1e-4, beta_end=0.02):
@@ -46,9 +50,13 @@ def linear_betas(steps=200, beta_start=1e-4, beta_end=0.02):
 class ModelConfig:
     def __init__(self, d_model=128, shape_dim=64, heads=4, layers=4, ff=256, dropout=0.0,
                  steps=200, beta_start=1e-4, beta_end=0.02, translation_scale_m=(0.25, 0.25, 0.05),
-                 point_encoder="pointnet"):
+                 point_encoder="pointnet", frame="world", prediction="eps"):
         if point_encoder not in POINT_ENCODERS:
             raise ValueError(f"point_encoder {point_encoder!r}: expected one of {sorted(POINT_ENCODERS)}")
+        if frame not in FRAMES:
+            raise ValueError(f"frame {frame!r}: expected one of {list(FRAMES)}")
+        if prediction not in PREDICTIONS:
+            raise ValueError(f"prediction {prediction!r}: expected one of {list(PREDICTIONS)}")
         self.d_model = d_model
         self.shape_dim = shape_dim
         self.heads = heads
@@ -60,13 +68,19 @@ class ModelConfig:
         self.beta_end = beta_end
         self.translation_scale_m = [float(v) for v in translation_scale_m]
         self.point_encoder = point_encoder
+        # The poses' frame (`frame.py`; the data is transformed, the network is the same) and
+        # what the head predicts: the noise (the paper) or the clean pose x0. Either way the
+        # exported denoiser outputs the noise, so the Rust sampler runs Algorithm 1 unchanged.
+        self.frame = frame
+        self.prediction = prediction
 
     def to_dict(self):
         return dict(self.__dict__)
 
     @staticmethod
     def from_dict(d):
-        # Checkpoints from before the option had a PointNet: missing keys take their defaults.
+        # Checkpoints from before an option had its default (PointNet, world frame, epsilon):
+        # missing keys take their defaults.
         return ModelConfig(**d)
 
 
@@ -250,9 +264,10 @@ class Denoiser(nn.Module):
         self.norm = nn.LayerNorm(d)
         self.head = nn.Linear(d, POSE_DIM)
 
-    def forward(self, context, context_mask, shape, object_type, poses, t):
+    def forward(self, context, context_mask, shape, object_type, poses, t, return_hidden=False):
         """poses (B, O, 9) normalised (translation / scale), t (B,) int64 in 1..T ->
-        predicted noise (B, O, 9)."""
+        the head's output (B, O, 9): the noise or x0 (`cfg.prediction`); with `return_hidden`
+        also the objects' final token states (B, O, d), for training-only auxiliary heads."""
         objects = torch.cat([shape, self.pose_mlp(poses)], dim=-1) + self.type_emb(object_type)
         time = self.time_mlp(timestep_features(t, context.shape[-1])) + self.type_emb.weight[TYPE_TIME]
         x = torch.cat([context, time[:, None], objects], dim=1)
@@ -262,7 +277,9 @@ class Denoiser(nn.Module):
         for block in self.blocks:
             x = block(x, key_bias)
         o = object_type.shape[1]
-        return self.head(self.norm(x[:, -o:]))
+        hidden = self.norm(x[:, -o:])
+        out = self.head(hidden)
+        return (out, hidden) if return_hidden else out
 
 
 class SportModel(nn.Module):
@@ -274,6 +291,19 @@ class SportModel(nn.Module):
         betas = linear_betas(cfg.steps, cfg.beta_start, cfg.beta_end)
         self.register_buffer("betas", betas, persistent=False)
         self.register_buffer("alpha_bars", torch.cumprod(1.0 - betas, dim=0), persistent=False)
+
+    def eps_from_output(self, out, poses, t):
+        """The head's output -> predicted noise: identity for epsilon models; for x0 models
+        eps = (x_t - sqrt(ab_t) x0) / sqrt(1 - ab_t) (what the exported graph computes)."""
+        if self.cfg.prediction == "eps":
+            return out
+        ab = self.alpha_bars.to(out.dtype)[t - 1][:, None, None]
+        return (poses - ab.sqrt() * out) / (1.0 - ab).sqrt()
+
+    def predict_eps(self, context, context_mask, shape, object_type, poses, t):
+        """The noise on every pose (B, O, 9), whatever the head predicts."""
+        out = self.denoiser(context, context_mask, shape, object_type, poses, t)
+        return self.eps_from_output(out, poses, t)
 
 
 def normalise_poses(poses, scale):
@@ -295,8 +325,13 @@ def noise_poses(x0, noised, t, alpha_bars, eps):
     return torch.where(noised[..., None], xt, x0)
 
 
-def diffusion_loss(model, batch, draws, generator=None, free_references=False):
-    """L1 on the predicted noise of the noised objects, `draws` noise draws per encoder pass."""
+def diffusion_loss(model, batch, draws, generator=None, free_references=False, relation_head=None,
+                   relation_weight=0.0, parts=None):
+    """L1 on the noised objects' prediction (the noise, or x0 for x0 models), `draws` noise
+    draws per encoder pass. With a `relation_head` (training only, never exported) the movable
+    token's final state also predicts the instruction's relation (`batch["relation"]`,
+    cross-entropy x `relation_weight`): the model must read which side the text asks for.
+    `parts`, a dict, receives the two terms."""
     enc = model.encoder
     context, cmask, shape = enc.encode_packed(batch["text_hidden"], batch["text_mask"], batch["clouds"],
                                               batch["object_type"], batch["camera_pose"])
@@ -311,9 +346,20 @@ def diffusion_loss(model, batch, draws, generator=None, free_references=False):
     t = torch.randint(1, model.cfg.steps + 1, (n,), generator=generator, device=x0.device)
     eps = torch.randn(x0.shape, generator=generator, device=x0.device)
     xt = noise_poses(x0, noised, t, model.alpha_bars, eps)
-    pred = model.denoiser(context, cmask, shape, types, xt, t)
-    err = (pred - eps).abs().sum(-1) * noised.to(pred.dtype)
-    return err.sum() / (noised.sum() * 9).clamp(min=1)
+    pred, hidden = model.denoiser(context, cmask, shape, types, xt, t, return_hidden=True)
+    target = eps if model.cfg.prediction == "eps" else x0
+    err = (pred - target).abs().sum(-1) * noised.to(pred.dtype)
+    loss = err.sum() / (noised.sum() * 9).clamp(min=1)
+    if parts is not None:
+        parts["pose"] = float(loss)
+    if relation_head is not None and relation_weight > 0:
+        movable = hidden[types == MOVABLE]  # one movable per instance, in batch order
+        logits = relation_head(movable)
+        ce = F.cross_entropy(logits, rep(batch["relation"]))
+        loss = loss + relation_weight * ce
+        if parts is not None:
+            parts["relation"] = float(ce)
+    return loss
 
 
 @torch.no_grad()
@@ -336,7 +382,7 @@ def sample(model, inputs, noise_init, noise_steps, noised=None):
     alpha_bars = model.alpha_bars
     for t in range(cfg.steps, 0, -1):
         tt = torch.full((x.shape[0],), t, dtype=torch.int64)
-        eps = model.denoiser(context, cmask, shape, types, x, tt).to(torch.float64)
+        eps = model.predict_eps(context, cmask, shape, types, x, tt).to(torch.float64)
         a = 1.0 - betas[t - 1]
         ab = alpha_bars[t - 1]
         coef = (1.0 - a) / (1.0 - ab).sqrt()

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from .dataset import PlacementData, split_indices
-from .model import POINT_ENCODERS, ModelConfig, SportModel, diffusion_loss
+from .model import FRAMES, POINT_ENCODERS, PREDICTIONS, RELATION_COUNT, ModelConfig, SportModel, diffusion_loss
 
 
 def parse_args(argv=None):
@@ -51,8 +51,26 @@ def parse_args(argv=None):
     p.add_argument("--free-references", action="store_true", help="ablation: noise reference poses too")
     p.add_argument("--fraction", type=float, default=1.0, help="ablation: fraction of the data used")
     p.add_argument("--train-text-encoder", action="store_true", help="ablation: fine-tune the text encoder")
+    # Levers for learning more per CPU hour (model card: ablation table). The defaults are the
+    # committed recipe; --paper-faithful restores the paper's (world frame, epsilon, no EMA,
+    # no auxiliary loss).
+    p.add_argument("--frame", choices=list(FRAMES), default="canonical",
+                   help="pose frame: canonical (reference-centred, view-aligned; frame.py) or world")
+    p.add_argument("--prediction", choices=list(PREDICTIONS), default="x0",
+                   help="what the head predicts: x0 (the clean pose) or eps (the noise, the paper)")
+    p.add_argument("--ema-decay", type=float, default=0.995,
+                   help="exponential moving average of the weights, exported and validated (0: off)")
+    p.add_argument("--relation-loss", type=float, default=0.1,
+                   help="weight of the training-only auxiliary loss: the movable token predicts the relation (0: off)")
+    p.add_argument("--paper-faithful", action="store_true",
+                   help="the paper's recipe: --frame world --prediction eps --ema-decay 0 --relation-loss 0")
     p.add_argument("--no-progress", action="store_true")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.paper_faithful:
+        args.frame, args.prediction, args.ema_decay, args.relation_loss = "world", "eps", 0.0, 0.0
+    if not 0.0 <= args.ema_decay < 1.0:
+        p.error(f"--ema-decay {args.ema_decay}: expected a number in [0, 1)")
+    return args
 
 
 def atomic_save(obj, path):
@@ -70,9 +88,45 @@ def with_text(batch, text_encoder):
     return batch
 
 
+class Ema:
+    """Exponential moving average of a model's weights (DDPM samples from such an average).
+    The decay ramps up as (1 + n) / (10 + n) so early averages are not dominated by the
+    random initialisation."""
+
+    def __init__(self, model, decay):
+        self.decay = decay
+        self.updates = 0
+        self.shadow = {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+    @torch.no_grad()
+    def update(self, model):
+        self.updates += 1
+        d = min(self.decay, (1 + self.updates) / (10 + self.updates))
+        for k, v in model.state_dict().items():
+            if v.dtype.is_floating_point:
+                self.shadow[k].mul_(d).add_(v.detach(), alpha=1 - d)
+            else:
+                self.shadow[k].copy_(v)
+
+    def state_dict(self):
+        return {"decay": self.decay, "updates": self.updates, "shadow": self.shadow}
+
+    def load_state_dict(self, state):
+        self.updates = state["updates"]
+        self.shadow = state["shadow"]
+
+
+def swap_weights(model, state):
+    """Loads `state` into `model` and returns the weights it had (to swap back)."""
+    saved = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    model.load_state_dict(state)
+    return saved
+
+
 @torch.no_grad()
 def validation_loss(model, data, val_idx, args, device, batches=8, text_encoder=None):
-    """Mean loss over fixed validation batches and fixed noise: comparable across steps."""
+    """Mean diffusion loss (the pose term) over fixed validation batches and fixed noise:
+    comparable across steps of one run (x0 and epsilon runs have different scales)."""
     model.eval()
     g = torch.Generator(device="cpu").manual_seed(1234)
     total, count = 0.0, 0
@@ -100,20 +154,26 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     data = PlacementData(args.data, points=args.points, fraction=args.fraction,
-                         progress=rank == 0 and not args.no_progress, tokens=args.train_text_encoder)
+                         progress=rank == 0 and not args.no_progress, tokens=args.train_text_encoder,
+                         frame=args.frame)
     train_idx, val_idx = split_indices(data.n, args.val_fraction, seed=args.seed)
 
     cfg = ModelConfig(d_model=args.d_model, shape_dim=args.d_model // 2, layers=args.layers,
-                      point_encoder=args.point_encoder)
+                      point_encoder=args.point_encoder, frame=args.frame, prediction=args.prediction)
     model = SportModel(cfg).to(device)
     text_encoder = None
     params = list(model.parameters())
+    # Training only: never exported; the graphs read the text as before.
+    relation_head = torch.nn.Linear(cfg.d_model, RELATION_COUNT).to(device) if args.relation_loss > 0 else None
+    if relation_head is not None:
+        params += list(relation_head.parameters())
     if args.train_text_encoder:
         from .bert import MiniLM
 
         text_encoder = MiniLM.pretrained().to(device)
         params += list(text_encoder.parameters())
     opt = torch.optim.Adam(params, lr=args.lr)
+    ema = Ema(model, args.ema_decay) if args.ema_decay > 0 else None
     step = 0
     ckpt_path = out / "checkpoint.pt"
     rng = np.random.default_rng(args.seed + 1000 * rank)
@@ -125,6 +185,14 @@ def main(argv=None):
         model.load_state_dict(ckpt["model"])
         if text_encoder is not None:
             text_encoder.load_state_dict(ckpt["text_encoder"])
+        if relation_head is not None:
+            if "relation_head" not in ckpt:
+                raise SystemExit(f"{ckpt_path} was trained without --relation-loss: use another --out")
+            relation_head.load_state_dict(ckpt["relation_head"])
+        if ema is not None:
+            if "ema" not in ckpt:
+                raise SystemExit(f"{ckpt_path} was trained without --ema-decay: use another --out")
+            ema.load_state_dict(ckpt["ema"])
         opt.load_state_dict(ckpt["optimizer"])
         # load_state_dict restores the checkpoint's learning rate: --lr wins, so a resumed run can
         # lower it (a step schedule) and the flag never silently does nothing.
@@ -147,7 +215,9 @@ def main(argv=None):
             atomic_save({"model": model.state_dict(), "optimizer": opt.state_dict(), "step": step,
                          "config": cfg.to_dict(), "numpy_rng": rng.bit_generator.state,
                          "torch_rng": torch.get_rng_state(), "args": vars(args),
-                         **({"text_encoder": text_encoder.state_dict()} if text_encoder is not None else {})},
+                         **({"text_encoder": text_encoder.state_dict()} if text_encoder is not None else {}),
+                         **({"relation_head": relation_head.state_dict()} if relation_head is not None else {}),
+                         **({"ema": ema.state_dict()} if ema is not None else {})},
                         ckpt_path)
 
     log = open(out / "log.jsonl", "a") if rank == 0 else None
@@ -157,13 +227,15 @@ def main(argv=None):
         from tqdm import tqdm
 
         bar = tqdm(total=args.steps, initial=step, desc="training", unit="step")
-    running = []
+    running, running_relation = [], []
     while step < args.steps:
         if args.minutes is not None and time.time() - started > args.minutes * 60:
             break
         idx = rng.choice(train_idx, size=min(args.batch, len(train_idx)), replace=False)
         batch = with_text(data.batch(idx, device), text_encoder)
-        loss = diffusion_loss(model, batch, args.draws, free_references=args.free_references)
+        parts = {}
+        loss = diffusion_loss(model, batch, args.draws, free_references=args.free_references,
+                              relation_head=relation_head, relation_weight=args.relation_loss, parts=parts)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if world > 1:  # data parallel: average the gradients of all ranks (what DDP does)
@@ -172,17 +244,27 @@ def main(argv=None):
                     torch.distributed.all_reduce(p.grad)
                     p.grad /= world
         opt.step()
+        if ema is not None:
+            ema.update(model)
         step += 1
         running.append(loss.item())
+        running_relation.append(parts.get("relation", 0.0))
         if bar:
             bar.update(1)
             bar.set_postfix(loss=f"{np.mean(running[-50:]):.4f}")
         if log and step % args.log_every == 0:
-            log.write(json.dumps({"step": step, "train_loss": float(np.mean(running[-args.log_every:])),
-                                  "elapsed_s": round(time.time() - started, 1), "lr": args.lr}) + "\n")
+            entry = {"step": step, "train_loss": float(np.mean(running[-args.log_every:])),
+                     "elapsed_s": round(time.time() - started, 1), "lr": args.lr}
+            if relation_head is not None:
+                entry["relation_loss"] = float(np.mean(running_relation[-args.log_every:]))
+            log.write(json.dumps(entry) + "\n")
             log.flush()
         if log and (step % args.val_every == 0 or step == args.steps):
+            # The weights that are exported: the EMA's when there is one.
+            saved = swap_weights(model, ema.shadow) if ema is not None else None
             v = validation_loss(model, data, val_idx, args, device, text_encoder=text_encoder)
+            if saved is not None:
+                model.load_state_dict(saved)
             log.write(json.dumps({"step": step, "val_loss": v}) + "\n")
             log.flush()
             if bar:

@@ -36,3 +36,23 @@ def test_not_a_shard_is_a_clear_error(tmp_path):
         load_shard(bad)
     with pytest.raises(FileNotFoundError):
         load_dataset(tmp_path / "empty")
+
+
+def test_exact_mcnemar_and_the_paired_ablation_table():
+    from sport_train.ablation import mcnemar_exact, table
+
+    assert mcnemar_exact(0, 0) == 1.0
+    assert abs(mcnemar_exact(1, 5) - 0.21875) < 1e-12  # 2 * (1 + 6) / 64
+    assert mcnemar_exact(0, 20) < 1e-5
+
+    def report(flags):
+        rate = lambda k: {"rate": sum(f[k] for f in flags) / len(flags), "ci95_low": 0.0, "ci95_high": 1.0}
+        rows = {"pose_accuracy": rate(0), "physical_realism": rate(1), "overall": rate(2)}
+        return {"overall": rows, "per_relation": [],
+                "results": [{"index": i, "instruction": f"cmd {i}", "pose_accurate": a, "realistic": b, "success": c}
+                            for i, (a, b, c) in enumerate(flags)]}
+
+    a = report([(True, True, True)] * 6 + [(False, True, False)] * 4)
+    b = report([(True, True, True)] * 2 + [(False, True, False)] * 8)
+    text = table([("a", a), ("b", b)], against="b")
+    assert "| a | 60.0%" in text and "+4/-0 p=0.12" in text

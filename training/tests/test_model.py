@@ -231,3 +231,54 @@ def test_step_benchmark_times_both_point_encoders(capsys):
     assert "pct / pointnet" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         bench_main(["--data", str(SAMPLE), "--steps", "1"])
+
+
+def test_x0_models_convert_their_prediction_to_the_noise():
+    torch.manual_seed(0)
+    m = M.SportModel(M.ModelConfig(d_model=32, shape_dim=16, heads=2, layers=1, ff=64, steps=20,
+                                   prediction="x0")).eval()
+    ex = example_inputs(m.cfg, 3, 5, 3, 8)
+    context, cmask, shape = m.encoder(*[ex[k] for k in ENCODER_INPUTS])
+    x0 = m.denoiser(context, cmask, shape, ex["object_type"], ex["poses"], ex["t"])
+    eps = m.predict_eps(context, cmask, shape, ex["object_type"], ex["poses"], ex["t"])
+    ab = m.alpha_bars[ex["t"] - 1].float()[:, None, None]
+    # x_t = sqrt(ab) x0 + sqrt(1 - ab) eps
+    assert torch.allclose(ab.sqrt() * x0 + (1 - ab).sqrt() * eps, ex["poses"], atol=1e-5)
+
+
+def test_relation_loss_reaches_the_movable_token_and_ema_lags_the_weights(tmp_path):
+    from sport_train.train import Ema
+
+    m = small_model()
+    data = PlacementData(SAMPLE, points=16, progress=False, frame="canonical")
+    batch = data.batch(np.arange(4))
+    head = torch.nn.Linear(32, M.RELATION_COUNT)
+    parts = {}
+    loss = M.diffusion_loss(m, batch, 2, relation_head=head, relation_weight=0.1, parts=parts)
+    assert parts["relation"] > 0 and abs(float(loss) - parts["pose"] - 0.1 * parts["relation"]) < 1e-4
+    loss.backward()
+    assert head.weight.grad.abs().sum() > 0
+    ema = Ema(m, 0.9)
+    before = {k: v.clone() for k, v in ema.shadow.items()}
+    with torch.no_grad():
+        for p in m.parameters():
+            p.add_(1.0)
+    ema.update(m)
+    k = "denoiser.head.weight"
+    moved = (ema.shadow[k] - before[k]).mean()
+    assert 0.0 < moved < 1.0  # part of the way
+
+
+def test_paper_faithful_recipe_trains_and_exports(tmp_path):
+    out = tmp_path / "run"
+    args = ["--data", str(SAMPLE), "--out", str(out), "--batch", "4", "--draws", "2", "--d-model", "32",
+            "--layers", "1", "--val-fraction", "0.25", "--val-every", "2", "--log-every", "1",
+            "--no-progress", "--points", "16", "--paper-faithful", "--steps", "2"]
+    assert train_main(args) == 2
+    from sport_train.export import load_checkpoint
+
+    model, ckpt = load_checkpoint(out / "checkpoint.pt")
+    assert (model.cfg.frame, model.cfg.prediction) == ("world", "eps")
+    assert "ema" not in ckpt and "relation_head" not in ckpt
+    export(model, ckpt, tmp_path / "model", check=False)
+    assert check_parity(model, tmp_path / "model") < 2e-4

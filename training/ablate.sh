@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# The ablation table of the model card: every lever trained from scratch for the same steps on
+# the same data with the same seed (batch 64 x 8, Adam 3e-4), exported, and evaluated on the same
+# 1,200 unseen-object instances (`sport-viz eval --json`), then one table with exact McNemar
+# tests against the paper-faithful row. Resumable: finished runs and evaluations are kept.
+#
+#   bash training/ablate.sh                    # every arm, 500 steps each
+#   ARMS="paper-faithful full" bash training/ablate.sh
+#   STEPS=750 THREADS=1 bash training/ablate.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+DATA=${DATA:-data/train}
+STEPS=${STEPS:-500}
+THREADS=${THREADS:-2}
+INSTANCES=${INSTANCES:-1200}
+ARMS=${ARMS:-"paper-faithful canonical canonical-x0 canonical-x0-ema full world-x0-ema-relation"}
+flags() {
+  case "$1" in
+    paper-faithful) echo "--paper-faithful" ;;                      # world frame, epsilon, no EMA, no aux loss
+    canonical) echo "--frame canonical --prediction eps --ema-decay 0 --relation-loss 0" ;;
+    canonical-x0) echo "--frame canonical --prediction x0 --ema-decay 0 --relation-loss 0" ;;
+    canonical-x0-ema) echo "--frame canonical --prediction x0 --relation-loss 0" ;;
+    full) echo "" ;;                                                 # the committed recipe (train.py defaults)
+    world-x0-ema-relation) echo "--frame world" ;;                   # the committed recipe without the frame
+    *) echo "unknown arm '$1'" >&2; exit 2 ;;
+  esac
+}
+cargo build --release --locked
+reports=()
+for arm in $ARMS; do
+  run="runs/ablate-$arm"
+  f=$(flags "$arm")
+  # shellcheck disable=SC2086
+  (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --out "../$run" \
+    --steps "$STEPS" --batch 64 --draws 8 --lr 3e-4 --threads "$THREADS" $f)
+  [ -f "$run/model/denoiser.onnx" ] || (cd training && ../.venv/bin/python -m sport_train.export \
+    --checkpoint "../$run/checkpoint.pt" --out "../$run/model")
+  if [ ! -s "$run/eval.json" ]; then
+    target/release/sport-viz eval --instances "$INSTANCES" --model "$run/model" --json > "$run/eval.json.tmp"
+    mv "$run/eval.json.tmp" "$run/eval.json"
+  fi
+  reports+=("$arm=$run/eval.json")
+done
+(cd training && ../.venv/bin/python -m sport_train.ablation "${reports[@]/=/=../}" --against paper-faithful)
