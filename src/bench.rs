@@ -376,6 +376,9 @@ pub struct DiffusionBenchReport {
     pub batches: Vec<(usize, f64, f64)>,
     /// (scenes, samples per scene, wall time in ms, samples per second): several scenes per call.
     pub multi_scene: Option<(usize, usize, f64, f64)>,
+    /// DDIM on the same model, measured in the same run: (steps, one full sample at batch 1 in
+    /// ms, median).
+    pub ddim: (usize, f64),
 }
 
 impl std::fmt::Display for DiffusionBenchReport {
@@ -391,6 +394,14 @@ impl std::fmt::Display for DiffusionBenchReport {
                 "  batch {b:>3}: {ms:8.1} ms per full sample of the batch, {per_s:7.1} samples/s"
             )?;
         }
+        writeln!(
+            f,
+            "  DDIM {} steps (same model, eta 0): one full sample at batch 1 {:.1} ms, {:.1}x faster than {}-step DDPM",
+            self.ddim.0,
+            self.ddim.1,
+            self.sample_ms / self.ddim.1.max(1e-9),
+            self.steps
+        )?;
         if let Some((scenes, k, ms, per_s)) = self.multi_scene {
             writeln!(
                 f,
@@ -459,6 +470,31 @@ pub fn diffusion_latency(
         full.push(ms(t0));
         pb.inc(1);
     }
+    // DDIM: interleaved with nothing else, same inputs, same repeats.
+    let ddim_steps = 20.min(schedule.steps());
+    let ts = crate::model::ddpm::strided_timesteps(schedule.steps(), ddim_steps);
+    let mut ddim = vec![];
+    for _ in 0..repeats {
+        let t0 = Instant::now();
+        let _ = s.text.encode(command).map_err(|e| e.to_string())?;
+        let encoded = s.model.encode(&inputs).map_err(|e| e.to_string())?;
+        let mut p = ScenePredictor {
+            model: &mut s.model,
+            inputs: &inputs,
+            encoded: &encoded,
+        };
+        crate::model::ddpm::sample_ddim(
+            &schedule,
+            &mut p,
+            1,
+            &ts,
+            0.0,
+            &mut RngNoise(&mut rng),
+            &mut (),
+        )
+        .map_err(|e| e.to_string())?;
+        ddim.push(ms(t0));
+    }
     let mut rows = vec![];
     for &b in batches {
         let mut times = vec![];
@@ -518,6 +554,7 @@ pub fn diffusion_latency(
     pb.finish_and_clear();
     Ok(DiffusionBenchReport {
         multi_scene: Some((scenes_n, k, m, (scenes_n * k) as f64 / (m / 1e3))),
+        ddim: (ddim_steps, median(ddim)),
         steps: schedule.steps(),
         repeats,
         text_ms: median(text),

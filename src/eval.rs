@@ -18,6 +18,7 @@ use crate::datagen::{self, grammar::Phrasing, GenConfig};
 use crate::model::ModelError;
 use crate::pipeline::{self, RunError, RunObserver, RunOptions, RunReport, SamplerKind};
 use crate::relation::Relation;
+use crate::sampler::diffusion::DiffusionOptions;
 use crate::sampler::GoalSampler;
 use crate::scene::Scene;
 use serde::Serialize;
@@ -34,7 +35,9 @@ pub struct EvalConfig {
     pub instances: u64,
     pub seed: u64,
     pub sampler: SamplerKind,
-    pub samples: usize,
+    /// K, steps and selection of the diffusion sampler (its `verify_threads` is set to 1 here:
+    /// evaluation already runs one instance per thread).
+    pub diffusion: DiffusionOptions,
     pub threads: usize,
     pub model_dir: PathBuf,
     /// Write a recording of every failure here.
@@ -49,7 +52,7 @@ impl Default for EvalConfig {
             instances: 100,
             seed: EVAL_SEED,
             sampler: SamplerKind::Diffusion,
-            samples: 1,
+            diffusion: DiffusionOptions::default(),
             threads: 1,
             model_dir: crate::model::sport::default_model_dir(),
             triage: None,
@@ -175,6 +178,10 @@ pub struct EvalReport {
     pub phrasing: &'static str,
     pub sampler: &'static str,
     pub samples: usize,
+    /// Denoising steps (`null`: the model's T, DDPM; fewer: DDIM).
+    pub steps: Option<usize>,
+    /// How the returned sample was chosen among `samples` ("full" uses the relation).
+    pub select: &'static str,
     pub seed: u64,
     pub model: Option<String>,
     pub overall: Row,
@@ -210,7 +217,11 @@ fn gen_config(cfg: &EvalConfig) -> GenConfig {
 
 /// The sampler of one worker thread.
 fn make_sampler(cfg: &EvalConfig, seed: u64) -> Result<Box<dyn GoalSampler>, ModelError> {
-    cfg.sampler.build(&cfg.model_dir, cfg.samples, seed)
+    let diffusion = DiffusionOptions {
+        verify_threads: 1,
+        ..cfg.diffusion
+    };
+    cfg.sampler.build(&cfg.model_dir, diffusion, seed)
 }
 
 /// Runs one instance's scene and command with `observer`.
@@ -379,7 +390,9 @@ pub fn evaluate(
             Phrasing::HeldOut => "held-out",
         },
         sampler: cfg.sampler.as_str(),
-        samples: cfg.samples,
+        samples: cfg.diffusion.samples,
+        steps: cfg.diffusion.steps,
+        select: cfg.diffusion.select.as_str(),
         seed: cfg.seed,
         model: (cfg.sampler == SamplerKind::Diffusion).then(|| cfg.model_dir.display().to_string()),
         overall: Row::of("overall", &refs),
@@ -442,10 +455,14 @@ fn pct(r: &Rate) -> String {
 
 /// The report as the paper's Table 1 (rates with 95% intervals), then per relation.
 pub fn format_table(report: &EvalReport) -> String {
+    let steps = report
+        .steps
+        .map_or_else(|| "DDPM".to_owned(), |n| format!("{n} steps"));
     let mut s = format!(
-        "sampler {} ({} sample(s) per instance), split {} (phrasings: {}), {} instances, seed {}\n\n",
+        "sampler {} ({} sample(s) per instance, select {}, {steps}), split {} (phrasings: {}), {} instances, seed {}\n\n",
         report.sampler,
         report.samples,
+        report.select,
         report.split,
         report.phrasing,
         report.overall.overall.n,

@@ -77,9 +77,25 @@ struct SamplerArgs {
     /// committed models/sport-minilm).
     #[arg(long)]
     model: Option<PathBuf>,
-    /// Diffusion samples drawn per placement (the least penetrating is used).
-    #[arg(long, default_value_t = 1)]
-    samples: usize,
+    /// Diffusion samples drawn per placement, in one batch (see --select).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    samples: u64,
+    /// Denoising steps: the model's T (200) runs DDPM, the paper's sampler; fewer runs DDIM
+    /// (deterministic, eta 0) on the same model, about T/N times faster.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    steps: Option<u64>,
+    /// Which of the K samples is used: the least penetrating (`penetration`), the first that
+    /// passes the rapier realism check (`physics`), or the first that is realistic and whose
+    /// parsed relation holds (`full`: uses the relation's geometry, which the model should learn).
+    #[arg(long, value_enum, default_value_t = SelectArg::Penetration)]
+    select: SelectArg,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum SelectArg {
+    Penetration,
+    Physics,
+    Full,
 }
 
 impl SamplerArgs {
@@ -95,8 +111,21 @@ impl SamplerArgs {
             .clone()
             .unwrap_or_else(model::sport::default_model_dir)
     }
+    fn diffusion(&self) -> sport_viz::sampler::diffusion::DiffusionOptions {
+        use sport_viz::sampler::diffusion::{DiffusionOptions, Selection};
+        DiffusionOptions {
+            samples: self.samples as usize,
+            steps: self.steps.map(|n| n as usize),
+            select: match self.select {
+                SelectArg::Penetration => Selection::Penetration,
+                SelectArg::Physics => Selection::Physics,
+                SelectArg::Full => Selection::Full,
+            },
+            ..DiffusionOptions::default()
+        }
+    }
     fn build(&self, seed: u64) -> Result<Box<dyn GoalSampler>> {
-        Ok(self.kind().build(&self.model_dir(), self.samples, seed)?)
+        Ok(self.kind().build(&self.model_dir(), self.diffusion(), seed)?)
     }
 }
 
@@ -493,6 +522,9 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             json,
             triage,
         }) => {
+            if instances == 0 {
+                bail!("--instances 0: evaluate at least one instance (Table 1 uses 1200)");
+            }
             let threads = threads.unwrap_or_else(|| {
                 std::thread::available_parallelism()
                     .map(|n| n.get())
@@ -507,7 +539,7 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
                 instances,
                 seed,
                 sampler: sampler.kind(),
-                samples: sampler.samples.max(1),
+                diffusion: sampler.diffusion(),
                 threads,
                 model_dir: sampler.model_dir(),
                 triage,

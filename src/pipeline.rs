@@ -64,18 +64,19 @@ impl SamplerKind {
     }
 
     /// The one place a sampler is made from its kind (the CLI and evaluation both call this):
-    /// `model_dir` and `samples` matter only to the diffusion sampler.
+    /// `model_dir` and `diffusion` matter only to the diffusion sampler (checked against the
+    /// model: a bad `--samples` or `--steps` is an error here).
     pub fn build(
         self,
         model_dir: &std::path::Path,
-        samples: usize,
+        diffusion: crate::sampler::diffusion::DiffusionOptions,
         seed: u64,
     ) -> Result<Box<dyn GoalSampler>, crate::model::ModelError> {
         Ok(match self {
             SamplerKind::Diffusion => Box::new(
                 crate::sampler::diffusion::DiffusionSampler::load(model_dir)?
                     .seed(seed)
-                    .samples(samples),
+                    .options(diffusion)?,
             ),
             SamplerKind::Region => Box::new(RegionSampler::default().seed(seed)),
             SamplerKind::Random => Box::new(RandomSampler { seed }),

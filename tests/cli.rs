@@ -341,3 +341,22 @@ fn interactive_without_a_viewer_saves_instead_of_streaming_nowhere() {
     );
     assert!(!log.contains("panicked"), "{log}");
 }
+
+/// Regression: `--samples 0` and `eval --instances 0` used to be accepted.
+#[test]
+fn zero_samples_zero_instances_and_out_of_range_steps_are_clear_errors() {
+    let cases: [(&[&str], &str); 5] = [
+        (&[DEMO, "--samples", "0"], "--samples"),
+        (&[DEMO, "--steps", "0"], "--steps"),
+        (&[DEMO, "--steps", "201"], "trained with 200 diffusion steps"),
+        (&["eval", "--instances", "0"], "--instances 0"),
+        (&["eval", "--instances", "2", "--samples", "0"], "--samples"),
+    ];
+    for (args, want) in cases {
+        let out = sport_viz().args(args).output().unwrap();
+        assert!(!out.status.success(), "{args:?} was accepted");
+        let t = text(&out);
+        assert!(t.contains(want), "{args:?}: {t}");
+        assert!(!t.contains("panicked"), "{args:?}: {t}");
+    }
+}

@@ -468,3 +468,107 @@ fn several_scenes_in_one_denoiser_call_match_separate_calls() {
         }
     }
 }
+
+/// Collects every candidate the sampler reports.
+struct Candidates(Vec<sport_viz::sampler::Candidate>);
+
+impl sport_viz::sampler::SamplerObserver for Candidates {
+    fn on_candidate(&mut self, c: &sport_viz::sampler::Candidate) {
+        self.0.push(c.clone());
+    }
+}
+impl sport_viz::physics::SettleObserver for Candidates {
+    fn on_step(&mut self, _: usize, _: f32, _: &[sport_viz::physics::BodyState]) {}
+}
+impl sport_viz::pipeline::RunObserver for Candidates {}
+
+fn sampler_with(
+    options: sport_viz::sampler::diffusion::DiffusionOptions,
+) -> Result<DiffusionSampler, ModelError> {
+    DiffusionSampler::load(&default_model_dir())
+        .expect("model loads")
+        .options(options)
+}
+
+/// `--select physics|full`: the returned sample is a verified one whenever any of the K is.
+#[test]
+fn verified_selection_never_returns_an_unverified_sample_when_a_verified_one_exists() {
+    use sport_viz::physics::{check_placement, BodySpec, RealismThresholds};
+    use sport_viz::sampler::diffusion::{DiffusionOptions, Selection};
+    let scene = demo();
+    for (select, cmd) in [
+        (Selection::Physics, DEMO_CMD),
+        (Selection::Full, DEMO_CMD),
+        (Selection::Physics, "put the orange can behind the blue plate"),
+    ] {
+        let mut s = sampler_with(DiffusionOptions {
+            samples: 8,
+            select,
+            steps: Some(20),
+            ..DiffusionOptions::default()
+        })
+        .unwrap();
+        let mut seen = Candidates(vec![]);
+        let report = pipeline::run_with(&scene, cmd, &RunOptions::default(), &mut s, &mut seen)
+            .expect("samples");
+        assert_eq!(seen.0.len(), 8, "every candidate is reported");
+        let accepted: Vec<_> = seen.0.iter().filter(|c| c.accepted).collect();
+        assert_eq!(accepted.len(), 1, "exactly one candidate is accepted");
+        assert_eq!(accepted[0].world_from_object, report.goal_pose);
+        let movable = scene.object(report.grounded.movable_id).unwrap();
+        let others = BodySpec::all_except(&scene.objects, movable.id);
+        let verified = |c: &sport_viz::sampler::Candidate| {
+            let r = check_placement(
+                &scene.table,
+                &others,
+                &BodySpec::at(movable, c.world_from_object),
+                &RealismThresholds::default(),
+                &mut (),
+            )
+            .unwrap();
+            r.realistic && (select != Selection::Full || c.verdict.holds)
+        };
+        if seen.0.iter().any(verified) {
+            assert!(
+                verified(accepted[0]),
+                "{select:?}: a verified candidate existed but an unverified one was returned"
+            );
+            // ... and the first verified one in the order drawn.
+            let first = seen.0.iter().find(|c| verified(c)).unwrap();
+            assert_eq!(first.index, accepted[0].index);
+        }
+    }
+}
+
+/// `--steps N` < T runs DDIM on the same model: N denoiser calls, deterministic in the seed.
+#[test]
+fn ddim_runs_the_requested_steps_on_the_same_model_deterministically() {
+    use sport_viz::sampler::diffusion::DiffusionOptions;
+    let scene = demo();
+    let run = |seed: u64| {
+        let mut s = sampler_with(DiffusionOptions {
+            steps: Some(20),
+            ..DiffusionOptions::default()
+        })
+        .unwrap()
+        .seed(seed);
+        let mut steps = StepCount(0, 0);
+        let r = pipeline::run_with(&scene, DEMO_CMD, &RunOptions::default(), &mut s, &mut steps)
+            .expect("samples");
+        (r.goal_pose, steps.0)
+    };
+    let (a, reported) = run(3);
+    assert_eq!(reported, 21, "x_T and each of the 20 steps");
+    assert!(a.translation.is_finite());
+    assert_eq!(a, run(3).0);
+    assert_ne!(a, run(4).0);
+    for bad in [0, 201] {
+        let err = sampler_with(DiffusionOptions {
+            steps: Some(bad),
+            ..DiffusionOptions::default()
+        })
+        .err()
+        .expect("out-of-range steps are refused");
+        assert!(err.to_string().contains("--steps"), "{err}");
+    }
+}

@@ -183,6 +183,74 @@ pub fn sample_with_noise<P: NoisePredictor>(
     Ok(x)
 }
 
+/// The timesteps a strided sampler visits, descending: `n` of the schedule's `total`, evenly
+/// spaced and ending at 1 step from the data (`total` = 200, `n` = 20: 200, 190, ..., 10).
+pub fn strided_timesteps(total: usize, n: usize) -> Vec<usize> {
+    let n = n.clamp(1, total.max(1));
+    let mut ts: Vec<usize> = (1..=n).rev().map(|i| (i * total).div_ceil(n)).collect();
+    ts.dedup();
+    ts
+}
+
+/// DDIM (Song et al. 2021) on the same trained noise predictor: visits `timesteps`
+/// (descending, from [`strided_timesteps`]); from each `t` to the next `s` (0 after the last):
+/// `x0 = (x_t - sqrt(1 - ᾱ_t) ε) / sqrt(ᾱ_t)`,
+/// `x_s = sqrt(ᾱ_s) x0 + sqrt(1 - ᾱ_s - σ²) ε + σ z`, `σ = η sqrt((1 - ᾱ_s) / (1 - ᾱ_t)) sqrt(1 - ᾱ_t / ᾱ_s)`.
+/// η = 0 is deterministic given `x_T`. The observer sees `x_T` (t = T + 1), then each `x_s`
+/// reported as `s + 1` (so the last report is 1, giving `x_0`, as with DDPM).
+pub fn sample_ddim<P: NoisePredictor>(
+    schedule: &Schedule,
+    predictor: &mut P,
+    batch: usize,
+    timesteps: &[usize],
+    eta: f64,
+    noise: &mut dyn NoiseSource,
+    observer: &mut dyn DenoiseObserver,
+) -> Result<Vec<PoseVec>, SampleError<P::Error>> {
+    let mut x: Vec<PoseVec> = (0..batch)
+        .map(|i| std::array::from_fn(|k| noise.normal(0, i, k)))
+        .collect();
+    observer.on_step(schedule.steps() + 1, &x);
+    for (j, &t) in timesteps.iter().enumerate() {
+        let s = timesteps.get(j + 1).copied().unwrap_or(0);
+        let eps = predictor
+            .predict(&x, t)
+            .map_err(|source| SampleError::Predictor { t, source })?;
+        if eps.len() != batch {
+            return Err(SampleError::BatchSize {
+                t,
+                expected: batch,
+                got: eps.len(),
+            });
+        }
+        if eps.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(SampleError::NonFinite { t });
+        }
+        let ab_t = schedule.alpha_bars[t - 1];
+        let ab_s = if s == 0 {
+            1.0
+        } else {
+            schedule.alpha_bars[s - 1]
+        };
+        let sigma = eta * ((1.0 - ab_s) / (1.0 - ab_t) * (1.0 - ab_t / ab_s)).max(0.0).sqrt();
+        let dir = (1.0 - ab_s - sigma * sigma).max(0.0).sqrt();
+        for (i, (xi, ei)) in x.iter_mut().zip(&eps).enumerate() {
+            for k in 0..POSE_DIM {
+                let e = ei[k] as f64;
+                let x0 = (xi[k] as f64 - (1.0 - ab_t).sqrt() * e) / ab_t.sqrt();
+                let z = if sigma > 0.0 {
+                    noise.normal(t, i, k) as f64
+                } else {
+                    0.0
+                };
+                xi[k] = (ab_s.sqrt() * x0 + dir * e + sigma * z) as f32;
+            }
+        }
+        observer.on_step(s + 1, &x);
+    }
+    Ok(x)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -266,6 +334,48 @@ mod tests {
             (1..=201).rev().collect::<Vec<_>>(),
             "x_T, then every step"
         );
+    }
+
+    #[test]
+    fn strided_timesteps_are_even_and_end_next_to_the_data() {
+        let ts = strided_timesteps(200, 20);
+        assert_eq!(ts.len(), 20);
+        assert_eq!((ts[0], ts[19]), (200, 10));
+        assert_eq!(strided_timesteps(200, 200), (1..=200).rev().collect::<Vec<_>>());
+        assert_eq!(strided_timesteps(10, 3), vec![10, 7, 4]);
+    }
+
+    #[test]
+    fn ddim_with_the_exact_predictor_recovers_the_data_distribution_deterministically() {
+        let mut model = gaussian();
+        let schedule = model.schedule.clone();
+        let ts = strided_timesteps(200, 20);
+        let n = 4000;
+        let run = |model: &mut Gaussian, seed| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            sample_ddim(&schedule, model, n, &ts, 0.0, &mut RngNoise(&mut rng), &mut ()).unwrap()
+        };
+        let xs = run(&mut model, 7);
+        // For Gaussian data the probability-flow map is affine: x_t = sqrt(ᾱ_t) μ + s_t u with
+        // s_t² = ᾱ_t σ² + 1 - ᾱ_t and u fixed along the path. Started from x_T ~ N(0, I) (not
+        // the true x_T marginal), the exact map gives mean μ - σ sqrt(ᾱ_T) μ / s_T and std σ / s_T.
+        let ab_t = *schedule.alpha_bars.last().unwrap();
+        let s_t = (ab_t * model.std * model.std + 1.0 - ab_t).sqrt();
+        for k in 0..POSE_DIM {
+            let mu = model.mean[k] as f64;
+            let (want_mean, want_std) = (mu - model.std * ab_t.sqrt() * mu / s_t, model.std / s_t);
+            let mean = xs.iter().map(|x| x[k] as f64).sum::<f64>() / n as f64;
+            let var = xs.iter().map(|x| (x[k] as f64 - mean).powi(2)).sum::<f64>() / n as f64;
+            assert!((mean - want_mean).abs() < 0.005, "dim {k}: mean {mean}, want {want_mean}");
+            assert!(
+                (var.sqrt() - want_std).abs() < 0.1 * want_std,
+                "dim {k}: std {}, want {want_std}",
+                var.sqrt()
+            );
+        }
+        // eta = 0: the same x_T gives the same samples; a different one does not.
+        assert_eq!(xs, run(&mut model, 7));
+        assert_ne!(xs, run(&mut model, 8));
     }
 
     #[test]

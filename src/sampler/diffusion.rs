@@ -10,20 +10,71 @@ use crate::model::ddpm::{self, DenoiseObserver, NoiseSource, PoseVec};
 use crate::model::sport::{SceneInputs, ScenePredictor, SportModel};
 use crate::model::text::TextEncoder;
 use crate::model::ModelError;
-use crate::physics::{collision_shape, BodySpec, Obstacles};
+use crate::physics::{collision_shape, BodySpec, Obstacles, RealismThresholds};
 use crate::pipeline::Role;
 use crate::relation::{self, Body, Verdict, ViewFrame};
 use crate::scene::Scene;
 use rand::SeedableRng;
 use std::path::Path;
 
+/// How the sample that is returned is chosen among the K drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Selection {
+    /// The least penetrating one (a cheap geometric filter; no simulation, no relation).
+    #[default]
+    Penetration,
+    /// The first, in the order drawn, that passes the rapier realism check (stable,
+    /// collision-free, nothing displaced); the least penetrating when none does.
+    Physics,
+    /// The first that passes the realism check and whose parsed relation holds. This uses the
+    /// relation's geometry, which the model is meant to learn: its numbers say "full".
+    Full,
+}
+
+impl Selection {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Selection::Penetration => "penetration",
+            Selection::Physics => "physics",
+            Selection::Full => "full",
+        }
+    }
+}
+
+/// How the diffusion sampler samples: K, the solver's steps and the selection.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct DiffusionOptions {
+    /// Samples drawn in one batch (1: the paper's setting).
+    pub samples: usize,
+    /// Denoising steps: `None` or the model's T runs DDPM (Algorithm 1); fewer runs DDIM
+    /// (η = 0) over evenly strided timesteps of the same model.
+    pub steps: Option<usize>,
+    pub select: Selection,
+    /// Threads for the realism checks of the K candidates (evaluation passes 1: it already
+    /// runs one instance per core).
+    pub verify_threads: usize,
+}
+
+impl Default for DiffusionOptions {
+    fn default() -> Self {
+        DiffusionOptions {
+            samples: 1,
+            steps: None,
+            select: Selection::Penetration,
+            verify_threads: std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1),
+        }
+    }
+}
+
 /// The diffusion sampler: a loaded model, its text encoder and how to sample.
 pub struct DiffusionSampler {
     pub model: SportModel,
     pub text: TextEncoder,
     pub seed: u64,
-    /// Samples drawn in one batch; the least-penetrating one is returned (1: the paper's setting).
-    pub samples: usize,
+    pub options: DiffusionOptions,
 }
 
 impl DiffusionSampler {
@@ -32,7 +83,7 @@ impl DiffusionSampler {
             model: SportModel::load(model_dir)?,
             text: TextEncoder::for_model(model_dir)?,
             seed: 0,
-            samples: 1,
+            options: DiffusionOptions::default(),
         })
     }
     pub fn seed(mut self, seed: u64) -> Self {
@@ -40,8 +91,35 @@ impl DiffusionSampler {
         self
     }
     pub fn samples(mut self, samples: usize) -> Self {
-        self.samples = samples.max(1);
+        self.options.samples = samples.max(1);
         self
+    }
+    /// Sets every option, checking them against the model: K >= 1 and 1 <= steps <= T.
+    pub fn options(mut self, options: DiffusionOptions) -> Result<Self, ModelError> {
+        let t = self.model.meta.schedule.steps();
+        if options.samples == 0 {
+            return Err(ModelError::Inputs(
+                "--samples 0: draw at least one sample".into(),
+            ));
+        }
+        if let Some(n) = options.steps {
+            if n == 0 || n > t {
+                return Err(ModelError::Inputs(format!(
+                    "--steps {n}: this model was trained with {t} diffusion steps; use 1 to {t} ({t} = DDPM, fewer = DDIM)"
+                )));
+            }
+        }
+        self.options = DiffusionOptions {
+            verify_threads: options.verify_threads.max(1),
+            ..options
+        };
+        Ok(self)
+    }
+    /// The solver's steps (T: DDPM).
+    pub fn steps(&self) -> usize {
+        self.options
+            .steps
+            .unwrap_or_else(|| self.model.meta.schedule.steps())
     }
 
     /// The model inputs of a scene and command (text encoded, clouds in object frames).
@@ -77,8 +155,19 @@ impl DiffusionSampler {
             encoded: &encoded,
         };
         // Each sample holds one pose per noised object (the movable first).
-        let batch = self.samples * inputs.noised_slots.len();
-        ddpm::sample_with_noise(&schedule, &mut predictor, batch, noise, observer).map_err(|e| {
+        let batch = self.options.samples * inputs.noised_slots.len();
+        let steps = self
+            .options
+            .steps
+            .unwrap_or(schedule.steps())
+            .min(schedule.steps());
+        let result = if steps == schedule.steps() {
+            ddpm::sample_with_noise(&schedule, &mut predictor, batch, noise, observer)
+        } else {
+            let ts = ddpm::strided_timesteps(schedule.steps(), steps);
+            ddpm::sample_ddim(&schedule, &mut predictor, batch, &ts, 0.0, noise, observer)
+        };
+        result.map_err(|e| {
             match e {
                 ddpm::SampleError::Predictor { source, .. } => source,
                 other => ModelError::Inference(other.to_string()),
@@ -165,13 +254,14 @@ impl GoalSampler for DiffusionSampler {
             self.run_steps(&inputs, &mut ddpm::RngNoise(&mut rng), &mut reporter)?
         };
 
-        // Pick among the samples by physics alone (the least penetrating), never by the relation.
+        // Pick among the samples by physics (and, for `full`, the parsed relation); the
+        // least penetrating one when no sample passes.
         let obstacles = Obstacles::new(
             &scene.table,
             &BodySpec::all_except(&scene.objects, movable.id),
         )?;
         let shape = collision_shape(movable.id, &movable.shape)?;
-        let mut best: Option<(f32, Pose3, Verdict, usize)> = None;
+        let mut drawn: Vec<(usize, Pose3, Verdict, f32)> = Vec::new();
         for (index, v) in finals.iter().step_by(inputs.noised_slots.len()).enumerate() {
             let Ok(pose) = inputs.world_from_object(&meta, v) else {
                 continue;
@@ -179,24 +269,92 @@ impl GoalSampler for DiffusionSampler {
             let verdict =
                 relation::evaluate(relation, &view, &Body::at(movable, pose), &references)?;
             let (penetration_m, _) = obstacles.penetration_m(shape.as_ref(), &pose);
-            observer.on_candidate(&Candidate {
-                index,
-                world_from_object: pose,
-                verdict: verdict.clone(),
-                penetration_m,
-                accepted: false,
-            });
-            if best.as_ref().is_none_or(|b| penetration_m < b.0) {
-                best = Some((penetration_m, pose, verdict, index));
-            }
+            drawn.push((index, pose, verdict, penetration_m));
         }
-        let (_, world_from_object, verdict, _) = best.ok_or(SamplerError::Degenerate {
-            samples: finals.len(),
-        })?;
+        let least_penetrating = drawn
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1 .3.total_cmp(&b.1 .3))
+            .map(|(i, _)| i);
+        let chosen = match self.options.select {
+            Selection::Penetration => least_penetrating,
+            select => {
+                let poses: Vec<Pose3> = drawn.iter().map(|d| d.1).collect();
+                let realistic = realistic_placements(scene, movable, &poses, self.options.verify_threads)?;
+                let first = |need_relation: bool| {
+                    (0..drawn.len()).find(|&i| realistic[i] && (!need_relation || drawn[i].2.holds))
+                };
+                match select {
+                    Selection::Full => first(true).or_else(|| first(false)),
+                    _ => first(false),
+                }
+                .or(least_penetrating)
+            }
+        };
+        for (i, (index, pose, verdict, penetration_m)) in drawn.iter().enumerate() {
+            observer.on_candidate(&Candidate {
+                index: *index,
+                world_from_object: *pose,
+                verdict: verdict.clone(),
+                penetration_m: *penetration_m,
+                accepted: Some(i) == chosen,
+            });
+        }
+        let (_, world_from_object, verdict, _) = chosen
+            .map(|i| drawn.swap_remove(i))
+            .ok_or(SamplerError::Degenerate {
+                samples: finals.len(),
+            })?;
         Ok(Placement {
             world_from_object,
             verdict,
             candidates_tried: finals.len(),
         })
     }
+}
+
+/// The rapier realism verdict (the pipeline's own check, default thresholds) of the movable
+/// object at each pose, on `threads` threads.
+fn realistic_placements(
+    scene: &Scene,
+    movable: &crate::scene::SceneObject,
+    poses: &[Pose3],
+    threads: usize,
+) -> Result<Vec<bool>, SamplerError> {
+    let others = BodySpec::all_except(&scene.objects, movable.id);
+    let thresholds = RealismThresholds::default();
+    let check = |pose: &Pose3| {
+        crate::physics::check_placement(
+            &scene.table,
+            &others,
+            &BodySpec::at(movable, *pose),
+            &thresholds,
+            &mut (),
+        )
+        .map(|r| r.realistic)
+    };
+    let threads = threads.clamp(1, poses.len().max(1));
+    if threads == 1 {
+        return Ok(poses.iter().map(check).collect::<Result<_, _>>()?);
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new((0..poses.len()).map(|_| None).collect::<Vec<_>>());
+    crossbeam::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|_| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(pose) = poses.get(i) else { break };
+                let r = check(pose);
+                if let Ok(mut all) = results.lock() {
+                    all[i] = Some(r);
+                }
+            });
+        }
+    })
+    .map_err(|_| SamplerError::Degenerate { samples: poses.len() })?;
+    let results = results.into_inner().unwrap_or_default();
+    results
+        .into_iter()
+        .map(|r| r.unwrap_or(Ok(false)).map_err(SamplerError::from))
+        .collect()
 }
