@@ -182,6 +182,8 @@ pub struct EvalReport {
     pub steps: Option<usize>,
     /// How the returned sample was chosen among `samples` ("full" uses the relation).
     pub select: &'static str,
+    /// The physics guidance scale asked for (`null`: the model's default).
+    pub guidance: Option<f32>,
     pub seed: u64,
     pub model: Option<String>,
     pub overall: Row,
@@ -393,6 +395,7 @@ pub fn evaluate(
         samples: cfg.diffusion.samples,
         steps: cfg.diffusion.steps,
         select: cfg.diffusion.select.as_str(),
+        guidance: cfg.diffusion.guidance,
         seed: cfg.seed,
         model: (cfg.sampler == SamplerKind::Diffusion).then(|| cfg.model_dir.display().to_string()),
         overall: Row::of("overall", &refs),
@@ -458,6 +461,10 @@ pub fn format_table(report: &EvalReport) -> String {
     let steps = report
         .steps
         .map_or_else(|| "DDPM".to_owned(), |n| format!("{n} steps"));
+    let steps = match report.guidance {
+        Some(g) => format!("{steps}, guidance {g}"),
+        None => steps,
+    };
     let mut s = format!(
         "sampler {} ({} sample(s) per instance, select {}, {steps}), split {} (phrasings: {}), {} instances, seed {}\n\n",
         report.sampler,

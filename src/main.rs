@@ -89,6 +89,11 @@ struct SamplerArgs {
     /// parsed relation holds (`full`: uses the relation's geometry, which the model should learn).
     #[arg(long, value_enum, default_value_t = SelectArg::Penetration)]
     select: SelectArg,
+    /// Physics guidance scale: in the late denoising steps each sample's predicted pose is
+    /// pushed out of the table and the other objects (1 = resolve each contact fully; 0 = off,
+    /// the paper). Default: the model's `sport.guidance` metadata, else 0.
+    #[arg(long, allow_negative_numbers = true)]
+    guidance: Option<f32>,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -121,6 +126,7 @@ impl SamplerArgs {
                 SelectArg::Physics => Selection::Physics,
                 SelectArg::Full => Selection::Full,
             },
+            guidance: self.guidance,
             ..DiffusionOptions::default()
         }
     }

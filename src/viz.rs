@@ -631,6 +631,16 @@ impl SamplerObserver for Recording {
                     .with_radii([0.001]);
                 self.log(&format!("/world/denoise_path/{k}"), &strip);
             }
+            if let Some((cost_m, push_m)) = step.guidance.get(k) {
+                self.log(
+                    &format!("/plots/denoise/guidance_cost_m/{k}"),
+                    &rerun::Scalars::single(*cost_m as f64),
+                );
+                self.log(
+                    &format!("/plots/denoise/guidance_push_m/{k}"),
+                    &rerun::Scalars::single(*push_m as f64),
+                );
+            }
             if let Some(Some(v)) = step.verdicts.get(k) {
                 self.log(
                     &format!("/plots/denoise/margin_m/{k}"),

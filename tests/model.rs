@@ -76,7 +76,7 @@ fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
         .collect();
     let mut traj = Trajectory(vec![]);
     sampler
-        .run_steps(&inputs, &mut TableNoise(noise.clone()), &mut traj)
+        .run_steps(&inputs, &mut TableNoise(noise.clone()), &mut traj, None)
         .unwrap();
     let meta = sampler.model.meta.clone();
     // In the world frame: the model frame's vectors moved back linearly (no Gram-Schmidt, so
@@ -571,4 +571,38 @@ fn ddim_runs_the_requested_steps_on_the_same_model_deterministically() {
         .expect("out-of-range steps are refused");
         assert!(err.to_string().contains("--steps"), "{err}");
     }
+}
+
+/// `--guidance`: physics guidance lowers the penetration it follows, on the same samples.
+#[test]
+fn physics_guidance_lowers_the_penetration_of_the_samples() {
+    use sport_viz::sampler::diffusion::DiffusionOptions;
+    let scene = demo();
+    // "behind the plate" among the demo's objects: samples often touch something.
+    let cmd = "put the orange can behind the blue plate";
+    let penetration = |guidance: f32| {
+        let mut s = sampler_with(DiffusionOptions {
+            samples: 16,
+            steps: Some(50),
+            guidance: Some(guidance),
+            ..DiffusionOptions::default()
+        })
+        .unwrap()
+        .seed(11);
+        let mut seen = Candidates(vec![]);
+        pipeline::run_with(&scene, cmd, &RunOptions::default(), &mut s, &mut seen).expect("samples");
+        assert_eq!(seen.0.len(), 16);
+        seen.0.iter().map(|c| c.penetration_m).sum::<f32>()
+    };
+    let (off, on) = (penetration(0.0), penetration(1.0));
+    eprintln!("total penetration of 16 samples: {off:.4} m unguided, {on:.4} m guided");
+    assert!(on <= off, "guided {on} vs unguided {off}");
+    assert!(on < 0.003 * 16.0, "guided samples still penetrate: {on}");
+    let err = sampler_with(DiffusionOptions {
+        guidance: Some(-1.0),
+        ..DiffusionOptions::default()
+    })
+    .err()
+    .expect("negative guidance is refused");
+    assert!(err.to_string().contains("--guidance"), "{err}");
 }

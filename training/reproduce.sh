@@ -16,8 +16,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/train}
 RUN=${RUN:-runs/sport-minilm}
-WARMUP_STEPS=${WARMUP_STEPS:-2400}  # the committed model: 2,400 steps at lr 3e-4 ...
-STEPS=${STEPS:-3000}                # ... then on to 3,000 at 1e-4
+WARMUP_STEPS=${WARMUP_STEPS:-2000}  # the committed model: 2,000 steps at lr 3e-4 ...
+STEPS=${STEPS:-2250}                # ... then on to 2,250 at 1e-4
 THREADS=${THREADS:-2}
 bash .ci/setup
 cargo run --release -- gen --split train --instances 40000 --out "$DATA"
@@ -25,8 +25,9 @@ cargo run --release -- gen --split train --instances 40000 --out "$DATA"
   --steps "$WARMUP_STEPS" --batch 64 --draws 8 --lr 3e-4 --threads "$THREADS")
 (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --out "../$RUN" \
   --steps "$STEPS" --batch 64 --draws 8 --lr 1e-4 --threads "$THREADS")
+# --guidance 1: the Rust sampler's default physics guidance (model card: with and without).
 (cd training && ../.venv/bin/python -m sport_train.export --checkpoint "../$RUN/checkpoint.pt" \
-  --out ../models/sport-minilm)
+  --out ../models/sport-minilm --guidance 1)
 cp "$RUN/log.jsonl" models/sport-minilm/training-log.jsonl
 cp "$RUN/config.json" models/sport-minilm/training-config.json
 echo "done: models/sport-minilm (evaluate with: cargo run --release -- eval --instances 1200)"

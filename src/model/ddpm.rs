@@ -345,37 +345,57 @@ mod tests {
         assert_eq!(strided_timesteps(10, 3), vec![10, 7, 4]);
     }
 
-    #[test]
-    fn ddim_with_the_exact_predictor_recovers_the_data_distribution_deterministically() {
-        let mut model = gaussian();
+    /// DDIM follows the probability-flow ODE, which for Gaussian data is affine:
+    /// x_t = sqrt(ᾱ_t) μ + s_t u with s_t² = ᾱ_t σ² + 1 - ᾱ_t and u fixed along the path. Started
+    /// from x_T ~ N(0, I) (not the true x_T marginal), the exact map gives mean
+    /// μ - σ sqrt(ᾱ_T) μ / s_T and std σ / s_T. Checks `n` strided steps against that.
+    fn check_ddim_against_the_exact_flow(std: f64, n_steps: usize) {
+        let mut model = Gaussian { std, ..gaussian() };
         let schedule = model.schedule.clone();
-        let ts = strided_timesteps(200, 20);
+        let ts = strided_timesteps(200, n_steps);
         let n = 4000;
-        let run = |model: &mut Gaussian, seed| {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-            sample_ddim(&schedule, model, n, &ts, 0.0, &mut RngNoise(&mut rng), &mut ()).unwrap()
-        };
-        let xs = run(&mut model, 7);
-        // For Gaussian data the probability-flow map is affine: x_t = sqrt(ᾱ_t) μ + s_t u with
-        // s_t² = ᾱ_t σ² + 1 - ᾱ_t and u fixed along the path. Started from x_T ~ N(0, I) (not
-        // the true x_T marginal), the exact map gives mean μ - σ sqrt(ᾱ_T) μ / s_T and std σ / s_T.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let xs = sample_ddim(&schedule, &mut model, n, &ts, 0.0, &mut RngNoise(&mut rng), &mut ())
+            .unwrap();
         let ab_t = *schedule.alpha_bars.last().unwrap();
-        let s_t = (ab_t * model.std * model.std + 1.0 - ab_t).sqrt();
+        let s_t = (ab_t * std * std + 1.0 - ab_t).sqrt();
         for k in 0..POSE_DIM {
             let mu = model.mean[k] as f64;
-            let (want_mean, want_std) = (mu - model.std * ab_t.sqrt() * mu / s_t, model.std / s_t);
+            let (want_mean, want_std) = (mu - std * ab_t.sqrt() * mu / s_t, std / s_t);
             let mean = xs.iter().map(|x| x[k] as f64).sum::<f64>() / n as f64;
             let var = xs.iter().map(|x| (x[k] as f64 - mean).powi(2)).sum::<f64>() / n as f64;
-            assert!((mean - want_mean).abs() < 0.005, "dim {k}: mean {mean}, want {want_mean}");
+            assert!(
+                (mean - want_mean).abs() < 0.1 * want_std,
+                "{n_steps} steps, std {std}, dim {k}: mean {mean}, want {want_mean}"
+            );
             assert!(
                 (var.sqrt() - want_std).abs() < 0.1 * want_std,
-                "dim {k}: std {}, want {want_std}",
+                "{n_steps} steps, std {std}, dim {k}: std {}, want {want_std}",
                 var.sqrt()
             );
         }
-        // eta = 0: the same x_T gives the same samples; a different one does not.
-        assert_eq!(xs, run(&mut model, 7));
-        assert_ne!(xs, run(&mut model, 8));
+    }
+
+    #[test]
+    fn ddim_with_the_exact_predictor_follows_the_probability_flow() {
+        // Every timestep: the narrow data of the DDPM test.
+        check_ddim_against_the_exact_flow(0.05, 200);
+        // 20 strided steps: exact enough where the data is not much narrower than the last
+        // jump (t = 10 -> 0; for std 0.05 that jump shrinks the spread by ~20%: mode-seeking).
+        check_ddim_against_the_exact_flow(0.5, 20);
+    }
+
+    #[test]
+    fn ddim_at_eta_zero_is_deterministic_in_x_t() {
+        let schedule = Schedule::linear(200, 1e-4, 0.02).unwrap();
+        let ts = strided_timesteps(200, 20);
+        let run = |seed| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            sample_ddim(&schedule, &mut gaussian(), 16, &ts, 0.0, &mut RngNoise(&mut rng), &mut ())
+                .unwrap()
+        };
+        assert_eq!(run(7), run(7));
+        assert_ne!(run(7), run(8));
     }
 
     #[test]

@@ -49,6 +49,8 @@ pub struct ModelMeta {
     /// What the network's head predicts (`sport.prediction`: "eps" or "x0"; absent = eps). A
     /// record only: the exported denoiser always outputs the noise.
     pub prediction: String,
+    /// The physics guidance scale the sampler uses by default (`sport.guidance`; absent: none).
+    pub guidance: Option<f32>,
 }
 
 /// The frame of the poses the model reads and writes.
@@ -187,6 +189,15 @@ fn meta_of(session: &Session, path: &Path) -> Result<ModelMeta, ModelError> {
         prediction: md
             .custom("sport.prediction")
             .unwrap_or_else(|| "eps".to_owned()),
+        guidance: match md.custom("sport.guidance") {
+            None => None,
+            Some(v) => Some(
+                v.parse::<f32>()
+                    .ok()
+                    .filter(|g| g.is_finite() && *g >= 0.0)
+                    .ok_or_else(|| bad(format!("sport.guidance is '{v}', expected a number >= 0")))?,
+            ),
+        },
         free_references: match get("sport.noised")?.as_str() {
             "movable" => false,
             "free-references" => true,

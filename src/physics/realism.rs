@@ -123,6 +123,31 @@ impl Obstacles {
         }
         deepest
     }
+
+    /// The total penetration of `shape` at `pose` closer than `clearance_m` to the obstacles
+    /// (the cost physics guidance descends, metres) and the translation that resolves it to
+    /// first order: each contact pushes along its normal by its depth below the clearance.
+    pub fn separation_m(
+        &self,
+        shape: &dyn parry3d::shape::Shape,
+        pose: &Pose3,
+        clearance_m: f32,
+    ) -> (f32, glamx::Vec3) {
+        let mut cost = 0.0f32;
+        let mut push = glamx::Vec3::ZERO;
+        for (_, s, p) in &self.shapes {
+            if let Ok(Some(c)) = parry3d::query::contact(pose, shape, p, s.as_ref(), clearance_m) {
+                let depth = clearance_m - c.dist;
+                if depth > 0.0 {
+                    cost += depth;
+                    // normal1 points from the movable shape towards the obstacle.
+                    let n = glamx::Vec3::new(c.normal1.x, c.normal1.y, c.normal1.z);
+                    push -= n * depth;
+                }
+            }
+        }
+        (cost, push)
+    }
 }
 
 /// Places `movable` among `others` (at their current poses) and simulates: the paper's check.
@@ -193,6 +218,38 @@ mod tests {
             size_m: [1.0, 1.0],
             color_rgb: [0; 3],
         }
+    }
+
+    /// Physics guidance follows this: moving by the push resolves the contacts it measured.
+    #[test]
+    fn separation_push_resolves_overlap_with_objects_and_the_table() {
+        let (a, b) = (
+            Shape::Box { size_m: [0.06; 3] },
+            Shape::Box { size_m: [0.05; 3] },
+        );
+        let other = BodySpec {
+            id: 1,
+            shape: &a,
+            world_from_object: Pose3::IDENTITY,
+        };
+        let obstacles = Obstacles::new(&table(), &[other]).unwrap();
+        let shape = collision_shape(2, &b).unwrap();
+        // 1 cm into the other box sideways and 4 mm into the table (origins at the base).
+        let pose = Pose3::from_translation(Vec3::new(0.045, 0.0, -0.004));
+        let (cost, push) = obstacles.separation_m(shape.as_ref(), &pose, 0.001);
+        assert!(cost > 0.01, "cost {cost}");
+        assert!(push.x > 0.005 && push.z > 0.003, "push {push:?}");
+        let mut p = pose;
+        for _ in 0..3 {
+            let (_, push) = obstacles.separation_m(shape.as_ref(), &p, 0.001);
+            p.translation += push;
+        }
+        let (after, _) = obstacles.separation_m(shape.as_ref(), &p, 0.001);
+        assert!(after < 1e-4, "cost after pushing {after}");
+        assert!(obstacles.penetration_m(shape.as_ref(), &p).0 < 1e-4);
+        // Apart: no cost, no push.
+        let far = Pose3::from_translation(Vec3::new(0.3, 0.3, 0.01));
+        assert_eq!(obstacles.separation_m(shape.as_ref(), &far, 0.001).0, 0.0);
     }
 
     #[test]

@@ -43,7 +43,7 @@ impl Selection {
 }
 
 /// How the diffusion sampler samples: K, the solver's steps and the selection.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct DiffusionOptions {
     /// Samples drawn in one batch (1: the paper's setting).
     pub samples: usize,
@@ -51,6 +51,9 @@ pub struct DiffusionOptions {
     /// (η = 0) over evenly strided timesteps of the same model.
     pub steps: Option<usize>,
     pub select: Selection,
+    /// Physics guidance scale (see [`PhysicsGuide`]); `None`: the model's `sport.guidance`
+    /// metadata, or 0 (off) when it has none.
+    pub guidance: Option<f32>,
     /// Threads for the realism checks of the K candidates (evaluation passes 1: it already
     /// runs one instance per core).
     pub verify_threads: usize,
@@ -62,6 +65,7 @@ impl Default for DiffusionOptions {
             samples: 1,
             steps: None,
             select: Selection::Penetration,
+            guidance: None,
             verify_threads: std::thread::available_parallelism()
                 .map(|n| n.get())
                 .unwrap_or(1),
@@ -109,11 +113,25 @@ impl DiffusionSampler {
                 )));
             }
         }
+        if let Some(g) = options.guidance {
+            if !(g.is_finite() && g >= 0.0) {
+                return Err(ModelError::Inputs(format!(
+                    "--guidance {g}: expected a scale >= 0 (0 = off, 1 = resolve each predicted contact fully)"
+                )));
+            }
+        }
         self.options = DiffusionOptions {
             verify_threads: options.verify_threads.max(1),
             ..options
         };
         Ok(self)
+    }
+    /// The guidance scale in effect (the option, else the model's default, else 0).
+    pub fn guidance(&self) -> f32 {
+        self.options
+            .guidance
+            .or(self.model.meta.guidance)
+            .unwrap_or(0.0)
     }
     /// The solver's steps (T: DDPM).
     pub fn steps(&self) -> usize {
@@ -141,18 +159,27 @@ impl DiffusionSampler {
 
     /// Runs Algorithm 1 for `samples` samples with the given noise, reporting every step. The
     /// batch holds `noised_slots.len()` poses per sample (movable first); see [`Self::movable_poses`].
+    /// With a `guide`, its physics guidance nudges the predicted x0 in the late steps.
     pub fn run_steps(
         &mut self,
         inputs: &SceneInputs,
         noise: &mut dyn NoiseSource,
         observer: &mut dyn DenoiseObserver,
+        guide: Option<&PhysicsGuide>,
     ) -> Result<Vec<PoseVec>, ModelError> {
         let encoded = self.model.encode(inputs)?;
         let schedule = self.model.meta.schedule.clone();
-        let mut predictor = ScenePredictor {
-            model: &mut self.model,
+        let meta = self.model.meta.clone();
+        let mut predictor = GuidedPredictor {
+            inner: ScenePredictor {
+                model: &mut self.model,
+                inputs,
+                encoded: &encoded,
+            },
+            schedule: &schedule,
+            meta: &meta,
             inputs,
-            encoded: &encoded,
+            guide,
         };
         // Each sample holds one pose per noised object (the movable first).
         let batch = self.options.samples * inputs.noised_slots.len();
@@ -176,6 +203,74 @@ impl DiffusionSampler {
     }
 }
 
+/// Physics guidance: in the late steps (t <= T/2, where the predicted clean pose x0 is
+/// meaningful) each sample's x0 is moved out of the scene's obstacles (the table and the other
+/// objects' collision shapes: parry contacts, each pushing along its normal by its depth below
+/// [`super::PLACEMENT_CLEARANCE_M`]), times `scale`, by adjusting the predicted noise so that
+/// the sampler's update heads for the nudged x0 (`ε' = ε - sqrt(ᾱ_t / (1 - ᾱ_t)) Δx0`). It uses
+/// the scene's geometry, never the relation's region: the model still chooses where.
+pub struct PhysicsGuide {
+    pub obstacles: Obstacles,
+    pub shape: parry3d::shape::SharedShape,
+    pub scale: f32,
+    /// The last guided step's (cost_m, push_m) per sample, for the observer.
+    pub last: std::cell::RefCell<Vec<(f32, f32)>>,
+}
+
+impl PhysicsGuide {
+    /// Guidance acts at t <= this (1-based timesteps).
+    pub fn from_t(total_steps: usize) -> usize {
+        total_steps / 2
+    }
+}
+
+struct GuidedPredictor<'a, P> {
+    inner: P,
+    schedule: &'a ddpm::Schedule,
+    meta: &'a crate::model::sport::ModelMeta,
+    inputs: &'a SceneInputs,
+    guide: Option<&'a PhysicsGuide>,
+}
+
+impl<P: ddpm::NoisePredictor<Error = ModelError>> ddpm::NoisePredictor for GuidedPredictor<'_, P> {
+    type Error = ModelError;
+    fn predict(&mut self, x_t: &[PoseVec], t: usize) -> Result<Vec<PoseVec>, ModelError> {
+        let mut eps = self.inner.predict(x_t, t)?;
+        let Some(guide) = self.guide.filter(|g| g.scale > 0.0) else {
+            return Ok(eps);
+        };
+        if t > PhysicsGuide::from_t(self.schedule.steps()) || eps.len() != x_t.len() {
+            return Ok(eps);
+        }
+        let ab = self.schedule.alpha_bars[t - 1];
+        let (sa, sn) = (ab.sqrt(), (1.0 - ab).sqrt());
+        let model_from_world = self.inputs.world_from_model.rotation.inverse();
+        let stride = self.inputs.noised_slots.len().max(1);
+        let mut last = Vec::with_capacity(x_t.len() / stride);
+        for i in (0..x_t.len()).step_by(stride) {
+            let x0: PoseVec = std::array::from_fn(|k| {
+                ((x_t[i][k] as f64 - sn * eps[i][k] as f64) / sa) as f32
+            });
+            let Ok(pose) = self.inputs.world_from_object(self.meta, &x0) else {
+                last.push((0.0, 0.0));
+                continue;
+            };
+            let (cost_m, push) =
+                guide
+                    .obstacles
+                    .separation_m(guide.shape.as_ref(), &pose, super::PLACEMENT_CLEARANCE_M);
+            last.push((cost_m, push.length()));
+            let delta = model_from_world * (push * guide.scale);
+            for (k, d) in delta.to_array().iter().enumerate() {
+                let d_norm = (*d / self.meta.translation_scale_m[k]) as f64;
+                eps[i][k] = (eps[i][k] as f64 - sa / sn * d_norm) as f32;
+            }
+        }
+        *guide.last.borrow_mut() = last;
+        Ok(eps)
+    }
+}
+
 /// Turns each step's normalised vectors into poses and verdicts for the sampler observer.
 struct StepReporter<'a> {
     meta: &'a crate::model::sport::ModelMeta,
@@ -184,6 +279,7 @@ struct StepReporter<'a> {
     /// Poses per sample in the batch (the movable one first).
     stride: usize,
     judge: &'a dyn Fn(&Pose3) -> Option<Verdict>,
+    guide: Option<&'a PhysicsGuide>,
     observer: &'a mut dyn SamplerObserver,
 }
 
@@ -204,6 +300,7 @@ impl DenoiseObserver for StepReporter<'_> {
             steps: self.steps,
             world_from_object: &poses,
             verdicts: &verdicts,
+            guidance: &self.guide.map(|g| g.last.take()).unwrap_or_default(),
         });
     }
 }
@@ -242,6 +339,15 @@ impl GoalSampler for DiffusionSampler {
         let steps = self.model.meta.schedule.steps();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
         let meta = self.model.meta.clone();
+        let guide = PhysicsGuide {
+            obstacles: Obstacles::new(
+                &scene.table,
+                &BodySpec::all_except(&scene.objects, movable.id),
+            )?,
+            shape: collision_shape(movable.id, &movable.shape)?,
+            scale: self.guidance(),
+            last: Default::default(),
+        };
         let finals = {
             let mut reporter = StepReporter {
                 meta: &meta,
@@ -249,18 +355,20 @@ impl GoalSampler for DiffusionSampler {
                 steps,
                 stride: inputs.noised_slots.len(),
                 judge: &judge,
+                guide: Some(&guide),
                 observer,
             };
-            self.run_steps(&inputs, &mut ddpm::RngNoise(&mut rng), &mut reporter)?
+            self.run_steps(
+                &inputs,
+                &mut ddpm::RngNoise(&mut rng),
+                &mut reporter,
+                Some(&guide),
+            )?
         };
 
         // Pick among the samples by physics (and, for `full`, the parsed relation); the
         // least penetrating one when no sample passes.
-        let obstacles = Obstacles::new(
-            &scene.table,
-            &BodySpec::all_except(&scene.objects, movable.id),
-        )?;
-        let shape = collision_shape(movable.id, &movable.shape)?;
+        let (obstacles, shape) = (&guide.obstacles, &guide.shape);
         let mut drawn: Vec<(usize, Pose3, Verdict, f32)> = Vec::new();
         for (index, v) in finals.iter().step_by(inputs.noised_slots.len()).enumerate() {
             let Ok(pose) = inputs.world_from_object(&meta, v) else {

@@ -46,6 +46,9 @@ pub struct DenoiseStep<'a> {
     pub world_from_object: &'a [Option<Pose3>],
     /// The relation at each sample's pose (reported, never used by the model).
     pub verdicts: &'a [Option<Verdict>],
+    /// Physics guidance at this step, per sample: (cost_m, push_m), the predicted x0's total
+    /// penetration and the length of the nudge; empty where guidance did not act.
+    pub guidance: &'a [(f32, f32)],
 }
 
 /// Receives what a sampler does, step by step.

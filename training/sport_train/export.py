@@ -210,9 +210,15 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--out", required=True)
+    p.add_argument("--guidance", type=float, default=None,
+                   help="default physics-guidance scale for the Rust sampler (metadata sport.guidance; "
+                        "absent: 0, the paper's sampler)")
     args = p.parse_args(argv)
+    if args.guidance is not None and not args.guidance >= 0:
+        p.error(f"--guidance {args.guidance}: expected a number >= 0")
     model, ckpt = load_checkpoint(args.checkpoint)
-    export(model, ckpt, args.out)
+    extra = {"sport.guidance": repr(float(args.guidance))} if args.guidance is not None else {}
+    export(model, ckpt, args.out, extra_meta=extra)
     worst = check_parity(model, args.out)
     print(f"exported {args.out}/encoder.onnx and denoiser.onnx (step {ckpt.get('step')}); "
           f"onnxruntime matches PyTorch within {worst:.2e} at unseen shapes")
