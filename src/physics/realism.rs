@@ -148,6 +148,47 @@ impl Obstacles {
         }
         (cost, push)
     }
+
+    /// How far `shape` at `pose` can fall straight down before it touches anything (the table
+    /// included), up to `max_m`; `None` when nothing is below within `max_m`.
+    pub fn drop_m(
+        &self,
+        shape: &dyn parry3d::shape::Shape,
+        pose: &Pose3,
+        max_m: f32,
+    ) -> Option<f32> {
+        let options = parry3d::query::ShapeCastOptions::with_max_time_of_impact(max_m);
+        let down = glamx::Vec3::new(0.0, 0.0, -1.0);
+        self.shapes
+            .iter()
+            .filter_map(|(_, s, p)| {
+                parry3d::query::cast_shapes(pose, down, shape, p, glamx::Vec3::ZERO, s.as_ref(), options)
+                    .ok()
+                    .flatten()
+                    .map(|hit| hit.time_of_impact)
+            })
+            .min_by(f32::total_cmp)
+    }
+
+    /// What physics guidance descends: penetration closer than `clearance_m` (each contact
+    /// pushes along its normal, [`Self::separation_m`]) and, where nothing penetrates, the
+    /// unsupported height (the object would fall: it is pushed down to rest `clearance_m` above
+    /// what is below it). Returns (cost_m, push).
+    pub fn guidance_push_m(
+        &self,
+        shape: &dyn parry3d::shape::Shape,
+        pose: &Pose3,
+        clearance_m: f32,
+    ) -> (f32, glamx::Vec3) {
+        let (cost, push) = self.separation_m(shape, pose, clearance_m);
+        if cost > 0.0 {
+            return (cost, push);
+        }
+        match self.drop_m(shape, pose, 0.5) {
+            Some(gap) if gap > clearance_m => (gap - clearance_m, glamx::Vec3::new(0.0, 0.0, clearance_m - gap)),
+            _ => (0.0, glamx::Vec3::ZERO),
+        }
+    }
 }
 
 /// Places `movable` among `others` (at their current poses) and simulates: the paper's check.
@@ -250,6 +291,16 @@ mod tests {
         // Apart: no cost, no push.
         let far = Pose3::from_translation(Vec3::new(0.3, 0.3, 0.01));
         assert_eq!(obstacles.separation_m(shape.as_ref(), &far, 0.001).0, 0.0);
+        // Floating: guidance pushes down to rest on what is below (the table here: 9 mm gap;
+        // above the other box: its top at 6 cm).
+        let (cost, push) = obstacles.guidance_push_m(shape.as_ref(), &far, 0.001);
+        assert!((cost - 0.009).abs() < 5e-4 && (push.z + 0.009).abs() < 5e-4, "{cost} {push:?}");
+        let above = Pose3::from_translation(Vec3::new(0.0, 0.0, 0.1));
+        let (_, push) = obstacles.guidance_push_m(shape.as_ref(), &above, 0.001);
+        assert!((push.z + 0.039).abs() < 1e-3, "lands on the other box: {push:?}");
+        // Resting: nothing to do.
+        let resting = Pose3::from_translation(Vec3::new(0.3, 0.3, 0.001));
+        assert!(obstacles.guidance_push_m(shape.as_ref(), &resting, 0.001).0 < 1e-4);
     }
 
     #[test]

@@ -206,7 +206,8 @@ impl DiffusionSampler {
 /// Physics guidance: in the late steps (t <= T/2, where the predicted clean pose x0 is
 /// meaningful) each sample's x0 is moved out of the scene's obstacles (the table and the other
 /// objects' collision shapes: parry contacts, each pushing along its normal by its depth below
-/// [`super::PLACEMENT_CLEARANCE_M`]), times `scale`, by adjusting the predicted noise so that
+/// [`super::PLACEMENT_CLEARANCE_M`]) or, where it penetrates nothing but would fall, down onto
+/// what is below it ([`Obstacles::guidance_push_m`]), times `scale`, by adjusting the predicted noise so that
 /// the sampler's update heads for the nudged x0 (`ε' = ε - sqrt(ᾱ_t / (1 - ᾱ_t)) Δx0`). It uses
 /// the scene's geometry, never the relation's region: the model still chooses where.
 pub struct PhysicsGuide {
@@ -258,7 +259,7 @@ impl<P: ddpm::NoisePredictor<Error = ModelError>> ddpm::NoisePredictor for Guide
             let (cost_m, push) =
                 guide
                     .obstacles
-                    .separation_m(guide.shape.as_ref(), &pose, super::PLACEMENT_CLEARANCE_M);
+                    .guidance_push_m(guide.shape.as_ref(), &pose, super::PLACEMENT_CLEARANCE_M);
             last.push((cost_m, push.length()));
             let delta = model_from_world * (push * guide.scale);
             for (k, d) in delta.to_array().iter().enumerate() {

@@ -77,15 +77,30 @@ def table(rows, against=None):
     return "\n".join(lines)
 
 
+def per_relation(report):
+    """The per-relation rows of one report (Table 1 by relation, with intervals)."""
+    lines = ["| relation | n | pose accuracy | physical realism | overall success |", "|---|---|---|---|---|"]
+    for row in report["per_relation"]:
+        lines.append(f"| {row['name']} | {row['overall']['n']} | "
+                     + " | ".join(fmt_rate(row[m]) for m, _ in METRICS) + " |")
+    counts = ", ".join(f"{k} {v}" for k, v in report["outcomes"])
+    lines.append(f"\noutcomes: {counts}; {report['seconds']:.0f} s")
+    return "\n".join(lines)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("reports", nargs="+", help="NAME=PATH of `sport-viz eval --json` output")
     p.add_argument("--against", help="row to test every other row against (exact McNemar)")
+    p.add_argument("--per-relation", action="store_true", help="also print each report's per-relation table")
     args = p.parse_args(argv)
     rows = [load(s) for s in args.reports]
     if args.against and args.against not in dict(rows):
         raise SystemExit(f"--against {args.against}: no such row (rows: {', '.join(n for n, _ in rows)})")
     print(table(rows, args.against))
+    if args.per_relation:
+        for name, rep in rows:
+            print(f"\n{name}:\n\n{per_relation(rep)}")
     return 0
 
 
