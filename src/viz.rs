@@ -116,6 +116,8 @@ pub struct Recording {
     start_poses: BTreeMap<u16, Pose3>,
     /// Each diffusion sample's translation path so far.
     denoise_paths: Vec<Vec<[f32; 3]>>,
+    /// Per sample: the denoising step since which its predicted x0 has been inside the region.
+    x0_inside_since: Vec<Option<usize>>,
     /// Every object's `world_from_object` in the scene as loaded.
     scene_poses: BTreeMap<u16, Pose3>,
 }
@@ -274,6 +276,7 @@ impl Recording {
             candidates: Vec::new(),
             start_poses: BTreeMap::new(),
             denoise_paths: Vec::new(),
+            x0_inside_since: Vec::new(),
             scene_poses: BTreeMap::new(),
         })
     }
@@ -360,6 +363,32 @@ impl Recording {
     }
     fn log(&self, path: &str, what: &impl rerun::AsComponents) {
         let _ = self.rec.log(path, what);
+    }
+}
+
+impl Recording {
+    /// Marks, on `denoise_step`, the step from which each sample's predicted x0 stayed inside
+    /// the region (once, when the candidates follow the last step).
+    fn mark_x0_entries(&mut self) {
+        let since = std::mem::take(&mut self.x0_inside_since);
+        for (k, s) in since.iter().enumerate() {
+            let Some(index) = s else { continue };
+            self.rec
+                .set_time_sequence(DENOISE_TIMELINE, *index as i64);
+            self.log(
+                &format!("/plots/denoise/x0_enters/{k}"),
+                &rerun::Scalars::single(1.0),
+            );
+            self.log(
+                "/denoise/log",
+                &rerun::TextLog::new(format!(
+                    "sample {k}: the predicted x0 enters the region at step {index} and stays"
+                )),
+            );
+        }
+        if !since.is_empty() {
+            let _ = self.rec.reset_time();
+        }
     }
 }
 
@@ -591,6 +620,7 @@ impl SamplerObserver for Recording {
         let _ = self.rec.reset_time();
         if step.index == 0 {
             self.denoise_paths = vec![Vec::new(); step.world_from_object.len()];
+            self.x0_inside_since = vec![None; step.world_from_object.len()];
             // The movable cloud in its own frame, static under each sample's moving transform.
             if let Some((pts, id)) = self.movable_cloud.as_ref().zip(
                 self.roles
@@ -614,6 +644,15 @@ impl SamplerObserver for Recording {
                             &format!("/world/denoise/{k}/axes"),
                             &rerun::TransformAxes3D::new(0.05),
                         );
+                        // The predicted clean pose x0: a pale ghost of the same cloud.
+                        self.log_static(
+                            &format!("/world/denoise_x0/{k}/cloud"),
+                            &rerun::Points3D::new(local.iter().copied())
+                                .with_colors([rerun::Color::from_unmultiplied_rgba(
+                                    255, 255, 255, 110,
+                                )])
+                                .with_radii([0.0012]),
+                        );
                     }
                 }
             }
@@ -630,6 +669,18 @@ impl SamplerObserver for Recording {
                     .with_colors([rgba([255, 0, 255])])
                     .with_radii([0.001]);
                 self.log(&format!("/world/denoise_path/{k}"), &strip);
+            }
+            if let Some(Some(x0)) = step.predicted_x0.get(k) {
+                self.log(&format!("/world/denoise_x0/{k}"), &transform(x0));
+            }
+            if let Some(Some(v)) = step.predicted_x0_verdicts.get(k) {
+                self.log(
+                    &format!("/plots/denoise/x0_margin_m/{k}"),
+                    &rerun::Scalars::single(v.margin_m as f64),
+                );
+                if let Some(since) = self.x0_inside_since.get_mut(k) {
+                    *since = if v.holds { since.or(Some(step.index)) } else { None };
+                }
             }
             if let Some((cost_m, push_m)) = step.guidance.get(k) {
                 self.log(
@@ -655,6 +706,7 @@ impl SamplerObserver for Recording {
     }
 
     fn on_candidate(&mut self, c: &Candidate) {
+        self.mark_x0_entries();
         self.rec
             .set_time_sequence(CANDIDATE_TIMELINE, c.index as i64);
         let t = c.world_from_object.translation;

@@ -162,6 +162,13 @@ fn a_diffusion_run_records_all_200_denoising_steps() {
         "/world/denoise_path/0",
         "/plots/denoise/margin_m/0",
         "/plots/denoise/inside/0",
+        // The model's imagination: the predicted x0 at every step, and its margin.
+        "/world/denoise_x0/0",
+        "/world/denoise_x0/0/cloud",
+        "/plots/denoise/x0_margin_m/0",
+        // Physics guidance (the committed model's default) per step.
+        "/plots/denoise/guidance_cost_m/0",
+        "/plots/denoise/guidance_push_m/0",
     ] {
         assert!(entities.iter().any(|x| x == e), "{e} missing: {entities:?}");
     }

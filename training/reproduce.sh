@@ -16,8 +16,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/train}
 RUN=${RUN:-runs/sport-minilm}
-WARMUP_STEPS=${WARMUP_STEPS:-2000}  # the committed model: 2,000 steps at lr 3e-4 ...
-STEPS=${STEPS:-2250}                # ... then on to 2,250 at 1e-4
+WARMUP_STEPS=${WARMUP_STEPS:-1750}  # the committed model: 1,750 steps at lr 3e-4 ...
+STEPS=${STEPS:-2000}                # ... then on to 2,000 at 1e-4
 THREADS=${THREADS:-2}
 bash .ci/setup
 cargo run --release -- gen --split train --instances 40000 --out "$DATA"

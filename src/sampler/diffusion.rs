@@ -216,6 +216,9 @@ pub struct PhysicsGuide {
     pub scale: f32,
     /// The last guided step's (cost_m, push_m) per sample, for the observer.
     pub last: std::cell::RefCell<Vec<(f32, f32)>>,
+    /// The last step's predicted clean pose x0 of each sample's movable object (normalised,
+    /// model frame; after guidance's nudge): the model's "imagination", for the observer.
+    pub x0: std::cell::RefCell<Vec<PoseVec>>,
 }
 
 impl PhysicsGuide {
@@ -237,23 +240,34 @@ impl<P: ddpm::NoisePredictor<Error = ModelError>> ddpm::NoisePredictor for Guide
     type Error = ModelError;
     fn predict(&mut self, x_t: &[PoseVec], t: usize) -> Result<Vec<PoseVec>, ModelError> {
         let mut eps = self.inner.predict(x_t, t)?;
-        let Some(guide) = self.guide.filter(|g| g.scale > 0.0) else {
+        let Some(guide) = self.guide else {
             return Ok(eps);
         };
-        if t > PhysicsGuide::from_t(self.schedule.steps()) || eps.len() != x_t.len() {
+        if eps.len() != x_t.len() {
             return Ok(eps);
         }
         let ab = self.schedule.alpha_bars[t - 1];
         let (sa, sn) = (ab.sqrt(), (1.0 - ab).sqrt());
-        let model_from_world = self.inputs.world_from_model.rotation.inverse();
         let stride = self.inputs.noised_slots.len().max(1);
+        let x0_of = |x: &PoseVec, e: &PoseVec| -> PoseVec {
+            std::array::from_fn(|k| ((x[k] as f64 - sn * e[k] as f64) / sa) as f32)
+        };
+        let guided = guide.scale > 0.0 && t <= PhysicsGuide::from_t(self.schedule.steps());
+        if !guided {
+            *guide.x0.borrow_mut() = (0..x_t.len())
+                .step_by(stride)
+                .map(|i| x0_of(&x_t[i], &eps[i]))
+                .collect();
+            return Ok(eps);
+        }
+        let model_from_world = self.inputs.world_from_model.rotation.inverse();
         let mut last = Vec::with_capacity(x_t.len() / stride);
+        let mut imagined = Vec::with_capacity(x_t.len() / stride);
         for i in (0..x_t.len()).step_by(stride) {
-            let x0: PoseVec = std::array::from_fn(|k| {
-                ((x_t[i][k] as f64 - sn * eps[i][k] as f64) / sa) as f32
-            });
+            let x0 = x0_of(&x_t[i], &eps[i]);
             let Ok(pose) = self.inputs.world_from_object(self.meta, &x0) else {
                 last.push((0.0, 0.0));
+                imagined.push(x0);
                 continue;
             };
             let (cost_m, push) =
@@ -266,8 +280,10 @@ impl<P: ddpm::NoisePredictor<Error = ModelError>> ddpm::NoisePredictor for Guide
                 let d_norm = (*d / self.meta.translation_scale_m[k]) as f64;
                 eps[i][k] = (eps[i][k] as f64 - sa / sn * d_norm) as f32;
             }
+            imagined.push(x0_of(&x_t[i], &eps[i]));
         }
         *guide.last.borrow_mut() = last;
+        *guide.x0.borrow_mut() = imagined;
         Ok(eps)
     }
 }
@@ -295,6 +311,20 @@ impl DenoiseObserver for StepReporter<'_> {
             .iter()
             .map(|p| p.as_ref().and_then(|p| (self.judge)(p)))
             .collect();
+        // x_T has no prediction yet; afterwards, the x0 predicted at the step just taken.
+        let x0: Vec<Option<Pose3>> = match self.guide {
+            Some(g) if t <= self.steps => g
+                .x0
+                .take()
+                .iter()
+                .map(|v| self.inputs.world_from_object(self.meta, v).ok())
+                .collect(),
+            _ => Vec::new(),
+        };
+        let x0_verdicts: Vec<Option<Verdict>> = x0
+            .iter()
+            .map(|p| p.as_ref().and_then(|p| (self.judge)(p)))
+            .collect();
         self.observer.on_denoise_step(&DenoiseStep {
             index: self.steps + 1 - t,
             t,
@@ -302,6 +332,8 @@ impl DenoiseObserver for StepReporter<'_> {
             world_from_object: &poses,
             verdicts: &verdicts,
             guidance: &self.guide.map(|g| g.last.take()).unwrap_or_default(),
+            predicted_x0: &x0,
+            predicted_x0_verdicts: &x0_verdicts,
         });
     }
 }
@@ -348,6 +380,7 @@ impl GoalSampler for DiffusionSampler {
             shape: collision_shape(movable.id, &movable.shape)?,
             scale: self.guidance(),
             last: Default::default(),
+            x0: Default::default(),
         };
         let finals = {
             let mut reporter = StepReporter {

@@ -49,6 +49,10 @@ pub struct DenoiseStep<'a> {
     /// Physics guidance at this step, per sample: (cost_m, push_m), the predicted x0's total
     /// penetration and the length of the nudge; empty where guidance did not act.
     pub guidance: &'a [(f32, f32)],
+    /// The clean pose x0 each sample's prediction at this step implies (the model's
+    /// "imagination"; empty for `x_T`), and the relation there.
+    pub predicted_x0: &'a [Option<Pose3>],
+    pub predicted_x0_verdicts: &'a [Option<Verdict>],
 }
 
 /// Receives what a sampler does, step by step.
