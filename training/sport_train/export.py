@@ -136,12 +136,12 @@ def export(model, ckpt, out, extra_meta=None, check=True):
                   torch.export.Dim("points"))
     enc_dyn = ({0: B, 1: L}, {0: B, 1: L}, {0: B, 1: O, 2: P}, {0: B, 1: O}, {0: B})
     with torch.no_grad():
-        _export(_Encoder(model), [ex[k] for k in ENCODER_INPUTS], ENCODER_INPUTS, ENCODER_OUTPUTS, enc_dyn,
+        _export(_Encoder(model).eval(), [ex[k] for k in ENCODER_INPUTS], ENCODER_INPUTS, ENCODER_OUTPUTS, enc_dyn,
                 out / "encoder.onnx", meta)
         context, cmask, shape = model.encoder(*[ex[k] for k in ENCODER_INPUTS])
         N = torch.export.Dim("context_len")
         den_dyn = ({0: B, 1: N}, {0: B, 1: N}, {0: B, 1: O}, {0: B, 1: O}, {0: B, 1: O}, {0: B})
-        _export(_Denoiser(model), [context, cmask, shape, ex["object_type"], ex["poses"], ex["t"]],
+        _export(_Denoiser(model).eval(), [context, cmask, shape, ex["object_type"], ex["poses"], ex["t"]],
                 DENOISER_INPUTS, DENOISER_OUTPUTS, den_dyn, out / "denoiser.onnx", meta)
     # The weights alone (no optimiser state), so PyTorch can rerun the committed model.
     atomic = out / "model.pt.tmp"
