@@ -135,6 +135,28 @@ pub fn sample<P: NoisePredictor>(
     sample_with_noise(schedule, predictor, batch, &mut RngNoise(rng), observer)
 }
 
+/// One predictor call, checked: one finite prediction per pose in the batch.
+fn checked_predict<P: NoisePredictor>(
+    predictor: &mut P,
+    x: &[PoseVec],
+    t: usize,
+) -> Result<Vec<PoseVec>, SampleError<P::Error>> {
+    let eps = predictor
+        .predict(x, t)
+        .map_err(|source| SampleError::Predictor { t, source })?;
+    if eps.len() != x.len() {
+        return Err(SampleError::BatchSize {
+            t,
+            expected: x.len(),
+            got: eps.len(),
+        });
+    }
+    if eps.iter().flatten().any(|v| !v.is_finite()) {
+        return Err(SampleError::NonFinite { t });
+    }
+    Ok(eps)
+}
+
 /// Algorithm 1 with the noise given (the PyTorch sampler, fed the same noise, must agree).
 pub fn sample_with_noise<P: NoisePredictor>(
     schedule: &Schedule,
@@ -148,19 +170,7 @@ pub fn sample_with_noise<P: NoisePredictor>(
         .collect();
     observer.on_step(schedule.steps() + 1, &x);
     for t in (1..=schedule.steps()).rev() {
-        let eps = predictor
-            .predict(&x, t)
-            .map_err(|source| SampleError::Predictor { t, source })?;
-        if eps.len() != batch {
-            return Err(SampleError::BatchSize {
-                t,
-                expected: batch,
-                got: eps.len(),
-            });
-        }
-        if eps.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(SampleError::NonFinite { t });
-        }
+        let eps = checked_predict(predictor, &x, t)?;
         let (a, ab, b) = (
             schedule.alphas[t - 1],
             schedule.alpha_bars[t - 1],
@@ -213,19 +223,7 @@ pub fn sample_ddim<P: NoisePredictor>(
     observer.on_step(schedule.steps() + 1, &x);
     for (j, &t) in timesteps.iter().enumerate() {
         let s = timesteps.get(j + 1).copied().unwrap_or(0);
-        let eps = predictor
-            .predict(&x, t)
-            .map_err(|source| SampleError::Predictor { t, source })?;
-        if eps.len() != batch {
-            return Err(SampleError::BatchSize {
-                t,
-                expected: batch,
-                got: eps.len(),
-            });
-        }
-        if eps.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(SampleError::NonFinite { t });
-        }
+        let eps = checked_predict(predictor, &x, t)?;
         let ab_t = schedule.alpha_bars[t - 1];
         let ab_s = if s == 0 {
             1.0
