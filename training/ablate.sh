@@ -30,15 +30,17 @@ reports=()
 for arm in $ARMS; do
   run="runs/ablate-$arm"
   f=$(flags "$arm")
-  # shellcheck disable=SC2086
-  (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --out "../$run" \
-    --steps "$STEPS" --batch 64 --draws 8 --lr 3e-4 --threads "$THREADS" $f)
-  [ -f "$run/model/denoiser.onnx" ] || (cd training && ../.venv/bin/python -m sport_train.export \
-    --checkpoint "../$run/checkpoint.pt" --out "../$run/model")
   if [ ! -s "$run/eval.json" ]; then
+    # shellcheck disable=SC2086
+    (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --out "../$run" \
+      --steps "$STEPS" --batch 64 --draws 8 --lr 3e-4 --threads "$THREADS" $f)
+    (cd training && ../.venv/bin/python -m sport_train.export \
+      --checkpoint "../$run/checkpoint.pt" --out "../$run/model")
     target/release/sport-viz eval --instances "$INSTANCES" --model "$run/model" --json > "$run/eval.json.tmp"
     mv "$run/eval.json.tmp" "$run/eval.json"
   fi
   reports+=("$arm=$run/eval.json")
 done
-(cd training && ../.venv/bin/python -m sport_train.ablation "${reports[@]/=/=../}" --against paper-faithful)
+against=()
+case " $ARMS " in *" paper-faithful "*) against=(--against paper-faithful) ;; esac
+(cd training && ../.venv/bin/python -m sport_train.ablation "${reports[@]/=/=../}" "${against[@]}")
