@@ -131,7 +131,9 @@ impl SamplerArgs {
         }
     }
     fn build(&self, seed: u64) -> Result<Box<dyn GoalSampler>> {
-        Ok(self.kind().build(&self.model_dir(), self.diffusion(), seed)?)
+        Ok(self
+            .kind()
+            .build(&self.model_dir(), self.diffusion(), seed)?)
     }
 }
 

@@ -373,8 +373,7 @@ impl Recording {
         let since = std::mem::take(&mut self.x0_inside_since);
         for (k, s) in since.iter().enumerate() {
             let Some(index) = s else { continue };
-            self.rec
-                .set_time_sequence(DENOISE_TIMELINE, *index as i64);
+            self.rec.set_time_sequence(DENOISE_TIMELINE, *index as i64);
             self.log(
                 &format!("/plots/denoise/x0_enters/{k}"),
                 &rerun::Scalars::single(1.0),
@@ -679,7 +678,11 @@ impl SamplerObserver for Recording {
                     &rerun::Scalars::single(v.margin_m as f64),
                 );
                 if let Some(since) = self.x0_inside_since.get_mut(k) {
-                    *since = if v.holds { since.or(Some(step.index)) } else { None };
+                    *since = if v.holds {
+                        since.or(Some(step.index))
+                    } else {
+                        None
+                    };
                 }
             }
             if let Some((cost_m, push_m)) = step.guidance.get(k) {

@@ -349,7 +349,10 @@ fn zero_samples_zero_instances_and_out_of_range_steps_are_clear_errors() {
         (&[DEMO, "--guidance", "-1"], "--guidance"),
         (&[DEMO, "--samples", "0"], "--samples"),
         (&[DEMO, "--steps", "0"], "--steps"),
-        (&[DEMO, "--steps", "201"], "trained with 200 diffusion steps"),
+        (
+            &[DEMO, "--steps", "201"],
+            "trained with 200 diffusion steps",
+        ),
         (&["eval", "--instances", "0"], "--instances 0"),
         (&["eval", "--instances", "2", "--samples", "0"], "--samples"),
     ];

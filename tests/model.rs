@@ -506,7 +506,10 @@ fn verified_selection_never_returns_an_unverified_sample_when_a_verified_one_exi
     for (select, cmd) in [
         (Selection::Physics, DEMO_CMD),
         (Selection::Full, DEMO_CMD),
-        (Selection::Physics, "put the orange can behind the blue plate"),
+        (
+            Selection::Physics,
+            "put the orange can behind the blue plate",
+        ),
     ] {
         let mut s = sampler_with(DiffusionOptions {
             samples: 8,
@@ -597,7 +600,8 @@ fn physics_guidance_lowers_the_penetration_of_the_samples() {
         .unwrap()
         .seed(11);
         let mut seen = Candidates(vec![]);
-        pipeline::run_with(&scene, cmd, &RunOptions::default(), &mut s, &mut seen).expect("samples");
+        pipeline::run_with(&scene, cmd, &RunOptions::default(), &mut s, &mut seen)
+            .expect("samples");
         assert_eq!(seen.0.len(), 16);
         seen.0.iter().map(|c| c.penetration_m).sum::<f32>()
     };

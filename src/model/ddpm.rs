@@ -230,7 +230,10 @@ pub fn sample_ddim<P: NoisePredictor>(
         } else {
             schedule.alpha_bars[s - 1]
         };
-        let sigma = eta * ((1.0 - ab_s) / (1.0 - ab_t) * (1.0 - ab_t / ab_s)).max(0.0).sqrt();
+        let sigma = eta
+            * ((1.0 - ab_s) / (1.0 - ab_t) * (1.0 - ab_t / ab_s))
+                .max(0.0)
+                .sqrt();
         let dir = (1.0 - ab_s - sigma * sigma).max(0.0).sqrt();
         for (i, (xi, ei)) in x.iter_mut().zip(&eps).enumerate() {
             for k in 0..POSE_DIM {
@@ -339,7 +342,10 @@ mod tests {
         let ts = strided_timesteps(200, 20);
         assert_eq!(ts.len(), 20);
         assert_eq!((ts[0], ts[19]), (200, 10));
-        assert_eq!(strided_timesteps(200, 200), (1..=200).rev().collect::<Vec<_>>());
+        assert_eq!(
+            strided_timesteps(200, 200),
+            (1..=200).rev().collect::<Vec<_>>()
+        );
         assert_eq!(strided_timesteps(10, 3), vec![10, 7, 4]);
     }
 
@@ -353,8 +359,16 @@ mod tests {
         let ts = strided_timesteps(200, n_steps);
         let n = 4000;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let xs = sample_ddim(&schedule, &mut model, n, &ts, 0.0, &mut RngNoise(&mut rng), &mut ())
-            .unwrap();
+        let xs = sample_ddim(
+            &schedule,
+            &mut model,
+            n,
+            &ts,
+            0.0,
+            &mut RngNoise(&mut rng),
+            &mut (),
+        )
+        .unwrap();
         let ab_t = *schedule.alpha_bars.last().unwrap();
         let s_t = (ab_t * std * std + 1.0 - ab_t).sqrt();
         for k in 0..POSE_DIM {
@@ -389,8 +403,16 @@ mod tests {
         let ts = strided_timesteps(200, 20);
         let run = |seed| {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-            sample_ddim(&schedule, &mut gaussian(), 16, &ts, 0.0, &mut RngNoise(&mut rng), &mut ())
-                .unwrap()
+            sample_ddim(
+                &schedule,
+                &mut gaussian(),
+                16,
+                &ts,
+                0.0,
+                &mut RngNoise(&mut rng),
+                &mut (),
+            )
+            .unwrap()
         };
         assert_eq!(run(7), run(7));
         assert_ne!(run(7), run(8));

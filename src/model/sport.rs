@@ -13,8 +13,8 @@ use super::runtime::{self, port};
 use super::text::{TextStates, TEXT_DIM};
 use super::ModelError;
 use crate::geometry::{pose9_from_pose, pose_from_pose9, Pose3, Vec2, Vec3};
-use crate::relation::ViewFrame;
 use crate::pipeline::Role;
+use crate::relation::ViewFrame;
 use ort::session::Session;
 use ort::value::{TensorElementType, TensorRef};
 use std::path::{Path, PathBuf};
@@ -195,7 +195,9 @@ fn meta_of(session: &Session, path: &Path) -> Result<ModelMeta, ModelError> {
                 v.parse::<f32>()
                     .ok()
                     .filter(|g| g.is_finite() && *g >= 0.0)
-                    .ok_or_else(|| bad(format!("sport.guidance is '{v}', expected a number >= 0")))?,
+                    .ok_or_else(|| {
+                        bad(format!("sport.guidance is '{v}', expected a number >= 0"))
+                    })?,
             ),
         },
         free_references: match get("sport.noised")?.as_str() {
@@ -341,7 +343,11 @@ impl SportModel {
             if *role == Role::Movable {
                 movable_slot = Some(slot);
             }
-            poses.extend_from_slice(&self.meta.normalise(&pose9_from_pose(&(model_from_world * pose))));
+            poses.extend_from_slice(
+                &self
+                    .meta
+                    .normalise(&pose9_from_pose(&(model_from_world * pose))),
+            );
             ids.push(*id);
         }
         let movable_slot = movable_slot.ok_or_else(|| {

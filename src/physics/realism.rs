@@ -162,10 +162,18 @@ impl Obstacles {
         self.shapes
             .iter()
             .filter_map(|(_, s, p)| {
-                parry3d::query::cast_shapes(pose, down, shape, p, glamx::Vec3::ZERO, s.as_ref(), options)
-                    .ok()
-                    .flatten()
-                    .map(|hit| hit.time_of_impact)
+                parry3d::query::cast_shapes(
+                    pose,
+                    down,
+                    shape,
+                    p,
+                    glamx::Vec3::ZERO,
+                    s.as_ref(),
+                    options,
+                )
+                .ok()
+                .flatten()
+                .map(|hit| hit.time_of_impact)
             })
             .min_by(f32::total_cmp)
     }
@@ -185,7 +193,10 @@ impl Obstacles {
             return (cost, push);
         }
         match self.drop_m(shape, pose, 0.5) {
-            Some(gap) if gap > clearance_m => (gap - clearance_m, glamx::Vec3::new(0.0, 0.0, clearance_m - gap)),
+            Some(gap) if gap > clearance_m => (
+                gap - clearance_m,
+                glamx::Vec3::new(0.0, 0.0, clearance_m - gap),
+            ),
             _ => (0.0, glamx::Vec3::ZERO),
         }
     }
@@ -294,10 +305,16 @@ mod tests {
         // Floating: guidance pushes down to rest on what is below (the table here: 9 mm gap;
         // above the other box: its top at 6 cm).
         let (cost, push) = obstacles.guidance_push_m(shape.as_ref(), &far, 0.001);
-        assert!((cost - 0.009).abs() < 5e-4 && (push.z + 0.009).abs() < 5e-4, "{cost} {push:?}");
+        assert!(
+            (cost - 0.009).abs() < 5e-4 && (push.z + 0.009).abs() < 5e-4,
+            "{cost} {push:?}"
+        );
         let above = Pose3::from_translation(Vec3::new(0.0, 0.0, 0.1));
         let (_, push) = obstacles.guidance_push_m(shape.as_ref(), &above, 0.001);
-        assert!((push.z + 0.039).abs() < 1e-3, "lands on the other box: {push:?}");
+        assert!(
+            (push.z + 0.039).abs() < 1e-3,
+            "lands on the other box: {push:?}"
+        );
         // Resting: nothing to do.
         let resting = Pose3::from_translation(Vec3::new(0.3, 0.3, 0.001));
         assert!(obstacles.guidance_push_m(shape.as_ref(), &resting, 0.001).0 < 1e-4);

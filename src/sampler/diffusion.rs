@@ -194,11 +194,9 @@ impl DiffusionSampler {
             let ts = ddpm::strided_timesteps(schedule.steps(), steps);
             ddpm::sample_ddim(&schedule, &mut predictor, batch, &ts, 0.0, noise, observer)
         };
-        result.map_err(|e| {
-            match e {
-                ddpm::SampleError::Predictor { source, .. } => source,
-                other => ModelError::Inference(other.to_string()),
-            }
+        result.map_err(|e| match e {
+            ddpm::SampleError::Predictor { source, .. } => source,
+            other => ModelError::Inference(other.to_string()),
         })
     }
 }
@@ -270,10 +268,11 @@ impl<P: ddpm::NoisePredictor<Error = ModelError>> ddpm::NoisePredictor for Guide
                 imagined.push(x0);
                 continue;
             };
-            let (cost_m, push) =
-                guide
-                    .obstacles
-                    .guidance_push_m(guide.shape.as_ref(), &pose, super::PLACEMENT_CLEARANCE_M);
+            let (cost_m, push) = guide.obstacles.guidance_push_m(
+                guide.shape.as_ref(),
+                &pose,
+                super::PLACEMENT_CLEARANCE_M,
+            );
             last.push((cost_m, push.length()));
             let delta = model_from_world * (push * guide.scale);
             for (k, d) in delta.to_array().iter().enumerate() {
@@ -313,12 +312,12 @@ impl DenoiseObserver for StepReporter<'_> {
             .collect();
         // x_T has no prediction yet; afterwards, the x0 predicted at the step just taken.
         let x0: Vec<Option<Pose3>> = match self.guide {
-            Some(g) if t <= self.steps => g
-                .x0
-                .take()
-                .iter()
-                .map(|v| self.inputs.world_from_object(self.meta, v).ok())
-                .collect(),
+            Some(g) if t <= self.steps => {
+                g.x0.take()
+                    .iter()
+                    .map(|v| self.inputs.world_from_object(self.meta, v).ok())
+                    .collect()
+            }
             _ => Vec::new(),
         };
         let x0_verdicts: Vec<Option<Verdict>> = x0
@@ -422,7 +421,8 @@ impl GoalSampler for DiffusionSampler {
             Selection::Penetration => least_penetrating,
             select => {
                 let poses: Vec<Pose3> = drawn.iter().map(|d| d.1).collect();
-                let realistic = realistic_placements(scene, movable, &poses, self.options.verify_threads)?;
+                let realistic =
+                    realistic_placements(scene, movable, &poses, self.options.verify_threads)?;
                 let first = |need_relation: bool| {
                     (0..drawn.len()).find(|&i| realistic[i] && (!need_relation || drawn[i].2.holds))
                 };
@@ -442,11 +442,12 @@ impl GoalSampler for DiffusionSampler {
                 accepted: Some(i) == chosen,
             });
         }
-        let (_, world_from_object, verdict, _) = chosen
-            .map(|i| drawn.swap_remove(i))
-            .ok_or(SamplerError::Degenerate {
-                samples: finals.len(),
-            })?;
+        let (_, world_from_object, verdict, _) =
+            chosen
+                .map(|i| drawn.swap_remove(i))
+                .ok_or(SamplerError::Degenerate {
+                    samples: finals.len(),
+                })?;
         Ok(Placement {
             world_from_object,
             verdict,
@@ -493,7 +494,9 @@ fn realistic_placements(
             });
         }
     })
-    .map_err(|_| SamplerError::Degenerate { samples: poses.len() })?;
+    .map_err(|_| SamplerError::Degenerate {
+        samples: poses.len(),
+    })?;
     let results = results.into_inner().unwrap_or_default();
     results
         .into_iter()
