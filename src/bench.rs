@@ -417,6 +417,42 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// Wall time (ms) of one full sample of `batch`: text encoder, scene encoder, then DDPM, or
+/// DDIM over `ddim` timesteps.
+fn timed_sample(
+    s: &mut crate::sampler::diffusion::DiffusionSampler,
+    inputs: &crate::model::sport::SceneInputs,
+    command: &str,
+    batch: usize,
+    ddim: Option<&[usize]>,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> Result<f64, String> {
+    use crate::model::ddpm::{sample_ddim, sample_with_noise, RngNoise};
+    let schedule = s.model.meta.schedule.clone();
+    let t0 = Instant::now();
+    let _ = s.text.encode(command).map_err(|e| e.to_string())?;
+    let encoded = s.model.encode(inputs).map_err(|e| e.to_string())?;
+    let mut p = crate::model::sport::ScenePredictor {
+        model: &mut s.model,
+        inputs,
+        encoded: &encoded,
+    };
+    match ddim {
+        None => sample_with_noise(&schedule, &mut p, batch, &mut RngNoise(rng), &mut ()),
+        Some(ts) => sample_ddim(
+            &schedule,
+            &mut p,
+            batch,
+            ts,
+            0.0,
+            &mut RngNoise(rng),
+            &mut (),
+        ),
+    }
+    .map_err(|e| e.to_string())?;
+    Ok(t0.elapsed().as_secs_f64() * 1e3)
+}
+
 pub fn diffusion_latency(
     model_dir: &std::path::Path,
     repeats: usize,
@@ -475,41 +511,20 @@ pub fn diffusion_latency(
     let ts = crate::model::ddpm::strided_timesteps(schedule.steps(), ddim_steps);
     let mut ddim = vec![];
     for _ in 0..repeats {
-        let t0 = Instant::now();
-        let _ = s.text.encode(command).map_err(|e| e.to_string())?;
-        let encoded = s.model.encode(&inputs).map_err(|e| e.to_string())?;
-        let mut p = ScenePredictor {
-            model: &mut s.model,
-            inputs: &inputs,
-            encoded: &encoded,
-        };
-        crate::model::ddpm::sample_ddim(
-            &schedule,
-            &mut p,
+        ddim.push(timed_sample(
+            &mut s,
+            &inputs,
+            command,
             1,
-            &ts,
-            0.0,
-            &mut RngNoise(&mut rng),
-            &mut (),
-        )
-        .map_err(|e| e.to_string())?;
-        ddim.push(ms(t0));
+            Some(&ts),
+            &mut rng,
+        )?);
     }
     let mut rows = vec![];
     for &b in batches {
         let mut times = vec![];
         for _ in 0..repeats {
-            let t0 = Instant::now();
-            let _ = s.text.encode(command).map_err(|e| e.to_string())?;
-            let encoded = s.model.encode(&inputs).map_err(|e| e.to_string())?;
-            let mut p = ScenePredictor {
-                model: &mut s.model,
-                inputs: &inputs,
-                encoded: &encoded,
-            };
-            sample_with_noise(&schedule, &mut p, b, &mut RngNoise(&mut rng), &mut ())
-                .map_err(|e| e.to_string())?;
-            times.push(ms(t0));
+            times.push(timed_sample(&mut s, &inputs, command, b, None, &mut rng)?);
             pb.inc(1);
         }
         let m = median(times);

@@ -135,6 +135,13 @@ pub fn sample<P: NoisePredictor>(
     sample_with_noise(schedule, predictor, batch, &mut RngNoise(rng), observer)
 }
 
+/// x_T: `batch` standard normal poses (step 0 of the noise source).
+fn initial_noise(batch: usize, noise: &mut dyn NoiseSource) -> Vec<PoseVec> {
+    (0..batch)
+        .map(|i| std::array::from_fn(|k| noise.normal(0, i, k)))
+        .collect()
+}
+
 /// One predictor call, checked: one finite prediction per pose in the batch.
 fn checked_predict<P: NoisePredictor>(
     predictor: &mut P,
@@ -165,9 +172,7 @@ pub fn sample_with_noise<P: NoisePredictor>(
     noise: &mut dyn NoiseSource,
     observer: &mut dyn DenoiseObserver,
 ) -> Result<Vec<PoseVec>, SampleError<P::Error>> {
-    let mut x: Vec<PoseVec> = (0..batch)
-        .map(|i| std::array::from_fn(|k| noise.normal(0, i, k)))
-        .collect();
+    let mut x = initial_noise(batch, noise);
     observer.on_step(schedule.steps() + 1, &x);
     for t in (1..=schedule.steps()).rev() {
         let eps = checked_predict(predictor, &x, t)?;
@@ -217,9 +222,7 @@ pub fn sample_ddim<P: NoisePredictor>(
     noise: &mut dyn NoiseSource,
     observer: &mut dyn DenoiseObserver,
 ) -> Result<Vec<PoseVec>, SampleError<P::Error>> {
-    let mut x: Vec<PoseVec> = (0..batch)
-        .map(|i| std::array::from_fn(|k| noise.normal(0, i, k)))
-        .collect();
+    let mut x = initial_noise(batch, noise);
     observer.on_step(schedule.steps() + 1, &x);
     for (j, &t) in timesteps.iter().enumerate() {
         let s = timesteps.get(j + 1).copied().unwrap_or(0);
