@@ -432,8 +432,38 @@ pub struct ClusterVerdict {
     pub points: usize,
     /// The cluster's points in the world (table) frame.
     pub points_world_m: Vec<Vec3>,
+    /// Became a scene object (movable, or a static obstacle when `fixed`).
     pub kept: bool,
+    /// Kept as a static obstacle (never moved, never the object to move).
+    pub fixed: bool,
     pub reason: String,
+}
+
+/// Limits of what counts as a movable tabletop object in a captured frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObjectLimits {
+    /// Clusters whose largest extent is below this are noise (a speck, a cable end).
+    pub min_size_m: f32,
+    /// Footprints wider than this are furniture, walls or devices, not objects to move.
+    pub max_footprint_m: f32,
+    pub max_height_m: f32,
+    /// An object rests on the table: its lowest seen point is at most this high (objects in
+    /// front hide the base of those behind them, so not much less).
+    pub max_base_height_m: f32,
+    /// Pixels this close to the image border mean the cluster is only partly in view.
+    pub border_px: u32,
+}
+
+impl Default for ObjectLimits {
+    fn default() -> Self {
+        ObjectLimits {
+            min_size_m: 0.015,
+            max_footprint_m: 0.45,
+            max_height_m: 0.45,
+            max_base_height_m: 0.05,
+            border_px: 2,
+        }
+    }
 }
 
 /// What the import found.
@@ -443,6 +473,10 @@ pub struct CaptureReport {
     pub plane_points_world_m: Vec<Vec3>,
     pub plane_inliers: usize,
     pub valid_pixels: usize,
+    /// Depth pixels removed as flying pixels before clustering.
+    pub flying_pixels_removed: usize,
+    /// Area of the table surface actually seen (the workspace), m².
+    pub workspace_area_m2: f32,
     pub clusters: Vec<ClusterVerdict>,
 }
 
@@ -492,31 +526,34 @@ pub fn scene_from_frame_with_masks(
     masks: Option<&ExternalMasks>,
     seed: u64,
 ) -> Result<(Scene, CaptureReport), CaptureError> {
+    let mut depth_m = depth_m;
+    let flying_pixels_removed = segmentation::remove_flying_pixels(&k, &mut depth_m);
     let pts = segmentation::camera_points_with_pixels(&k, &depth_m)?;
     if pts.is_empty() {
         return Err(CaptureError::EmptyDepth);
     }
     let cam_pts: Vec<Vec3> = pts.iter().map(|p| p.0).collect();
     let plane = segmentation::fit_plane(&cam_pts, seed)?;
-    let world_from_camera = segmentation::camera_from_table(&plane).inverse();
-    // The table's extent: its inliers in the table frame (crops clusters off the table).
+    let table_from_camera = segmentation::camera_from_table(&plane).inverse();
+    // The workspace: the part of the plane actually seen, not the infinite plane.
     let inliers: Vec<Vec3> = cam_pts
         .iter()
         .filter(|p| plane.height(**p).abs() < segmentation::PLANE_INLIER_M)
-        .map(|p| world_from_camera * *p)
+        .map(|p| table_from_camera * *p)
         .collect();
-    let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
-    for p in &inliers {
-        lo = lo.min(*p);
-        hi = hi.max(*p);
-    }
-    // Centre the world on the visible table so the table rectangle is centred at the origin.
-    let centre = Vec3::new((lo.x + hi.x) * 0.5, (lo.y + hi.y) * 0.5, 0.0);
-    let world_from_camera = Pose3::from_translation(-centre) * world_from_camera;
-    let half = [(hi.x - lo.x) * 0.5, (hi.y - lo.y) * 0.5];
+    let inliers_xy: Vec<[f32; 2]> = inliers.iter().map(|p| [p.x, p.y]).collect();
+    let workspace =
+        segmentation::Workspace::from_inliers(&inliers_xy).ok_or(CaptureError::NoObjects)?;
+    let (lo, hi) = workspace.bounds_m();
+    // Centre the world on the workspace so the table rectangle is centred at the origin.
+    let centre = Vec3::new((lo[0] + hi[0]) * 0.5, (lo[1] + hi[1]) * 0.5, 0.0);
+    let world_from_camera = Pose3::from_translation(-centre) * table_from_camera;
+    let half = [(hi[0] - lo[0]) * 0.5, (hi[1] - lo[1]) * 0.5];
+    let over_workspace =
+        |p: Vec3, margin: i64| workspace.contains(p.x + centre.x, p.y + centre.y, margin);
     let (clusters, labels): (Vec<segmentation::Cluster>, Vec<Option<String>>) = match masks {
         None => {
-            let c = segmentation::cluster_above_with_pixels(&pts, &plane);
+            let c = segmentation::cluster_above_with_pixels(&pts, &plane, Some(k.fx.min(k.fy)));
             let n = c.len();
             (c, vec![None; n])
         }
@@ -548,35 +585,151 @@ pub fn scene_from_frame_with_masks(
                 .unzip()
         }
     };
+    let limits = ObjectLimits::default();
     let mut mask = vec![0u16; depth_m.len()];
     let mut objects = Vec::new();
     let mut verdicts = Vec::new();
     for (c, given_label) in clusters.iter().zip(&labels) {
-        let world: Vec<Vec3> = c.points.iter().map(|p| world_from_camera * *p).collect();
-        let centroid = world.iter().copied().sum::<Vec3>() / world.len().max(1) as f32;
-        let on_table = centroid.x.abs() <= half[0] && centroid.y.abs() <= half[1];
+        let mut world: Vec<Vec3> = c.points.iter().map(|p| world_from_camera * *p).collect();
+        let mut pixels = c.pixels.clone();
         let mut verdict = ClusterVerdict {
-            centroid_world_m: centroid,
+            centroid_world_m: mean(&world),
             points: world.len(),
             points_world_m: world.clone(),
             kept: false,
+            fixed: false,
             reason: String::new(),
         };
-        if !on_table {
-            verdict.reason = "centroid outside the table's extent".into();
+        let extents = |pts: &[Vec3]| {
+            let bb = crate::geometry::Aabb::from_points(pts.iter().copied());
+            bb.map(|b| [b.size().x, b.size().y, b.max.z.max(0.0)])
+                .unwrap_or([0.0; 3])
+        };
+        let size = extents(&world);
+        if size[0].max(size[1]).max(size[2]) < limits.min_size_m {
+            verdict.reason = format!(
+                "smaller than {:.1} cm: noise, not an object",
+                limits.min_size_m * 100.0
+            );
             verdicts.push(verdict);
             continue;
         }
-        let id = objects.len() as u16 + 1;
-        let desc = segmentation::describe(c, &plane, &rgb);
-        let origin = Vec3::new(centroid.x, centroid.y, 0.0);
-        // Hull of the seen points and their shadow on the table: fills the unseen back.
-        let mut hull_in: Vec<Vec3> = world.iter().map(|p| *p - origin).collect();
-        hull_in.extend(
-            world
-                .iter()
-                .map(|p| Vec3::new(p.x - origin.x, p.y - origin.y, 0.0)),
+        let large = size[0].max(size[1]) > limits.max_footprint_m || size[2] > limits.max_height_m;
+        // Outliers (stray depth, flying pixels that survived) of object-sized clusters.
+        if !large {
+            let mut keep = segmentation::statistical_inliers(&world, 8, 2.0);
+            // The noise tail along each table axis (depth noise spreads a face by a few sigma;
+            // the hull would take its extreme point): the outer 0.5% per side goes.
+            let kept: Vec<Vec3> = keep.iter().map(|&i| world[i]).collect();
+            let bounds: Vec<(f32, f32)> = (0..3)
+                .map(|a| {
+                    let v: Vec<f32> = kept.iter().map(|p| p[a]).collect();
+                    (percentile(v.clone(), 0.005), percentile(v, 0.995))
+                })
+                .collect();
+            keep.retain(|&i| {
+                let p = world[i];
+                (0..2).all(|a| (bounds[a].0..=bounds[a].1).contains(&p[a])) && p.z <= bounds[2].1
+            });
+            if keep.len() < world.len() && keep.len() >= segmentation::MIN_CLUSTER_POINTS {
+                world = keep.iter().map(|&i| world[i]).collect();
+                if !pixels.is_empty() {
+                    pixels = keep.iter().map(|&i| pixels[i]).collect();
+                }
+            }
+        }
+        let size = extents(&world);
+        let base_z = percentile(world.iter().map(|p| p.z).collect(), 0.02);
+        let base: Vec<Vec3> = world
+            .iter()
+            .copied()
+            .filter(|p| p.z <= base_z + 0.01)
+            .collect();
+        let base_over =
+            base.iter().filter(|p| over_workspace(**p, 2)).count() * 2 >= base.len().max(1);
+        let on_border = pixels.iter().any(|&px| {
+            let (u, v) = (px as u32 % k.width, px as u32 / k.width);
+            u < limits.border_px
+                || v < limits.border_px
+                || u + limits.border_px >= k.width
+                || v + limits.border_px >= k.height
+        });
+        let size_cm = format!(
+            "{:.0}x{:.0}x{:.0} cm",
+            size[0] * 100.0,
+            size[1] * 100.0,
+            size[2] * 100.0
         );
+        if !base_over {
+            verdict.reason = format!("not over the table's seen surface: background ({size_cm})");
+            verdicts.push(verdict);
+            continue;
+        }
+        let resting = base_z <= limits.max_base_height_m;
+        let fixed_because = if !resting {
+            Some(format!(
+                "does not rest on the table (lowest point {:.0} cm above it)",
+                base_z * 100.0
+            ))
+        } else if on_border {
+            Some("touches the image border: only partly in view".to_string())
+        } else if large {
+            Some(format!("larger than a tabletop object ({size_cm})"))
+        } else {
+            None
+        };
+        let fixed = fixed_because.is_some();
+        if fixed {
+            // Only what stands over the table matters to placements there.
+            let keep: Vec<usize> = (0..world.len())
+                .filter(|&i| over_workspace(world[i], 1))
+                .collect();
+            if keep.len() < segmentation::MIN_CLUSTER_POINTS {
+                verdict.reason = format!(
+                    "{}, and too little of it over the table to matter",
+                    fixed_because.unwrap_or_default()
+                );
+                verdicts.push(verdict);
+                continue;
+            }
+            world = keep.iter().map(|&i| world[i]).collect();
+            if !pixels.is_empty() {
+                pixels = keep.iter().map(|&i| pixels[i]).collect();
+            }
+            // Big clouds: a stride sample is enough for a hull.
+            let stride = (world.len() / 20_000).max(1);
+            world = world.into_iter().step_by(stride).collect();
+        }
+        let centroid = mean(&world);
+        verdict.centroid_world_m = centroid;
+        verdict.points = world.len();
+        verdict.points_world_m = world.clone();
+        let id = objects.len() as u16 + 1;
+        let camera_from_world = world_from_camera.inverse();
+        let segment = segmentation::Cluster {
+            points: world.iter().map(|p| camera_from_world * *p).collect(),
+            pixels: pixels.clone(),
+            centroid: c.centroid,
+        };
+        let desc = segmentation::describe(&segment, &plane, &rgb);
+        let origin = Vec3::new(centroid.x, centroid.y, 0.0);
+        // Hull of the seen points and their shadow on the table: fills the unseen back. A static
+        // obstacle that does not rest on the table (a shelf, a lamp) is not extended down.
+        let mut hull_in: Vec<Vec3> = world.iter().map(|p| *p - origin).collect();
+        if resting {
+            // A four-cornered base inside the shadow, not the shadow itself: a base polygon of
+            // many vertices rocks (parry keeps four of a face's vertices in a contact manifold);
+            // inside it, so the base never makes the object wider than it was seen.
+            let shadow: Vec<[f32; 2]> = world
+                .iter()
+                .map(|p| [p.x - origin.x, p.y - origin.y])
+                .collect();
+            hull_in.extend(
+                base_rectangle(&shadow)
+                    .iter()
+                    .map(|c| Vec3::new(c[0], c[1], 0.0)),
+            );
+        }
         let (v, t) = parry3d::transformation::convex_hull(&hull_in);
         let shape = Shape::Mesh {
             vertices_m: v.iter().map(|p| p.to_array()).collect(),
@@ -587,30 +740,37 @@ pub fn scene_from_frame_with_masks(
             verdicts.push(verdict);
             continue;
         };
-        for &px in &c.pixels {
+        for &px in &pixels {
             mask[px] = id;
         }
-        let rgb_mean = mean_rgb(&rgb, &c.pixels);
-        let label = given_label
-            .clone()
-            .unwrap_or_else(|| shape_word(desc.shape).to_string());
+        let rgb_mean = mean_rgb(&rgb, &pixels);
+        let label = if fixed {
+            "obstacle".to_string()
+        } else {
+            given_label
+                .clone()
+                .unwrap_or_else(|| shape_word(desc.shape).to_string())
+        };
         verdict.kept = true;
+        verdict.fixed = fixed;
+        let size = extents(&world);
         verdict.reason = format!(
-            "{} {} ({:.0}x{:.0}x{:.0} cm) as object {id}",
+            "{} {} ({:.0}x{:.0}x{:.0} cm) as object {id}{}",
             desc.color_name,
             label,
-            desc.size_m[0] * 100.0,
-            desc.size_m[1] * 100.0,
-            desc.size_m[2] * 100.0
+            size[0] * 100.0,
+            size[1] * 100.0,
+            size[2] * 100.0,
+            fixed_because
+                .map(|why| format!(", a static obstacle: {why}"))
+                .unwrap_or_default()
         );
         verdicts.push(verdict);
-        objects.push(SceneObject {
-            id,
-            asset_id: format!("captured/cluster-{id}"),
-            label: label.rsplit(' ').next().unwrap_or("object").to_string(),
-            category: "object".into(),
-            // A segmenter's label names the object; shape nouns would make it ambiguous.
-            synonyms: (if given_label.is_some() {
+        // Obstacles are named only as obstacles, so "the white object" never grounds to a wall.
+        let synonyms: Vec<String> = if fixed {
+            vec!["background".to_string()]
+        } else {
+            (if given_label.is_some() {
                 &[][..]
             } else {
                 shape_synonyms(desc.shape)
@@ -618,15 +778,24 @@ pub fn scene_from_frame_with_masks(
             .iter()
             .map(|w| w.to_string())
             .chain(["thing".to_string(), "item".to_string(), label.clone()])
-            .collect(),
+            .collect()
+        };
+        objects.push(SceneObject {
+            id,
+            asset_id: format!("captured/cluster-{id}"),
+            label: label.rsplit(' ').next().unwrap_or("object").to_string(),
+            category: if fixed { "obstacle" } else { "object" }.into(),
+            // A segmenter's label names the object; shape nouns would make it ambiguous.
+            synonyms,
             color_name: desc.color_name.to_string(),
             color_rgb: rgb_mean,
             shape,
             mesh,
             world_from_object: Pose3::from_translation(origin),
+            fixed,
         });
     }
-    if objects.is_empty() {
+    if !objects.iter().any(|o| !o.fixed) {
         return Err(CaptureError::NoObjects);
     }
     let scene = Scene {
@@ -660,9 +829,129 @@ pub fn scene_from_frame_with_masks(
             .collect(),
         plane_inliers: plane.inliers,
         valid_pixels: pts.len(),
+        flying_pixels_removed,
+        workspace_area_m2: workspace.area_m2(),
         clusters: verdicts,
     };
     Ok((scene, report))
+}
+
+/// The 2-D convex hull (counter-clockwise, Andrew's monotone chain).
+fn convex_hull_2d(points: &[[f32; 2]]) -> Vec<[f32; 2]> {
+    let mut p: Vec<[f32; 2]> = points.to_vec();
+    p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    p.dedup();
+    if p.len() < 3 {
+        return p;
+    }
+    let cross = |o: [f32; 2], a: [f32; 2], b: [f32; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
+    let mut hull: Vec<[f32; 2]> = Vec::with_capacity(p.len() * 2);
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &[f32; 2]>> = if pass == 0 {
+            Box::new(p.iter())
+        } else {
+            Box::new(p.iter().rev())
+        };
+        for &q in iter {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(q);
+        }
+        hull.pop();
+    }
+    hull
+}
+
+/// The smallest-area rectangle enclosing `points` (its four corners): one side lies along an
+/// edge of their convex hull, so trying each edge's direction finds it.
+pub fn min_area_rectangle(points: &[[f32; 2]]) -> [[f32; 2]; 4] {
+    let hull = convex_hull_2d(points);
+    let mut best: Option<(f32, [[f32; 2]; 4])> = None;
+    for i in 0..hull.len().max(1) {
+        let (a, b) = (
+            hull[i % hull.len().max(1)],
+            hull[(i + 1) % hull.len().max(1)],
+        );
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let len = (dx * dx + dy * dy).sqrt();
+        let (ux, uy) = if len > 1e-9 {
+            (dx / len, dy / len)
+        } else {
+            (1.0, 0.0)
+        };
+        let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+        for p in &hull {
+            let (s, t) = (p[0] * ux + p[1] * uy, -p[0] * uy + p[1] * ux);
+            lo = [lo[0].min(s), lo[1].min(t)];
+            hi = [hi[0].max(s), hi[1].max(t)];
+        }
+        let area = (hi[0] - lo[0]) * (hi[1] - lo[1]);
+        let corner = |s: f32, t: f32| [s * ux - t * uy, s * uy + t * ux];
+        let rect = [
+            corner(lo[0], lo[1]),
+            corner(hi[0], lo[1]),
+            corner(hi[0], hi[1]),
+            corner(lo[0], hi[1]),
+        ];
+        if best.is_none_or(|(a, _)| area < a) {
+            best = Some((area, rect));
+        }
+    }
+    best.map(|(_, r)| r).unwrap_or([[0.0; 2]; 4])
+}
+
+/// A rectangle inside the convex hull of `points`: the smallest enclosing rectangle
+/// ([`min_area_rectangle`]) shrunk about its centre until its corners are inside the hull
+/// (a box keeps its whole footprint; a round one gets its inscribed square).
+pub fn base_rectangle(points: &[[f32; 2]]) -> [[f32; 2]; 4] {
+    let hull = convex_hull_2d(points);
+    let rect = min_area_rectangle(points);
+    if hull.len() < 3 {
+        return rect;
+    }
+    let inside = |p: [f32; 2]| {
+        (0..hull.len()).all(|i| {
+            let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
+            (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) >= -1e-6
+        })
+    };
+    let c = [
+        rect.iter().map(|p| p[0]).sum::<f32>() / 4.0,
+        rect.iter().map(|p| p[1]).sum::<f32>() / 4.0,
+    ];
+    let scaled = |s: f32| rect.map(|p| [c[0] + s * (p[0] - c[0]), c[1] + s * (p[1] - c[1])]);
+    let (mut lo, mut hi) = (0.0f32, 1.0f32);
+    if scaled(1.0).iter().all(|p| inside(*p)) {
+        return rect;
+    }
+    for _ in 0..24 {
+        let mid = 0.5 * (lo + hi);
+        if scaled(mid).iter().all(|p| inside(*p)) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    scaled(lo)
+}
+
+fn mean(points: &[Vec3]) -> Vec3 {
+    points.iter().copied().sum::<Vec3>() / points.len().max(1) as f32
+}
+
+/// The `q` quantile (0..1) of `values` (0 when empty).
+fn percentile(mut values: Vec<f32>, q: f32) -> f32 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    let i = ((values.len() - 1) as f32 * q).round() as usize;
+    *values.select_nth_unstable_by(i, f32::total_cmp).1
 }
 
 fn mean_rgb(rgb: &[u8], pixels: &[usize]) -> [u8; 3] {

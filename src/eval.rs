@@ -184,6 +184,8 @@ pub struct EvalReport {
     pub select: &'static str,
     /// The physics guidance scale asked for (`null`: the model's default).
     pub guidance: Option<f32>,
+    /// What the model reads: "parsed" (the parse in canonical wording) or "raw" (the command).
+    pub text: &'static str,
     pub seed: u64,
     pub model: Option<String>,
     pub overall: Row,
@@ -396,6 +398,7 @@ pub fn evaluate(
         steps: cfg.diffusion.steps,
         select: cfg.diffusion.select.as_str(),
         guidance: cfg.diffusion.guidance,
+        text: cfg.diffusion.text.as_str(),
         seed: cfg.seed,
         model: (cfg.sampler == SamplerKind::Diffusion).then(|| cfg.model_dir.display().to_string()),
         overall: Row::of("overall", &refs),
@@ -465,6 +468,7 @@ pub fn format_table(report: &EvalReport) -> String {
         Some(g) => format!("{steps}, guidance {g}"),
         None => steps,
     };
+    let steps = format!("{steps}, text {}", report.text);
     let mut s = format!(
         "sampler {} ({} sample(s) per instance, select {}, {steps}), split {} (phrasings: {}), {} instances, seed {}\n\n",
         report.sampler,

@@ -115,6 +115,8 @@ pub enum LanguageError {
     Ambiguous { phrase: String, candidates: String },
     #[error("\"{0}\" names the same object as the object to move")]
     SelfReference(String),
+    #[error("\"{phrase}\" is {object}, a static obstacle in this scene (too large, not resting on the table, or only partly in view): it cannot be moved; pick another object to move")]
+    FixedMovable { phrase: String, object: String },
 }
 
 fn words(s: &str) -> Vec<String> {
@@ -382,10 +384,38 @@ pub struct GroundedCommand {
     pub reference_ids: Vec<u16>,
 }
 
+/// The grounded command in the one canonical wording the model was trained on ("Put the red
+/// mug to the left of the white bowl"): what the diffusion model reads by default
+/// ([`crate::sampler::diffusion::TextInput::Parsed`]), so wording the parser understands but
+/// training never used ("atop", "should end up") conditions the model like its training text.
+/// Objects are named by colour and label; which object is which reaches the model through the
+/// type embeddings, not the words.
+pub fn canonical_command(scene: &Scene, cmd: &GroundedCommand) -> String {
+    let name = |id: u16| {
+        scene
+            .object(id)
+            .map(|o| format!("the {} {}", o.color_name, o.label))
+            .unwrap_or_else(|| "the object".to_string())
+    };
+    let references: Vec<String> = cmd.reference_ids.iter().map(|&id| name(id)).collect();
+    format!(
+        "Put {} {} {}",
+        name(cmd.movable_id),
+        cmd.parsed.relation.phrase(),
+        references.join(" and ")
+    )
+}
+
 /// Parses and grounds a command.
 pub fn ground(scene: &Scene, command: &str) -> Result<GroundedCommand, LanguageError> {
     let parsed = parse(command)?;
     let movable = ground_phrase(scene, &parsed.movable)?;
+    if movable.fixed {
+        return Err(LanguageError::FixedMovable {
+            phrase: parsed.movable.clone(),
+            object: movable.display_name(),
+        });
+    }
     let mut reference_ids = Vec::new();
     for r in &parsed.references {
         let o = ground_phrase(scene, r)?;

@@ -94,6 +94,17 @@ struct SamplerArgs {
     /// the paper). Default: the model's `sport.guidance` metadata, else 0.
     #[arg(long, allow_negative_numbers = true)]
     guidance: Option<f32>,
+    /// What the diffusion model reads: `parsed` (the parse in the canonical training wording, so
+    /// any wording the parser understands conditions the model alike) or `raw` (the command as
+    /// written, the paper's setting).
+    #[arg(long, value_enum, default_value_t = TextArg::Parsed)]
+    text: TextArg,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum TextArg {
+    Parsed,
+    Raw,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -117,7 +128,7 @@ impl SamplerArgs {
             .unwrap_or_else(model::sport::default_model_dir)
     }
     fn diffusion(&self) -> sport_viz::sampler::diffusion::DiffusionOptions {
-        use sport_viz::sampler::diffusion::{DiffusionOptions, Selection};
+        use sport_viz::sampler::diffusion::{DiffusionOptions, Selection, TextInput};
         DiffusionOptions {
             samples: self.samples as usize,
             steps: self.steps.map(|n| n as usize),
@@ -127,6 +138,10 @@ impl SamplerArgs {
                 SelectArg::Full => Selection::Full,
             },
             guidance: self.guidance,
+            text: match self.text {
+                TextArg::Parsed => TextInput::Parsed,
+                TextArg::Raw => TextInput::Raw,
+            },
             ..DiffusionOptions::default()
         }
     }

@@ -152,6 +152,7 @@ mod tests {
             mesh: shape.to_mesh().unwrap(),
             shape,
             world_from_object: Pose3::IDENTITY,
+            fixed: false,
         };
         let table = Table {
             size_m: [3.0, 3.0],

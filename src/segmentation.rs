@@ -19,6 +19,10 @@ pub const ABOVE_TABLE_M: f32 = 0.008;
 pub const CLUSTER_VOXEL_M: f32 = 0.01;
 /// Clusters with fewer points are noise.
 pub const MIN_CLUSTER_POINTS: usize = 30;
+/// A core voxel's 3x3x3 neighbourhood holds at least this many times the points of one voxel
+/// of a camera-facing surface at its depth (a surface through the neighbourhood holds about 9,
+/// at grazing angles fewer; a one-pixel trail of mixed depths far fewer).
+pub const CORE_DENSITY: f32 = 1.0;
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum SegmentError {
@@ -70,6 +74,304 @@ pub struct ClusterDescription {
     /// Footprint extents along the table frame's x and y, and height above the table.
     pub size_m: [f32; 3],
     pub shape: ShapeClass,
+}
+
+/// Depth noise of a structured-light / time-of-flight camera at `z_m` (Kinect-like: about 1.5 mm
+/// at 0.5 m, 3.5 mm at 1.5 m, growing with the square of the distance).
+pub fn depth_noise_m(z_m: f32) -> f32 {
+    0.0012 + 0.0019 * (z_m - 0.4).powi(2)
+}
+
+/// A pixel whose depth jumps from its neighbours on both sides along some image direction by
+/// more than this angle between the surface and the pixel's footprint is a "flying pixel".
+pub const FLYING_PIXEL_ANGLE_RAD: f32 = 80.0 * std::f32::consts::PI / 180.0;
+
+/// Removes flying pixels (set to NaN) and returns how many: at a depth discontinuity, sensors
+/// return depths between the near and the far surface, which join an object's cluster to the
+/// background and stretch it along the viewing ray. The test is the neighbour-depth-difference
+/// one: along any of the four image directions the depth differs from *both* neighbours by more
+/// than the larger of `tan(80°)` pixel footprints (a surface seen at over 80° to the ray) and
+/// 3 sigma of the sensor noise; a genuine edge pixel agrees with its neighbour on its own side
+/// and is kept. Pixels beside a hole are judged by the neighbour they have; an isolated pixel
+/// (no valid neighbour) goes too. Two passes, so runs two pixels wide go as well.
+pub fn remove_flying_pixels(k: &Intrinsics, depth_m: &mut [f32]) -> usize {
+    let (w, h) = (k.width as i64, k.height as i64);
+    if depth_m.len() as i64 != w * h {
+        return 0;
+    }
+    let tan = FLYING_PIXEL_ANGLE_RAD.tan();
+    let focal = k.fx.min(k.fy).max(1e-6);
+    let mut removed = 0;
+    for _pass in 0..2 {
+        let src = depth_m.to_vec();
+        let at = |u: i64, v: i64| -> Option<f32> {
+            if u < 0 || v < 0 || u >= w || v >= h {
+                return None;
+            }
+            let d = src[(v * w + u) as usize];
+            (d.is_finite() && d > 0.0).then_some(d)
+        };
+        let mut changed = 0;
+        for v in 0..h {
+            for u in 0..w {
+                let Some(z) = at(u, v) else { continue };
+                let footprint = z / focal;
+                let mut any_neighbour = false;
+                let mut flying = false;
+                for (du, dv, step) in [(1, 0, 1.0), (0, 1, 1.0), (1, 1, 1.414), (1, -1, 1.414)] {
+                    let limit = (tan * footprint * step).max(3.0 * depth_noise_m(z));
+                    let a = at(u - du, v - dv).map(|d| (d - z).abs());
+                    let b = at(u + du, v + dv).map(|d| (d - z).abs());
+                    any_neighbour |= a.is_some() || b.is_some();
+                    let jump = match (a, b) {
+                        (Some(a), Some(b)) => a.min(b),
+                        (Some(x), None) | (None, Some(x)) => x,
+                        (None, None) => 0.0,
+                    };
+                    if jump > limit {
+                        flying = true;
+                        break;
+                    }
+                }
+                if flying || !any_neighbour {
+                    depth_m[(v * w + u) as usize] = f32::NAN;
+                    changed += 1;
+                }
+            }
+        }
+        removed += changed;
+        if changed == 0 {
+            break;
+        }
+    }
+    removed
+}
+
+/// Statistical outlier removal: each point's mean distance to its `k` nearest neighbours; points
+/// farther than the cloud's mean of that plus `std_ratio` standard deviations are outliers.
+/// Returns the indices of the inliers (in order).
+pub fn statistical_inliers(points: &[Vec3], k: usize, std_ratio: f32) -> Vec<usize> {
+    if points.len() <= k + 1 {
+        return (0..points.len()).collect();
+    }
+    // A grid of about the neighbourhood size: the median spacing is unknown, so use 1 cm and
+    // widen the search ring until k neighbours are found (at most 3 rings).
+    let cell = CLUSTER_VOXEL_M;
+    let key = |p: Vec3| {
+        (
+            (p.x / cell).floor() as i32,
+            (p.y / cell).floor() as i32,
+            (p.z / cell).floor() as i32,
+        )
+    };
+    let mut grid: HashMap<(i32, i32, i32), Vec<usize>> = HashMap::new();
+    for (i, p) in points.iter().enumerate() {
+        grid.entry(key(*p)).or_default().push(i);
+    }
+    let mut scores = Vec::with_capacity(points.len());
+    let mut near: Vec<f32> = Vec::new();
+    for (i, p) in points.iter().enumerate() {
+        let c = key(*p);
+        let mut ring = 1;
+        loop {
+            near.clear();
+            for dx in -ring..=ring {
+                for dy in -ring..=ring {
+                    for dz in -ring..=ring {
+                        if let Some(ids) = grid.get(&(c.0 + dx, c.1 + dy, c.2 + dz)) {
+                            near.extend(
+                                ids.iter()
+                                    .filter(|&&j| j != i)
+                                    .map(|&j| points[j].distance(*p)),
+                            );
+                        }
+                    }
+                }
+            }
+            if near.len() >= k || ring >= 3 {
+                break;
+            }
+            ring += 1;
+        }
+        let score = if near.len() >= k {
+            near.select_nth_unstable_by(k - 1, f32::total_cmp);
+            near[..k].iter().sum::<f32>() / k as f32
+        } else {
+            // Fewer than k points within 3 cells: as far as the search reached.
+            cell * (ring as f32 + 1.0)
+        };
+        scores.push(score);
+    }
+    let n = scores.len() as f32;
+    let mean = scores.iter().sum::<f32>() / n;
+    let std = (scores.iter().map(|s| (s - mean).powi(2)).sum::<f32>() / n).sqrt();
+    let limit = mean + std_ratio * std;
+    (0..points.len()).filter(|&i| scores[i] <= limit).collect()
+}
+
+/// The supporting surface as actually seen: the cells of a grid over the table plane (table
+/// frame x, y) that hold plane inliers, as one connected region (the largest), with its holes
+/// (where objects stand or hide the table) filled. Objects rest on it; the rest of the infinite
+/// plane (a neighbouring desk, a floor patch at the same height) is not the workspace.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Workspace {
+    pub cell_m: f32,
+    /// Table-frame x, y of cell (0, 0)'s corner.
+    pub origin_m: [f32; 2],
+    pub cols: usize,
+    pub rows: usize,
+    pub cells: Vec<bool>,
+}
+
+impl Workspace {
+    pub const CELL_M: f32 = 0.02;
+
+    /// From plane inliers' table-frame x, y (z ignored).
+    pub fn from_inliers(points_xy: &[[f32; 2]]) -> Option<Workspace> {
+        let cell = Self::CELL_M;
+        let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+        for p in points_xy {
+            for a in 0..2 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        if !(lo[0].is_finite() && hi[0].is_finite()) {
+            return None;
+        }
+        // One empty cell of margin all round, so the border flood fill can go round the region.
+        let origin = [lo[0] - cell, lo[1] - cell];
+        let cols = (((hi[0] - origin[0]) / cell).ceil() as usize + 2).min(4096);
+        let rows = (((hi[1] - origin[1]) / cell).ceil() as usize + 2).min(4096);
+        let mut counts = vec![0u32; cols * rows];
+        for p in points_xy {
+            let c = ((p[0] - origin[0]) / cell) as usize;
+            let r = ((p[1] - origin[1]) / cell) as usize;
+            if c < cols && r < rows {
+                counts[r * cols + c] += 1;
+            }
+        }
+        // A cell needs a few inliers (one stray inlier is noise, not table).
+        let occupied: Vec<bool> = counts.iter().map(|&n| n >= 2).collect();
+        // Largest 8-connected component.
+        let mut label = vec![usize::MAX; cols * rows];
+        let mut best = (0usize, usize::MAX);
+        let mut next = 0;
+        for start in 0..cols * rows {
+            if !occupied[start] || label[start] != usize::MAX {
+                continue;
+            }
+            let mut size = 0;
+            let mut queue = VecDeque::from([start]);
+            label[start] = next;
+            while let Some(i) = queue.pop_front() {
+                size += 1;
+                let (r, c) = ((i / cols) as i64, (i % cols) as i64);
+                for dr in -1..=1 {
+                    for dc in -1..=1 {
+                        let (nr, nc) = (r + dr, c + dc);
+                        if nr < 0 || nc < 0 || nr >= rows as i64 || nc >= cols as i64 {
+                            continue;
+                        }
+                        let j = nr as usize * cols + nc as usize;
+                        if occupied[j] && label[j] == usize::MAX {
+                            label[j] = next;
+                            queue.push_back(j);
+                        }
+                    }
+                }
+            }
+            if size > best.0 {
+                best = (size, next);
+            }
+            next += 1;
+        }
+        if best.1 == usize::MAX {
+            return None;
+        }
+        let region: Vec<bool> = label.iter().map(|&l| l == best.1).collect();
+        // Fill holes: what the border cannot reach through non-region cells (4-connected).
+        let mut outside = vec![false; cols * rows];
+        let mut queue: VecDeque<usize> = (0..cols * rows)
+            .filter(|&i| {
+                let (r, c) = (i / cols, i % cols);
+                (r == 0 || c == 0 || r == rows - 1 || c == cols - 1) && !region[i]
+            })
+            .collect();
+        for &i in &queue {
+            outside[i] = true;
+        }
+        while let Some(i) = queue.pop_front() {
+            let (r, c) = (i / cols, i % cols);
+            let mut visit = |j: usize| {
+                if !region[j] && !outside[j] {
+                    outside[j] = true;
+                    queue.push_back(j);
+                }
+            };
+            if r > 0 {
+                visit(i - cols);
+            }
+            if r + 1 < rows {
+                visit(i + cols);
+            }
+            if c > 0 {
+                visit(i - 1);
+            }
+            if c + 1 < cols {
+                visit(i + 1);
+            }
+        }
+        Some(Workspace {
+            cell_m: cell,
+            origin_m: origin,
+            cols,
+            rows,
+            cells: outside.iter().map(|o| !o).collect(),
+        })
+    }
+
+    /// Whether table-frame (x, y) is over the workspace, allowing `margin_cells` cells beyond it
+    /// (an object at the very edge rests partly beyond the last seen inliers).
+    pub fn contains(&self, x: f32, y: f32, margin_cells: i64) -> bool {
+        let c = ((x - self.origin_m[0]) / self.cell_m).floor() as i64;
+        let r = ((y - self.origin_m[1]) / self.cell_m).floor() as i64;
+        for dr in -margin_cells..=margin_cells {
+            for dc in -margin_cells..=margin_cells {
+                let (rr, cc) = (r + dr, c + dc);
+                if rr >= 0
+                    && cc >= 0
+                    && (rr as usize) < self.rows
+                    && (cc as usize) < self.cols
+                    && self.cells[rr as usize * self.cols + cc as usize]
+                {
+                    return true;
+                }
+            }
+        }
+        false
+    }
+
+    /// The bounding rectangle of the workspace, table frame: (min, max).
+    pub fn bounds_m(&self) -> ([f32; 2], [f32; 2]) {
+        let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+        for r in 0..self.rows {
+            for c in 0..self.cols {
+                if self.cells[r * self.cols + c] {
+                    let x = self.origin_m[0] + c as f32 * self.cell_m;
+                    let y = self.origin_m[1] + r as f32 * self.cell_m;
+                    lo = [lo[0].min(x), lo[1].min(y)];
+                    hi = [hi[0].max(x + self.cell_m), hi[1].max(y + self.cell_m)];
+                }
+            }
+        }
+        (lo, hi)
+    }
+
+    /// Area of the workspace, m².
+    pub fn area_m2(&self) -> f32 {
+        self.cells.iter().filter(|c| **c).count() as f32 * self.cell_m * self.cell_m
+    }
 }
 
 /// Back-projects valid depth (finite, > 0) into the camera frame (pixel centres).
@@ -177,7 +479,7 @@ pub fn camera_from_table(plane: &Plane) -> Pose3 {
 /// Clusters of the points more than [`ABOVE_TABLE_M`] above the plane, largest first.
 pub fn cluster_above(points: &[Vec3], plane: &Plane) -> Vec<Cluster> {
     let with: Vec<(Vec3, usize)> = points.iter().map(|p| (*p, usize::MAX)).collect();
-    let mut clusters = cluster_above_with_pixels(&with, plane);
+    let mut clusters = cluster_above_with_pixels(&with, plane, None);
     for c in &mut clusters {
         c.pixels.clear();
     }
@@ -185,7 +487,18 @@ pub fn cluster_above(points: &[Vec3], plane: &Plane) -> Vec<Cluster> {
 }
 
 /// [`cluster_above`] for points that carry their pixel index.
-pub fn cluster_above_with_pixels(points: &[(Vec3, usize)], plane: &Plane) -> Vec<Cluster> {
+///
+/// With the camera's focal length (`focal_px`), clustering is density-based: only "core"
+/// voxels, whose 3x3x3 neighbourhood holds at least [`CORE_DENSITY`] times the points one
+/// voxel of a surface facing the camera holds at that depth (`(voxel * f / z)²`), form
+/// clusters; sparse voxels (a trail of mixed depths between two objects or behind one, stray
+/// returns) are dropped, so they neither connect two objects nor stretch one. Without it every
+/// voxel connects.
+pub fn cluster_above_with_pixels(
+    points: &[(Vec3, usize)],
+    plane: &Plane,
+    focal_px: Option<f32>,
+) -> Vec<Cluster> {
     let key = |p: Vec3| {
         (
             (p.x / CLUSTER_VOXEL_M).floor() as i32,
@@ -200,8 +513,35 @@ pub fn cluster_above_with_pixels(points: &[(Vec3, usize)], plane: &Plane) -> Vec
     {
         voxels.entry(key(p)).or_default().push((p, px));
     }
+    let neighbourhood = |v: (i32, i32, i32)| {
+        let mut n = 0;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    n += voxels
+                        .get(&(v.0 + dx, v.1 + dy, v.2 + dz))
+                        .map_or(0, Vec::len);
+                }
+            }
+        }
+        n
+    };
+    let core: HashMap<(i32, i32, i32), bool> = voxels
+        .iter()
+        .map(|(v, pts)| {
+            let is_core = match focal_px {
+                None => true,
+                Some(f) => {
+                    let z = pts.iter().map(|(p, _)| p.z).sum::<f32>() / pts.len() as f32;
+                    let per_voxel = (CLUSTER_VOXEL_M * f / z.max(0.05)).powi(2);
+                    neighbourhood(*v) as f32 >= (CORE_DENSITY * per_voxel).max(4.0)
+                }
+            };
+            (*v, is_core)
+        })
+        .collect();
     let mut seen: HashMap<(i32, i32, i32), ()> = HashMap::new();
-    let mut keys: Vec<_> = voxels.keys().copied().collect();
+    let mut keys: Vec<_> = voxels.keys().copied().filter(|v| core[v]).collect();
     keys.sort(); // deterministic cluster order before sorting by size
     let mut clusters = Vec::new();
     for start in keys {
@@ -221,7 +561,7 @@ pub fn cluster_above_with_pixels(points: &[(Vec3, usize)], plane: &Plane) -> Vec
                 for dy in -1..=1 {
                     for dz in -1..=1 {
                         let n = (v.0 + dx, v.1 + dy, v.2 + dz);
-                        if voxels.contains_key(&n) && seen.insert(n, ()).is_none() {
+                        if core.get(&n) == Some(&true) && seen.insert(n, ()).is_none() {
                             queue.push_back(n);
                         }
                     }
@@ -397,7 +737,7 @@ mod tests {
             let plain: Vec<Vec3> = pts.iter().map(|(p, _)| *p).collect();
             let plane = fit_plane(&plain, 0).unwrap();
             let camera_from_world = scene.camera.world_from_camera.inverse();
-            for cluster in cluster_above_with_pixels(&pts, &plane) {
+            for cluster in cluster_above_with_pixels(&pts, &plane, None) {
                 // The object this cluster is (nearest centroid).
                 let o = scene
                     .objects

@@ -145,6 +145,7 @@ pub fn generate_from(cfg: &SceneConfig, library: &[assets::AssetSpec]) -> Result
             shape,
             mesh,
             world_from_object: pose,
+            fixed: false,
         });
     }
 
@@ -304,5 +305,270 @@ mod tests {
             generate(&SceneConfig::default().image_size(4, 4)),
             Err(SimError::ImageSize(4, 4))
         ));
+    }
+}
+
+// ---- Captured frames as hard as a real desk (for testing the import). ----
+
+/// What a real RGB-D capture of a cluttered desk adds to a clean rendering.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Artefacts {
+    /// Mixed depths ("flying pixels") one or two pixels wide on the far side of every depth edge.
+    pub flying_pixels: bool,
+    /// Kinect-like noise, growing with the square of the distance
+    /// ([`crate::segmentation::depth_noise_m`]).
+    pub noise: bool,
+    /// Holes: blobs without depth (dark or shiny surfaces) and 1% single-pixel dropouts.
+    pub holes: bool,
+}
+
+impl Artefacts {
+    pub const ALL: Artefacts = Artefacts {
+        flying_pixels: true,
+        noise: true,
+        holes: true,
+    };
+    pub const NONE: Artefacts = Artefacts {
+        flying_pixels: false,
+        noise: false,
+        holes: false,
+    };
+}
+
+/// A simulated capture of a cluttered desk: the generated scene (the ground truth: the objects
+/// on the table, plus one at the table's back edge) rendered with a room around it (a wall
+/// behind the table, a floor, a tall cabinet beside it, a monitor on the table at the back,
+/// objects on the floor beyond the edge) and degraded by [`Artefacts`].
+#[derive(Debug, Clone)]
+pub struct ClutteredFrame {
+    /// The objects a user could move (ground truth; its images are the clean rendering).
+    pub truth: Scene,
+    /// Everything else that was rendered (ids from [`Self::FIRST_BACKGROUND_ID`]); the monitor
+    /// stands on the table and is the only one over it.
+    pub background: Vec<SceneObject>,
+    pub rgb: Vec<u8>,
+    pub depth_m: Vec<f32>,
+}
+
+impl ClutteredFrame {
+    pub const FIRST_BACKGROUND_ID: u16 = 100;
+}
+
+/// Height of the table top above the floor.
+const TABLE_HEIGHT_M: f32 = 0.75;
+
+fn box_object(
+    id: u16,
+    label: &str,
+    color: &str,
+    size_m: [f32; 3],
+    at: Vec3,
+) -> Result<SceneObject, SimError> {
+    let shape = crate::geometry::Shape::Box { size_m };
+    let mesh = shape
+        .to_mesh()
+        .map_err(|e| SimError::Shape("background box", e.to_string()))?;
+    Ok(SceneObject {
+        id,
+        asset_id: format!("background/{label}"),
+        label: label.into(),
+        category: label.into(),
+        synonyms: vec![],
+        color_name: color.into(),
+        color_rgb: assets::color_rgb(color).unwrap_or([128, 128, 128]),
+        shape,
+        mesh,
+        world_from_object: Pose3::from_translation(at),
+        fixed: true,
+    })
+}
+
+/// See [`ClutteredFrame`]. Deterministic in `cfg` (and `artefacts`).
+pub fn cluttered_frame(
+    cfg: &SceneConfig,
+    artefacts: Artefacts,
+) -> Result<ClutteredFrame, SimError> {
+    let mut truth = generate(cfg)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed_c1a7_u64);
+    let [tx, ty] = truth.table.size_m.map(|s| s / 2.0);
+    let b = ClutteredFrame::FIRST_BACKGROUND_ID;
+    let floor_z = -TABLE_HEIGHT_M;
+    let background = vec![
+        // Floor and the wall behind the table (beyond its back edge).
+        box_object(
+            b,
+            "floor",
+            "white",
+            [6.0, 6.0, 0.1],
+            Vec3::new(0.0, 0.0, floor_z - 0.1),
+        )?,
+        box_object(
+            b + 1,
+            "wall",
+            "white",
+            [6.0, 0.1, 2.5],
+            Vec3::new(0.0, ty + 0.3, floor_z),
+        )?,
+        // A tall cabinet beside the table, taller than the table top.
+        box_object(
+            b + 2,
+            "cabinet",
+            "brown",
+            [0.45, 0.5, 1.2],
+            Vec3::new(tx + 0.3, 0.15, floor_z),
+        )?,
+        // A monitor on the table at the back: larger than any tabletop object.
+        box_object(
+            b + 3,
+            "monitor",
+            "black",
+            [0.5, 0.06, 0.32],
+            Vec3::new(-tx * 0.35, ty - 0.06, 0.0),
+        )?,
+        // Objects on the floor beyond the table's edges.
+        box_object(
+            b + 4,
+            "box",
+            "green",
+            [0.1, 0.1, 0.1],
+            Vec3::new(-tx - 0.25, -0.1, floor_z),
+        )?,
+        box_object(
+            b + 5,
+            "box",
+            "red",
+            [0.08, 0.08, 0.12],
+            Vec3::new(tx + 0.2, -ty - 0.1, floor_z),
+        )?,
+    ];
+    // The monitor must not stand on a generated object.
+    let monitor = &background[3];
+    let mbb = monitor.mesh.world_aabb(&monitor.world_from_object);
+    truth.objects.retain(|o| {
+        let bb = o.mesh.world_aabb(&o.world_from_object);
+        // 3 cm clear of it (touching objects merge into one cluster: a separate problem).
+        bb.max.x < mbb.min.x - 0.03 || bb.min.x > mbb.max.x + 0.03 || bb.max.y < mbb.min.y - 0.03
+    });
+    for (i, o) in truth.objects.iter_mut().enumerate() {
+        o.id = i as u16 + 1;
+    }
+    // An object at the back edge of the table (5 cm box, its back face 1 cm from the edge).
+    let colors: Vec<&str> = PALETTE
+        .iter()
+        .map(|(n, _)| *n)
+        .filter(|n| {
+            !truth
+                .objects
+                .iter()
+                .any(|o| o.color_name == *n && o.label == "box")
+        })
+        .filter(|n| !matches!(*n, "white" | "black"))
+        .collect();
+    for _ in 0..20 {
+        let x = rng.random_range(0.14..tx * 0.7);
+        let at = Vec3::new(x, ty - 0.035, 0.0);
+        let clear = truth.objects.iter().all(|o| {
+            (o.world_from_object.translation - at).truncate().length()
+                > o.mesh.footprint_radius(&o.world_from_object) + 0.05
+        });
+        if clear {
+            let color = *colors.choose(&mut rng).unwrap_or(&"red");
+            let id = truth.objects.len() as u16 + 1;
+            let mut edge = box_object(id, "box", color, [0.05; 3], at)?;
+            edge.fixed = false;
+            edge.category = "box".into();
+            truth.objects.push(edge);
+            break;
+        }
+    }
+    let mut all = truth.objects.clone();
+    all.extend(background.iter().cloned());
+    let clean = Renderer::new(&truth.table, &all)?.render(&truth.camera);
+    let k = truth.camera.intrinsics;
+    let mut depth_m = clean.depth_m.clone();
+    if artefacts.flying_pixels {
+        add_flying_pixels(&k, &mut depth_m, &mut rng);
+    }
+    if artefacts.noise {
+        for d in depth_m.iter_mut().filter(|d| d.is_finite()) {
+            *d += crate::segmentation::depth_noise_m(*d)
+                * crate::model::ddpm::standard_normal(&mut rng);
+        }
+    }
+    if artefacts.holes {
+        add_holes(&k, &mut depth_m, &mut rng);
+    }
+    // The ground truth's own images: the clean rendering, its mask with the objects on the
+    // table only (the generated ones and the monitor).
+    let mut images = clean.clone();
+    if let Some(mask) = images.instance_mask.as_mut() {
+        for m in mask.iter_mut().filter(|m| **m >= b && **m != b + 3) {
+            *m = 0;
+        }
+    }
+    truth.instructions = example_instructions(&truth.objects, &mut rng);
+    truth.images = Some(images);
+    Ok(ClutteredFrame {
+        truth,
+        background,
+        rgb: clean.color_rgb,
+        depth_m,
+    })
+}
+
+/// Mixed depths on the far side of each depth edge (> 2 cm), one pixel wide, sometimes two.
+fn add_flying_pixels(k: &Intrinsics, depth_m: &mut [f32], rng: &mut impl Rng) {
+    let (w, h) = (k.width as i64, k.height as i64);
+    let src = depth_m.to_vec();
+    let at = |u: i64, v: i64| -> Option<f32> {
+        (u >= 0 && v >= 0 && u < w && v < h)
+            .then(|| src[(v * w + u) as usize])
+            .filter(|d| d.is_finite())
+    };
+    for v in 0..h {
+        for u in 0..w {
+            let Some(z) = at(u, v) else { continue };
+            for (du, dv) in [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)] {
+                // (u, v) is on the far side of an edge to its neighbour (u+du, v+dv).
+                let Some(near) = at(u + du, v + dv) else {
+                    continue;
+                };
+                if z - near > 0.02 && rng.random::<f32>() < 0.8 {
+                    let t = rng.random_range(0.15..0.85);
+                    depth_m[(v * w + u) as usize] = near + t * (z - near);
+                    let (u2, v2) = (u - du, v - dv);
+                    if let Some(z2) = at(u2, v2) {
+                        if rng.random::<f32>() < 0.4 && z2 - near > 0.02 {
+                            depth_m[(v2 * w + u2) as usize] =
+                                near + (t + 0.5 * (1.0 - t)) * (z2 - near);
+                        }
+                    }
+                    break;
+                }
+            }
+        }
+    }
+}
+
+/// Blobs without depth (about 0.5% of the image, radii scaled with the image) and 1% dropouts.
+fn add_holes(k: &Intrinsics, depth_m: &mut [f32], rng: &mut impl Rng) {
+    let (w, h) = (k.width as i64, k.height as i64);
+    let scale = (w as f32 / 320.0).max(1.0);
+    let blobs = 12;
+    for _ in 0..blobs {
+        let (cu, cv) = (rng.random_range(0..w), rng.random_range(0..h));
+        let r = (rng.random_range(1.5..4.0) * scale) as i64;
+        for v in (cv - r).max(0)..(cv + r + 1).min(h) {
+            for u in (cu - r).max(0)..(cu + r + 1).min(w) {
+                if (u - cu).pow(2) + (v - cv).pow(2) <= r * r {
+                    depth_m[(v * w + u) as usize] = f32::NAN;
+                }
+            }
+        }
+    }
+    for d in depth_m.iter_mut() {
+        if rng.random::<f32>() < 0.01 {
+            *d = f32::NAN;
+        }
     }
 }

@@ -120,6 +120,8 @@ pub struct Recording {
     x0_inside_since: Vec<Option<usize>>,
     /// Every object's `world_from_object` in the scene as loaded.
     scene_poses: BTreeMap<u16, Pose3>,
+    /// The Parse document so far (the model's text is appended when a sampler reports it).
+    parse_md: String,
 }
 
 fn rgba(c: [u8; 3]) -> Rgba32 {
@@ -278,6 +280,7 @@ impl Recording {
             denoise_paths: Vec::new(),
             x0_inside_since: Vec::new(),
             scene_poses: BTreeMap::new(),
+            parse_md: String::new(),
         })
     }
 
@@ -291,14 +294,18 @@ impl Recording {
                 .with_radii([0.001]),
         );
         let mut md = format!(
-            "# Captured frame\n\nTable plane from {} of {} valid pixels.\n\n| cluster | points | centroid (m) | verdict |\n|---|---|---|---|\n",
-            report.plane_inliers, report.valid_pixels
+            "# Captured frame\n\nTable plane from {} of {} valid pixels; {} flying pixels removed at depth edges; seen table surface (the workspace) {:.2} m².\n\n| cluster | points | centroid (m) | verdict |\n|---|---|---|---|\n",
+            report.plane_inliers, report.valid_pixels, report.flying_pixels_removed, report.workspace_area_m2
         );
         for (k, c) in report.clusters.iter().enumerate() {
             self.log_static(
                 &format!("/world/capture/clusters/{k}"),
                 &rerun::Points3D::new(c.points_world_m.iter().map(|p| p.to_array()))
-                    .with_colors([rgba(candidate_rgb(c.kept))])
+                    .with_colors([rgba(if c.fixed {
+                        [150, 110, 60]
+                    } else {
+                        candidate_rgb(c.kept)
+                    })])
                     .with_radii([0.0015]),
             );
             let p = c.centroid_world_m;
@@ -308,7 +315,11 @@ impl Recording {
                 p.x,
                 p.y,
                 p.z,
-                if c.kept { "kept:" } else { "dropped:" },
+                match (c.kept, c.fixed) {
+                    (true, false) => "kept:",
+                    (true, true) => "static obstacle:",
+                    (false, _) => "dropped:",
+                },
                 c.reason
             ));
         }
@@ -498,7 +509,8 @@ impl RunObserver for Recording {
                 Role::of(o.id, g).as_str()
             ));
         }
-        self.log_static("/parse", &rerun::TextDocument::from_markdown(md));
+        self.log_static("/parse", &rerun::TextDocument::from_markdown(md.clone()));
+        self.parse_md = md;
         // A goal stored with this instruction (a dataset's ground truth), for comparison.
         let known_goal = scene
             .instructions
@@ -613,6 +625,11 @@ impl SamplerObserver for Recording {
             .with_colors([rgba([255, 215, 0])])
             .with_radii([0.002]),
         );
+    }
+
+    fn on_model_text(&mut self, text: &str) {
+        let md = format!("{}\n## What the model reads\n\n{text}\n", self.parse_md);
+        self.log_static("/parse", &rerun::TextDocument::from_markdown(md));
     }
 
     fn on_denoise_step(&mut self, step: &DenoiseStep) {

@@ -507,3 +507,288 @@ fn masked_import(seed: u64) -> bool {
     );
     true
 }
+
+// ---- Frames as hard as a real cluttered desk (issue: a real desk failed end to end). ----
+
+use sport_viz::capture::{scene_from_frame, CaptureReport};
+use sport_viz::sim::{cluttered_frame, Artefacts, ClutteredFrame, SceneConfig};
+
+fn cluttered(
+    seed: u64,
+    w: u32,
+    h: u32,
+    artefacts: Artefacts,
+) -> (ClutteredFrame, Scene, CaptureReport) {
+    let frame = cluttered_frame(
+        &SceneConfig::default()
+            .seed(seed)
+            .object_count(4)
+            .image_size(w, h),
+        artefacts,
+    )
+    .unwrap();
+    let k = frame.truth.camera.intrinsics;
+    let (got, report) =
+        scene_from_frame("cluttered", k, frame.rgb.clone(), frame.depth_m.clone(), 0).unwrap();
+    (frame, got, report)
+}
+
+/// Axis-aligned extents of an object in the truth scene's world frame (x, y, height).
+fn truth_extents(o: &sport_viz::scene::SceneObject) -> Vec3 {
+    o.mesh.world_aabb(&o.world_from_object).size()
+}
+
+/// The imported object's hull in the truth scene's world frame (the import's world is the
+/// fitted plane's): axis-aligned extents there, and its base centre.
+fn imported_in_truth(
+    truth: &Scene,
+    got: &Scene,
+    o: &sport_viz::scene::SceneObject,
+) -> (Vec3, Vec3) {
+    let truth_from_got = truth.camera.world_from_camera * got.camera.world_from_camera.inverse();
+    let pts: Vec<Vec3> = o
+        .mesh
+        .vertices
+        .iter()
+        .map(|v| truth_from_got * (o.world_from_object * *v))
+        .collect();
+    let bb = sport_viz::geometry::Aabb::from_points(pts.iter().copied()).unwrap();
+    (bb.size(), truth_from_got * o.world_from_object.translation)
+}
+
+/// Each truth object's imported match (the nearest non-fixed object within 4 cm).
+fn matches<'a>(
+    truth: &Scene,
+    got: &'a Scene,
+) -> Vec<(u16, Option<&'a sport_viz::scene::SceneObject>)> {
+    truth
+        .objects
+        .iter()
+        .map(|t| {
+            let best = got
+                .objects
+                .iter()
+                .filter(|g| !g.fixed)
+                .map(|g| {
+                    (
+                        g,
+                        imported_in_truth(truth, got, g)
+                            .1
+                            .truncate()
+                            .distance(t.world_from_object.translation.truncate()),
+                    )
+                })
+                .filter(|(_, d)| *d < 0.04)
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(g, _)| g);
+            (t.id, best)
+        })
+        .collect()
+}
+
+#[test]
+fn cluttered_desk_frames_find_every_object_and_nothing_in_the_background() {
+    let (mut found, mut colour_right, mut total) = (0, 0, 0);
+    for seed in [1u64, 2, 3, 4, 5, 6] {
+        let (frame, got, report) = cluttered(seed, 320, 240, Artefacts::ALL);
+        let truth = &frame.truth;
+        let ctx = format!(
+            "seed {seed}: {:#?}",
+            report
+                .clusters
+                .iter()
+                .map(|c| &c.reason)
+                .collect::<Vec<_>>()
+        );
+        assert!(report.flying_pixels_removed > 0, "{ctx}");
+        let m = matches(truth, &got);
+        for (id, g) in &m {
+            let t = truth.object(*id).unwrap();
+            total += 1;
+            if let Some(g) = g {
+                found += 1;
+                colour_right += (g.color_name == t.color_name) as usize;
+            } else {
+                panic!("{}: not found as a movable object; {ctx}", t.display_name());
+            }
+        }
+        // Nothing in the background became a movable object: every movable one is a truth object.
+        for g in got.objects.iter().filter(|g| !g.fixed) {
+            assert!(
+                m.iter().any(|(_, x)| x.is_some_and(|x| x.id == g.id)),
+                "{} is not an object on the table; {ctx}",
+                g.display_name()
+            );
+        }
+        // The monitor on the table is kept as a static obstacle, not dropped, not movable.
+        let monitor = &frame.background[3];
+        let mc = monitor.mesh.world_aabb(&monitor.world_from_object).center();
+        assert!(
+            got.objects.iter().filter(|g| g.fixed).any(|g| {
+                imported_in_truth(truth, &got, g)
+                    .1
+                    .truncate()
+                    .distance(mc.truncate())
+                    < 0.2
+            }),
+            "the monitor is not a static obstacle; {ctx}"
+        );
+    }
+    assert_eq!(found, total);
+    assert_eq!(
+        colour_right, total,
+        "colours right for {colour_right} of {total}"
+    );
+}
+
+/// Regression: real cubes came out 6-8 cm wide but 11-17 cm deep (flying pixels joined to the
+/// clusters). Width across the view and height are seen whole: within 1 cm. Depth along the
+/// view: within 1 cm for boxes facing the camera (their top face shows the whole footprint), and
+/// never more than 1 cm over the truth for the others (the far half of a round object and the
+/// far corner of a turned box are barely seen).
+#[test]
+fn cluttered_frame_object_extents_are_within_a_centimetre_of_the_truth() {
+    let mut worst = [0.0f32; 3];
+    for seed in [1u64, 2, 3, 4] {
+        // VGA, the smallest colour resolution of current RGB-D cameras (at 320x240 a pixel is
+        // 3.5 mm on the table, and three of them are the whole tolerance).
+        let (frame, got, _) = cluttered(seed, 640, 480, Artefacts::ALL);
+        let truth = &frame.truth;
+        for (id, g) in matches(truth, &got) {
+            let t = truth.object(id).unwrap();
+            let Some(g) = g else {
+                panic!("{} not found", t.display_name())
+            };
+            let want = truth_extents(t);
+            let (have, _) = imported_in_truth(truth, &got, g);
+            // A box facing the camera (yaw within 10° of a face): its top face shows the whole
+            // footprint. A turned box's far corner is a thin wedge a few pixels wide.
+            let yaw = t
+                .world_from_object
+                .rotation
+                .to_euler(glamx::EulerRot::ZYX)
+                .0;
+            let off_face =
+                (yaw.rem_euclid(std::f32::consts::FRAC_PI_2) - std::f32::consts::FRAC_PI_4).abs();
+            let boxy = matches!(t.shape, sport_viz::geometry::Shape::Box { .. })
+                && off_face > std::f32::consts::FRAC_PI_4 - 10f32.to_radians();
+            let err = have - want;
+            worst = [
+                worst[0].max(err.x.abs()),
+                worst[1].max(err.y),
+                worst[2].max(err.z.abs()),
+            ];
+            let ctx = format!(
+                "seed {seed}: {} truth {want:?} imported {have:?}",
+                t.display_name()
+            );
+            assert!(err.x.abs() <= 0.01, "width: {ctx}");
+            assert!(err.z.abs() <= 0.01, "height: {ctx}");
+            assert!(err.y <= 0.01, "depth inflated: {ctx}");
+            if boxy {
+                assert!(err.y.abs() <= 0.01, "box depth: {ctx}");
+            }
+        }
+    }
+    eprintln!("worst extent errors (width, depth over, height): {worst:?} m");
+}
+
+/// On every instruction that is feasible on the true scene (the region baseline finds a valid
+/// placement there: the generated objects and the monitor on the table), the region baseline
+/// also succeeds on the imported one (pose accuracy and realism, in the imported geometry).
+#[test]
+fn region_baseline_places_validly_on_cluttered_frames() {
+    use sport_viz::relation::Relation;
+    let (mut ok, mut feasible, mut infeasible) = (0, 0, 0);
+    let mut failures = Vec::new();
+    let opts = |seed| sport_viz::pipeline::RunOptions {
+        sampler: sport_viz::pipeline::SamplerKind::Region,
+        seed,
+        ..Default::default()
+    };
+    let valid = |scene: &Scene, cmd: &str, seed| {
+        sport_viz::pipeline::run(scene, cmd, &opts(seed), &mut ())
+            .map(|r| (r.verdict.holds && r.realism.realistic, r.realism.failures()))
+            .map_err(|e| e.to_string())
+    };
+    for seed in [1u64, 2, 3, 4, 5, 6] {
+        let (frame, got, _) = cluttered(seed, 320, 240, Artefacts::ALL);
+        let mut truth = frame.truth.clone();
+        truth.objects.push(frame.background[3].clone()); // the monitor stands on the table
+        let pairs: Vec<_> = matches(&frame.truth, &got)
+            .into_iter()
+            .filter_map(|(id, g)| Some((truth.object(id)?.clone(), g?.clone())))
+            .collect();
+        let name = |o: &sport_viz::scene::SceneObject| format!("the {} {}", o.color_name, o.label);
+        for (tm, gm) in &pairs {
+            for (tr, gr) in &pairs {
+                if tm.id == tr.id {
+                    continue;
+                }
+                for rel in [
+                    Relation::LeftOf,
+                    Relation::RightOf,
+                    Relation::InFrontOf,
+                    Relation::Behind,
+                ] {
+                    let cmd = format!("put {} {} {}", name(gm), rel.phrase(), name(gr));
+                    if sport_viz::language::ground(&got, &cmd).is_err() {
+                        continue; // two objects of one colour and shape: not nameable this way
+                    }
+                    let truth_cmd = format!("put {} {} {}", name(tm), rel.phrase(), name(tr));
+                    if !matches!(valid(&truth, &truth_cmd, seed), Ok((true, _))) {
+                        infeasible += 1;
+                        continue;
+                    }
+                    feasible += 1;
+                    match valid(&got, &cmd, seed) {
+                        Ok((true, _)) => ok += 1,
+                        other => failures.push(format!("seed {seed}: {cmd}: {other:?}")),
+                    }
+                }
+            }
+        }
+    }
+    eprintln!("region baseline: {ok} of {feasible} feasible instructions valid ({infeasible} infeasible on the true scene)");
+    assert!(feasible >= 100, "only {feasible} feasible instructions");
+    assert!(
+        ok * 100 >= feasible * 95,
+        "region baseline valid on {ok} of {feasible}:\n{}",
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn a_full_hd_cluttered_frame_imports_cleanly() {
+    let started = std::time::Instant::now();
+    let (frame, got, report) = cluttered(7, 1920, 1080, Artefacts::ALL);
+    let truth = &frame.truth;
+    let m = matches(truth, &got);
+    let ctx = format!(
+        "{:#?}",
+        report
+            .clusters
+            .iter()
+            .map(|c| &c.reason)
+            .collect::<Vec<_>>()
+    );
+    // The 16:9 view crops the table's front: objects cut by the image border are obstacles.
+    for (id, g) in &m {
+        let t = truth.object(*id).unwrap();
+        if let Some(g) = g {
+            assert_eq!(g.color_name, t.color_name, "{ctx}");
+        }
+    }
+    assert!(m.iter().filter(|(_, g)| g.is_some()).count() >= 3, "{ctx}");
+    for g in got.objects.iter().filter(|g| !g.fixed) {
+        assert!(
+            m.iter().any(|(_, x)| x.is_some_and(|x| x.id == g.id)),
+            "{} is background; {ctx}",
+            g.display_name()
+        );
+    }
+    eprintln!(
+        "1080p cluttered frame: render + import {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
+}

@@ -51,6 +51,8 @@ pub struct RealismReport {
     pub others_undisturbed: bool,
     /// Stable, collision-free and no other object displaced.
     pub realistic: bool,
+    /// The movable object's id (to tell its fall from the others').
+    pub movable_id: Option<u16>,
 }
 
 impl RealismReport {
@@ -68,7 +70,10 @@ impl RealismReport {
                 self.initial_penetration_m * 1e3
             ));
         }
-        if !self.settle.at_rest {
+        let fell = |id: u16| self.settle.fell_off.contains(&id);
+        if self.movable_id.is_some_and(fell) {
+            out.push("unstable: fell off the table (dropped below its surface)".to_string());
+        } else if !self.settle.at_rest {
             out.push(format!(
                 "unstable: still moving after {:.2} s",
                 self.settle.duration_secs
@@ -80,7 +85,16 @@ impl RealismReport {
                 self.movable_turn_rad.to_degrees()
             ));
         }
-        if !self.others_undisturbed {
+        let others_fell: Vec<String> = (self.settle.fell_off.iter())
+            .filter(|id| Some(**id) != self.movable_id)
+            .map(|id| format!("object {id}"))
+            .collect();
+        if !others_fell.is_empty() {
+            out.push(format!(
+                "others displaced: {} fell off the table",
+                others_fell.join(", ")
+            ));
+        } else if !self.others_undisturbed {
             out.push(format!(
                 "others displaced: object {} moved {:.1} mm",
                 self.most_displaced.unwrap_or(0),
@@ -243,7 +257,9 @@ pub fn check_placement(
     let stable = settle.at_rest
         && movable_drift_m <= thresholds.max_movable_drift_m
         && movable_turn_rad <= thresholds.max_movable_turn_rad;
-    let others_undisturbed = max_other_displacement_m <= thresholds.max_other_displacement_m;
+    let others_fell = settle.fell_off.iter().any(|id| *id != movable.id);
+    let others_undisturbed =
+        !others_fell && max_other_displacement_m <= thresholds.max_other_displacement_m;
     Ok(RealismReport {
         initial_penetration_m,
         penetrating,
@@ -256,6 +272,7 @@ pub fn check_placement(
         stable,
         others_undisturbed,
         realistic: collision_free && stable && others_undisturbed,
+        movable_id: Some(movable.id),
     })
 }
 
@@ -279,11 +296,7 @@ mod tests {
             Shape::Box { size_m: [0.06; 3] },
             Shape::Box { size_m: [0.05; 3] },
         );
-        let other = BodySpec {
-            id: 1,
-            shape: &a,
-            world_from_object: Pose3::IDENTITY,
-        };
+        let other = BodySpec::dynamic(1, &a, Pose3::IDENTITY);
         let obstacles = Obstacles::new(&table(), &[other]).unwrap();
         let shape = collision_shape(2, &b).unwrap();
         // 1 cm into the other box sideways and 4 mm into the table (origins at the base).
@@ -326,16 +339,8 @@ mod tests {
             Shape::Box { size_m: [0.06; 3] },
             Shape::Box { size_m: [0.05; 3] },
         );
-        let other = BodySpec {
-            id: 1,
-            shape: &a,
-            world_from_object: Pose3::IDENTITY,
-        };
-        let mov = BodySpec {
-            id: 2,
-            shape: &b,
-            world_from_object: Pose3::from_translation(Vec3::new(-0.15, 0.0, 0.001)),
-        };
+        let other = BodySpec::dynamic(1, &a, Pose3::IDENTITY);
+        let mov = BodySpec::dynamic(2, &b, Pose3::from_translation(Vec3::new(-0.15, 0.0, 0.001)));
         let mut traj = TrajectoryRecorder::default();
         let r = check_placement(
             &table(),
@@ -356,16 +361,8 @@ mod tests {
             Shape::Box { size_m: [0.06; 3] },
             Shape::Box { size_m: [0.05; 3] },
         );
-        let other = BodySpec {
-            id: 1,
-            shape: &a,
-            world_from_object: Pose3::IDENTITY,
-        };
-        let mov = BodySpec {
-            id: 2,
-            shape: &b,
-            world_from_object: Pose3::from_translation(Vec3::new(0.03, 0.0, 0.0)),
-        };
+        let other = BodySpec::dynamic(1, &a, Pose3::IDENTITY);
+        let mov = BodySpec::dynamic(2, &b, Pose3::from_translation(Vec3::new(0.03, 0.0, 0.0)));
         let r = check_placement(
             &table(),
             &[other],
@@ -382,11 +379,7 @@ mod tests {
     #[test]
     fn placement_in_mid_air_is_unstable() {
         let b = Shape::Box { size_m: [0.05; 3] };
-        let mov = BodySpec {
-            id: 2,
-            shape: &b,
-            world_from_object: Pose3::from_translation(Vec3::new(0.0, 0.0, 0.2)),
-        };
+        let mov = BodySpec::dynamic(2, &b, Pose3::from_translation(Vec3::new(0.0, 0.0, 0.2)));
         let r =
             check_placement(&table(), &[], &mov, &RealismThresholds::default(), &mut ()).unwrap();
         assert!(r.collision_free && !r.stable && !r.realistic);
@@ -402,11 +395,7 @@ mod tests {
             Vec3::new(0.0, 0.0, 0.009),
             crate::geometry::Quat::from_rotation_y(0.5),
         );
-        let mov = BodySpec {
-            id: 2,
-            shape: &stick,
-            world_from_object: pose,
-        };
+        let mov = BodySpec::dynamic(2, &stick, pose);
         let r =
             check_placement(&table(), &[], &mov, &RealismThresholds::default(), &mut ()).unwrap();
         assert!(!r.stable, "{r:?}");

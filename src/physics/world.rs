@@ -30,6 +30,10 @@ pub struct SettleConfig {
     pub rest_angular_speed_radps: f32,
     /// ...for this long.
     pub rest_hold_secs: f32,
+    /// A dynamic body whose base (its origin) drops this far below the table surface has fallen
+    /// off the table: the settle ends there with that verdict (a captured table is finite, and
+    /// nothing below it would stop the fall).
+    pub fall_below_m: f32,
 }
 
 impl Default for SettleConfig {
@@ -40,6 +44,7 @@ impl Default for SettleConfig {
             rest_linear_speed_mps: 0.01,
             rest_angular_speed_radps: 0.1,
             rest_hold_secs: 0.25,
+            fall_below_m: 0.05,
         }
     }
 }
@@ -50,15 +55,27 @@ pub struct BodySpec<'a> {
     pub id: u16,
     pub shape: &'a Shape,
     pub world_from_object: Pose3,
+    /// A static obstacle: a fixed body, never moved by the settle.
+    pub fixed: bool,
 }
 
 impl<'a> BodySpec<'a> {
+    /// A dynamic body of `shape` at `world_from_object`.
+    pub fn dynamic(id: u16, shape: &'a Shape, world_from_object: Pose3) -> Self {
+        BodySpec {
+            id,
+            shape,
+            world_from_object,
+            fixed: false,
+        }
+    }
     /// The object at its scene pose.
     pub fn of(o: &'a SceneObject) -> Self {
         BodySpec {
             id: o.id,
             shape: &o.shape,
             world_from_object: o.world_from_object,
+            fixed: o.fixed,
         }
     }
     /// The object at another pose.
@@ -85,11 +102,15 @@ pub struct SettleOutcome {
     pub duration_secs: f32,
     pub steps: usize,
     pub final_states: Vec<BodyState>,
+    /// Bodies that fell off the table (base more than `fall_below_m` below its surface); the
+    /// settle stopped at the step this happened.
+    pub fell_off: Vec<u16>,
 }
 
 /// A rapier world of one table and some objects.
 pub struct World {
     physics: PhysicsWorld,
+    /// Every body (fixed ones too: their states are reported, unchanged).
     bodies: Vec<(u16, RigidBodyHandle)>,
 }
 
@@ -161,8 +182,13 @@ impl World {
                 return Err(PhysicsError::NonFinitePose(b.id));
             }
             let shape = collision_shape(b.id, b.shape)?;
+            let builder = if b.fixed {
+                RigidBodyBuilder::fixed()
+            } else {
+                RigidBodyBuilder::dynamic()
+            };
             let (h, _) = physics.insert(
-                RigidBodyBuilder::dynamic().pose(*p),
+                builder.pose(*p),
                 ColliderBuilder::new(shape)
                     .density(DENSITY_KG_PER_M3)
                     .friction(FRICTION)
@@ -205,11 +231,20 @@ impl World {
         observer.on_step(0, 0.0, &states);
         let mut resting_for = 0;
         let mut step = 0;
+        let mut fell_off = Vec::new();
         while step < max_steps {
             self.physics.step();
             step += 1;
             states = self.states();
             observer.on_step(step, step as f32 * cfg.dt_secs, &states);
+            fell_off = states
+                .iter()
+                .filter(|s| !(s.pose.translation.z >= -cfg.fall_below_m))
+                .map(|s| s.id)
+                .collect();
+            if !fell_off.is_empty() {
+                break;
+            }
             let resting = states.iter().all(|s| {
                 s.linvel_mps.length() < cfg.rest_linear_speed_mps
                     && s.angvel_radps.length() < cfg.rest_angular_speed_radps
@@ -224,6 +259,7 @@ impl World {
             duration_secs: step as f32 * cfg.dt_secs,
             steps: step,
             final_states: states,
+            fell_off,
         }
     }
 }
@@ -241,11 +277,7 @@ mod tests {
 
     /// Settles one body dropped at `start`.
     fn settle_one(shape: &Shape, start: Pose3, cfg: &SettleConfig) -> SettleOutcome {
-        let body = BodySpec {
-            id: 1,
-            shape,
-            world_from_object: start,
-        };
+        let body = BodySpec::dynamic(1, shape, start);
         World::new(&table(), &[body]).unwrap().settle(cfg, &mut ())
     }
 
@@ -261,19 +293,43 @@ mod tests {
         assert!(z.abs() < 0.005, "base should rest on z = 0, got {z}");
     }
 
+    /// Regression: an 8 mm speck beside a captured table fell for the whole settle (24 m), and
+    /// its "displacement" failed every placement. A fall now ends the settle with a verdict.
     #[test]
-    fn box_off_the_table_edge_does_not_come_to_rest() {
+    fn box_off_the_table_edge_falls_off_and_ends_the_settle() {
         let shape = Shape::Box {
             size_m: [0.1, 0.1, 0.05],
         };
         let start = Pose3::from_translation(Vec3::new(0.9, 0.0, 0.0));
-        let cfg = SettleConfig {
-            max_duration_secs: 0.5,
-            ..Default::default()
-        };
-        let out = settle_one(&shape, start, &cfg);
+        let out = settle_one(&shape, start, &SettleConfig::default());
         assert!(!out.at_rest);
-        assert!(out.final_states[0].pose.translation.z < -0.3);
+        assert_eq!(out.fell_off, vec![1]);
+        let z = out.final_states[0].pose.translation.z;
+        assert!((-0.1..-0.05).contains(&z), "stopped at z = {z}");
+        assert!(out.duration_secs < 0.2, "{} s", out.duration_secs);
+    }
+
+    #[test]
+    fn fixed_bodies_stay_put_and_hold_others() {
+        // A static slab in mid-air (a shelf seen in a capture) and a box resting on it.
+        let slab = Shape::Box {
+            size_m: [0.3, 0.3, 0.02],
+        };
+        let b = Shape::Box { size_m: [0.05; 3] };
+        let slab_pose = Pose3::from_translation(Vec3::new(0.0, 0.0, 0.2));
+        let bodies = [
+            BodySpec {
+                fixed: true,
+                ..BodySpec::dynamic(1, &slab, slab_pose)
+            },
+            BodySpec::dynamic(2, &b, Pose3::from_translation(Vec3::new(0.0, 0.0, 0.221))),
+        ];
+        let out = World::new(&table(), &bodies)
+            .unwrap()
+            .settle(&SettleConfig::default(), &mut ());
+        assert!(out.at_rest && out.fell_off.is_empty());
+        assert_eq!(out.final_states[0].pose, slab_pose);
+        assert!((out.final_states[1].pose.translation.z - 0.22).abs() < 0.005);
     }
 
     /// Regression: round objects settled from a 5 mm drop rocked at ~3 rad/s for seconds (and

@@ -42,6 +42,29 @@ impl Selection {
     }
 }
 
+/// What text the model is conditioned on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TextInput {
+    /// The parse rendered in the canonical training wording
+    /// ([`crate::language::canonical_command`]): wording the parser understands conditions the
+    /// model the same way, whatever the user wrote.
+    #[default]
+    Parsed,
+    /// The command as written (the paper's setting): unseen wording reaches the frozen text
+    /// encoder as it is.
+    Raw,
+}
+
+impl TextInput {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TextInput::Parsed => "parsed",
+            TextInput::Raw => "raw",
+        }
+    }
+}
+
 /// How the diffusion sampler samples: K, the solver's steps and the selection.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct DiffusionOptions {
@@ -57,6 +80,8 @@ pub struct DiffusionOptions {
     /// Threads for the realism checks of the K candidates (evaluation passes 1: it already
     /// runs one instance per core).
     pub verify_threads: usize,
+    /// The command as written or its parse in canonical wording.
+    pub text: TextInput,
 }
 
 impl Default for DiffusionOptions {
@@ -69,6 +94,7 @@ impl Default for DiffusionOptions {
             verify_threads: std::thread::available_parallelism()
                 .map(|n| n.get())
                 .unwrap_or(1),
+            text: TextInput::default(),
         }
     }
 }
@@ -364,7 +390,12 @@ impl GoalSampler for DiffusionSampler {
             crate::geometry::Quat::IDENTITY,
             &references,
         )?);
-        let inputs = self.inputs(scene, command, clouds)?;
+        let text = match self.options.text {
+            TextInput::Parsed => crate::language::canonical_command(scene, cmd),
+            TextInput::Raw => command.to_string(),
+        };
+        observer.on_model_text(&text);
+        let inputs = self.inputs(scene, &text, clouds)?;
         let judge = |p: &Pose3| {
             relation::evaluate(relation, &view, &Body::at(movable, *p), &references).ok()
         };

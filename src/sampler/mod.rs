@@ -61,6 +61,8 @@ pub trait SamplerObserver {
     fn on_region(&mut self, _region: &Region) {}
     fn on_candidate(&mut self, _candidate: &Candidate) {}
     fn on_denoise_step(&mut self, _step: &DenoiseStep) {}
+    /// The text a learned sampler conditions on (the command, or its canonical wording).
+    fn on_model_text(&mut self, _text: &str) {}
 }
 
 /// Anything that proposes a goal pose for the movable object of a grounded command.

@@ -132,6 +132,9 @@ pub struct SceneObject {
     /// The mesh built from `shape` (kept so it is built once).
     pub mesh: Mesh,
     pub world_from_object: Pose3,
+    /// A static obstacle (a captured scene's furniture or an object too large or too partially
+    /// seen to move): a fixed body in physics, an obstacle to samplers, never the object to move.
+    pub fixed: bool,
 }
 
 impl SceneObject {
@@ -213,6 +216,9 @@ pub struct ObjectDescription {
     pub size_m: [f32; 3],
     pub shape: Shape,
     pub world_from_object: PoseJson,
+    /// A static obstacle (see [`SceneObject::fixed`]); absent means false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub fixed: bool,
 }
 
 /// The JSON schema of [`SceneDescription`], stored with the channel so other tools can
@@ -240,6 +246,7 @@ impl SceneDescription {
                     size_m: o.size_m().to_array(),
                     shape: o.shape.clone(),
                     world_from_object: pose_to_xyzw(&o.world_from_object),
+                    fixed: o.fixed,
                 })
                 .collect(),
             instructions: scene.instructions.clone(),
@@ -276,6 +283,7 @@ impl SceneDescription {
                 shape: o.shape.clone(),
                 mesh,
                 world_from_object,
+                fixed: o.fixed,
             });
         }
         for (k, ins) in self.instructions.iter().enumerate() {

@@ -72,6 +72,7 @@ pub fn object(
         mesh: shape.to_mesh().unwrap(),
         shape,
         world_from_object: yaw_pose(Vec3::new(x, y, 0.0), 0.0),
+        fixed: false,
     }
 }
 
