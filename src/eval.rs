@@ -65,7 +65,10 @@ impl Default for EvalConfig {
 #[serde(rename_all = "snake_case")]
 pub enum Outcome {
     Success,
+    /// No confident reading grounds (the run stops with the readings: exit 2 in the CLI).
     GroundingFailed,
+    /// A confident parse that means other objects or another relation than the instance.
+    WrongParse,
     SamplerFailed,
     WrongRegion,
     Collision,
@@ -78,6 +81,7 @@ impl Outcome {
         match self {
             Outcome::Success => "success",
             Outcome::GroundingFailed => "grounding-failed",
+            Outcome::WrongParse => "wrong-parse",
             Outcome::SamplerFailed => "sampler-failed",
             Outcome::WrongRegion => "wrong-region",
             Outcome::Collision => "collision",
@@ -113,6 +117,10 @@ pub struct InstanceResult {
     pub realistic: bool,
     pub success: bool,
     pub detail: String,
+    /// The parse's confidence (`null` when the command did not ground).
+    pub parse_confidence: Option<f32>,
+    /// The relation the parser read (`null` when the command did not ground).
+    pub parsed_relation: Option<&'static str>,
 }
 
 /// A rate with its 95% Wilson score interval.
@@ -232,7 +240,7 @@ fn make_sampler(cfg: &EvalConfig, seed: u64) -> Result<Box<dyn GoalSampler>, Mod
 fn run_instance(
     scene: &Scene,
     command: &str,
-    expected: (u16, &[u16]),
+    expected: (u16, &[u16], Option<Relation>),
     sampler: &mut dyn GoalSampler,
     observer: &mut dyn RunObserver,
 ) -> (Outcome, Option<RunReport>, String) {
@@ -242,15 +250,21 @@ fn run_instance(
             let mut want = expected.1.to_vec();
             refs.sort_unstable();
             want.sort_unstable();
-            if report.grounded.movable_id != expected.0 || refs != want {
+            let relation = report.grounded.parsed.relation;
+            if report.grounded.movable_id != expected.0
+                || refs != want
+                || expected.2.is_some_and(|r| r != relation)
+            {
                 let d = format!(
-                    "grounded to movable {} / references {:?}, the instance means {} / {:?}",
+                    "parsed as movable {} / references {:?} / {}, the instance means {} / {:?} / {}",
                     report.grounded.movable_id,
                     report.grounded.reference_ids,
+                    relation.as_str(),
                     expected.0,
-                    expected.1
+                    expected.1,
+                    expected.2.map_or("?", |r| r.as_str())
                 );
-                return (Outcome::GroundingFailed, Some(report), d);
+                return (Outcome::WrongParse, Some(report), d);
             }
             let outcome = Outcome::of(&report);
             let d = report.realism.failures().join("; ");
@@ -298,11 +312,18 @@ pub fn evaluate(
                                 let (outcome, report, detail) = run_instance(
                                     &inst.scene,
                                     &command,
-                                    (inst.meta.movable_id, &inst.meta.reference_ids),
+                                    (
+                                        inst.meta.movable_id,
+                                        &inst.meta.reference_ids,
+                                        Some(inst.meta.relation),
+                                    ),
                                     sampler.as_mut(),
                                     &mut (),
                                 );
-                                let grounded_ok = outcome != Outcome::GroundingFailed;
+                                let grounded_ok = !matches!(
+                                    outcome,
+                                    Outcome::GroundingFailed | Outcome::WrongParse
+                                );
                                 let pose_accurate =
                                     grounded_ok && report.as_ref().is_some_and(|r| r.verdict.holds);
                                 let realistic = grounded_ok
@@ -319,6 +340,12 @@ pub fn evaluate(
                                         realistic,
                                         success: pose_accurate && realistic,
                                         detail,
+                                        parse_confidence: report
+                                            .as_ref()
+                                            .map(|r| r.grounded.confidence),
+                                        parsed_relation: report
+                                            .as_ref()
+                                            .map(|r| r.grounded.parsed.relation.as_str()),
                                     },
                                     keep_scene.then_some(inst.scene),
                                 ));
@@ -372,6 +399,7 @@ pub fn evaluate(
     let kinds = [
         Outcome::Success,
         Outcome::GroundingFailed,
+        Outcome::WrongParse,
         Outcome::SamplerFailed,
         Outcome::WrongRegion,
         Outcome::Collision,
@@ -437,12 +465,12 @@ fn write_triage(
     let expected = scene
         .instructions
         .first()
-        .map(|i| (i.movable_id, i.reference_ids.clone()))
+        .map(|i| (i.movable_id, i.reference_ids.clone(), Some(i.relation)))
         .unwrap_or_default();
     let _ = run_instance(
         scene,
         &r.instruction,
-        (expected.0, &expected.1),
+        (expected.0, &expected.1, expected.2),
         sampler,
         &mut rec,
     );

@@ -497,9 +497,17 @@ impl RunObserver for Recording {
             md.push_str(&format!("| reference | {phrase} | {} |\n", name(*id)));
         }
         md.push_str(&format!(
-            "\n**relation:** `{}` ({})\n\n## Scene objects\n\n",
+            "\n**relation:** `{}` ({})\n\n**confidence:** {:.2} (the reading's score less the best rival meaning's; below {:.2} or with a rival within {:.2} the run stops and asks)\n\n## Readings considered\n\n{}\n\n## Scene objects\n\n",
             g.parsed.relation.as_str(),
-            g.parsed.relation.phrase()
+            g.parsed.relation.phrase(),
+            g.confidence,
+            crate::language::CONFIDENT_SCORE,
+            crate::language::COMPETITOR_GAP,
+            g.readings
+                .iter()
+                .map(|r| format!("- {r}"))
+                .collect::<Vec<_>>()
+                .join("\n")
         ));
         for o in &scene.objects {
             self.roles.insert(o.id, Role::of(o.id, g));
@@ -606,6 +614,16 @@ impl RunObserver for Recording {
 
     fn on_error(&mut self, error: &RunError) {
         let _ = self.rec.reset_time();
+        if let RunError::Language(crate::language::LanguageError::Uncertain { command, readings }) =
+            error
+        {
+            self.log_static(
+                "/parse",
+                &rerun::TextDocument::from_markdown(format!(
+                    "# Parse: uncertain\n\n**command:** {command}\n\nThe command can be read more than one way, and no reading is clearly best, so nothing was placed. Readings:\n\n{readings}\n\nSay which (e.g. \"to the left of\" instead of \"next to\").\n"
+                )),
+            );
+        }
         self.log_static(
             "/verdict",
             &rerun::TextDocument::from_markdown(format!("# Run failed\n\n{error}\n")),

@@ -102,6 +102,39 @@ fn demo_recording_verifies_and_holds_every_part() {
     );
     assert!(verdict.contains("overall success"), "{verdict}");
     assert!(v["parse"].as_str().unwrap().contains("orange can (id 1)"));
+    assert!(v["parse"].as_str().unwrap().contains("**confidence:**"));
+}
+
+/// A command with two readings is never run on one of them silently: exit 2, the readings on
+/// stderr and in the recording's Parse document.
+#[test]
+fn an_uncertain_command_exits_2_and_records_its_readings() {
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("uncertain.rrd");
+    let out = sport_viz()
+        .args([
+            DEMO,
+            "--cmd",
+            "put the orange can next to the yellow bowl",
+            "--sampler",
+            "region",
+            "--save",
+        ])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{log}");
+    assert!(log.contains("more than one way"), "{log}");
+    assert!(log.contains("left_of") && log.contains("right_of"), "{log}");
+    let checked = run_python("check_rrd.py", &[&rrd]);
+    let v: serde_json::Value = serde_json::from_slice(&checked.stdout).unwrap();
+    assert_eq!(v["verify_rc"], 0, "{}", v["verify_output"]);
+    let parse = v["parse"].as_str().unwrap();
+    assert!(
+        parse.contains("uncertain") && parse.contains("right_of"),
+        "{parse}"
+    );
 }
 
 #[test]

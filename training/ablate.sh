@@ -14,6 +14,9 @@ STEPS=${STEPS:-500}
 THREADS=${THREADS:-2}
 INSTANCES=${INSTANCES:-1200}
 ARMS=${ARMS:-"paper-faithful canonical canonical-x0 canonical-x0-ema full world-x0-ema-relation"}
+# The model reads the command as written (the paper's setting), as when the first arms were
+# measured; `--text parsed` (the product's default) would hide how each lever copes with wording.
+EVAL_FLAGS=${EVAL_FLAGS:-"--text raw"}
 flags() {
   case "$1" in
     paper-faithful) echo "--paper-faithful" ;;                      # world frame, epsilon, no EMA, no aux loss
@@ -36,7 +39,8 @@ for arm in $ARMS; do
       --steps "$STEPS" --batch 64 --draws 8 --lr 3e-4 --threads "$THREADS" $f)
     (cd training && ../.venv/bin/python -m sport_train.export \
       --checkpoint "../$run/checkpoint.pt" --out "../$run/model")
-    target/release/sport-viz eval --instances "$INSTANCES" --model "$run/model" --json > "$run/eval.json.tmp"
+    # shellcheck disable=SC2086
+    target/release/sport-viz eval --instances "$INSTANCES" --model "$run/model" $EVAL_FLAGS --json > "$run/eval.json.tmp"
     mv "$run/eval.json.tmp" "$run/eval.json"
   fi
   reports+=("$arm=$run/eval.json")

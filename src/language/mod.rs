@@ -8,48 +8,9 @@
 use crate::relation::Relation;
 use crate::scene::{Scene, SceneObject};
 
-/// Relation phrasings, matched longest first on word boundaries.
-const RELATION_PHRASES: &[(&str, Relation)] = &[
-    ("to the left hand side of", Relation::LeftOf),
-    ("on the left hand side of", Relation::LeftOf),
-    ("to the left side of", Relation::LeftOf),
-    ("on the left side of", Relation::LeftOf),
-    ("to the left of", Relation::LeftOf),
-    ("on the left of", Relation::LeftOf),
-    ("at the left of", Relation::LeftOf),
-    ("left of", Relation::LeftOf),
-    ("to the right hand side of", Relation::RightOf),
-    ("on the right hand side of", Relation::RightOf),
-    ("to the right side of", Relation::RightOf),
-    ("on the right side of", Relation::RightOf),
-    ("to the right of", Relation::RightOf),
-    ("on the right of", Relation::RightOf),
-    ("at the right of", Relation::RightOf),
-    ("right of", Relation::RightOf),
-    ("in front of", Relation::InFrontOf),
-    ("to the front of", Relation::InFrontOf),
-    ("at the front of", Relation::InFrontOf),
-    ("before", Relation::InFrontOf),
-    ("in back of", Relation::Behind),
-    ("at the back of", Relation::Behind),
-    ("to the back of", Relation::Behind),
-    ("behind", Relation::Behind),
-    ("on top of", Relation::OnTopOf),
-    ("on to", Relation::OnTopOf),
-    ("onto", Relation::OnTopOf),
-    ("atop", Relation::OnTopOf),
-    ("upon", Relation::OnTopOf),
-    ("on", Relation::OnTopOf),
-    ("in between", Relation::Between),
-    ("between", Relation::Between),
-];
+mod parse;
+pub use parse::{readings, Reading, COMPETITOR_GAP, CONFIDENT_SCORE};
 
-/// Words dropped from the start of a command (verbs and politeness).
-const LEADING_FILLER: &[&str] = &[
-    "please", "could", "can", "would", "will", "you", "kindly", "now", "go", "ahead", "and", "put",
-    "place", "move", "set", "position", "bring", "drop", "lay", "stand", "relocate", "shift",
-    "slide", "transfer", "get", "take", "i", "want", "need", "to", "it", "would", "like",
-];
 const DETERMINERS: &[&str] = &[
     "the", "a", "an", "that", "this", "those", "these", "one", "object", "thing", "item",
 ];
@@ -115,6 +76,8 @@ pub enum LanguageError {
     Ambiguous { phrase: String, candidates: String },
     #[error("\"{0}\" names the same object as the object to move")]
     SelfReference(String),
+    #[error("the command can be read more than one way; say which (e.g. \"to the left of\" instead of \"next to\"):\n{readings}")]
+    Uncertain { command: String, readings: String },
     #[error("\"{phrase}\" is {object}, a static obstacle in this scene (too large, not resting on the table, or only partly in view): it cannot be moved; pick another object to move")]
     FixedMovable { phrase: String, object: String },
 }
@@ -127,104 +90,49 @@ fn words(s: &str) -> Vec<String> {
         .collect()
 }
 
-/// "the box on the left" names an object, not a relation: "on the left/right" not followed by
-/// "of"/"side"/"hand" becomes "leftmost"/"rightmost" before the relation is looked for.
-fn position_modifiers(w: Vec<String>) -> Vec<String> {
-    let mut out = Vec::with_capacity(w.len());
-    let mut i = 0;
-    while i < w.len() {
-        let side = w.get(i + 2).map(String::as_str);
-        let next = w.get(i + 3).map(String::as_str);
-        if w[i] == "on"
-            && w.get(i + 1).is_some_and(|x| x == "the")
-            && matches!(side, Some("left" | "right"))
-            && !matches!(next, Some("of" | "side" | "hand"))
-        {
-            out.push(format!("{}most", side.unwrap_or_default()));
-            i += 3;
-        } else {
-            out.push(w[i].clone());
-            i += 1;
-        }
+/// The best reading of a command, before grounding: an error when there is none or when two
+/// readings of different meaning are about as good (grounding may still tell them apart: use
+/// [`ground`] where a scene is at hand).
+pub fn parse(command: &str) -> Result<ParsedCommand, LanguageError> {
+    let all = readings(command)?;
+    let best = &all[0];
+    let rival = all.iter().skip(1).find(|r| {
+        (r.relation, &r.movable, &r.references) != (best.relation, &best.movable, &best.references)
+    });
+    if best.score < CONFIDENT_SCORE || rival.is_some_and(|r| best.score - r.score < COMPETITOR_GAP)
+    {
+        return Err(LanguageError::Uncertain {
+            command: command.to_string(),
+            readings: describe_readings(all.iter().map(|r| (r, None))),
+        });
     }
-    out
+    Ok(ParsedCommand {
+        movable: best.movable.clone(),
+        references: best.references.clone(),
+        relation: best.relation,
+    })
 }
 
-/// Splits a command into movable phrase, relation and reference phrase(s).
-pub fn parse(command: &str) -> Result<ParsedCommand, LanguageError> {
-    let w = position_modifiers(words(command));
-    if w.is_empty() {
-        return Err(LanguageError::Empty);
-    }
-    // Earliest relation phrase wins; at one position, the longest.
-    let mut found: Option<(usize, usize, Relation, &str)> = None;
-    for (phrase, rel) in RELATION_PHRASES {
-        let pw: Vec<&str> = phrase.split(' ').collect();
-        for start in 0..w.len() {
-            if start + pw.len() <= w.len()
-                && w[start..start + pw.len()]
-                    .iter()
-                    .zip(&pw)
-                    .all(|(a, b)| a == b)
-            {
-                let better = match found {
-                    None => true,
-                    Some((s, len, _, _)) => start < s || (start == s && pw.len() > len),
-                };
-                if better {
-                    found = Some((start, pw.len(), *rel, phrase));
-                }
-                break;
-            }
-        }
-    }
-    let (start, len, relation, phrase) =
-        found.ok_or_else(|| LanguageError::NoRelation(command.to_string()))?;
-    let mut head = &w[..start];
-    while let Some(first) = head.first() {
-        if LEADING_FILLER.contains(&first.as_str()) {
-            head = &head[1..];
-        } else {
-            break;
-        }
-    }
-    let movable = head.join(" ");
-    if content_words(&movable).is_empty() {
-        return Err(LanguageError::NoMovable(
-            command.to_string(),
-            phrase.to_string(),
-        ));
-    }
-    let tail: Vec<&str> = w[start + len..]
-        .iter()
-        .map(String::as_str)
-        .take_while(|t| !matches!(*t, "please" | "thanks" | "thank"))
-        .collect();
-    let references: Vec<String> = if relation == Relation::Between {
-        let parts: Vec<String> = tail
-            .split(|t| *t == "and")
-            .map(|p| p.join(" "))
-            .filter(|p| !content_words(p).is_empty())
-            .collect();
-        if parts.len() != 2 {
-            return Err(LanguageError::BetweenNeedsTwo(command.to_string()));
-        }
-        parts
-    } else {
-        let r = tail.join(" ");
-        if content_words(&r).is_empty() {
-            return Err(LanguageError::NoReference(
-                command.to_string(),
-                phrase.to_string(),
-            ));
-        }
-        vec![r]
-    };
-    Ok(ParsedCommand {
-        movable,
-        references,
-        relation,
+/// "- to the left of: movable 'the mug', reference 'the bowl' (score 0.40: ...)" per reading.
+fn describe_readings<'a>(rs: impl Iterator<Item = (&'a Reading, Option<String>)>) -> String {
+    rs.map(|(r, grounded)| {
+        format!(
+            "  - {} ({}): move \"{}\" with reference {} — score {:.2}, {}{}",
+            r.relation.phrase(),
+            r.relation.as_str(),
+            r.movable,
+            r.references
+                .iter()
+                .map(|x| format!("\"{x}\""))
+                .collect::<Vec<_>>()
+                .join(" and "),
+            r.score,
+            r.why,
+            grounded.map(|g| format!("; {g}")).unwrap_or_default()
+        )
     })
+    .collect::<Vec<_>>()
+    .join("\n")
 }
 
 fn content_words(phrase: &str) -> Vec<String> {
@@ -233,6 +141,9 @@ fn content_words(phrase: &str) -> Vec<String> {
         .filter(|w| !DETERMINERS.contains(&w.as_str()))
         .collect()
 }
+
+/// Words inside noun phrases that name nothing ("bag of chips").
+const NOUN_STOP: &[&str] = &["of", "with", "for", "some"];
 
 /// The words that name an object of this kind (label, category, synonyms, word by word and whole).
 fn names_object(o: &SceneObject, word: &str) -> bool {
@@ -334,10 +245,32 @@ fn head_candidates<'s>(
                 && pick_of(w).is_none()
         })
         .collect();
+    // Of the objects the nouns name, those they name best: the whole noun phrase as a label or
+    // synonym ("dish" for the plate, not the "dish bowl"), then the most noun words matched
+    // ("bag of chips": chips, not the "bag of popcorn").
+    let noun_phrase = nouns
+        .iter()
+        .map(|n| n.as_str())
+        .collect::<Vec<_>>()
+        .join(" ");
+    let fit = |o: &SceneObject| -> usize {
+        let whole = std::iter::once(&o.label)
+            .chain(std::iter::once(&o.category))
+            .chain(o.synonyms.iter())
+            .any(|n| {
+                n.to_lowercase() == noun_phrase || format!("{}s", n.to_lowercase()) == noun_phrase
+            });
+        let words = nouns
+            .iter()
+            .filter(|n| !NOUN_STOP.contains(&n.as_str()) && names_object(o, n))
+            .count();
+        usize::from(whole) * 100 + words
+    };
+    let best_fit = scene.objects.iter().map(fit).max().unwrap_or(0);
     let mut candidates: Vec<&SceneObject> = scene
         .objects
         .iter()
-        .filter(|o| nouns.is_empty() || nouns.iter().any(|n| names_object(o, n)))
+        .filter(|o| nouns.is_empty() || (best_fit > 0 && fit(o) == best_fit))
         .filter(|o| {
             colors
                 .iter()
@@ -382,6 +315,10 @@ pub struct GroundedCommand {
     pub parsed: ParsedCommand,
     pub movable_id: u16,
     pub reference_ids: Vec<u16>,
+    /// The chosen reading's score less the best rival meaning's (0..1; see [`Reading::score`]).
+    pub confidence: f32,
+    /// Every reading considered, with what grounding made of it (for the Parse document).
+    pub readings: Vec<String>,
 }
 
 /// The grounded command in the one canonical wording the model was trained on ("Put the red
@@ -406,28 +343,94 @@ pub fn canonical_command(scene: &Scene, cmd: &GroundedCommand) -> String {
     )
 }
 
-/// Parses and grounds a command.
-pub fn ground(scene: &Scene, command: &str) -> Result<GroundedCommand, LanguageError> {
-    let parsed = parse(command)?;
-    let movable = ground_phrase(scene, &parsed.movable)?;
+fn ground_reading(scene: &Scene, r: &Reading) -> Result<(u16, Vec<u16>), LanguageError> {
+    let movable = ground_phrase(scene, &r.movable)?;
     if movable.fixed {
         return Err(LanguageError::FixedMovable {
-            phrase: parsed.movable.clone(),
+            phrase: r.movable.clone(),
             object: movable.display_name(),
         });
     }
     let mut reference_ids = Vec::new();
-    for r in &parsed.references {
-        let o = ground_phrase(scene, r)?;
+    for phrase in &r.references {
+        let o = ground_phrase(scene, phrase)?;
         if o.id == movable.id || reference_ids.contains(&o.id) {
-            return Err(LanguageError::SelfReference(r.clone()));
+            return Err(LanguageError::SelfReference(phrase.clone()));
         }
         reference_ids.push(o.id);
     }
+    Ok((movable.id, reference_ids))
+}
+
+/// Parses and grounds a command. Of the readings ([`readings`]) those whose phrases name scene
+/// objects compete: the best is taken when its score is at least [`CONFIDENT_SCORE`] and no
+/// reading of another meaning (other objects or relation) comes within [`COMPETITOR_GAP`];
+/// otherwise the command is [`LanguageError::Uncertain`] and lists them. When no reading
+/// grounds, the best reading's grounding error is returned.
+pub fn ground(scene: &Scene, command: &str) -> Result<GroundedCommand, LanguageError> {
+    let all = readings(command)?;
+    let grounded: Vec<(&Reading, Result<(u16, Vec<u16>), LanguageError>)> =
+        all.iter().map(|r| (r, ground_reading(scene, r))).collect();
+    let described = || {
+        describe_readings(grounded.iter().map(|(r, g)| {
+            let what = match g {
+                Ok((m, refs)) => {
+                    let name = |id: &u16| {
+                        scene
+                            .object(*id)
+                            .map(|o| o.display_name())
+                            .unwrap_or_default()
+                    };
+                    format!(
+                        "grounds to {} and {}",
+                        name(m),
+                        refs.iter().map(name).collect::<Vec<_>>().join(", ")
+                    )
+                }
+                Err(e) => format!(
+                    "does not ground ({})",
+                    e.to_string().lines().next().unwrap_or("")
+                ),
+            };
+            (*r, Some(what))
+        }))
+    };
+    let viable: Vec<(&Reading, (u16, Vec<u16>))> = grounded
+        .iter()
+        .filter_map(|(r, g)| g.as_ref().ok().map(|g| (*r, g.clone())))
+        .collect();
+    let Some((best, (movable_id, reference_ids))) = viable.first().cloned() else {
+        // Nothing grounds: the best reading's own error says what to fix.
+        return Err(grounded
+            .into_iter()
+            .find_map(|(_, g)| g.err())
+            .unwrap_or_else(|| LanguageError::NoRelation(command.to_string())));
+    };
+    let rival = viable
+        .iter()
+        .skip(1)
+        .find(|(r, g)| (r.relation, g) != (best.relation, &(movable_id, reference_ids.clone())))
+        .map(|(r, _)| r.score)
+        .unwrap_or(0.0);
+    if best.score < CONFIDENT_SCORE || best.score - rival < COMPETITOR_GAP {
+        return Err(LanguageError::Uncertain {
+            command: command.to_string(),
+            readings: described(),
+        });
+    }
     Ok(GroundedCommand {
-        movable_id: movable.id,
+        parsed: ParsedCommand {
+            movable: best.movable.clone(),
+            references: best.references.clone(),
+            relation: best.relation,
+        },
+        movable_id,
         reference_ids,
-        parsed,
+        confidence: best.score - rival,
+        readings: described()
+            .lines()
+            .map(|l| l.trim_start_matches("  - ").to_string())
+            .collect(),
     })
 }
 

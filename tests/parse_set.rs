@@ -1,0 +1,227 @@
+//! The hand-written instruction set (`tests/data/instructions.tsv`): written apart from the
+//! generator's grammar, in the ways different people phrase the six relations. The parser must
+//! get at least 95% exactly right and never be confidently wrong (an uncertain parse, which the
+//! CLI turns into exit 2 with the readings listed, is not wrong).
+
+mod common;
+
+use sport_viz::geometry::Shape;
+use sport_viz::language::{ground, LanguageError};
+use sport_viz::scene::Scene;
+
+/// A desk: a red mug, a blue bowl, a white plate, an orange juice carton, a yellow popcorn bag,
+/// a yellow cheese block, a red bag of spicy chips, a green water bottle.
+fn desk_scene() -> Scene {
+    let mut s = common::kitchen_scene();
+    let cyl = |r: f32, h: f32| Shape::Cylinder {
+        radius_m: r,
+        height_m: h,
+    };
+    let bx = |x: f32, y: f32, z: f32| Shape::Box { size_m: [x, y, z] };
+    s.objects = vec![
+        common::object(
+            1,
+            "mug",
+            &["cup", "coffee mug"],
+            "red",
+            Shape::Cup {
+                radius_m: 0.04,
+                height_m: 0.09,
+            },
+            -0.25,
+            0.0,
+        ),
+        common::object(
+            2,
+            "bowl",
+            &["dish bowl"],
+            "blue",
+            Shape::Bowl {
+                radius_m: 0.08,
+                height_m: 0.05,
+            },
+            0.0,
+            0.0,
+        ),
+        common::object(
+            3,
+            "plate",
+            &["dish"],
+            "white",
+            Shape::Plate {
+                radius_m: 0.11,
+                height_m: 0.02,
+            },
+            0.25,
+            0.05,
+        ),
+        common::object(
+            4,
+            "juice",
+            &["juice carton", "carton", "orange juice", "juice box"],
+            "orange",
+            bx(0.06, 0.06, 0.15),
+            -0.2,
+            0.2,
+        ),
+        common::object(
+            5,
+            "popcorn",
+            &["popcorn bag", "bag of popcorn"],
+            "yellow",
+            bx(0.12, 0.05, 0.16),
+            0.05,
+            0.22,
+        ),
+        common::object(
+            6,
+            "cheese",
+            &["cheese block", "block of cheese"],
+            "yellow",
+            bx(0.08, 0.05, 0.04),
+            0.2,
+            -0.15,
+        ),
+        common::object(
+            7,
+            "chips",
+            &["spicy chips", "bag of chips", "crisps"],
+            "red",
+            bx(0.14, 0.05, 0.2),
+            -0.05,
+            -0.2,
+        ),
+        common::object(
+            8,
+            "bottle",
+            &["water bottle"],
+            "green",
+            cyl(0.035, 0.22),
+            0.3,
+            0.2,
+        ),
+    ];
+    s
+}
+
+struct Case {
+    line: usize,
+    text: String,
+    movable: String,
+    references: Vec<String>,
+    relation: Option<String>,
+}
+
+fn cases() -> Vec<Case> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/instructions.tsv");
+    let text = std::fs::read_to_string(&path).unwrap();
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.starts_with('#') && !l.trim().is_empty())
+        .map(|(i, l)| {
+            let f: Vec<&str> = l.split('\t').collect();
+            assert_eq!(
+                f.len(),
+                4,
+                "line {}: expected 4 tab-separated fields: {l}",
+                i + 1
+            );
+            Case {
+                line: i + 1,
+                text: f[0].to_string(),
+                movable: f[1].to_string(),
+                references: f[2]
+                    .split(',')
+                    .filter(|s| !s.is_empty())
+                    .map(str::to_string)
+                    .collect(),
+                relation: (f[3] != "ambiguous").then(|| f[3].to_string()),
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn hand_written_instructions_parse_exactly_and_never_confidently_wrong() {
+    let scene = desk_scene();
+    let label = |id: u16| {
+        scene
+            .object(id)
+            .map(|o| o.label.clone())
+            .unwrap_or_default()
+    };
+    let cases = cases();
+    assert!(cases.len() >= 150, "{} instructions", cases.len());
+    let (mut exact, mut uncertain_or_failed) = (0, Vec::new());
+    let mut wrong = Vec::new();
+    for c in &cases {
+        match (ground(&scene, &c.text), &c.relation) {
+            (Ok(g), Some(rel)) => {
+                let got = (
+                    label(g.movable_id),
+                    g.reference_ids
+                        .iter()
+                        .map(|i| label(*i))
+                        .collect::<Vec<_>>(),
+                    g.parsed.relation.as_str().to_string(),
+                );
+                if got == (c.movable.clone(), c.references.clone(), rel.clone()) {
+                    exact += 1;
+                } else {
+                    wrong.push(format!(
+                        "line {}: \"{}\" -> {got:?} (confidence {:.2})",
+                        c.line, c.text, g.confidence
+                    ));
+                }
+            }
+            (Ok(g), None) => wrong.push(format!(
+                "line {}: \"{}\" should be uncertain, got {} {:?} {} (confidence {:.2})",
+                c.line,
+                c.text,
+                label(g.movable_id),
+                g.reference_ids,
+                g.parsed.relation.as_str(),
+                g.confidence
+            )),
+            (Err(_), None) => exact += 1,
+            (Err(e), Some(_)) => uncertain_or_failed.push(format!(
+                "line {}: \"{}\": {}",
+                c.line,
+                c.text,
+                e.to_string().replace('\n', " | ")
+            )),
+        }
+    }
+    let n = cases.len();
+    eprintln!(
+        "parse set: {exact} of {n} exact ({:.1}%), {} not parsed or uncertain, {} confidently wrong",
+        100.0 * exact as f64 / n as f64,
+        uncertain_or_failed.len(),
+        wrong.len()
+    );
+    eprintln!("not parsed:\n{}", uncertain_or_failed.join("\n"));
+    assert!(
+        wrong.is_empty(),
+        "confidently wrong:\n{}\n\nnot parsed:\n{}",
+        wrong.join("\n"),
+        uncertain_or_failed.join("\n")
+    );
+    assert!(
+        exact * 100 >= n * 95,
+        "{exact} of {n} exact; not parsed or uncertain:\n{}",
+        uncertain_or_failed.join("\n")
+    );
+}
+
+#[test]
+fn an_uncertain_parse_lists_its_readings() {
+    let scene = desk_scene();
+    let err = ground(&scene, "put the mug next to the bowl").unwrap_err();
+    let LanguageError::Uncertain { readings, .. } = &err else {
+        panic!("{err}")
+    };
+    assert!(
+        readings.contains("left_of") && readings.contains("right_of"),
+        "{readings}"
+    );
+}
