@@ -143,6 +143,7 @@ pub fn scene_from_bag(
     path: &str,
     choice: &TopicChoice,
     at_secs: Option<f64>,
+    depth_frames: usize,
 ) -> Result<(Scene, CaptureReport, [String; 3]), BagError> {
     let mcap_err = |e: mcap::McapError| BagError::Mcap {
         path: path.into(),
@@ -239,7 +240,23 @@ pub fn scene_from_bag(
         ros::decode(&nearest(&info).data).map_err(|e| bad(&info, e.to_string()))?;
     let cam = camera_model(&info_msg).map_err(|d| bad(&info, d))?;
     let (cw, ch, rgb) = decode_color(nearest(&color)).map_err(|d| bad(&color, d))?;
-    let (dw, dh, depth_m) = decode_depth(nearest(&depth)).map_err(|d| bad(&depth, d))?;
+    // The `depth_frames` depth messages nearest the target time, fused by a per-pixel median.
+    let mut near_depth: Vec<&Msg> = by_topic[&depth].iter().collect();
+    near_depth.sort_by_key(|m| m.log_time_ns.abs_diff(target));
+    near_depth.truncate(depth_frames.max(1));
+    let mut decoded = Vec::with_capacity(near_depth.len());
+    for m in &near_depth {
+        decoded.push(decode_depth(m).map_err(|d| bad(&depth, d))?);
+    }
+    let (dw, dh) = (decoded[0].0, decoded[0].1);
+    if let Some((w, h, _)) = decoded.iter().find(|(w, h, _)| (*w, *h) != (dw, dh)) {
+        return Err(bad(
+            &depth,
+            format!("depth frames of different sizes ({dw}x{dh} and {w}x{h}) cannot be fused; use --frames 1"),
+        ));
+    }
+    let frames: Vec<Vec<f32>> = decoded.into_iter().map(|(_, _, d)| d).collect();
+    let depth_m = capture::fuse_depth(&frames);
     capture::check_frame(&cam, (cw, ch), (dw, dh), &depth_m)?;
     let k = cam.intrinsics;
     let rgb = capture::undistort(&cam, &rgb, 3, 0u8);

@@ -918,7 +918,11 @@ pub fn base_rectangle(points: &[[f32; 2]]) -> [[f32; 2]; 4] {
     let inside = |p: [f32; 2]| {
         (0..hull.len()).all(|i| {
             let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
-            (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) >= -1e-6
+            let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2))
+                .sqrt()
+                .max(1e-9);
+            // Signed distance inside the edge, metres (10 µm of slack).
+            ((b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0])) / len >= -1e-5
         })
     };
     let c = [
@@ -963,6 +967,42 @@ fn mean_rgb(rgb: &[u8], pixels: &[usize]) -> [u8; 3] {
     }
     let n = pixels.len().max(1) as u64;
     [(s[0] / n) as u8, (s[1] / n) as u8, (s[2] / n) as u8]
+}
+
+/// Temporal fusion of registered depth frames of a still camera: per pixel, the median of the
+/// valid (finite, > 0) values, or NaN where fewer than a third of the frames saw it (a surface
+/// seen once among many misses is more likely a flying pixel than a surface). Sensor noise
+/// drops by about the square root of the frame count and holes of single frames fill.
+pub fn fuse_depth(frames: &[Vec<f32>]) -> Vec<f32> {
+    let Some(first) = frames.first() else {
+        return Vec::new();
+    };
+    if frames.len() == 1 {
+        return first.clone();
+    }
+    let need = frames.len().div_ceil(3);
+    let mut values = Vec::with_capacity(frames.len());
+    (0..first.len())
+        .map(|i| {
+            values.clear();
+            values.extend(
+                frames
+                    .iter()
+                    .filter_map(|f| f.get(i).copied())
+                    .filter(|d| d.is_finite() && *d > 0.0),
+            );
+            if values.len() < need {
+                return f32::NAN;
+            }
+            values.sort_by(f32::total_cmp);
+            let n = values.len();
+            if n % 2 == 1 {
+                values[n / 2]
+            } else {
+                0.5 * (values[n / 2 - 1] + values[n / 2])
+            }
+        })
+        .collect()
 }
 
 /// Checks a frame before import: depth registered to colour (same size), intrinsics of that
@@ -1081,4 +1121,89 @@ pub fn import_with_masks(
     let rgb = undistort(&cam, &rgb, 3, 0u8);
     let depth_m = undistort(&cam, &depth_m, 1, f32::NAN);
     scene_from_frame_with_masks(name, cam.intrinsics, rgb, depth_m, masks.as_ref(), 0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// A still camera's noisy sequence of one depth image: Kinect-like noise and 5% holes per
+    /// frame. Fusing 9 frames must cut the noise by more than half and the holes to almost none.
+    #[test]
+    fn fusing_frames_of_a_noisy_sequence_cuts_noise_and_holes() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let truth: Vec<f32> = (0..4000).map(|i| 0.6 + (i % 80) as f32 * 0.01).collect();
+        let frame = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec<f32> {
+            truth
+                .iter()
+                .map(|&z| {
+                    if rng.random::<f32>() < 0.05 {
+                        f32::NAN
+                    } else {
+                        z + crate::segmentation::depth_noise_m(z)
+                            * crate::model::ddpm::standard_normal(rng)
+                    }
+                })
+                .collect()
+        };
+        let frames: Vec<Vec<f32>> = (0..9).map(|_| frame(&mut rng)).collect();
+        let stats = |d: &[f32]| {
+            let errs: Vec<f32> = d
+                .iter()
+                .zip(&truth)
+                .filter(|(a, _)| a.is_finite())
+                .map(|(a, b)| a - b)
+                .collect();
+            let rms = (errs.iter().map(|e| e * e).sum::<f32>() / errs.len() as f32).sqrt();
+            let holes = d.iter().filter(|x| !x.is_finite()).count() as f32 / d.len() as f32;
+            (rms, holes)
+        };
+        let (rms1, holes1) = stats(&frames[0]);
+        let (rms9, holes9) = stats(&fuse_depth(&frames));
+        eprintln!("1 frame: rms {rms1:.4} m, holes {holes1:.3}; 9 fused: rms {rms9:.4} m, holes {holes9:.4}");
+        assert!(rms9 < 0.5 * rms1, "rms {rms1} -> {rms9}");
+        assert!(
+            holes9 < 0.005 && holes1 > 0.03,
+            "holes {holes1} -> {holes9}"
+        );
+        let bits = |d: &[f32]| d.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&fuse_depth(&frames[..1])), bits(&frames[0]));
+    }
+
+    #[test]
+    fn base_rectangle_keeps_a_box_footprint_and_stays_inside_a_disc() {
+        // A 6 x 4 cm rectangle turned by 0.3 rad: the base is that rectangle.
+        let (c, s) = (0.3f32.cos(), 0.3f32.sin());
+        let rect: Vec<[f32; 2]> = (0..200)
+            .map(|i| {
+                let (u, v) = (
+                    (i % 20) as f32 / 19.0 * 0.06 - 0.03,
+                    (i / 20) as f32 / 9.0 * 0.04 - 0.02,
+                );
+                [c * u - s * v, s * u + c * v]
+            })
+            .collect();
+        let area = |r: &[[f32; 2]; 4]| {
+            let e =
+                |a: [f32; 2], b: [f32; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+            e(r[0], r[1]) * e(r[1], r[2])
+        };
+        let b = base_rectangle(&rect);
+        assert!((area(&b) - 0.06 * 0.04).abs() < 1e-4, "area {}", area(&b));
+        // A disc of radius 5 cm: the base is inside it (no corner beyond the radius).
+        let disc: Vec<[f32; 2]> = (0..360)
+            .map(|i| {
+                let a = (i as f32).to_radians();
+                [0.05 * a.cos(), 0.05 * a.sin()]
+            })
+            .collect();
+        let b = base_rectangle(&disc);
+        assert!(
+            b.iter()
+                .all(|p| (p[0] * p[0] + p[1] * p[1]).sqrt() <= 0.0501),
+            "{b:?}"
+        );
+        assert!(area(&b) > 0.8 * 2.0 * 0.05 * 0.05, "area {}", area(&b));
+    }
 }

@@ -66,6 +66,10 @@ struct RunArgs {
     /// (default: the first colour frame).
     #[arg(long)]
     at: Option<f64>,
+    /// For a ROS 2 bag: fuse this many registered depth frames around --at (per-pixel median of
+    /// the valid ones) before import: noise and holes drop. The camera must not move meanwhile.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=255))]
+    frames: u64,
 }
 
 #[derive(Args, Clone)]
@@ -725,8 +729,13 @@ fn run(args: RunArgs) -> Result<ExitCode> {
             depth: args.depth_topic.clone(),
             info: args.info_topic.clone(),
         };
-        let (s, report, topics) =
-            sport_viz::bag::scene_from_bag(&bytes, &path.display().to_string(), &choice, args.at)?;
+        let (s, report, topics) = sport_viz::bag::scene_from_bag(
+            &bytes,
+            &path.display().to_string(),
+            &choice,
+            args.at,
+            args.frames as usize,
+        )?;
         println!(
             "bag: colour {}, depth {}, camera_info {}; {} object(s) found",
             topics[0],

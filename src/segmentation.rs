@@ -92,8 +92,8 @@ pub const FLYING_PIXEL_ANGLE_RAD: f32 = 80.0 * std::f32::consts::PI / 180.0;
 /// one: along any of the four image directions the depth differs from *both* neighbours by more
 /// than the larger of `tan(80°)` pixel footprints (a surface seen at over 80° to the ray) and
 /// 3 sigma of the sensor noise; a genuine edge pixel agrees with its neighbour on its own side
-/// and is kept. Pixels beside a hole are judged by the neighbour they have; an isolated pixel
-/// (no valid neighbour) goes too. Two passes, so runs two pixels wide go as well.
+/// and is kept. A direction with a hole or the border on one side says nothing; an isolated
+/// pixel (no valid neighbour at all) goes too. Two passes, so runs two pixels wide go as well.
 pub fn remove_flying_pixels(k: &Intrinsics, depth_m: &mut [f32]) -> usize {
     let (w, h) = (k.width as i64, k.height as i64);
     if depth_m.len() as i64 != w * h {
@@ -123,10 +123,10 @@ pub fn remove_flying_pixels(k: &Intrinsics, depth_m: &mut [f32]) -> usize {
                     let a = at(u - du, v - dv).map(|d| (d - z).abs());
                     let b = at(u + du, v + dv).map(|d| (d - z).abs());
                     any_neighbour |= a.is_some() || b.is_some();
+                    // One neighbour only (a hole or the border beyond): no evidence either way.
                     let jump = match (a, b) {
                         (Some(a), Some(b)) => a.min(b),
-                        (Some(x), None) | (None, Some(x)) => x,
-                        (None, None) => 0.0,
+                        _ => 0.0,
                     };
                     if jump > limit {
                         flying = true;
@@ -771,6 +771,65 @@ mod tests {
             right * 10 >= total * 8,
             "colour named right for {right} of {total} clusters"
         );
+    }
+
+    /// A step in depth (a box edge over the table behind it) with mixed depths between: the
+    /// flying pixels go, the surfaces on both sides stay.
+    #[test]
+    fn flying_pixels_between_two_surfaces_are_removed_and_surfaces_kept() {
+        // A narrow view: a pixel is 2 mm wide at 0.9 m, as in a VGA camera at 1 m.
+        let k = Intrinsics::from_fov(40, 10, 0.1);
+        let mut depth = vec![0.0f32; 400];
+        for v in 0..10 {
+            for u in 0..40 {
+                depth[v * 40 + u] = if u < 20 { 0.8 } else { 1.1 };
+            }
+            // Two mixed pixels on the far side of the edge.
+            depth[v * 40 + 20] = 0.9;
+            depth[v * 40 + 21] = 1.0;
+        }
+        let removed = remove_flying_pixels(&k, &mut depth);
+        assert_eq!(removed, 20, "{depth:?}");
+        for v in 0..10 {
+            assert!(depth[v * 40 + 20].is_nan() && depth[v * 40 + 21].is_nan());
+            assert!(depth[v * 40 + 19].is_finite() && depth[v * 40 + 22].is_finite());
+        }
+    }
+
+    /// The workspace is the seen table (holes where objects stand filled), not a second patch of
+    /// the same plane beyond a gap.
+    #[test]
+    fn workspace_is_the_largest_seen_patch_with_its_holes_filled() {
+        let mut pts = Vec::new();
+        for i in 0..60 {
+            for j in 0..40 {
+                let (x, y) = (i as f32 * 0.01, j as f32 * 0.01);
+                // A hole where an object stands.
+                if (0.2..0.3).contains(&x) && (0.1..0.2).contains(&y) {
+                    continue;
+                }
+                pts.push([x, y]);
+            }
+        }
+        // A far patch of the same plane (a neighbouring desk) 0.5 m away.
+        for i in 0..10 {
+            for j in 0..10 {
+                pts.push([1.1 + i as f32 * 0.01, j as f32 * 0.01]);
+            }
+        }
+        let ws = Workspace::from_inliers(&pts).unwrap();
+        assert!(ws.contains(0.25, 0.15, 0), "the hole is filled");
+        assert!(
+            !ws.contains(1.15, 0.05, 1),
+            "the far patch is not the workspace"
+        );
+        assert!(
+            (ws.area_m2() - 0.6 * 0.4).abs() < 0.03,
+            "area {}",
+            ws.area_m2()
+        );
+        let (lo, hi) = ws.bounds_m();
+        assert!(hi[0] < 0.65 && lo[0] > -0.05, "{lo:?} {hi:?}");
     }
 
     #[test]

@@ -356,6 +356,9 @@ fn ros2_bags_written_by_python_are_read_and_recorded_end_to_end() {
                 "region",
                 "--at",
                 "0.6",
+                // Temporal fusion (the realsense bag has three frames, the kinect one).
+                "--frames",
+                "3",
                 "--save",
             ])
             .arg(&rrd)
