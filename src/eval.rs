@@ -42,6 +42,9 @@ pub struct EvalConfig {
     pub model_dir: PathBuf,
     /// Write a recording of every failure here.
     pub triage: Option<PathBuf>,
+    /// With `triage`: every instance is a case of the triage recording and report, not only
+    /// the failures (per-instance recordings stay failures only).
+    pub triage_all: bool,
 }
 
 impl Default for EvalConfig {
@@ -56,6 +59,7 @@ impl Default for EvalConfig {
             threads: 1,
             model_dir: crate::model::sport::default_model_dir(),
             triage: None,
+            triage_all: false,
         }
     }
 }
@@ -328,8 +332,8 @@ pub fn evaluate(
                                     grounded_ok && report.as_ref().is_some_and(|r| r.verdict.holds);
                                 let realistic = grounded_ok
                                     && report.as_ref().is_some_and(|r| r.realism.realistic);
-                                let keep_scene =
-                                    cfg.triage.is_some() && outcome != Outcome::Success;
+                                let keep_scene = cfg.triage.is_some()
+                                    && (cfg.triage_all || outcome != Outcome::Success);
                                 out.push((
                                     InstanceResult {
                                         index: i,
@@ -347,7 +351,19 @@ pub fn evaluate(
                                             .as_ref()
                                             .map(|r| r.grounded.parsed.relation.as_str()),
                                     },
-                                    keep_scene.then_some(inst.scene),
+                                    keep_scene.then(|| {
+                                        // The instance's truth travels with its scene: the
+                                        // recordings draw its goal, the triage its region.
+                                        let mut scene = inst.scene;
+                                        scene.instructions = vec![crate::scene::Instruction {
+                                            text: inst.meta.instruction.clone(),
+                                            movable_id: inst.meta.movable_id,
+                                            reference_ids: inst.meta.reference_ids.clone(),
+                                            relation: inst.meta.relation,
+                                            goal: Some(crate::geometry::pose_to_xyzw(&inst.goal)),
+                                        }];
+                                        scene
+                                    }),
                                 ));
                                 progress(done.fetch_add(1, Ordering::Relaxed) as u64 + 1);
                             }
@@ -374,14 +390,58 @@ pub fn evaluate(
             detail: e.to_string(),
         })?;
         let mut sampler = make_sampler(cfg, cfg.seed)?;
+        let mut cases = Vec::new();
         for (r, scene) in &all {
             let Some(scene) = scene else { continue };
-            let path = dir.join(format!("{:05}-{}.rrd", r.index, r.outcome.as_str()));
             let seed = cfg.seed ^ r.index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
             sampler.set_seed(seed);
-            write_triage(scene, r, sampler.as_mut(), &path)?;
-            triage.push(path.display().to_string());
+            let (report, recording) = if r.outcome == Outcome::Success {
+                // Successes (with --triage-all) are cases, not recordings of their own.
+                let expected = expected_of(scene);
+                let (_, report, _) = run_instance(
+                    scene,
+                    &r.instruction,
+                    (expected.0, &expected.1, expected.2),
+                    sampler.as_mut(),
+                    &mut (),
+                );
+                (report, None)
+            } else {
+                let name = format!("{:05}-{}.rrd", r.index, r.outcome.as_str());
+                let path = dir.join(&name);
+                let report = write_triage(scene, r, sampler.as_mut(), &path)?;
+                triage.push(path.display().to_string());
+                (report, Some(name))
+            };
+            cases.push(triage_case(scene, r, report.as_ref(), recording));
         }
+        let bad = |path: &Path, e: &dyn std::fmt::Display| EvalError::Triage {
+            path: path.display().to_string(),
+            detail: e.to_string(),
+        };
+        let results: Vec<(u64, &str, bool)> = all
+            .iter()
+            .map(|(r, _)| (r.index, r.relation, r.success))
+            .collect();
+        let successes = results.iter().filter(|r| r.2).count();
+        let header = format!(
+            "{} on {} instances (split {}, seed {}): {} successes ({:.1}%), {} cases shown{}",
+            cfg.sampler.as_str(),
+            results.len(),
+            cfg.split.as_str(),
+            cfg.seed,
+            successes,
+            100.0 * successes as f64 / results.len().max(1) as f64,
+            cases.len(),
+            if cfg.triage_all {
+                " (every instance)"
+            } else {
+                " (the failures)"
+            }
+        );
+        let rrd = dir.join("triage.rrd");
+        crate::viz::write_triage(&rrd, &header, &cases, &results).map_err(|e| bad(&rrd, &e))?;
+        crate::triage::write_report(dir, &cases, &header).map_err(|e| bad(dir, &e))?;
     }
 
     let results: Vec<InstanceResult> = all.into_iter().map(|(r, _)| r).collect();
@@ -438,12 +498,78 @@ pub fn evaluate(
     })
 }
 
+/// The instance's truth: (movable, references, relation) of its stored instruction.
+fn expected_of(scene: &Scene) -> (u16, Vec<u16>, Option<Relation>) {
+    scene
+        .instructions
+        .first()
+        .map(|i| (i.movable_id, i.reference_ids.clone(), Some(i.relation)))
+        .unwrap_or_default()
+}
+
+/// What the triage report and recording show of one instance.
+fn triage_case(
+    scene: &Scene,
+    r: &InstanceResult,
+    report: Option<&RunReport>,
+    recording: Option<String>,
+) -> crate::triage::Case {
+    let ins = scene.instructions.first();
+    let movable_id = ins.map(|i| i.movable_id).unwrap_or(0);
+    let truth_goal = ins
+        .and_then(|i| i.goal.as_ref())
+        .and_then(|g| crate::geometry::pose_from_xyzw(g).ok());
+    // The region of the instance's own relation and objects (what it should have been).
+    let region = ins
+        .and_then(|i| {
+            let cmd = crate::language::GroundedCommand {
+                parsed: crate::language::ParsedCommand {
+                    movable: String::new(),
+                    references: vec![],
+                    relation: i.relation,
+                },
+                movable_id: i.movable_id,
+                reference_ids: i.reference_ids.clone(),
+                confidence: 1.0,
+                readings: vec![],
+            };
+            let (movable, refs) = crate::sampler::movable_and_references(scene, &cmd).ok()?;
+            let view = crate::relation::ViewFrame::from_camera(&scene.camera);
+            crate::relation::region(
+                i.relation,
+                &view,
+                &movable.mesh,
+                crate::geometry::Quat::IDENTITY,
+                &refs,
+            )
+            .ok()
+        })
+        .map(|reg| reg.outline())
+        .unwrap_or_default();
+    crate::triage::Case {
+        index: r.index,
+        relation: r.relation,
+        instruction: r.instruction.clone(),
+        kind: r.outcome.as_str(),
+        success: r.success,
+        detail: r.detail.clone(),
+        scene: scene.clone(),
+        movable_id,
+        region,
+        goal: report.map(|p| p.goal_pose),
+        truth_goal,
+        margin_m: report.map(|p| p.verdict.margin_m),
+        penetration_m: report.map(|p| p.realism.initial_penetration_m),
+        recording,
+    }
+}
+
 fn write_triage(
     scene: &Scene,
     r: &InstanceResult,
     sampler: &mut dyn GoalSampler,
     path: &Path,
-) -> Result<(), EvalError> {
+) -> Result<Option<RunReport>, EvalError> {
     let bad = |e: &dyn std::fmt::Display| EvalError::Triage {
         path: path.display().to_string(),
         detail: e.to_string(),
@@ -467,7 +593,7 @@ fn write_triage(
         .first()
         .map(|i| (i.movable_id, i.reference_ids.clone(), Some(i.relation)))
         .unwrap_or_default();
-    let _ = run_instance(
+    let (_, report, _) = run_instance(
         scene,
         &r.instruction,
         (expected.0, &expected.1, expected.2),
@@ -475,7 +601,7 @@ fn write_triage(
         &mut rec,
     );
     rec.finish().map_err(|e| bad(&e))?;
-    Ok(())
+    Ok(report)
 }
 
 fn pct(r: &Rate) -> String {

@@ -40,5 +40,6 @@ pub mod sampler;
 pub mod scene;
 pub mod segmentation;
 pub mod sim;
+pub mod triage;
 pub mod util;
 pub mod viz;

@@ -222,9 +222,15 @@ enum Command {
         /// Print the full report (every instance) as JSON instead of the table.
         #[arg(long)]
         json: bool,
-        /// Write one recording per failure into this folder, named by failure kind.
+        /// Write one recording per failure into this folder, named by failure kind, plus
+        /// `triage.rrd` (every failure on one `instance` timeline), `index.html` (counts and
+        /// top-down thumbnails) and `summary.md`.
         #[arg(long)]
         triage: Option<PathBuf>,
+        /// With --triage: every instance is a case of triage.rrd and index.html, not only the
+        /// failures.
+        #[arg(long, requires = "triage")]
+        triage_all: bool,
     },
     /// The object library.
     #[command(subcommand)]
@@ -548,6 +554,7 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             threads,
             json,
             triage,
+            triage_all,
         }) => {
             if instances == 0 {
                 bail!("--instances 0: evaluate at least one instance (Table 1 uses 1200)");
@@ -570,6 +577,7 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
                 threads,
                 model_dir: sampler.model_dir(),
                 triage,
+                triage_all,
             };
             let pb = indicatif::ProgressBar::new(instances);
             pb.set_style(

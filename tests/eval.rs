@@ -75,9 +75,11 @@ fn eval_diffusion_on_held_out_phrasings_writes_triage_recordings_by_failure_kind
         .iter()
         .filter(|r| r["outcome"] != "success")
         .collect();
+    // One recording per failure (the report files beside them are checked below).
     let files: Vec<String> = std::fs::read_dir(&triage)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|f| f.ends_with(".rrd") && f != "triage.rrd")
         .collect();
     assert_eq!(files.len(), failures.len(), "{files:?}");
     for f in &failures {
@@ -103,5 +105,102 @@ fn eval_with_a_missing_model_is_a_clear_error() {
     assert!(
         log.contains("does not exist") && !log.contains("panicked"),
         "{log}"
+    );
+}
+
+/// `--triage DIR` writes, beside one recording per failure, the triage recording (one
+/// `instance` tick per failure, checked with the stock Rerun tools), a static HTML report whose
+/// links all resolve and whose thumbnails show the region and both poses, and a summary for CI.
+#[test]
+fn triage_writes_one_recording_a_report_and_a_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = eval(&[
+        "--instances",
+        "24",
+        "--sampler",
+        "random",
+        "--triage",
+        dir.path().to_str().unwrap(),
+    ]);
+    let failures = v["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["outcome"] != "success")
+        .count();
+    assert!(
+        failures >= 10,
+        "random placement fails most instances: {failures}"
+    );
+    let rrd = dir.path().join("triage.rrd");
+    let checked = common::run_python("check_rrd.py", &[&rrd]);
+    let c: Value = serde_json::from_slice(&checked.stdout).unwrap();
+    assert_eq!(c["verify_rc"], 0, "{}", c["verify_output"]);
+    assert_eq!(
+        c["rows"]["instance"], failures as u64,
+        "one tick per failure: {c}"
+    );
+    let entities: Vec<String> = serde_json::from_value(c["entities"].clone()).unwrap();
+    for e in [
+        "/triage/world/goal",
+        "/triage/world/truth_goal",
+        "/triage/world/region",
+        "/triage/world/label",
+        "/triage/case",
+    ] {
+        assert!(entities.iter().any(|x| x == e), "{e} missing: {entities:?}");
+    }
+    assert!(
+        entities
+            .iter()
+            .any(|x| x.starts_with("/triage/plots/success_rate/")),
+        "{entities:?}"
+    );
+
+    let html = std::fs::read_to_string(dir.path().join("index.html")).unwrap();
+    let mut links = 0;
+    for attr in ["href=\"", "src=\""] {
+        for part in html.split(attr).skip(1) {
+            let target = part.split('"').next().unwrap();
+            assert!(
+                dir.path().join(target).is_file(),
+                "index.html links to missing {target}"
+            );
+            links += 1;
+        }
+    }
+    assert!(
+        links >= 2 * failures,
+        "{links} links for {failures} failures"
+    );
+    // Thumbnails: the region (yellow), the sampled pose (red) and the dataset's goal (green).
+    let mut complete = 0;
+    for entry in std::fs::read_dir(dir.path().join("thumbs")).unwrap() {
+        let bytes = std::fs::read(entry.unwrap().path()).unwrap();
+        let mut reader = png::Decoder::new(std::io::Cursor::new(bytes))
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        let px: Vec<[u8; 3]> = buf[..info.buffer_size()]
+            .chunks(3)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect();
+        let has = |rgb: [u8; 3]| px.contains(&rgb);
+        if has(sport_viz::triage::REGION_RGB)
+            && has(sport_viz::triage::GOAL_RGB)
+            && has(sport_viz::triage::TRUTH_RGB)
+        {
+            complete += 1;
+        }
+    }
+    assert!(
+        complete * 10 >= failures * 8,
+        "{complete} of {failures} thumbnails show region and both poses"
+    );
+    let summary = std::fs::read_to_string(dir.path().join("summary.md")).unwrap();
+    assert!(
+        summary.contains("| relation |") && summary.contains("wrong-region"),
+        "{summary}"
     );
 }

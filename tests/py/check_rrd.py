@@ -38,7 +38,7 @@ def main(path):
     timelines = sorted(str(i).split("timeline:")[-1].rstrip(")") for i in schema.index_columns())
     rows = {}
     for timeline, contents in [("sim_time", "/physics/objects/**"), ("candidate", "/world/sampler/candidate"),
-                               ("denoise_step", "/world/denoise/0")]:
+                               ("denoise_step", "/world/denoise/0"), ("instance", "/triage/case")]:
         if timeline in timelines:
             rows[timeline] = int(store.reader(index=timeline, contents=contents).to_pandas().shape[0])
     blueprints = reader.blueprints()
