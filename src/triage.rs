@@ -52,21 +52,55 @@ pub fn kind_rgb(kind: &str) -> [u8; 3] {
     }
 }
 
-/// A top-down picture of a case: the table, every object's footprint in its colour, the region
-/// outline (yellow), the ground-truth goal (green outline) and the sampled goal (red outline),
-/// the viewer at the bottom. PNG bytes, `width` pixels wide.
-pub fn thumbnail_png(case: &Case, width: u32) -> Result<Vec<u8>, String> {
-    let scene = &case.scene;
-    let [tx, ty] = scene.table.size_m.map(|s| s / 2.0);
-    let margin = 0.08;
-    let (x0, x1, y0, y1) = (-tx - margin, tx + margin, -ty - margin, ty + margin);
-    let scale = width as f32 / (x1 - x0);
-    let height = ((y1 - y0) * scale).ceil().max(1.0) as u32;
-    let (w, h) = (width as usize, height as usize);
-    let mut img = vec![[48u8, 50, 56]; w * h];
-    let to_px = |p: [f32; 2]| [(p[0] - x0) * scale, (y1 - p[1]) * scale];
-    let fill = |img: &mut Vec<[u8; 3]>, poly: &[[f32; 2]], rgb: [u8; 3]| {
-        let px: Vec<[f32; 2]> = poly.iter().map(|p| to_px(*p)).collect();
+/// A top-down canvas over a scene's table (world x to the right, y up: the viewer at the
+/// bottom), with a margin around it. Used for the triage thumbnails and the density image.
+pub struct TopDown {
+    pub width: usize,
+    pub height: usize,
+    scale: f32,
+    x0: f32,
+    y1: f32,
+    pub pixels: Vec<[u8; 3]>,
+}
+
+impl TopDown {
+    /// A canvas `width` pixels wide, the table drawn on a dark background.
+    pub fn new(table: &crate::scene::Table, width: u32) -> TopDown {
+        let [tx, ty] = table.size_m.map(|s| s / 2.0);
+        let margin = 0.08;
+        let (x0, x1, y0, y1) = (-tx - margin, tx + margin, -ty - margin, ty + margin);
+        let scale = width as f32 / (x1 - x0);
+        let height = ((y1 - y0) * scale).ceil().max(1.0) as usize;
+        let mut c = TopDown {
+            width: width as usize,
+            height,
+            scale,
+            x0,
+            y1,
+            pixels: vec![[48u8, 50, 56]; width as usize * height],
+        };
+        c.fill(
+            &[[-tx, -ty], [tx, -ty], [tx, ty], [-tx, ty]],
+            [205, 200, 190],
+        );
+        c
+    }
+
+    fn to_px(&self, p: [f32; 2]) -> [f32; 2] {
+        [(p[0] - self.x0) * self.scale, (self.y1 - p[1]) * self.scale]
+    }
+
+    /// World (x, y) of pixel (u, v)'s centre.
+    pub fn world_of(&self, u: usize, v: usize) -> [f32; 2] {
+        [
+            self.x0 + (u as f32 + 0.5) / self.scale,
+            self.y1 - (v as f32 + 0.5) / self.scale,
+        ]
+    }
+
+    /// Fills a convex polygon (world x, y).
+    pub fn fill(&mut self, poly: &[[f32; 2]], rgb: [u8; 3]) {
+        let px: Vec<[f32; 2]> = poly.iter().map(|p| self.to_px(*p)).collect();
         if px.len() < 3 {
             return;
         }
@@ -89,85 +123,146 @@ pub fn thumbnail_png(case: &Case, width: u32) -> Result<Vec<u8>, String> {
             }
             true
         };
+        let (w, h) = (self.width, self.height);
         for v in (lo[1].max(0.0) as usize)..(hi[1].ceil().min(h as f32) as usize) {
             for u in (lo[0].max(0.0) as usize)..(hi[0].ceil().min(w as f32) as usize) {
                 if inside([u as f32 + 0.5, v as f32 + 0.5]) {
-                    img[v * w + u] = rgb;
+                    self.pixels[v * w + u] = rgb;
                 }
             }
         }
-    };
-    let line = |img: &mut Vec<[u8; 3]>, a: [f32; 2], b: [f32; 2], rgb: [u8; 3], thick: i64| {
-        let (a, b) = (to_px(a), to_px(b));
+    }
+
+    /// A line `thick` pixels wide between world points.
+    pub fn line(&mut self, a: [f32; 2], b: [f32; 2], rgb: [u8; 3], thick: i64) {
+        let (a, b) = (self.to_px(a), self.to_px(b));
         let n = ((b[0] - a[0]).abs().max((b[1] - a[1]).abs()).ceil() as usize).max(1);
+        let (w, h) = (self.width as i64, self.height as i64);
         for i in 0..=n {
             let t = i as f32 / n as f32;
             let (u, v) = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]));
             for du in -thick / 2..=thick / 2 {
                 for dv in -thick / 2..=thick / 2 {
                     let (uu, vv) = (u as i64 + du, v as i64 + dv);
-                    if uu >= 0 && vv >= 0 && (uu as usize) < w && (vv as usize) < h {
-                        img[vv as usize * w + uu as usize] = rgb;
+                    if uu >= 0 && vv >= 0 && uu < w && vv < h {
+                        self.pixels[(vv * w + uu) as usize] = rgb;
                     }
                 }
             }
         }
-    };
-    let outline = |img: &mut Vec<[u8; 3]>, poly: &[[f32; 2]], rgb: [u8; 3], thick: i64| {
+    }
+
+    /// A closed outline.
+    pub fn outline(&mut self, poly: &[[f32; 2]], rgb: [u8; 3], thick: i64) {
         for i in 0..poly.len() {
-            line(img, poly[i], poly[(i + 1) % poly.len()], rgb, thick);
+            self.line(poly[i], poly[(i + 1) % poly.len()], rgb, thick);
         }
-    };
-    fill(
-        &mut img,
-        &[[-tx, -ty], [tx, -ty], [tx, ty], [-tx, ty]],
-        [205, 200, 190],
-    );
-    let footprint = |id: u16, pose: &Pose3| -> Vec<[f32; 2]> {
-        scene
-            .object(id)
-            .map(|o| {
-                let pts: Vec<[f32; 2]> = o
-                    .mesh
-                    .vertices
-                    .iter()
-                    .map(|v| {
-                        let p = *pose * *v;
-                        [p.x, p.y]
-                    })
-                    .collect();
-                hull_2d(&pts)
-            })
-            .unwrap_or_default()
-    };
+    }
+
+    /// An open polyline (a region outline, world frame).
+    pub fn polyline(&mut self, points: &[Vec3], rgb: [u8; 3], thick: i64) {
+        for pair in points.windows(2) {
+            self.line([pair[0].x, pair[0].y], [pair[1].x, pair[1].y], rgb, thick);
+        }
+    }
+
+    pub fn png(&self) -> Result<Vec<u8>, String> {
+        let mut out = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut out, self.width as u32, self.height as u32);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            let mut writer = enc.write_header().map_err(|e| e.to_string())?;
+            let flat: Vec<u8> = self.pixels.iter().flatten().copied().collect();
+            writer.write_image_data(&flat).map_err(|e| e.to_string())?;
+        }
+        Ok(out)
+    }
+}
+
+/// The footprint (convex hull of the mesh's vertices seen from above) of a mesh at a pose.
+pub fn footprint(mesh: &crate::geometry::Mesh, pose: &Pose3) -> Vec<[f32; 2]> {
+    let pts: Vec<[f32; 2]> = mesh
+        .vertices
+        .iter()
+        .map(|v| {
+            let p = *pose * *v;
+            [p.x, p.y]
+        })
+        .collect();
+    hull_2d(&pts)
+}
+
+/// A canvas with every object's footprint in its colour (`dim` darker: the one to move).
+pub fn scene_canvas(scene: &Scene, width: u32, dim: Option<u16>) -> TopDown {
+    let mut c = TopDown::new(&scene.table, width);
     for o in &scene.objects {
-        let rgb = if o.id == case.movable_id {
-            o.color_rgb.map(|c| (c as u16 * 2 / 3) as u8)
+        let rgb = if Some(o.id) == dim {
+            o.color_rgb.map(|v| (v as u16 * 2 / 3) as u8)
         } else {
             o.color_rgb
         };
-        fill(&mut img, &footprint(o.id, &o.world_from_object), rgb);
+        c.fill(&footprint(&o.mesh, &o.world_from_object), rgb);
     }
-    let region: Vec<[f32; 2]> = case.region.iter().map(|p| [p.x, p.y]).collect();
-    for pair in region.windows(2) {
-        line(&mut img, pair[0], pair[1], REGION_RGB, 2);
+    c
+}
+
+/// A top-down picture of a case: the table, every object's footprint in its colour, the region
+/// outline (yellow), the ground-truth goal (green outline) and the sampled goal (red outline),
+/// the viewer at the bottom. PNG bytes, `width` pixels wide.
+pub fn thumbnail_png(case: &Case, width: u32) -> Result<Vec<u8>, String> {
+    let mut c = scene_canvas(&case.scene, width, Some(case.movable_id));
+    c.polyline(&case.region, REGION_RGB, 2);
+    if let Some(m) = case.scene.object(case.movable_id) {
+        if let Some(g) = &case.truth_goal {
+            c.outline(&footprint(&m.mesh, g), TRUTH_RGB, 2);
+        }
+        if let Some(g) = &case.goal {
+            c.outline(&footprint(&m.mesh, g), GOAL_RGB, 3);
+        }
     }
-    if let Some(g) = &case.truth_goal {
-        outline(&mut img, &footprint(case.movable_id, g), TRUTH_RGB, 2);
+    c.png()
+}
+
+/// The density of candidate positions over the table (a Gaussian kernel of `sigma_m`), shaded
+/// from the table's colour to red over the scene's footprints, with the region outline and
+/// each candidate as a dot (green: accepted, white: not). RGB pixels and size.
+pub fn density_image(
+    scene: &Scene,
+    movable_id: u16,
+    region: &[Vec3],
+    candidates: &[([f32; 3], bool)],
+    width: u32,
+    sigma_m: f32,
+) -> TopDown {
+    let mut c = scene_canvas(scene, width, Some(movable_id));
+    let mut density = vec![0.0f32; c.width * c.height];
+    let two_s2 = 2.0 * sigma_m * sigma_m;
+    for v in 0..c.height {
+        for u in 0..c.width {
+            let [x, y] = c.world_of(u, v);
+            density[v * c.width + u] = candidates
+                .iter()
+                .map(|(p, _)| (-((p[0] - x).powi(2) + (p[1] - y).powi(2)) / two_s2).exp())
+                .sum();
+        }
     }
-    if let Some(g) = &case.goal {
-        outline(&mut img, &footprint(case.movable_id, g), GOAL_RGB, 3);
+    let peak = density.iter().copied().fold(0.0f32, f32::max).max(1e-9);
+    for (px, d) in c.pixels.iter_mut().zip(&density) {
+        let a = (d / peak).sqrt().min(1.0) * 0.85;
+        let hot = [220.0, 30.0, 30.0];
+        *px = [0, 1, 2].map(|i| (px[i] as f32 * (1.0 - a) + hot[i] * a) as u8);
     }
-    let mut out = Vec::new();
-    {
-        let mut enc = png::Encoder::new(&mut out, width, height);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut writer = enc.write_header().map_err(|e| e.to_string())?;
-        let flat: Vec<u8> = img.iter().flatten().copied().collect();
-        writer.write_image_data(&flat).map_err(|e| e.to_string())?;
+    c.polyline(region, REGION_RGB, 2);
+    for (p, accepted) in candidates {
+        let rgb = if *accepted {
+            TRUTH_RGB
+        } else {
+            [255, 255, 255]
+        };
+        c.line([p[0], p[1]], [p[0], p[1]], rgb, 3);
     }
-    Ok(out)
+    c
 }
 
 /// Convex hull (counter-clockwise; monotone chain).

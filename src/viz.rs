@@ -25,6 +25,8 @@
 //! | `/world/capture/plane` | captured scenes: the table plane's inlier points | static |
 //! | `/world/capture/clusters/<k>` | every cluster above the table, green kept / red dropped | static |
 //! | `/capture` | markdown: the plane and why each cluster was kept or dropped | static |
+//! | `/density` | top-down density of the candidates (the K diffusion samples) over the table, region outlined | static |
+//! | `/triage/...` | the triage recording of `eval --triage` (see [`write_triage`]) | `instance` |
 
 use crate::geometry::{Mesh, Pose3, Vec3};
 use crate::language::GroundedCommand;
@@ -122,6 +124,8 @@ pub struct Recording {
     scene_poses: BTreeMap<u16, Pose3>,
     /// The Parse document so far (the model's text is appended when a sampler reports it).
     parse_md: String,
+    /// The relation's region outline (world frame), for the density image.
+    region_outline: Vec<Vec3>,
 }
 
 fn rgba(c: [u8; 3]) -> Rgba32 {
@@ -190,6 +194,9 @@ pub fn blueprint() -> Blueprint {
                 Spatial2DView::new("Depth")
                     .with_origin("/camera/image")
                     .with_contents(["/camera/image/depth"])
+                    .into(),
+                Spatial2DView::new("Sample density")
+                    .with_origin("/density")
                     .into(),
             ])
             .into(),
@@ -281,6 +288,7 @@ impl Recording {
             x0_inside_since: Vec::new(),
             scene_poses: BTreeMap::new(),
             parse_md: String::new(),
+            region_outline: Vec::new(),
         })
     }
 
@@ -554,6 +562,22 @@ impl RunObserver for Recording {
     fn on_report(&mut self, scene: &Scene, report: &RunReport) {
         let _ = self.rec.reset_time();
         let movable_id = report.grounded.movable_id;
+        // Where the samples went: the model's mode against its spread.
+        if self.candidates.len() >= 2 {
+            let img = crate::triage::density_image(
+                scene,
+                movable_id,
+                &self.region_outline,
+                &self.candidates,
+                360,
+                0.02,
+            );
+            let flat: Vec<u8> = img.pixels.iter().flatten().copied().collect();
+            self.log_static(
+                "/density",
+                &rerun::Image::from_rgb24(flat, [img.width as u32, img.height as u32]),
+            );
+        }
         let goal = report.goal_pose;
         self.log_static("/world/sampler/pose", &transform(&goal));
         if let Some(o) = scene.object(movable_id) {
@@ -633,6 +657,7 @@ impl RunObserver for Recording {
 
 impl SamplerObserver for Recording {
     fn on_region(&mut self, region: &Region) {
+        self.region_outline = region.outline();
         self.log_static(
             "/world/region",
             &rerun::LineStrips3D::new([region

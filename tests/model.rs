@@ -178,6 +178,64 @@ fn a_diffusion_run_records_all_200_denoising_steps() {
     );
 }
 
+/// The model's belief: with K samples every sample is a candidate (coloured by verdict) and the
+/// recording holds a top-down density image of them over the table with the region outlined.
+#[test]
+fn k_samples_record_every_sample_and_their_density_over_the_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("k8.rrd");
+    let out = common::sport_viz()
+        .args([
+            "scenes/demo.mcap",
+            "--cmd",
+            DEMO_CMD,
+            "--samples",
+            "8",
+            "--steps",
+            "20",
+            "--save",
+        ])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", common::text(&out));
+    let check = common::run_python("check_rrd.py", &[&rrd]);
+    let v: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+    assert_eq!(v["verify_rc"], 0);
+    assert_eq!(v["rows"]["candidate"], 8, "{v}");
+    let entities: Vec<String> = serde_json::from_value(v["entities"].clone()).unwrap();
+    assert!(entities.iter().any(|x| x == "/density"), "{entities:?}");
+}
+
+/// The density image: brightest where the samples are, the region in its colour.
+#[test]
+fn density_image_peaks_where_the_samples_are() {
+    let scene = demo();
+    let region = vec![
+        sport_viz::geometry::Vec3::new(-0.1, -0.1, 0.0),
+        sport_viz::geometry::Vec3::new(0.1, 0.1, 0.0),
+    ];
+    let samples = vec![([0.05, 0.05, 0.0], true); 5];
+    let img = sport_viz::triage::density_image(&scene, 1, &region, &samples, 200, 0.02);
+    let redness = |p: [u8; 3]| p[0] as i32 - p[1] as i32;
+    let at = |x: f32, y: f32| {
+        let (mut best, mut d) = (0, f32::INFINITY);
+        for v in 0..img.height {
+            for u in 0..img.width {
+                let w = img.world_of(u, v);
+                let e = (w[0] - x).powi(2) + (w[1] - y).powi(2);
+                if e < d {
+                    d = e;
+                    best = v * img.width + u;
+                }
+            }
+        }
+        img.pixels[best]
+    };
+    assert!(redness(at(0.07, 0.05)) > redness(at(-0.25, -0.2)) + 60);
+    assert!(img.pixels.contains(&sport_viz::triage::REGION_RGB));
+}
+
 #[test]
 fn same_seed_same_placement_other_seed_other_placement() {
     let scene = demo();
