@@ -665,3 +665,131 @@ pub fn format_table(report: &EvalReport) -> String {
     s.push_str(&format!("\n{:.1} s\n", report.seconds));
     s
 }
+
+/// One instance on which two models' verdicts differ.
+#[derive(Debug, Clone, Serialize)]
+pub struct Difference {
+    pub index: u64,
+    pub relation: &'static str,
+    pub instruction: String,
+    pub a: Outcome,
+    pub b: Outcome,
+    /// The comparison recording (both samples in one scene), when a folder was given.
+    pub recording: Option<String>,
+}
+
+/// Two models on the same instances (same seeds): both reports and where they differ.
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    pub a: EvalReport,
+    pub b: EvalReport,
+    pub differences: Vec<Difference>,
+}
+
+/// Evaluates `cfg` (model A) and the same configuration with `model_b`, lists the instances
+/// whose success differs, and with `out_dir` writes for each `compare-NNNNN.rrd`: model A's run
+/// as usual, model B's goal beside it (`/world/compare/goal`) and a Compare document.
+pub fn compare(
+    cfg: &EvalConfig,
+    model_b: &Path,
+    out_dir: Option<&Path>,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<Comparison, EvalError> {
+    let cfg_a = EvalConfig {
+        triage: None,
+        ..cfg.clone()
+    };
+    let cfg_b = EvalConfig {
+        model_dir: model_b.to_path_buf(),
+        ..cfg_a.clone()
+    };
+    let a = evaluate(&cfg_a, progress)?;
+    let b = evaluate(&cfg_b, progress)?;
+    let mut differences = Vec::new();
+    let gen = gen_config(cfg);
+    let (mut sampler_a, mut sampler_b) = (
+        make_sampler(&cfg_a, cfg.seed)?,
+        make_sampler(&cfg_b, cfg.seed)?,
+    );
+    if let Some(dir) = out_dir {
+        std::fs::create_dir_all(dir).map_err(|e| EvalError::Triage {
+            path: dir.display().to_string(),
+            detail: e.to_string(),
+        })?;
+    }
+    for (ra, rb) in a.results.iter().zip(&b.results) {
+        if ra.success == rb.success {
+            continue;
+        }
+        let mut recording = None;
+        if let Some(dir) = out_dir {
+            let (inst, _) = datagen::generate_instance(&gen, ra.index);
+            let inst = inst.map_err(|source| EvalError::Instance {
+                index: ra.index,
+                source,
+            })?;
+            let mut scene = inst.scene;
+            scene.instructions = vec![crate::scene::Instruction {
+                text: inst.meta.instruction.clone(),
+                movable_id: inst.meta.movable_id,
+                reference_ids: inst.meta.reference_ids.clone(),
+                relation: inst.meta.relation,
+                goal: Some(crate::geometry::pose_to_xyzw(&inst.goal)),
+            }];
+            let seed = cfg.seed ^ ra.index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            sampler_a.set_seed(seed);
+            sampler_b.set_seed(seed);
+            let name = format!("compare-{:05}.rrd", ra.index);
+            let path = dir.join(&name);
+            let bad = |e: &dyn std::fmt::Display| EvalError::Triage {
+                path: path.display().to_string(),
+                detail: e.to_string(),
+            };
+            let sinks = crate::viz::Sinks {
+                save: Some(path.clone()),
+                connect: None,
+            };
+            let mut rec = crate::viz::Recording::start(
+                &format!(
+                    "{} — {} (A {}, B {})",
+                    scene.name,
+                    ra.instruction,
+                    ra.outcome.as_str(),
+                    rb.outcome.as_str()
+                ),
+                &sinks,
+            )
+            .map_err(|e| bad(&e))?;
+            let expected = expected_of(&scene);
+            let want = (expected.0, &expected.1[..], expected.2);
+            let (_, rep_a, _) =
+                run_instance(&scene, &ra.instruction, want, sampler_a.as_mut(), &mut rec);
+            let (_, rep_b, _) =
+                run_instance(&scene, &ra.instruction, want, sampler_b.as_mut(), &mut ());
+            rec.log_comparison(
+                &scene,
+                (
+                    &cfg.model_dir.display().to_string(),
+                    ra.outcome.as_str(),
+                    rep_a.as_ref(),
+                ),
+                (
+                    &model_b.display().to_string(),
+                    rb.outcome.as_str(),
+                    rep_b.as_ref(),
+                ),
+            );
+            rec.finish().map_err(|e| bad(&e))?;
+            recording = Some(name);
+        }
+        differences.push(Difference {
+            index: ra.index,
+            relation: ra.relation,
+            instruction: ra.instruction.clone(),
+            a: ra.outcome,
+            b: rb.outcome,
+            recording,
+        });
+    }
+    Ok(Comparison { a, b, differences })
+}

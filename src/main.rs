@@ -231,6 +231,11 @@ enum Command {
         /// failures.
         #[arg(long, requires = "triage")]
         triage_all: bool,
+        /// Evaluate a second model (folder) on the same instances and seeds, list the instances
+        /// where the two differ, and (with --triage DIR) write `DIR/compare-NNNNN.rrd` for each:
+        /// this model's run with the other model's goal beside it.
+        #[arg(long)]
+        compare_model: Option<PathBuf>,
     },
     /// The object library.
     #[command(subcommand)]
@@ -555,6 +560,7 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             json,
             triage,
             triage_all,
+            compare_model,
         }) => {
             if instances == 0 {
                 bail!("--instances 0: evaluate at least one instance (Table 1 uses 1200)");
@@ -586,6 +592,46 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
                 )
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
             );
+            if let Some(model_b) = compare_model {
+                pb.set_length(2 * instances);
+                let offset = std::sync::atomic::AtomicU64::new(0);
+                let cmp = eval::compare(&cfg, &model_b, cfg.triage.as_deref(), &|n| {
+                    // Two passes over the instances: the bar runs once over both.
+                    let base = offset.load(std::sync::atomic::Ordering::Relaxed);
+                    if n == instances {
+                        offset.store(instances, std::sync::atomic::Ordering::Relaxed);
+                    }
+                    pb.set_position(base + n)
+                })?;
+                pb.finish_and_clear();
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&cmp)?);
+                } else {
+                    println!("model A: {}", cfg.model_dir.display());
+                    print!("{}", eval::format_table(&cmp.a));
+                    println!("\nmodel B: {}", model_b.display());
+                    print!("{}", eval::format_table(&cmp.b));
+                    println!(
+                        "\n{} instance(s) where A and B differ:",
+                        cmp.differences.len()
+                    );
+                    for d in &cmp.differences {
+                        println!(
+                            "  {:5} {:12} A {:17} B {:17} {}{}",
+                            d.index,
+                            d.relation,
+                            d.a.as_str(),
+                            d.b.as_str(),
+                            d.instruction,
+                            d.recording
+                                .as_ref()
+                                .map(|r| format!("  [{r}]"))
+                                .unwrap_or_default()
+                        );
+                    }
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             let report = eval::evaluate(&cfg, &|n| pb.set_position(n))?;
             pb.finish_and_clear();
             if json {

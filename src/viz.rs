@@ -25,6 +25,7 @@
 //! | `/world/capture/plane` | captured scenes: the table plane's inlier points | static |
 //! | `/world/capture/clusters/<k>` | every cluster above the table, green kept / red dropped | static |
 //! | `/capture` | markdown: the plane and why each cluster was kept or dropped | static |
+//! | `/world/compare/goal` (+ `/mesh`), `/compare` | `eval --compare-model`: the second model's goal and both verdicts | static |
 //! | `/density` | top-down density of the candidates (the K diffusion samples) over the table, region outlined | static |
 //! | `/triage/...` | the triage recording of `eval --triage` (see [`write_triage`]) | `instance` |
 
@@ -54,6 +55,7 @@ const REFERENCE_RGB: [u8; 3] = [30, 144, 255];
 const IRRELEVANT_RGB: [u8; 3] = [150, 150, 150];
 const ACCEPTED_RGB: [u8; 3] = [40, 200, 60];
 const REJECTED_RGB: [u8; 3] = [220, 40, 40];
+const COMPARE_RGB: [u8; 3] = [150, 60, 220];
 
 fn candidate_rgb(accepted: bool) -> [u8; 3] {
     if accepted {
@@ -208,6 +210,9 @@ pub fn blueprint() -> Blueprint {
                 TextDocumentView::new("Capture")
                     .with_origin("/capture")
                     .into(),
+                TextDocumentView::new("Compare")
+                    .with_origin("/compare")
+                    .into(),
             ])
             .into(),
             Tabs::new([
@@ -332,6 +337,45 @@ impl Recording {
             ));
         }
         self.log_static("/capture", &rerun::TextDocument::from_markdown(md));
+    }
+
+    /// A second model's run of the same instance, beside this recording's own: its goal as
+    /// `/world/compare/goal` (purple) and both verdicts in the Compare document. `(model,
+    /// outcome, report)` for model A (the run recorded here) and model B.
+    pub fn log_comparison(
+        &mut self,
+        scene: &Scene,
+        a: (&str, &str, Option<&RunReport>),
+        b: (&str, &str, Option<&RunReport>),
+    ) {
+        let _ = self.rec.reset_time();
+        if let Some(rep) = b.2 {
+            if let Some(o) = scene.object(rep.grounded.movable_id) {
+                self.log_static("/world/compare/goal", &transform(&rep.goal_pose));
+                self.log_static("/world/compare/goal/mesh", &mesh3d(&o.mesh, COMPARE_RGB));
+            }
+        }
+        let row = |(model, outcome, rep): (&str, &str, Option<&RunReport>)| {
+            let (margin, realism) = rep
+                .map(|r| {
+                    (
+                        format!("{:+.1} mm", r.verdict.margin_m * 1e3),
+                        if r.realism.realistic {
+                            "realistic".to_string()
+                        } else {
+                            r.realism.failures().join("; ")
+                        },
+                    )
+                })
+                .unwrap_or_else(|| ("—".into(), "—".into()));
+            format!("| `{model}` | {outcome} | {margin} | {realism} |\n")
+        };
+        let md = format!(
+            "# Two models on this instance\n\nA's run is the recording (goal in orange, `/world/sampler/pose`); B's goal is in purple (`/world/compare/goal`).\n\n| model | outcome | margin | realism |\n|---|---|---|---|\n{}{}",
+            row(a),
+            row(b)
+        );
+        self.log_static("/compare", &rerun::TextDocument::from_markdown(md));
     }
 
     /// Sends what is buffered (the interactive mode calls this at every pause).

@@ -675,3 +675,53 @@ fn physics_guidance_lowers_the_penetration_of_the_samples() {
     .expect("negative guidance is refused");
     assert!(err.to_string().contains("--guidance"), "{err}");
 }
+
+/// `eval --compare-model`: a barely trained model against the committed one on the same
+/// instances: the differing instances are listed, each with a recording of both goals.
+#[test]
+fn compare_model_lists_the_differences_and_records_both_goals() {
+    let (_dir, model_b) = train_and_export(&[]);
+    let out_dir = tempfile::tempdir().unwrap();
+    let out = common::sport_viz()
+        .args([
+            "eval",
+            "--instances",
+            "6",
+            "--steps",
+            "10",
+            "--json",
+            "--compare-model",
+        ])
+        .arg(&model_b)
+        .arg("--triage")
+        .arg(out_dir.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", common::text(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let a: Vec<serde_json::Value> = serde_json::from_value(v["a"]["results"].clone()).unwrap();
+    let b: Vec<serde_json::Value> = serde_json::from_value(v["b"]["results"].clone()).unwrap();
+    let differ = a
+        .iter()
+        .zip(&b)
+        .filter(|(x, y)| x["success"] != y["success"])
+        .count();
+    let diffs = v["differences"].as_array().unwrap();
+    assert_eq!(diffs.len(), differ);
+    assert!(
+        differ >= 2,
+        "a 3-step model differs from the committed one: {v}"
+    );
+    let first = diffs[0]["recording"].as_str().unwrap();
+    let check = common::run_python("check_rrd.py", &[&out_dir.path().join(first)]);
+    let c: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+    assert_eq!(c["verify_rc"], 0);
+    let entities: Vec<String> = serde_json::from_value(c["entities"].clone()).unwrap();
+    for e in [
+        "/world/compare/goal/mesh",
+        "/compare",
+        "/world/sampler/pose/mesh",
+    ] {
+        assert!(entities.iter().any(|x| x == e), "{e} missing: {entities:?}");
+    }
+}
