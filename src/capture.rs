@@ -585,11 +585,40 @@ pub fn scene_from_frame_with_masks(
                 .unzip()
         }
     };
+    // Touching objects of different colours, side by side: one cluster each.
+    let up_camera = plane.normal;
+    let mut split_note: Vec<Option<String>> = Vec::new();
+    let (clusters, labels): (Vec<segmentation::Cluster>, Vec<Option<String>>) = {
+        let mut cs = Vec::new();
+        let mut ls = Vec::new();
+        for (c, l) in clusters.into_iter().zip(labels) {
+            match (l.is_none())
+                .then(|| segmentation::split_by_colour(&c, &rgb, up_camera))
+                .flatten()
+            {
+                Some((a, b, [wa, wb])) => {
+                    let note = format!("split from one cluster: {wa} and {wb} side by side");
+                    cs.push(a);
+                    ls.push(None);
+                    split_note.push(Some(note.clone()));
+                    cs.push(b);
+                    ls.push(None);
+                    split_note.push(Some(note));
+                }
+                None => {
+                    cs.push(c);
+                    ls.push(l);
+                    split_note.push(None);
+                }
+            }
+        }
+        (cs, ls)
+    };
     let limits = ObjectLimits::default();
     let mut mask = vec![0u16; depth_m.len()];
     let mut objects = Vec::new();
     let mut verdicts = Vec::new();
-    for (c, given_label) in clusters.iter().zip(&labels) {
+    for ((c, given_label), split) in clusters.iter().zip(&labels).zip(&split_note) {
         let mut world: Vec<Vec3> = c.points.iter().map(|p| world_from_camera * *p).collect();
         let mut pixels = c.pixels.clone();
         let mut verdict = ClusterVerdict {
@@ -765,6 +794,9 @@ pub fn scene_from_frame_with_masks(
                 .map(|why| format!(", a static obstacle: {why}"))
                 .unwrap_or_default()
         );
+        if let Some(note) = split {
+            verdict.reason.push_str(&format!(" ({note})"));
+        }
         verdicts.push(verdict);
         // Obstacles are named only as obstacles, so "the white object" never grounds to a wall.
         let synonyms: Vec<String> = if fixed {

@@ -581,6 +581,99 @@ pub fn cluster_above_with_pixels(
     clusters
 }
 
+/// Touching objects of different colours merge into one cluster. When the two commonest colour
+/// words each hold a quarter of the cluster's pixels and lie side by side on the table (their
+/// footprints, projected on the line between their centroids, overlap by under a fifth, and the
+/// centroids are at least 3 cm apart), the cluster is split in two: each pixel of another colour
+/// goes to the nearer part. A two-coloured object (a striped can, a label) interleaves its
+/// colours or stacks them, and stays whole. `up` is the table normal in the cluster's frame.
+pub fn split_by_colour(
+    cluster: &Cluster,
+    color_rgb: &[u8],
+    up: Vec3,
+) -> Option<(Cluster, Cluster, [&'static str; 2])> {
+    if cluster.pixels.len() != cluster.points.len() || cluster.points.len() < 2 * MIN_CLUSTER_POINTS
+    {
+        return None;
+    }
+    let words: Vec<&'static str> = cluster
+        .pixels
+        .iter()
+        .map(|&px| {
+            color_rgb
+                .get(px * 3..px * 3 + 3)
+                .map(|c| color_word([c[0], c[1], c[2]]))
+                .unwrap_or("unknown")
+        })
+        .collect();
+    let mut votes: HashMap<&'static str, usize> = HashMap::new();
+    for w in &words {
+        *votes.entry(w).or_default() += 1;
+    }
+    let mut ranked: Vec<(&'static str, usize)> = votes.into_iter().collect();
+    ranked.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(b.0)));
+    let n = words.len();
+    let (a, b) = match ranked.as_slice() {
+        [a, b, ..] if a.1 * 4 >= n && b.1 * 4 >= n => (a.0, b.0),
+        _ => return None,
+    };
+    // Horizontal positions (drop the component along the table normal).
+    let flat = |p: Vec3| p - up * up.dot(p);
+    let centroid = |w: &str| {
+        let pts: Vec<Vec3> = cluster
+            .points
+            .iter()
+            .zip(&words)
+            .filter(|(_, x)| **x == w)
+            .map(|(p, _)| flat(*p))
+            .collect();
+        (
+            pts.iter().copied().sum::<Vec3>() / pts.len().max(1) as f32,
+            pts,
+        )
+    };
+    let ((ca, pa), (cb, pb)) = (centroid(a), centroid(b));
+    let axis = cb - ca;
+    if axis.length() < 0.03 {
+        return None;
+    }
+    let axis = axis.normalize();
+    let span = |pts: &[Vec3]| {
+        let mut s: Vec<f32> = pts.iter().map(|p| p.dot(axis)).collect();
+        s.sort_by(f32::total_cmp);
+        (s[s.len() / 20], s[s.len() - 1 - s.len() / 20])
+    };
+    let ((a0, a1), (b0, b1)) = (span(&pa), span(&pb));
+    let overlap = (a1.min(b1) - a0.max(b0)).max(0.0);
+    if overlap > 0.2 * (a1 - a0).min(b1 - b0) {
+        return None;
+    }
+    let mut parts = [(Vec::new(), Vec::new()), (Vec::new(), Vec::new())];
+    for ((p, px), w) in cluster.points.iter().zip(&cluster.pixels).zip(&words) {
+        let k = if *w == a {
+            0
+        } else if *w == b {
+            1
+        } else if flat(*p).distance(ca) <= flat(*p).distance(cb) {
+            0
+        } else {
+            1
+        };
+        parts[k].0.push(*p);
+        parts[k].1.push(*px);
+    }
+    let [(p0, x0), (p1, x1)] = parts;
+    let make = |points: Vec<Vec3>, pixels: Vec<usize>| {
+        let centroid = points.iter().copied().sum::<Vec3>() / points.len().max(1) as f32;
+        Cluster {
+            points,
+            pixels,
+            centroid,
+        }
+    };
+    Some((make(p0, x0), make(p1, x1), [a, b]))
+}
+
 /// Colour name (robust to shading: brightness is normalised away for chromatic pixels, and each
 /// pixel votes), extents in the table frame, and shape class of a cluster.
 pub fn describe(cluster: &Cluster, plane: &Plane, color_rgb: &[u8]) -> ClusterDescription {

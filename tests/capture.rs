@@ -795,3 +795,78 @@ fn a_full_hd_cluttered_frame_imports_cleanly() {
         started.elapsed().as_secs_f64()
     );
 }
+
+/// Two boxes of different colours touching side by side merge into one cluster; the import
+/// splits them by colour, names both and says so in the Capture verdict.
+#[test]
+fn touching_objects_of_two_colours_are_split_and_the_split_is_reported() {
+    let base = sport_viz::sim::generate(
+        &SceneConfig::default()
+            .seed(3)
+            .object_count(1)
+            .image_size(640, 480),
+    )
+    .unwrap();
+    let boxed = |id: u16, color: &str, x: f32| {
+        let mut o = common::object(
+            id,
+            "box",
+            &[],
+            color,
+            sport_viz::geometry::Shape::Box {
+                size_m: [0.06, 0.06, 0.06],
+            },
+            x,
+            0.0,
+        );
+        o.color_rgb = sport_viz::assets::color_rgb(color).unwrap();
+        o
+    };
+    // 2 mm apart: one cluster on a 1 cm grid.
+    let objects = vec![boxed(1, "red", -0.031), boxed(2, "blue", 0.031)];
+    let img = sport_viz::render::Renderer::new(&base.table, &objects)
+        .unwrap()
+        .render(&base.camera);
+    let (got, report) = scene_from_frame(
+        "touching",
+        base.camera.intrinsics,
+        img.color_rgb.clone(),
+        img.depth_m.clone(),
+        0,
+    )
+    .unwrap();
+    let names: Vec<&str> = got
+        .objects
+        .iter()
+        .filter(|o| !o.fixed)
+        .map(|o| o.color_name.as_str())
+        .collect();
+    let ctx = format!(
+        "{:#?}",
+        report
+            .clusters
+            .iter()
+            .map(|c| &c.reason)
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(names.len(), 2, "{ctx}");
+    assert!(names.contains(&"red") && names.contains(&"blue"), "{ctx}");
+    assert!(
+        report
+            .clusters
+            .iter()
+            .filter(|c| c.reason.contains("split from one cluster"))
+            .count()
+            == 2,
+        "{ctx}"
+    );
+    // Widths: each about one box (6 cm, not 12).
+    for o in got.objects.iter().filter(|o| !o.fixed) {
+        assert!(
+            o.size_m().x < 0.08,
+            "{} is {:?} wide; {ctx}",
+            o.display_name(),
+            o.size_m()
+        );
+    }
+}

@@ -37,6 +37,9 @@ def load(spec):
     return name, report
 
 
+SAME_SCENES = False
+
+
 def paired(a, b, key):
     """Discordant counts (only a right, only b right) over the instances of both reports."""
     ra = {r["index"]: r for r in a["results"]}
@@ -44,7 +47,11 @@ def paired(a, b, key):
     common = sorted(set(ra) & set(rb))
     if len(common) != len(ra) or len(common) != len(rb):
         raise SystemExit("the reports hold different instances: evaluate all rows with the same --seed and --instances")
-    if any(ra[i]["instruction"] != rb[i]["instruction"] for i in common):
+    if SAME_SCENES:
+        # Same scenes and relations; only object names may differ (a generator change).
+        if any(ra[i]["relation"] != rb[i]["relation"] for i in common):
+            raise SystemExit("the reports' relations differ: they are not the same instances")
+    elif any(ra[i]["instruction"] != rb[i]["instruction"] for i in common):
         raise SystemExit("the reports' instructions differ: evaluate all rows with the same --split, --phrasing and --seed")
     only_a = sum(1 for i in common if ra[i][key] and not rb[i][key])
     only_b = sum(1 for i in common if rb[i][key] and not ra[i][key])
@@ -93,7 +100,11 @@ def main(argv=None):
     p.add_argument("reports", nargs="+", help="NAME=PATH of `sport-viz eval --json` output")
     p.add_argument("--against", help="row to test every other row against (exact McNemar)")
     p.add_argument("--per-relation", action="store_true", help="also print each report's per-relation table")
+    p.add_argument("--same-scenes", action="store_true",
+                   help="pair reports whose instructions name objects differently (same seed, a later generator)")
     args = p.parse_args(argv)
+    global SAME_SCENES
+    SAME_SCENES = args.same_scenes
     rows = [load(s) for s in args.reports]
     if args.against and args.against not in dict(rows):
         raise SystemExit(f"--against {args.against}: no such row (rows: {', '.join(n for n, _ in rows)})")
