@@ -868,42 +868,10 @@ pub fn scene_from_frame_with_masks(
     Ok((scene, report))
 }
 
-/// The 2-D convex hull (counter-clockwise, Andrew's monotone chain).
-fn convex_hull_2d(points: &[[f32; 2]]) -> Vec<[f32; 2]> {
-    let mut p: Vec<[f32; 2]> = points.to_vec();
-    p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
-    p.dedup();
-    if p.len() < 3 {
-        return p;
-    }
-    let cross = |o: [f32; 2], a: [f32; 2], b: [f32; 2]| {
-        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-    };
-    let mut hull: Vec<[f32; 2]> = Vec::with_capacity(p.len() * 2);
-    for pass in 0..2 {
-        let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &[f32; 2]>> = if pass == 0 {
-            Box::new(p.iter())
-        } else {
-            Box::new(p.iter().rev())
-        };
-        for &q in iter {
-            while hull.len() >= start + 2
-                && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0
-            {
-                hull.pop();
-            }
-            hull.push(q);
-        }
-        hull.pop();
-    }
-    hull
-}
-
 /// The smallest-area rectangle enclosing `points` (its four corners): one side lies along an
 /// edge of their convex hull, so trying each edge's direction finds it.
 pub fn min_area_rectangle(points: &[[f32; 2]]) -> [[f32; 2]; 4] {
-    let hull = convex_hull_2d(points);
+    let hull = crate::geometry::convex_hull_2d(points);
     let mut best: Option<(f32, [[f32; 2]; 4])> = None;
     for i in 0..hull.len().max(1) {
         let (a, b) = (
@@ -942,7 +910,7 @@ pub fn min_area_rectangle(points: &[[f32; 2]]) -> [[f32; 2]; 4] {
 /// ([`min_area_rectangle`]) shrunk about its centre until its corners are inside the hull
 /// (a box keeps its whole footprint; a round one gets its inscribed square).
 pub fn base_rectangle(points: &[[f32; 2]]) -> [[f32; 2]; 4] {
-    let hull = convex_hull_2d(points);
+    let hull = crate::geometry::convex_hull_2d(points);
     let rect = min_area_rectangle(points);
     if hull.len() < 3 {
         return rect;

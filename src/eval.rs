@@ -351,19 +351,7 @@ pub fn evaluate(
                                             .as_ref()
                                             .map(|r| r.grounded.parsed.relation.as_str()),
                                     },
-                                    keep_scene.then(|| {
-                                        // The instance's truth travels with its scene: the
-                                        // recordings draw its goal, the triage its region.
-                                        let mut scene = inst.scene;
-                                        scene.instructions = vec![crate::scene::Instruction {
-                                            text: inst.meta.instruction.clone(),
-                                            movable_id: inst.meta.movable_id,
-                                            reference_ids: inst.meta.reference_ids.clone(),
-                                            relation: inst.meta.relation,
-                                            goal: Some(crate::geometry::pose_to_xyzw(&inst.goal)),
-                                        }];
-                                        scene
-                                    }),
+                                    keep_scene.then(|| scene_with_truth(inst)),
                                 ));
                                 progress(done.fetch_add(1, Ordering::Relaxed) as u64 + 1);
                             }
@@ -496,6 +484,20 @@ pub fn evaluate(
         results,
         triage,
     })
+}
+
+/// The instance's scene with its truth as the stored instruction (text, objects, relation and
+/// the generator's valid goal): recordings then draw the goal, the triage its region.
+fn scene_with_truth(inst: datagen::Instance) -> Scene {
+    let mut scene = inst.scene;
+    scene.instructions = vec![crate::scene::Instruction {
+        text: inst.meta.instruction.clone(),
+        movable_id: inst.meta.movable_id,
+        reference_ids: inst.meta.reference_ids.clone(),
+        relation: inst.meta.relation,
+        goal: Some(crate::geometry::pose_to_xyzw(&inst.goal)),
+    }];
+    scene
 }
 
 /// The instance's truth: (movable, references, relation) of its stored instruction.
@@ -728,14 +730,7 @@ pub fn compare(
                 index: ra.index,
                 source,
             })?;
-            let mut scene = inst.scene;
-            scene.instructions = vec![crate::scene::Instruction {
-                text: inst.meta.instruction.clone(),
-                movable_id: inst.meta.movable_id,
-                reference_ids: inst.meta.reference_ids.clone(),
-                relation: inst.meta.relation,
-                goal: Some(crate::geometry::pose_to_xyzw(&inst.goal)),
-            }];
+            let scene = scene_with_truth(inst);
             let seed = cfg.seed ^ ra.index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
             sampler_a.set_seed(seed);
             sampler_b.set_seed(seed);

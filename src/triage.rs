@@ -190,7 +190,7 @@ pub fn footprint(mesh: &crate::geometry::Mesh, pose: &Pose3) -> Vec<[f32; 2]> {
             [p.x, p.y]
         })
         .collect();
-    hull_2d(&pts)
+    crate::geometry::convex_hull_2d(&pts)
 }
 
 /// A canvas with every object's footprint in its colour (`dim` darker: the one to move).
@@ -263,37 +263,6 @@ pub fn density_image(
         c.line([p[0], p[1]], [p[0], p[1]], rgb, 3);
     }
     c
-}
-
-/// Convex hull (counter-clockwise; monotone chain).
-fn hull_2d(points: &[[f32; 2]]) -> Vec<[f32; 2]> {
-    let mut p = points.to_vec();
-    p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
-    p.dedup();
-    if p.len() < 3 {
-        return p;
-    }
-    let cross = |o: [f32; 2], a: [f32; 2], b: [f32; 2]| {
-        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-    };
-    let mut lower: Vec<[f32; 2]> = Vec::new();
-    for &q in &p {
-        while lower.len() >= 2 && cross(lower[lower.len() - 2], lower[lower.len() - 1], q) <= 0.0 {
-            lower.pop();
-        }
-        lower.push(q);
-    }
-    let mut upper: Vec<[f32; 2]> = Vec::new();
-    for &q in p.iter().rev() {
-        while upper.len() >= 2 && cross(upper[upper.len() - 2], upper[upper.len() - 1], q) <= 0.0 {
-            upper.pop();
-        }
-        upper.push(q);
-    }
-    lower.pop();
-    upper.pop();
-    lower.extend(upper);
-    lower
 }
 
 fn html_escape(s: &str) -> String {
