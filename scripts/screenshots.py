@@ -60,7 +60,10 @@ def main(run_rrd, triage_dir, chromium):
     OUT.mkdir(parents=True, exist_ok=True)
     density_png(run_rrd, OUT / "density.png")
     env = dict(os.environ, RERUN_ANALYTICS="0")
-    rerun = Path(sys.executable).parent / "rerun"
+    import rerun as rr_pkg
+
+    # The real binary: terminating the venv's `rerun` wrapper leaves the server running.
+    rerun = Path(rr_pkg.__file__).resolve().parent.parent / "rerun_cli" / "rerun"
     server = subprocess.Popen([str(rerun), "--serve-web", "--web-viewer-port", "9090", "--port", "9876", str(run_rrd)],
                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

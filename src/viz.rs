@@ -177,9 +177,21 @@ pub fn blueprint() -> Blueprint {
                     .into(),
             ])
             .into(),
-            TimeSeriesView::new("Settle")
-                .with_origin("/physics/plots")
-                .into(),
+            // Each timeline's plots in one tab set, the denoising plots first: a plot view whose
+            // data is on another timeline than the selected one shows an error marker, so only
+            // the tab the user picks is drawn.
+            Tabs::new([
+                TimeSeriesView::new("Denoising")
+                    .with_origin("/plots/denoise")
+                    .into(),
+                TimeSeriesView::new("Settle")
+                    .with_origin("/physics/plots")
+                    .into(),
+                TimeSeriesView::new("Candidates")
+                    .with_origin("/plots/candidates")
+                    .into(),
+            ])
+            .into(),
         ])
         .with_row_shares([0.65, 0.35])
         .into(),
@@ -212,15 +224,6 @@ pub fn blueprint() -> Blueprint {
                     .into(),
                 TextDocumentView::new("Compare")
                     .with_origin("/compare")
-                    .into(),
-            ])
-            .into(),
-            Tabs::new([
-                TimeSeriesView::new("Denoising")
-                    .with_origin("/plots/denoise")
-                    .into(),
-                TimeSeriesView::new("Candidates")
-                    .with_origin("/plots/candidates")
                     .into(),
             ])
             .into(),
