@@ -592,24 +592,38 @@ pub fn scene_from_frame_with_masks(
         let mut cs = Vec::new();
         let mut ls = Vec::new();
         for (c, l) in clusters.into_iter().zip(labels) {
-            match (l.is_none())
+            let by_colour = l
+                .is_none()
                 .then(|| segmentation::split_by_colour(&c, &rgb, up_camera))
-                .flatten()
-            {
+                .flatten();
+            match by_colour {
                 Some((a, b, [wa, wb])) => {
                     let note = format!("split from one cluster: {wa} and {wb} side by side");
-                    cs.push(a);
-                    ls.push(None);
-                    split_note.push(Some(note.clone()));
-                    cs.push(b);
-                    ls.push(None);
-                    split_note.push(Some(note));
+                    for part in [a, b] {
+                        cs.push(part);
+                        ls.push(None);
+                        split_note.push(Some(note.clone()));
+                    }
                 }
-                None => {
-                    cs.push(c);
-                    ls.push(l);
-                    split_note.push(None);
-                }
+                None => match l
+                    .is_none()
+                    .then(|| segmentation::split_by_shape(&c, &plane))
+                    .flatten()
+                {
+                    Some((a, b, why)) => {
+                        let note = format!("split from one cluster: {why}");
+                        for part in [a, b] {
+                            cs.push(part);
+                            ls.push(None);
+                            split_note.push(Some(note.clone()));
+                        }
+                    }
+                    None => {
+                        cs.push(c);
+                        ls.push(l);
+                        split_note.push(None);
+                    }
+                },
             }
         }
         (cs, ls)

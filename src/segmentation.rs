@@ -674,6 +674,136 @@ pub fn split_by_colour(
     Some((make(p0, x0), make(p1, x1), [a, b]))
 }
 
+/// Touching objects of one colour: the cluster seen from above has a "waist" (its footprint's
+/// width across its long axis drops to under 60% of the width on both sides, as between two
+/// touching cans) or a height valley (the tallest point across the long axis drops by 1.5 cm
+/// and a third between two higher parts). Splits there; each part must be at least 2 cm long.
+/// A single convex object, a bowl (its rim is as high across the whole axis) or a mug (its
+/// handle is on one side) has neither. Returns the parts and why.
+pub fn split_by_shape(
+    cluster: &Cluster,
+    plane: &Plane,
+) -> Option<(Cluster, Cluster, &'static str)> {
+    if cluster.points.len() < 2 * MIN_CLUSTER_POINTS {
+        return None;
+    }
+    let n = plane.normal;
+    let e1 = (if n.x.abs() < 0.9 { Vec3::X } else { Vec3::Y }
+        - n * n.dot(if n.x.abs() < 0.9 { Vec3::X } else { Vec3::Y }))
+    .normalize();
+    let e2 = n.cross(e1);
+    let uv: Vec<[f32; 2]> = cluster
+        .points
+        .iter()
+        .map(|p| [p.dot(e1), p.dot(e2)])
+        .collect();
+    let h: Vec<f32> = cluster.points.iter().map(|p| plane.height(*p)).collect();
+    // The long axis: the principal direction of the footprint.
+    let m = uv
+        .iter()
+        .fold([0.0f32; 2], |a, p| [a[0] + p[0], a[1] + p[1]])
+        .map(|v| v / uv.len() as f32);
+    let (mut sxx, mut sxy, mut syy) = (0.0f32, 0.0f32, 0.0f32);
+    for p in &uv {
+        let (dx, dy) = (p[0] - m[0], p[1] - m[1]);
+        sxx += dx * dx;
+        sxy += dx * dy;
+        syy += dy * dy;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let (ax, ay) = (angle.cos(), angle.sin());
+    let along: Vec<f32> = uv
+        .iter()
+        .map(|p| (p[0] - m[0]) * ax + (p[1] - m[1]) * ay)
+        .collect();
+    let across: Vec<f32> = uv
+        .iter()
+        .map(|p| -(p[0] - m[0]) * ay + (p[1] - m[1]) * ax)
+        .collect();
+    let bin = 0.005f32;
+    let lo = along.iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = along.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let bins = ((hi - lo) / bin).ceil() as usize + 1;
+    if bins < 9 {
+        return None; // under 4 cm long: one object
+    }
+    let mut width_lo = vec![f32::INFINITY; bins];
+    let mut width_hi = vec![f32::NEG_INFINITY; bins];
+    let mut top = vec![f32::NEG_INFINITY; bins];
+    for i in 0..along.len() {
+        let b = ((along[i] - lo) / bin) as usize;
+        width_lo[b] = width_lo[b].min(across[i]);
+        width_hi[b] = width_hi[b].max(across[i]);
+        top[b] = top[b].max(h[i]);
+    }
+    let width: Vec<f32> = (0..bins)
+        .map(|b| (width_hi[b] - width_lo[b]).max(0.0))
+        .collect();
+    // Smooth over 3 bins (noise, holes).
+    let smooth = |v: &[f32]| -> Vec<f32> {
+        (0..v.len())
+            .map(|i| {
+                let w: Vec<f32> = v[i.saturating_sub(1)..(i + 2).min(v.len())]
+                    .iter()
+                    .copied()
+                    .filter(|x| x.is_finite())
+                    .collect();
+                if w.is_empty() {
+                    0.0
+                } else {
+                    w.iter().sum::<f32>() / w.len() as f32
+                }
+            })
+            .collect()
+    };
+    let (width, top) = (smooth(&width), smooth(&top));
+    let min_part = (0.02 / bin) as usize;
+    let mut best: Option<(usize, f32, &'static str)> = None;
+    for c in min_part..bins.saturating_sub(min_part) {
+        let left_w = width[..c].iter().copied().fold(0.0f32, f32::max);
+        let right_w = width[c + 1..].iter().copied().fold(0.0f32, f32::max);
+        let side_w = left_w.min(right_w);
+        if side_w > 0.0 && width[c] < 0.6 * side_w {
+            let depth = 1.0 - width[c] / side_w;
+            if best.is_none_or(|(_, d, _)| depth > d) {
+                best = Some((c, depth, "a narrow waist between two parts"));
+            }
+        }
+        let left_h = top[..c].iter().copied().fold(0.0f32, f32::max);
+        let right_h = top[c + 1..].iter().copied().fold(0.0f32, f32::max);
+        let side_h = left_h.min(right_h);
+        if side_h - top[c] >= 0.015 && top[c] <= side_h * 0.67 {
+            let depth = 1.0 - top[c] / side_h;
+            if best.is_none_or(|(_, d, _)| depth > d) {
+                best = Some((c, depth, "a height valley between two parts"));
+            }
+        }
+    }
+    let (cut, _, why) = best?;
+    let cut_at = lo + (cut as f32 + 0.5) * bin;
+    let mut parts = [(Vec::new(), Vec::new()), (Vec::new(), Vec::new())];
+    for i in 0..along.len() {
+        let k = usize::from(along[i] > cut_at);
+        parts[k].0.push(cluster.points[i]);
+        if let Some(px) = cluster.pixels.get(i) {
+            parts[k].1.push(*px);
+        }
+    }
+    if parts.iter().any(|(p, _)| p.len() < MIN_CLUSTER_POINTS) {
+        return None;
+    }
+    let [(p0, x0), (p1, x1)] = parts;
+    let make = |points: Vec<Vec3>, pixels: Vec<usize>| {
+        let centroid = points.iter().copied().sum::<Vec3>() / points.len().max(1) as f32;
+        Cluster {
+            points,
+            pixels,
+            centroid,
+        }
+    };
+    Some((make(p0, x0), make(p1, x1), why))
+}
+
 /// Colour name (robust to shading: brightness is normalised away for chromatic pixels, and each
 /// pixel votes), extents in the table frame, and shape class of a cluster.
 pub fn describe(cluster: &Cluster, plane: &Plane, color_rgb: &[u8]) -> ClusterDescription {

@@ -870,3 +870,91 @@ fn touching_objects_of_two_colours_are_split_and_the_split_is_reported() {
         );
     }
 }
+
+/// Two cans of one colour touching: no colour tells them apart, the waist of their footprint
+/// does. A single bowl and a single mug next to them are not split.
+#[test]
+fn touching_objects_of_one_colour_are_split_at_the_waist_of_their_footprint() {
+    let base = sport_viz::sim::generate(
+        &SceneConfig::default()
+            .seed(3)
+            .object_count(1)
+            .image_size(640, 480),
+    )
+    .unwrap();
+    let obj =
+        |id: u16, label: &str, shape: sport_viz::geometry::Shape, color: &str, x: f32, y: f32| {
+            common::object(id, label, &[], color, shape, x, y)
+        };
+    let can = |r: f32| sport_viz::geometry::Shape::Cylinder {
+        radius_m: r,
+        height_m: 0.1,
+    };
+    let objects = vec![
+        obj(1, "can", can(0.035), "red", -0.0352, 0.0),
+        obj(2, "can", can(0.035), "red", 0.0352, 0.0),
+        obj(
+            3,
+            "bowl",
+            sport_viz::geometry::Shape::Bowl {
+                radius_m: 0.08,
+                height_m: 0.05,
+            },
+            "blue",
+            0.0,
+            0.2,
+        ),
+        obj(
+            4,
+            "mug",
+            sport_viz::geometry::Shape::Cup {
+                radius_m: 0.04,
+                height_m: 0.09,
+            },
+            "green",
+            0.25,
+            -0.05,
+        ),
+    ];
+    let img = sport_viz::render::Renderer::new(&base.table, &objects)
+        .unwrap()
+        .render(&base.camera);
+    let (got, report) = scene_from_frame(
+        "touching",
+        base.camera.intrinsics,
+        img.color_rgb.clone(),
+        img.depth_m.clone(),
+        0,
+    )
+    .unwrap();
+    let ctx = format!(
+        "{:#?}",
+        report
+            .clusters
+            .iter()
+            .map(|c| &c.reason)
+            .collect::<Vec<_>>()
+    );
+    let colours: Vec<&str> = got
+        .objects
+        .iter()
+        .filter(|o| !o.fixed)
+        .map(|o| o.color_name.as_str())
+        .collect();
+    assert_eq!(colours.iter().filter(|c| **c == "red").count(), 2, "{ctx}");
+    assert_eq!(colours.iter().filter(|c| **c == "blue").count(), 1, "{ctx}");
+    assert_eq!(
+        colours.iter().filter(|c| **c == "green").count(),
+        1,
+        "{ctx}"
+    );
+    assert_eq!(
+        report
+            .clusters
+            .iter()
+            .filter(|c| c.reason.contains("split from one cluster"))
+            .count(),
+        2,
+        "{ctx}"
+    );
+}
