@@ -714,8 +714,13 @@ fn region_baseline_places_validly_on_cluttered_frames() {
             .map(|r| (r.verdict.holds && r.realism.realistic, r.realism.failures()))
             .map_err(|e| e.to_string())
     };
-    for seed in [1u64, 2, 3, 4, 5, 6] {
-        let (frame, got, _) = cluttered(seed, 320, 240, Artefacts::ALL);
+    // Six small frames and one full-HD one.
+    let sizes = [1u64, 2, 3, 4, 5, 6]
+        .map(|s| (s, 320, 240))
+        .into_iter()
+        .chain([(7, 1920, 1080)]);
+    for (seed, w, h) in sizes {
+        let (frame, got, _) = cluttered(seed, w, h, Artefacts::ALL);
         let mut truth = frame.truth.clone();
         truth.objects.push(frame.background[3].clone()); // the monitor stands on the table
         let pairs: Vec<_> = matches(&frame.truth, &got)
@@ -746,7 +751,7 @@ fn region_baseline_places_validly_on_cluttered_frames() {
                     feasible += 1;
                     match valid(&got, &cmd, seed) {
                         Ok((true, _)) => ok += 1,
-                        other => failures.push(format!("seed {seed}: {cmd}: {other:?}")),
+                        other => failures.push(format!("seed {seed} ({w}x{h}): {cmd}: {other:?}")),
                     }
                 }
             }
@@ -775,11 +780,26 @@ fn a_full_hd_cluttered_frame_imports_cleanly() {
             .map(|c| &c.reason)
             .collect::<Vec<_>>()
     );
-    // The 16:9 view crops the table's front: objects cut by the image border are obstacles.
+    // The 16:9 view crops the table's front: objects cut by the image border are obstacles;
+    // every object wholly in view is found with its colour.
+    let img = truth.images.as_ref().unwrap();
+    let (w, h) = (img.width as usize, img.height as usize);
+    let mask = img.instance_mask.as_ref().unwrap();
+    let cut = |id: u16| {
+        mask.iter().enumerate().any(|(i, m)| {
+            let (u, v) = (i % w, i / w);
+            *m == id && (u < 3 || v < 3 || u + 3 >= w || v + 3 >= h)
+        })
+    };
     for (id, g) in &m {
         let t = truth.object(*id).unwrap();
-        if let Some(g) = g {
-            assert_eq!(g.color_name, t.color_name, "{ctx}");
+        match g {
+            Some(g) => assert_eq!(g.color_name, t.color_name, "{ctx}"),
+            None => assert!(
+                cut(*id),
+                "{} is wholly in view but not found; {ctx}",
+                t.display_name()
+            ),
         }
     }
     assert!(m.iter().filter(|(_, g)| g.is_some()).count() >= 3, "{ctx}");
