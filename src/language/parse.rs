@@ -41,48 +41,23 @@ fn strong_phrases() -> Vec<(Vec<&'static str>, Relation)> {
     let mut out: Vec<(Vec<&'static str>, Relation)> = Vec::new();
     let mut add = |p: &'static str, r: Relation| out.push((p.split(' ').collect(), r));
     for (side, rel) in [("left", LeftOf), ("right", RightOf)] {
-        let (a, b, c, d, e, f, g, h, i, j, k): (
-            &str,
-            &str,
-            &str,
-            &str,
-            &str,
-            &str,
-            &str,
-            &str,
-            &str,
-            &str,
-            &str,
-        ) = match side {
-            "left" => (
-                "to the left of",
-                "left of",
-                "on the left side of",
-                "on the left of",
-                "at the left of",
-                "on the left hand side of",
-                "to the left hand side of",
-                "to the left side of",
-                "leftwards of",
-                "on the far left of",
-                "at the left side of",
-            ),
-            _ => (
-                "to the right of",
-                "right of",
-                "on the right side of",
-                "on the right of",
-                "at the right of",
-                "on the right hand side of",
-                "to the right hand side of",
-                "to the right side of",
-                "rightwards of",
-                "on the far right of",
-                "at the right side of",
-            ),
-        };
-        for p in [a, b, c, d, e, f, g, h, i, j, k] {
-            add(p, rel);
+        for template in [
+            "to the {} of",
+            "{} of",
+            "on the {} side of",
+            "on the {} of",
+            "at the {} of",
+            "on the {} hand side of",
+            "to the {} hand side of",
+            "to the {} side of",
+            "{}wards of",
+            "on the far {} of",
+            "at the {} side of",
+            "by the {} side of",
+            "{} side of",
+            "{} to",
+        ] {
+            add(leak(template.replace("{}", side)), rel);
         }
     }
     for p in [
@@ -148,6 +123,7 @@ fn strong_phrases() -> Vec<(Vec<&'static str>, Relation)> {
     for p in [
         "between",
         "in between",
+        "inbetween",
         "in the gap between",
         "midway between",
         "halfway between",
