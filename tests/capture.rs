@@ -978,3 +978,36 @@ fn touching_objects_of_one_colour_are_split_at_the_waist_of_their_footprint() {
         "{ctx}"
     );
 }
+
+/// Static obstacles survive the scene file: an imported cluttered frame written and read back
+/// keeps which objects are fixed, and a fixed object cannot be the one to move.
+#[test]
+fn static_obstacles_round_trip_through_the_scene_file_and_cannot_be_moved() {
+    let (_, got, _) = cluttered(2, 320, 240, Artefacts::ALL);
+    let fixed: Vec<u16> = got
+        .objects
+        .iter()
+        .filter(|o| o.fixed)
+        .map(|o| o.id)
+        .collect();
+    assert!(!fixed.is_empty(), "the monitor is a static obstacle");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("cluttered.mcap");
+    sport_viz::scene::write_scene(&got, &path).unwrap();
+    let back = read_scene(&path).unwrap();
+    let back_fixed: Vec<u16> = back
+        .objects
+        .iter()
+        .filter(|o| o.fixed)
+        .map(|o| o.id)
+        .collect();
+    assert_eq!(back_fixed, fixed);
+    let obstacle = back.object(fixed[0]).unwrap();
+    let other = back.objects.iter().find(|o| !o.fixed).unwrap();
+    let cmd = format!(
+        "put the {} obstacle to the left of the {} {}",
+        obstacle.color_name, other.color_name, other.label
+    );
+    let err = sport_viz::language::ground(&back, &cmd).unwrap_err();
+    assert!(err.to_string().contains("static obstacle"), "{err}");
+}
