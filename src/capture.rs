@@ -572,67 +572,40 @@ pub fn scene_from_frame_with_masks(
                 .into_iter()
                 .filter(|(_, (p, _))| p.len() >= segmentation::MIN_CLUSTER_POINTS)
                 .map(|(id, (points, pixels))| {
-                    let centroid = points.iter().copied().sum::<Vec3>() / points.len() as f32;
                     (
-                        segmentation::Cluster {
-                            points,
-                            pixels,
-                            centroid,
-                        },
+                        segmentation::Cluster::new(points, pixels),
                         m.labels.get(&id).cloned(),
                     )
                 })
                 .unzip()
         }
     };
-    // Touching objects of different colours, side by side: one cluster each.
-    let up_camera = plane.normal;
-    let mut split_note: Vec<Option<String>> = Vec::new();
-    let (clusters, labels): (Vec<segmentation::Cluster>, Vec<Option<String>>) = {
-        let mut cs = Vec::new();
-        let mut ls = Vec::new();
-        for (c, l) in clusters.into_iter().zip(labels) {
-            let by_colour = l
-                .is_none()
-                .then(|| segmentation::split_by_colour(&c, &rgb, up_camera))
-                .flatten();
-            match by_colour {
-                Some((a, b, [wa, wb])) => {
-                    let note = format!("split from one cluster: {wa} and {wb} side by side");
-                    for part in [a, b] {
-                        cs.push(part);
-                        ls.push(None);
-                        split_note.push(Some(note.clone()));
-                    }
-                }
-                None => match l
-                    .is_none()
-                    .then(|| segmentation::split_by_shape(&c, &plane))
-                    .flatten()
-                {
-                    Some((a, b, why)) => {
-                        let note = format!("split from one cluster: {why}");
-                        for part in [a, b] {
-                            cs.push(part);
-                            ls.push(None);
-                            split_note.push(Some(note.clone()));
-                        }
-                    }
-                    None => {
-                        cs.push(c);
-                        ls.push(l);
-                        split_note.push(None);
-                    }
-                },
+    // Touching objects (two colours side by side, or a waist or height valley in one colour's
+    // footprint): one cluster each, with a note for the Capture verdict. Labelled masks stay whole.
+    let mut pieces: Vec<(segmentation::Cluster, Option<String>, Option<String>)> = Vec::new();
+    for (c, label) in clusters.into_iter().zip(labels) {
+        let split = label.is_none().then(|| {
+            segmentation::split_by_colour(&c, &rgb, plane.normal)
+                .map(|(a, b, [wa, wb])| (a, b, format!("{wa} and {wb} side by side")))
+                .or_else(|| {
+                    segmentation::split_by_shape(&c, &plane)
+                        .map(|(a, b, why)| (a, b, why.to_string()))
+                })
+        });
+        match split.flatten() {
+            Some((a, b, why)) => {
+                let note = format!("split from one cluster: {why}");
+                pieces.push((a, None, Some(note.clone())));
+                pieces.push((b, None, Some(note)));
             }
+            None => pieces.push((c, label, None)),
         }
-        (cs, ls)
-    };
+    }
     let limits = ObjectLimits::default();
     let mut mask = vec![0u16; depth_m.len()];
     let mut objects = Vec::new();
     let mut verdicts = Vec::new();
-    for ((c, given_label), split) in clusters.iter().zip(&labels).zip(&split_note) {
+    for (c, given_label, split) in &pieces {
         let mut world: Vec<Vec3> = c.points.iter().map(|p| world_from_camera * *p).collect();
         let mut pixels = c.pixels.clone();
         let mut verdict = ClusterVerdict {
@@ -749,11 +722,10 @@ pub fn scene_from_frame_with_masks(
         verdict.points_world_m = world.clone();
         let id = objects.len() as u16 + 1;
         let camera_from_world = world_from_camera.inverse();
-        let segment = segmentation::Cluster {
-            points: world.iter().map(|p| camera_from_world * *p).collect(),
-            pixels: pixels.clone(),
-            centroid: c.centroid,
-        };
+        let segment = segmentation::Cluster::new(
+            world.iter().map(|p| camera_from_world * *p).collect(),
+            pixels.clone(),
+        );
         let desc = segmentation::describe(&segment, &plane, &rgb);
         let origin = Vec3::new(centroid.x, centroid.y, 0.0);
         // Hull of the seen points and their shadow on the table: fills the unseen back. A static

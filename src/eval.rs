@@ -294,77 +294,74 @@ pub fn evaluate(
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
     let threads = cfg.threads.max(1);
-    let results: Vec<Result<Vec<(InstanceResult, Option<Scene>)>, EvalError>> =
-        std::thread::scope(|s| {
-            let handles: Vec<_> = (0..threads)
-                .map(|_| {
-                    s.spawn(
-                        || -> Result<Vec<(InstanceResult, Option<Scene>)>, EvalError> {
-                            let mut out = Vec::new();
-                            let mut sampler = make_sampler(cfg, cfg.seed)?;
-                            loop {
-                                let i = next.fetch_add(1, Ordering::Relaxed) as u64;
-                                if i >= cfg.instances {
-                                    break;
-                                }
-                                let (inst, _) = datagen::generate_instance(&gen, i);
-                                let inst = inst
-                                    .map_err(|source| EvalError::Instance { index: i, source })?;
-                                let seed = cfg.seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-                                sampler.set_seed(seed);
-                                let command = inst.meta.instruction.clone();
-                                let (outcome, report, detail) = run_instance(
-                                    &inst.scene,
-                                    &command,
-                                    (
-                                        inst.meta.movable_id,
-                                        &inst.meta.reference_ids,
-                                        Some(inst.meta.relation),
-                                    ),
-                                    sampler.as_mut(),
-                                    &mut (),
-                                );
-                                let grounded_ok = !matches!(
-                                    outcome,
-                                    Outcome::GroundingFailed | Outcome::WrongParse
-                                );
-                                let pose_accurate =
-                                    grounded_ok && report.as_ref().is_some_and(|r| r.verdict.holds);
-                                let realistic = grounded_ok
-                                    && report.as_ref().is_some_and(|r| r.realism.realistic);
-                                let keep_scene = cfg.triage.is_some()
-                                    && (cfg.triage_all || outcome != Outcome::Success);
-                                out.push((
-                                    InstanceResult {
-                                        index: i,
-                                        relation: inst.meta.relation.as_str(),
-                                        instruction: command,
-                                        outcome,
-                                        pose_accurate,
-                                        realistic,
-                                        success: pose_accurate && realistic,
-                                        detail,
-                                        parse_confidence: report
-                                            .as_ref()
-                                            .map(|r| r.grounded.confidence),
-                                        parsed_relation: report
-                                            .as_ref()
-                                            .map(|r| r.grounded.parsed.relation.as_str()),
-                                    },
-                                    keep_scene.then(|| scene_with_truth(inst)),
-                                ));
-                                progress(done.fetch_add(1, Ordering::Relaxed) as u64 + 1);
-                            }
-                            Ok(out)
-                        },
-                    )
+    // Each instance's result and, for the triage, its scene and run report.
+    type Kept = Option<(Scene, Option<RunReport>)>;
+    let results: Vec<Result<Vec<(InstanceResult, Kept)>, EvalError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|_| {
+                s.spawn(|| -> Result<Vec<(InstanceResult, Kept)>, EvalError> {
+                    let mut out = Vec::new();
+                    let mut sampler = make_sampler(cfg, cfg.seed)?;
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed) as u64;
+                        if i >= cfg.instances {
+                            break;
+                        }
+                        let (inst, _) = datagen::generate_instance(&gen, i);
+                        let inst =
+                            inst.map_err(|source| EvalError::Instance { index: i, source })?;
+                        let seed = cfg.seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                        sampler.set_seed(seed);
+                        let command = inst.meta.instruction.clone();
+                        let (outcome, report, detail) = run_instance(
+                            &inst.scene,
+                            &command,
+                            (
+                                inst.meta.movable_id,
+                                &inst.meta.reference_ids,
+                                Some(inst.meta.relation),
+                            ),
+                            sampler.as_mut(),
+                            &mut (),
+                        );
+                        let grounded_ok =
+                            !matches!(outcome, Outcome::GroundingFailed | Outcome::WrongParse);
+                        let pose_accurate =
+                            grounded_ok && report.as_ref().is_some_and(|r| r.verdict.holds);
+                        let realistic =
+                            grounded_ok && report.as_ref().is_some_and(|r| r.realism.realistic);
+                        let keep_scene =
+                            cfg.triage.is_some() && (cfg.triage_all || outcome != Outcome::Success);
+                        out.push((
+                            InstanceResult {
+                                index: i,
+                                relation: inst.meta.relation.as_str(),
+                                instruction: command,
+                                outcome,
+                                pose_accurate,
+                                realistic,
+                                success: pose_accurate && realistic,
+                                detail,
+                                parse_confidence: report.as_ref().map(|r| r.grounded.confidence),
+                                parsed_relation: report
+                                    .as_ref()
+                                    .map(|r| r.grounded.parsed.relation.as_str()),
+                            },
+                            // The run's report too: a success's triage case needs
+                            // no second run.
+                            keep_scene.then(|| (scene_with_truth(inst), report)),
+                        ));
+                        progress(done.fetch_add(1, Ordering::Relaxed) as u64 + 1);
+                    }
+                    Ok(out)
                 })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().unwrap_or_else(|_| Ok(Vec::new())))
-                .collect()
-        });
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|_| Ok(Vec::new())))
+            .collect()
+    });
     let mut all = Vec::new();
     for r in results {
         all.extend(r?);
@@ -373,28 +370,19 @@ pub fn evaluate(
 
     let mut triage = Vec::new();
     if let Some(dir) = &cfg.triage {
-        std::fs::create_dir_all(dir).map_err(|e| EvalError::Triage {
-            path: dir.display().to_string(),
-            detail: e.to_string(),
-        })?;
+        std::fs::create_dir_all(dir).map_err(|e| triage_error(dir, &e))?;
         let mut sampler = make_sampler(cfg, cfg.seed)?;
         let mut cases = Vec::new();
-        for (r, scene) in &all {
-            let Some(scene) = scene else { continue };
-            let seed = cfg.seed ^ r.index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-            sampler.set_seed(seed);
+        for (r, kept) in &all {
+            let Some((scene, first_report)) = kept else {
+                continue;
+            };
             let (report, recording) = if r.outcome == Outcome::Success {
                 // Successes (with --triage-all) are cases, not recordings of their own.
-                let expected = expected_of(scene);
-                let (_, report, _) = run_instance(
-                    scene,
-                    &r.instruction,
-                    (expected.0, &expected.1, expected.2),
-                    sampler.as_mut(),
-                    &mut (),
-                );
-                (report, None)
+                (first_report.clone(), None)
             } else {
+                let seed = cfg.seed ^ r.index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                sampler.set_seed(seed);
                 let name = format!("{:05}-{}.rrd", r.index, r.outcome.as_str());
                 let path = dir.join(&name);
                 let report = write_triage(scene, r, sampler.as_mut(), &path)?;
@@ -403,10 +391,6 @@ pub fn evaluate(
             };
             cases.push(triage_case(scene, r, report.as_ref(), recording));
         }
-        let bad = |path: &Path, e: &dyn std::fmt::Display| EvalError::Triage {
-            path: path.display().to_string(),
-            detail: e.to_string(),
-        };
         let results: Vec<(u64, &str, bool)> = all
             .iter()
             .map(|(r, _)| (r.index, r.relation, r.success))
@@ -428,8 +412,9 @@ pub fn evaluate(
             }
         );
         let rrd = dir.join("triage.rrd");
-        crate::viz::write_triage(&rrd, &header, &cases, &results).map_err(|e| bad(&rrd, &e))?;
-        crate::triage::write_report(dir, &cases, &header).map_err(|e| bad(dir, &e))?;
+        crate::viz::write_triage(&rrd, &header, &cases, &results)
+            .map_err(|e| triage_error(&rrd, &e))?;
+        crate::triage::write_report(dir, &cases, &header).map_err(|e| triage_error(dir, &e))?;
     }
 
     let results: Vec<InstanceResult> = all.into_iter().map(|(r, _)| r).collect();
@@ -572,29 +557,14 @@ fn write_triage(
     sampler: &mut dyn GoalSampler,
     path: &Path,
 ) -> Result<Option<RunReport>, EvalError> {
-    let bad = |e: &dyn std::fmt::Display| EvalError::Triage {
-        path: path.display().to_string(),
-        detail: e.to_string(),
-    };
-    let sinks = crate::viz::Sinks {
-        save: Some(path.to_path_buf()),
-        connect: None,
-    };
-    let mut rec = crate::viz::Recording::start(
-        &format!(
-            "{} — {} ({})",
-            scene.name,
-            r.instruction,
-            r.outcome.as_str()
-        ),
-        &sinks,
-    )
-    .map_err(|e| bad(&e))?;
-    let expected = scene
-        .instructions
-        .first()
-        .map(|i| (i.movable_id, i.reference_ids.clone(), Some(i.relation)))
-        .unwrap_or_default();
+    let title = format!(
+        "{} — {} ({})",
+        scene.name,
+        r.instruction,
+        r.outcome.as_str()
+    );
+    let mut rec = file_recording(path, &title)?;
+    let expected = expected_of(scene);
     let (_, report, _) = run_instance(
         scene,
         &r.instruction,
@@ -602,8 +572,24 @@ fn write_triage(
         sampler,
         &mut rec,
     );
-    rec.finish().map_err(|e| bad(&e))?;
+    rec.finish().map_err(|e| triage_error(path, &e))?;
     Ok(report)
+}
+
+fn triage_error(path: &Path, e: &dyn std::fmt::Display) -> EvalError {
+    EvalError::Triage {
+        path: path.display().to_string(),
+        detail: e.to_string(),
+    }
+}
+
+/// A recording of one instance saved to `path` (triage and comparison files).
+fn file_recording(path: &Path, title: &str) -> Result<crate::viz::Recording, EvalError> {
+    let sinks = crate::viz::Sinks {
+        save: Some(path.to_path_buf()),
+        connect: None,
+    };
+    crate::viz::Recording::start(title, &sinks).map_err(|e| triage_error(path, &e))
 }
 
 fn pct(r: &Rate) -> String {
@@ -714,10 +700,7 @@ pub fn compare(
         make_sampler(&cfg_b, cfg.seed)?,
     );
     if let Some(dir) = out_dir {
-        std::fs::create_dir_all(dir).map_err(|e| EvalError::Triage {
-            path: dir.display().to_string(),
-            detail: e.to_string(),
-        })?;
+        std::fs::create_dir_all(dir).map_err(|e| triage_error(dir, &e))?;
     }
     for (ra, rb) in a.results.iter().zip(&b.results) {
         if ra.success == rb.success {
@@ -736,25 +719,14 @@ pub fn compare(
             sampler_b.set_seed(seed);
             let name = format!("compare-{:05}.rrd", ra.index);
             let path = dir.join(&name);
-            let bad = |e: &dyn std::fmt::Display| EvalError::Triage {
-                path: path.display().to_string(),
-                detail: e.to_string(),
-            };
-            let sinks = crate::viz::Sinks {
-                save: Some(path.clone()),
-                connect: None,
-            };
-            let mut rec = crate::viz::Recording::start(
-                &format!(
-                    "{} — {} (A {}, B {})",
-                    scene.name,
-                    ra.instruction,
-                    ra.outcome.as_str(),
-                    rb.outcome.as_str()
-                ),
-                &sinks,
-            )
-            .map_err(|e| bad(&e))?;
+            let title = format!(
+                "{} — {} (A {}, B {})",
+                scene.name,
+                ra.instruction,
+                ra.outcome.as_str(),
+                rb.outcome.as_str()
+            );
+            let mut rec = file_recording(&path, &title)?;
             let expected = expected_of(&scene);
             let want = (expected.0, &expected.1[..], expected.2);
             let (_, rep_a, _) =
@@ -774,7 +746,7 @@ pub fn compare(
                     rep_b.as_ref(),
                 ),
             );
-            rec.finish().map_err(|e| bad(&e))?;
+            rec.finish().map_err(|e| triage_error(&path, &e))?;
             recording = Some(name);
         }
         differences.push(Difference {

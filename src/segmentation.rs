@@ -57,6 +57,18 @@ pub struct Cluster {
     pub centroid: Vec3,
 }
 
+impl Cluster {
+    /// A cluster of these points (and their pixels, or none), its centroid computed.
+    pub fn new(points: Vec<Vec3>, pixels: Vec<usize>) -> Cluster {
+        let centroid = points.iter().copied().sum::<Vec3>() / points.len().max(1) as f32;
+        Cluster {
+            points,
+            pixels,
+            centroid,
+        }
+    }
+}
+
 /// A rough shape class from a cluster's extents.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ShapeClass {
@@ -569,12 +581,7 @@ pub fn cluster_above_with_pixels(
             }
         }
         if pts.len() >= MIN_CLUSTER_POINTS {
-            let centroid = pts.iter().copied().sum::<Vec3>() / pts.len() as f32;
-            clusters.push(Cluster {
-                points: pts,
-                pixels,
-                centroid,
-            });
+            clusters.push(Cluster::new(pts, pixels));
         }
     }
     clusters.sort_by(|a, b| b.points.len().cmp(&a.points.len()));
@@ -663,15 +670,7 @@ pub fn split_by_colour(
         parts[k].1.push(*px);
     }
     let [(p0, x0), (p1, x1)] = parts;
-    let make = |points: Vec<Vec3>, pixels: Vec<usize>| {
-        let centroid = points.iter().copied().sum::<Vec3>() / points.len().max(1) as f32;
-        Cluster {
-            points,
-            pixels,
-            centroid,
-        }
-    };
-    Some((make(p0, x0), make(p1, x1), [a, b]))
+    Some((Cluster::new(p0, x0), Cluster::new(p1, x1), [a, b]))
 }
 
 /// Touching objects of one colour: the cluster seen from above has a "waist" (its footprint's
@@ -793,15 +792,7 @@ pub fn split_by_shape(
         return None;
     }
     let [(p0, x0), (p1, x1)] = parts;
-    let make = |points: Vec<Vec3>, pixels: Vec<usize>| {
-        let centroid = points.iter().copied().sum::<Vec3>() / points.len().max(1) as f32;
-        Cluster {
-            points,
-            pixels,
-            centroid,
-        }
-    };
-    Some((make(p0, x0), make(p1, x1), why))
+    Some((Cluster::new(p0, x0), Cluster::new(p1, x1), why))
 }
 
 /// Colour name (robust to shading: brightness is normalised away for chromatic pixels, and each

@@ -275,15 +275,7 @@ impl Recording {
                 rec
             }
         };
-        blueprint()
-            .send(
-                &rec,
-                BlueprintActivation {
-                    make_active: true,
-                    make_default: true,
-                },
-            )
-            .map_err(|e| start(&e))?;
+        send_layout(blueprint(), &rec)?;
         Ok(Recording {
             rec,
             tmp_and_final,
@@ -404,10 +396,7 @@ impl Recording {
         match tmp_and_final {
             None => Ok(None),
             Some((tmp, path)) => {
-                std::fs::rename(&tmp, &path).map_err(|e| {
-                    let _ = std::fs::remove_file(&tmp);
-                    fail(&path, e.to_string())
-                })?;
+                move_into_place(&tmp, &path)?;
                 Ok(Some(path))
             }
         }
@@ -932,15 +921,7 @@ pub fn write_triage(
         .recording_name(title)
         .save(&tmp)
         .map_err(|e| start(&e))?;
-    triage_blueprint()
-        .send(
-            &rec,
-            BlueprintActivation {
-                make_active: true,
-                make_default: true,
-            },
-        )
-        .map_err(|e| start(&e))?;
+    send_layout(triage_blueprint(), &rec)?;
     let world_mesh = |mesh: &Mesh, pose: &Pose3, rgb: [u8; 3], alpha: u8| {
         rerun::Mesh3D::new(mesh.vertices.iter().map(|v| (*pose * *v).to_array()))
             .with_triangle_indices(
@@ -1051,13 +1032,32 @@ pub fn write_triage(
         path: path.display().to_string(),
         detail: e.to_string(),
     })?;
+    // The footer is written when the file sink drops: the stream must be gone first.
     drop(rec);
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
+    move_into_place(&tmp, path)?;
+    Ok(path.to_path_buf())
+}
+
+/// Sends `layout` as the recording's active and default blueprint.
+fn send_layout(layout: Blueprint, rec: &RecordingStream) -> Result<(), VizError> {
+    layout
+        .send(
+            rec,
+            BlueprintActivation {
+                make_active: true,
+                make_default: true,
+            },
+        )
+        .map_err(|e| VizError::Start(e.to_string()))
+}
+
+/// Renames a complete recording's temporary file to its name (removing it on failure).
+fn move_into_place(tmp: &Path, path: &Path) -> Result<(), VizError> {
+    std::fs::rename(tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(tmp);
         VizError::Finish {
             path: path.display().to_string(),
             detail: e.to_string(),
         }
-    })?;
-    Ok(path.to_path_buf())
+    })
 }

@@ -595,14 +595,7 @@ fn cluttered_desk_frames_find_every_object_and_nothing_in_the_background() {
     for seed in [1u64, 2, 3, 4, 5, 6] {
         let (frame, got, report) = cluttered(seed, 320, 240, Artefacts::ALL);
         let truth = &frame.truth;
-        let ctx = format!(
-            "seed {seed}: {:#?}",
-            report
-                .clusters
-                .iter()
-                .map(|c| &c.reason)
-                .collect::<Vec<_>>()
-        );
+        let ctx = format!("seed {seed}: {}", reasons(&report));
         assert!(report.flying_pixels_removed > 0, "{ctx}");
         let m = matches(truth, &got);
         for (id, g) in &m {
@@ -772,14 +765,7 @@ fn a_full_hd_cluttered_frame_imports_cleanly() {
     let (frame, got, report) = cluttered(7, 1920, 1080, Artefacts::ALL);
     let truth = &frame.truth;
     let m = matches(truth, &got);
-    let ctx = format!(
-        "{:#?}",
-        report
-            .clusters
-            .iter()
-            .map(|c| &c.reason)
-            .collect::<Vec<_>>()
-    );
+    let ctx = reasons(&report);
     // The 16:9 view crops the table's front: objects cut by the image border are obstacles;
     // every object wholly in view is found with its colour.
     let img = truth.images.as_ref().unwrap();
@@ -816,10 +802,8 @@ fn a_full_hd_cluttered_frame_imports_cleanly() {
     );
 }
 
-/// Two boxes of different colours touching side by side merge into one cluster; the import
-/// splits them by colour, names both and says so in the Capture verdict.
-#[test]
-fn touching_objects_of_two_colours_are_split_and_the_split_is_reported() {
+/// `objects` on a table, rendered at 640x480 (no artefacts) and imported with no ground truth.
+fn import_rendered(objects: &[sport_viz::scene::SceneObject]) -> (Scene, CaptureReport) {
     let base = sport_viz::sim::generate(
         &SceneConfig::default()
             .seed(3)
@@ -827,6 +811,45 @@ fn touching_objects_of_two_colours_are_split_and_the_split_is_reported() {
             .image_size(640, 480),
     )
     .unwrap();
+    let img = sport_viz::render::Renderer::new(&base.table, objects)
+        .unwrap()
+        .render(&base.camera);
+    scene_from_frame(
+        "touching",
+        base.camera.intrinsics,
+        img.color_rgb,
+        img.depth_m,
+        0,
+    )
+    .unwrap()
+}
+
+/// The colour names of the scene's movable (not fixed) objects.
+fn movable_colours(scene: &Scene) -> Vec<&str> {
+    scene
+        .objects
+        .iter()
+        .filter(|o| !o.fixed)
+        .map(|o| o.color_name.as_str())
+        .collect()
+}
+
+/// Every cluster's verdict, for assertion messages.
+fn reasons(report: &CaptureReport) -> String {
+    format!(
+        "{:#?}",
+        report
+            .clusters
+            .iter()
+            .map(|c| &c.reason)
+            .collect::<Vec<_>>()
+    )
+}
+
+/// Two boxes of different colours touching side by side merge into one cluster; the import
+/// splits them by colour, names both and says so in the Capture verdict.
+#[test]
+fn touching_objects_of_two_colours_are_split_and_the_split_is_reported() {
     let boxed = |id: u16, color: &str, x: f32| {
         let mut o = common::object(
             id,
@@ -844,31 +867,9 @@ fn touching_objects_of_two_colours_are_split_and_the_split_is_reported() {
     };
     // 2 mm apart: one cluster on a 1 cm grid.
     let objects = vec![boxed(1, "red", -0.031), boxed(2, "blue", 0.031)];
-    let img = sport_viz::render::Renderer::new(&base.table, &objects)
-        .unwrap()
-        .render(&base.camera);
-    let (got, report) = scene_from_frame(
-        "touching",
-        base.camera.intrinsics,
-        img.color_rgb.clone(),
-        img.depth_m.clone(),
-        0,
-    )
-    .unwrap();
-    let names: Vec<&str> = got
-        .objects
-        .iter()
-        .filter(|o| !o.fixed)
-        .map(|o| o.color_name.as_str())
-        .collect();
-    let ctx = format!(
-        "{:#?}",
-        report
-            .clusters
-            .iter()
-            .map(|c| &c.reason)
-            .collect::<Vec<_>>()
-    );
+    let (got, report) = import_rendered(&objects);
+    let names = movable_colours(&got);
+    let ctx = reasons(&report);
     assert_eq!(names.len(), 2, "{ctx}");
     assert!(names.contains(&"red") && names.contains(&"blue"), "{ctx}");
     assert!(
@@ -895,13 +896,6 @@ fn touching_objects_of_two_colours_are_split_and_the_split_is_reported() {
 /// does. A single bowl and a single mug next to them are not split.
 #[test]
 fn touching_objects_of_one_colour_are_split_at_the_waist_of_their_footprint() {
-    let base = sport_viz::sim::generate(
-        &SceneConfig::default()
-            .seed(3)
-            .object_count(1)
-            .image_size(640, 480),
-    )
-    .unwrap();
     let obj =
         |id: u16, label: &str, shape: sport_viz::geometry::Shape, color: &str, x: f32, y: f32| {
             common::object(id, label, &[], color, shape, x, y)
@@ -936,31 +930,9 @@ fn touching_objects_of_one_colour_are_split_at_the_waist_of_their_footprint() {
             -0.05,
         ),
     ];
-    let img = sport_viz::render::Renderer::new(&base.table, &objects)
-        .unwrap()
-        .render(&base.camera);
-    let (got, report) = scene_from_frame(
-        "touching",
-        base.camera.intrinsics,
-        img.color_rgb.clone(),
-        img.depth_m.clone(),
-        0,
-    )
-    .unwrap();
-    let ctx = format!(
-        "{:#?}",
-        report
-            .clusters
-            .iter()
-            .map(|c| &c.reason)
-            .collect::<Vec<_>>()
-    );
-    let colours: Vec<&str> = got
-        .objects
-        .iter()
-        .filter(|o| !o.fixed)
-        .map(|o| o.color_name.as_str())
-        .collect();
+    let (got, report) = import_rendered(&objects);
+    let ctx = reasons(&report);
+    let colours = movable_colours(&got);
     assert_eq!(colours.iter().filter(|c| **c == "red").count(), 2, "{ctx}");
     assert_eq!(colours.iter().filter(|c| **c == "blue").count(), 1, "{ctx}");
     assert_eq!(

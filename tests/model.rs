@@ -140,12 +140,15 @@ fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
     );
 }
 
-#[test]
-fn a_diffusion_run_records_all_200_denoising_steps() {
+/// Runs the demo command with `extra` options, saves the recording and checks it with the stock
+/// Rerun tools (`check_rrd.py`): its summary, which verified.
+fn record_demo(extra: &[&str]) -> serde_json::Value {
     let dir = tempfile::tempdir().unwrap();
     let rrd = dir.path().join("demo.rrd");
     let out = common::sport_viz()
-        .args(["scenes/demo.mcap", "--cmd", DEMO_CMD, "--save"])
+        .args(["scenes/demo.mcap", "--cmd", DEMO_CMD])
+        .args(extra)
+        .arg("--save")
         .arg(&rrd)
         .output()
         .unwrap();
@@ -153,6 +156,12 @@ fn a_diffusion_run_records_all_200_denoising_steps() {
     let check = common::run_python("check_rrd.py", &[&rrd]);
     let v: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
     assert_eq!(v["verify_rc"], 0);
+    v
+}
+
+#[test]
+fn a_diffusion_run_records_all_200_denoising_steps() {
+    let v = record_demo(&[]);
     assert_eq!(v["rows"]["denoise_step"], 201, "x_T and 200 steps: {v}");
     let entities: Vec<String> = serde_json::from_value(v["entities"].clone()).unwrap();
     for e in [
@@ -182,26 +191,7 @@ fn a_diffusion_run_records_all_200_denoising_steps() {
 /// recording holds a top-down density image of them over the table with the region outlined.
 #[test]
 fn k_samples_record_every_sample_and_their_density_over_the_table() {
-    let dir = tempfile::tempdir().unwrap();
-    let rrd = dir.path().join("k8.rrd");
-    let out = common::sport_viz()
-        .args([
-            "scenes/demo.mcap",
-            "--cmd",
-            DEMO_CMD,
-            "--samples",
-            "8",
-            "--steps",
-            "20",
-            "--save",
-        ])
-        .arg(&rrd)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", common::text(&out));
-    let check = common::run_python("check_rrd.py", &[&rrd]);
-    let v: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
-    assert_eq!(v["verify_rc"], 0);
+    let v = record_demo(&["--samples", "8", "--steps", "20"]);
     assert_eq!(v["rows"]["candidate"], 8, "{v}");
     let entities: Vec<String> = serde_json::from_value(v["entities"].clone()).unwrap();
     assert!(entities.iter().any(|x| x == "/density"), "{entities:?}");

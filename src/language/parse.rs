@@ -713,15 +713,14 @@ pub fn readings(command: &str) -> Result<Vec<Reading>, super::LanguageError> {
                     after.iter().filter(|t| !is_punct(t)).cloned().collect();
                 let trimmed_after =
                     trim_phrase(&after_words, &["and", "then", "just"], REFERENCE_STOP);
-                if let Some((rel, n)) = side_suffix(&reference) {
-                    reference.truncate(reference.len() - n);
-                    score = 0.8;
-                    why = format!("\"{text}\", side given after the reference");
-                    rel
-                } else if let Some((rel, n)) =
-                    side_suffix(&trimmed_after).filter(|(_, n)| *n == trimmed_after.len())
-                {
-                    let _ = n;
+                // In the reference phrase ("next to the bowl on the left"), or the whole of
+                // what follows it ("next to the bowl, on its right").
+                let side = side_suffix(&reference)
+                    .inspect(|(_, n)| reference.truncate(reference.len() - n))
+                    .or_else(|| {
+                        side_suffix(&trimmed_after).filter(|(_, n)| *n == trimmed_after.len())
+                    });
+                if let Some((rel, _)) = side {
                     score = 0.8;
                     why = format!("\"{text}\", side given after the reference");
                     rel

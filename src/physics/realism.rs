@@ -52,7 +52,7 @@ pub struct RealismReport {
     /// Stable, collision-free and no other object displaced.
     pub realistic: bool,
     /// The movable object's id (to tell its fall from the others').
-    pub movable_id: Option<u16>,
+    pub movable_id: u16,
 }
 
 impl RealismReport {
@@ -71,7 +71,7 @@ impl RealismReport {
             ));
         }
         let fell = |id: u16| self.settle.fell_off.contains(&id);
-        if self.movable_id.is_some_and(fell) {
+        if fell(self.movable_id) {
             out.push("unstable: fell off the table (dropped below its surface)".to_string());
         } else if !self.settle.at_rest {
             out.push(format!(
@@ -86,7 +86,7 @@ impl RealismReport {
             ));
         }
         let others_fell: Vec<String> = (self.settle.fell_off.iter())
-            .filter(|id| Some(**id) != self.movable_id)
+            .filter(|id| **id != self.movable_id)
             .map(|id| format!("object {id}"))
             .collect();
         if !others_fell.is_empty() {
@@ -272,7 +272,7 @@ pub fn check_placement(
         stable,
         others_undisturbed,
         realistic: collision_free && stable && others_undisturbed,
-        movable_id: Some(movable.id),
+        movable_id: movable.id,
     })
 }
 
