@@ -859,11 +859,8 @@ pub fn scene_from_frame_with_masks(
 pub fn min_area_rectangle(points: &[[f32; 2]]) -> [[f32; 2]; 4] {
     let hull = crate::geometry::convex_hull_2d(points);
     let mut best: Option<(f32, [[f32; 2]; 4])> = None;
-    for i in 0..hull.len().max(1) {
-        let (a, b) = (
-            hull[i % hull.len().max(1)],
-            hull[(i + 1) % hull.len().max(1)],
-        );
+    for i in 0..hull.len() {
+        let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
         let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
         let len = (dx * dx + dy * dy).sqrt();
         let (ux, uy) = if len > 1e-9 {
@@ -1184,6 +1181,9 @@ mod tests {
                 [0.05 * a.cos(), 0.05 * a.sin()]
             })
             .collect();
+        // No points: an empty rectangle, not a panic.
+        assert_eq!(min_area_rectangle(&[]), [[0.0; 2]; 4]);
+        assert_eq!(base_rectangle(&[]), [[0.0; 2]; 4]);
         let b = base_rectangle(&disc);
         assert!(
             b.iter()
