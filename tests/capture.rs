@@ -426,6 +426,9 @@ fn bags_with_unclear_or_missing_topics_are_clear_errors() {
                 "--sampler",
                 "region",
             ])
+            // A run that gets going saves here, not into the repository's recordings/.
+            .arg("--save")
+            .arg(dir.path().join("ambiguous.rrd"))
             .args(extra)
             .output()
             .unwrap()
