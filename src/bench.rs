@@ -363,6 +363,9 @@ pub fn run_generation(
     })
 }
 
+/// The DPM-Solver++ steps `bench --diffusion` times (chosen on the dev seed: README, Table 1).
+pub const DPM_SOLVER_STEPS: usize = 10;
+
 /// Latency of the learned sampler on the bundled demo scene, single-threaded ONNX Runtime.
 #[derive(Debug, Clone)]
 pub struct DiffusionBenchReport {
@@ -379,6 +382,23 @@ pub struct DiffusionBenchReport {
     /// DDIM on the same model, measured in the same run: (steps, one full sample at batch 1 in
     /// ms, median).
     pub ddim: (usize, f64),
+    /// Whole placements through the product's own path (`GoalSampler::sample`: text, scene
+    /// encoder, every step with physics guidance, selection and its rapier checks), one core,
+    /// no observer, same run: the sampler rows of Table 1.
+    pub placements: Vec<PlacementTiming>,
+    /// The fast solvers each placement was also timed with: (solver, steps).
+    pub fast: Vec<(crate::sampler::diffusion::Solver, usize)>,
+}
+
+/// One placement configuration timed with 200-step DDPM and with each fast solver (medians, ms).
+#[derive(Debug, Clone)]
+pub struct PlacementTiming {
+    pub samples: usize,
+    pub select: &'static str,
+    pub guidance: f32,
+    pub ddpm_ms: f64,
+    /// One per [`DiffusionBenchReport::fast`] solver.
+    pub fast_ms: Vec<f64>,
 }
 
 impl std::fmt::Display for DiffusionBenchReport {
@@ -406,6 +426,40 @@ impl std::fmt::Display for DiffusionBenchReport {
             writeln!(
                 f,
                 "  {scenes} scenes x {k} samples per denoiser call: {ms:8.1} ms, {per_s:7.1} samples/s"
+            )?;
+        }
+        writeln!(
+            f,
+            "whole placements (text, scene encoder, steps, guidance, selection; 1 core, no observer, median of {}):",
+            self.repeats
+        )?;
+        for p in &self.placements {
+            write!(
+                f,
+                "  K = {} ({}), guidance {}: {}-step DDPM {:7.1} ms",
+                p.samples, p.select, p.guidance, self.steps, p.ddpm_ms,
+            )?;
+            for ((solver, steps), ms) in self.fast.iter().zip(&p.fast_ms) {
+                write!(
+                    f,
+                    "; {} {steps} steps {ms:6.1} ms ({:.1}x faster)",
+                    solver.as_str(),
+                    p.ddpm_ms / ms.max(1e-9)
+                )?;
+            }
+            writeln!(f)?;
+        }
+        // What no solver can remove: the encoders run once per placement whatever the steps.
+        let fixed_ms = self.text_ms + self.encoder_ms;
+        if let Some(p) = self
+            .placements
+            .iter()
+            .find(|p| p.samples == 1 && p.guidance > 0.0)
+        {
+            writeln!(
+                f,
+                "  bound for one sample: the text and scene encoders ({fixed_ms:.1} ms) are paid once per placement, so no solver makes it more than {:.1}x faster",
+                p.ddpm_ms / fixed_ms.max(1e-9)
             )?;
         }
         Ok(())
@@ -566,8 +620,58 @@ pub fn diffusion_latency(
         times.push(ms(t0));
     }
     let m = median(times);
+    // Whole placements: what `sport-viz SCENE --cmd ... [--steps 20] [--samples 8 --select
+    // physics]` does between loading and recording.
+    use crate::sampler::diffusion::{DiffusionOptions, Selection, Solver};
+    use crate::sampler::GoalSampler;
+    let fast = vec![
+        (Solver::Ddim, ddim_steps),
+        (Solver::DpmSolver, DPM_SOLVER_STEPS.min(schedule.steps())),
+    ];
+    let guidance = s.guidance();
+    let mut placements = vec![];
+    // The sampler rows of Table 1, each with DDPM and with every fast solver.
+    for (k, select, g) in [
+        (1usize, Selection::Penetration, 0.0f32),
+        (1, Selection::Penetration, guidance),
+        (8, Selection::Physics, guidance),
+        (8, Selection::Full, guidance),
+    ] {
+        let mut row = vec![];
+        let runs = std::iter::once((Solver::Ddim, schedule.steps())).chain(fast.iter().copied());
+        for (solver, steps) in runs {
+            let options = DiffusionOptions {
+                samples: k,
+                steps: Some(steps),
+                solver,
+                select,
+                guidance: Some(g),
+                verify_threads: 1,
+                ..DiffusionOptions::default()
+            };
+            s = s.options(options).map_err(|e| e.to_string())?;
+            let mut times = vec![];
+            for r in 0..repeats {
+                s.set_seed(r as u64);
+                let t0 = Instant::now();
+                s.sample(&scene, command, &grounded, &clouds, &mut ())
+                    .map_err(|e| e.to_string())?;
+                times.push(ms(t0));
+            }
+            row.push(median(times));
+        }
+        placements.push(PlacementTiming {
+            samples: k,
+            select: select.as_str(),
+            guidance: g,
+            ddpm_ms: row[0],
+            fast_ms: row[1..].to_vec(),
+        });
+    }
     pb.finish_and_clear();
     Ok(DiffusionBenchReport {
+        placements,
+        fast,
         multi_scene: Some((scenes_n, k, m, (scenes_n * k) as f64 / (m / 1e3))),
         ddim: (ddim_steps, median(ddim)),
         steps: schedule.steps(),

@@ -190,8 +190,10 @@ pub struct EvalReport {
     pub phrasing: &'static str,
     pub sampler: &'static str,
     pub samples: usize,
-    /// Denoising steps (`null`: the model's T, DDPM; fewer: DDIM).
+    /// Denoising steps (`null`: the model's T, DDPM; fewer: `solver`).
     pub steps: Option<usize>,
+    /// The solver for fewer steps than T ("ddim" or "dpm-solver"; DDPM at T whatever it says).
+    pub solver: &'static str,
     /// How the returned sample was chosen among `samples` ("full" uses the relation).
     pub select: &'static str,
     /// The physics guidance scale asked for (`null`: the model's default).
@@ -457,6 +459,7 @@ pub fn evaluate(
         sampler: cfg.sampler.as_str(),
         samples: cfg.diffusion.samples,
         steps: cfg.diffusion.steps,
+        solver: cfg.diffusion.solver.as_str(),
         select: cfg.diffusion.select.as_str(),
         guidance: cfg.diffusion.guidance,
         text: cfg.diffusion.text.as_str(),
@@ -603,9 +606,10 @@ fn pct(r: &Rate) -> String {
 
 /// The report as the paper's Table 1 (rates with 95% intervals), then per relation.
 pub fn format_table(report: &EvalReport) -> String {
-    let steps = report
-        .steps
-        .map_or_else(|| "DDPM".to_owned(), |n| format!("{n} steps"));
+    let steps = report.steps.map_or_else(
+        || "DDPM".to_owned(),
+        |n| format!("{n} steps ({})", report.solver),
+    );
     let steps = match report.guidance {
         Some(g) => format!("{steps}, guidance {g}"),
         None => steps,

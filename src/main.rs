@@ -84,10 +84,15 @@ struct SamplerArgs {
     /// Diffusion samples drawn per placement, in one batch (see --select).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     samples: u64,
-    /// Denoising steps: the model's T (200) runs DDPM, the paper's sampler; fewer runs DDIM
-    /// (deterministic, eta 0) on the same model, about T/N times faster.
+    /// Denoising steps: the model's T (200) runs DDPM, the paper's sampler; fewer runs the fast
+    /// --solver (deterministic) on the same model, about T/N times faster per sample.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     steps: Option<u64>,
+    /// Solver for --steps below the model's T: `ddim` (evenly strided timesteps) or
+    /// `dpm-solver` (DPM-Solver++ 2M, second order, on a log-SNR grid; one network call per step
+    /// like DDIM).
+    #[arg(long, value_enum, default_value_t = SolverArg::Ddim)]
+    solver: SolverArg,
     /// Which of the K samples is used: the least penetrating (`penetration`), the first that
     /// passes the rapier realism check (`physics`), or the first that is realistic and whose
     /// parsed relation holds (`full`: uses the relation's geometry, which the model should learn).
@@ -112,6 +117,12 @@ enum TextArg {
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
+enum SolverArg {
+    Ddim,
+    DpmSolver,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
 enum SelectArg {
     Penetration,
     Physics,
@@ -132,10 +143,14 @@ impl SamplerArgs {
             .unwrap_or_else(model::sport::default_model_dir)
     }
     fn diffusion(&self) -> sport_viz::sampler::diffusion::DiffusionOptions {
-        use sport_viz::sampler::diffusion::{DiffusionOptions, Selection, TextInput};
+        use sport_viz::sampler::diffusion::{DiffusionOptions, Selection, Solver, TextInput};
         DiffusionOptions {
             samples: self.samples as usize,
             steps: self.steps.map(|n| n as usize),
+            solver: match self.solver {
+                SolverArg::Ddim => Solver::Ddim,
+                SolverArg::DpmSolver => Solver::DpmSolver,
+            },
             select: match self.select {
                 SelectArg::Penetration => Selection::Penetration,
                 SelectArg::Physics => Selection::Physics,

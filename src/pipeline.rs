@@ -308,6 +308,9 @@ impl SamplerObserver for Forward<'_> {
     fn on_denoise_step(&mut self, step: &DenoiseStep) {
         self.0.on_denoise_step(step)
     }
+    fn wants_denoise_steps(&self) -> bool {
+        self.0.wants_denoise_steps()
+    }
     fn on_model_text(&mut self, text: &str) {
         self.0.on_model_text(text)
     }

@@ -204,3 +204,30 @@ fn triage_writes_one_recording_a_report_and_a_summary() {
         "{summary}"
     );
 }
+
+/// Rows of Table 1 are told apart by script: the JSON carries every sampler setting.
+#[test]
+fn eval_json_carries_the_sampler_settings() {
+    let v = eval(&[
+        "--instances",
+        "2",
+        "--samples",
+        "2",
+        "--steps",
+        "8",
+        "--solver",
+        "dpm-solver",
+        "--select",
+        "physics",
+        "--guidance",
+        "0.5",
+    ]);
+    assert_eq!(v["samples"], 2, "{v}");
+    assert_eq!(v["steps"], 8);
+    assert_eq!(v["solver"], "dpm-solver");
+    assert_eq!(v["select"], "physics");
+    assert_eq!(v["guidance"], 0.5);
+    assert_eq!(v["text"], "parsed");
+    let results: Vec<Value> = serde_json::from_value(v["results"].clone()).unwrap();
+    assert_eq!(results.len(), 2);
+}

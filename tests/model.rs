@@ -715,3 +715,30 @@ fn compare_model_lists_the_differences_and_records_both_goals() {
         assert!(entities.iter().any(|x| x == e), "{e} missing: {entities:?}");
     }
 }
+
+/// Evaluation's `()` observer skips the per-step poses and verdicts; the placement must not
+/// depend on whether anyone watched the steps.
+#[test]
+fn an_unobserved_run_places_exactly_where_an_observed_one_does() {
+    let scene = demo();
+    let options = sport_viz::sampler::diffusion::DiffusionOptions {
+        steps: Some(20),
+        samples: 2,
+        ..Default::default()
+    };
+    let run = |observer: &mut dyn sport_viz::pipeline::RunObserver| {
+        let mut s = DiffusionSampler::load(&default_model_dir())
+            .unwrap()
+            .options(options)
+            .unwrap()
+            .seed(11);
+        pipeline::run_with(&scene, DEMO_CMD, &RunOptions::default(), &mut s, observer)
+            .expect("samples")
+    };
+    let mut steps = StepCount(0, 0);
+    let watched = run(&mut steps);
+    let unwatched = run(&mut ());
+    assert_eq!(steps.0, 21, "the watched run reported every DDIM step");
+    assert_eq!(watched.goal_pose, unwatched.goal_pose);
+    assert_eq!(watched.verdict, unwatched.verdict);
+}

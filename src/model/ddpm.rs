@@ -207,6 +207,37 @@ pub fn strided_timesteps(total: usize, n: usize) -> Vec<usize> {
     ts
 }
 
+/// `n` timesteps from `total` down to 1, evenly spaced in log-SNR `λ = ln(sqrt(ᾱ / (1 - ᾱ)))`
+/// (DPM-Solver's recommended grid): the last step starts one step from the data, so the final
+/// jump to x0 does not shrink the spread as [`strided_timesteps`]' last jump (from total/n) does.
+pub fn log_snr_timesteps(schedule: &Schedule, n: usize) -> Vec<usize> {
+    let total = schedule.steps();
+    let n = n.clamp(1, total.max(1));
+    let lambda = |t: usize| {
+        let ab = schedule.alpha_bars[t - 1];
+        0.5 * (ab / (1.0 - ab)).ln()
+    };
+    if n == 1 {
+        return vec![total];
+    }
+    let (lo, hi) = (lambda(total), lambda(1));
+    let mut ts: Vec<usize> = (0..n)
+        .map(|i| {
+            let target = lo + (hi - lo) * i as f64 / (n - 1) as f64;
+            // λ falls with t: the timestep whose λ is nearest the target.
+            (1..=total)
+                .min_by(|&a, &b| {
+                    (lambda(a) - target)
+                        .abs()
+                        .total_cmp(&(lambda(b) - target).abs())
+                })
+                .unwrap_or(1)
+        })
+        .collect();
+    ts.dedup();
+    ts
+}
+
 /// DDIM (Song et al. 2021) on the same trained noise predictor: visits `timesteps`
 /// (descending, from [`strided_timesteps`]); from each `t` to the next `s` (0 after the last):
 /// `x0 = (x_t - sqrt(1 - ᾱ_t) ε) / sqrt(ᾱ_t)`,
@@ -255,12 +286,78 @@ pub fn sample_ddim<P: NoisePredictor>(
     Ok(x)
 }
 
+/// DPM-Solver++(2M) (Lu et al. 2022, the multistep second-order solver in data prediction) on
+/// the same noise predictor and the same `timesteps` as [`sample_ddim`]. With
+/// `α = sqrt(ᾱ)`, `σ = sqrt(1 - ᾱ)`, `λ = ln(α / σ)`, `h = λ_s - λ_t` and the predicted clean pose
+/// `x0_t = (x_t - σ_t ε) / α_t`: `x_s = (σ_s / σ_t) x_t - α_s (e^{-h} - 1) D` with `D = x0_t` on the
+/// first step (DDIM's step) and `D = (1 + 1/2r) x0_t - (1/2r) x0_prev`, `r = h_prev / h`, after
+/// it; the last step (to s = 0, σ = 0) returns `x0` as DDIM does. Deterministic given `x_T`; the
+/// observer sees the same steps as with DDIM. Second order reuses the previous prediction, so it
+/// costs one network call per step, like DDIM, and is more accurate at few steps.
+pub fn sample_dpm_solver<P: NoisePredictor>(
+    schedule: &Schedule,
+    predictor: &mut P,
+    batch: usize,
+    timesteps: &[usize],
+    noise: &mut dyn NoiseSource,
+    observer: &mut dyn DenoiseObserver,
+) -> Result<Vec<PoseVec>, SampleError<P::Error>> {
+    let alpha_sigma = |t: usize| {
+        let ab = schedule.alpha_bars[t - 1];
+        (ab.sqrt(), (1.0 - ab).sqrt())
+    };
+    let lambda = |t: usize| {
+        let (a, s) = alpha_sigma(t);
+        (a / s).ln()
+    };
+    let mut x = initial_noise(batch, noise);
+    observer.on_step(schedule.steps() + 1, &x);
+    // (the previous step's x0 predictions, its h).
+    let mut previous: Option<(Vec<[f64; POSE_DIM]>, f64)> = None;
+    for (j, &t) in timesteps.iter().enumerate() {
+        let s = timesteps.get(j + 1).copied().unwrap_or(0);
+        let eps = checked_predict(predictor, &x, t)?;
+        let (a_t, sig_t) = alpha_sigma(t);
+        let x0: Vec<[f64; POSE_DIM]> = x
+            .iter()
+            .zip(&eps)
+            .map(|(xi, ei)| std::array::from_fn(|k| (xi[k] as f64 - sig_t * ei[k] as f64) / a_t))
+            .collect();
+        if s == 0 {
+            for (xi, x0i) in x.iter_mut().zip(&x0) {
+                *xi = std::array::from_fn(|k| x0i[k] as f32);
+            }
+            observer.on_step(1, &x);
+            break;
+        }
+        let (a_s, sig_s) = alpha_sigma(s);
+        let h = lambda(s) - lambda(t);
+        let (c_x, c_d) = (sig_s / sig_t, -a_s * ((-h).exp() - 1.0));
+        for (i, xi) in x.iter_mut().enumerate() {
+            for k in 0..POSE_DIM {
+                let d = match &previous {
+                    Some((x0_prev, h_prev)) => {
+                        let half_inv_r = 0.5 * h / h_prev;
+                        (1.0 + half_inv_r) * x0[i][k] - half_inv_r * x0_prev[i][k]
+                    }
+                    None => x0[i][k],
+                };
+                xi[k] = (c_x * xi[k] as f64 + c_d * d) as f32;
+            }
+        }
+        previous = Some((x0, h));
+        observer.on_step(s + 1, &x);
+    }
+    Ok(x)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::SeedableRng;
 
     /// The exact ε-predictor for data ~ N(mean, std² I): E[ε | x_t] in closed form.
+    #[derive(Clone)]
     struct Gaussian {
         schedule: Schedule,
         mean: PoseVec,
@@ -398,6 +495,100 @@ mod tests {
         // 20 strided steps: exact enough where the data is not much narrower than the last
         // jump (t = 10 -> 0; for std 0.05 that jump shrinks the spread by ~20%: mode-seeking).
         check_ddim_against_the_exact_flow(0.5, 20);
+    }
+
+    /// Sample mean and std error (as fractions of the exact flow's std) of `xs` against the exact
+    /// probability-flow map for data N(μ, std²), worst over the dimensions.
+    fn flow_errors(model: &Gaussian, xs: &[PoseVec]) -> (f64, f64) {
+        let schedule = &model.schedule;
+        let ab_t = *schedule.alpha_bars.last().unwrap();
+        let std = model.std;
+        let s_t = (ab_t * std * std + 1.0 - ab_t).sqrt();
+        let n = xs.len() as f64;
+        let (mut mean_err, mut std_err) = (0.0f64, 0.0f64);
+        for k in 0..POSE_DIM {
+            let mu = model.mean[k] as f64;
+            let (want_mean, want_std) = (mu - std * ab_t.sqrt() * mu / s_t, std / s_t);
+            let mean = xs.iter().map(|x| x[k] as f64).sum::<f64>() / n;
+            let var = xs.iter().map(|x| (x[k] as f64 - mean).powi(2)).sum::<f64>() / n;
+            mean_err = mean_err.max((mean - want_mean).abs() / want_std);
+            std_err = std_err.max((var.sqrt() - want_std).abs() / want_std);
+        }
+        (mean_err, std_err)
+    }
+
+    #[test]
+    fn dpm_solver_follows_the_flow_closer_than_ddim_at_few_steps() {
+        let model = Gaussian {
+            std: 0.2,
+            ..gaussian()
+        };
+        let schedule = model.schedule.clone();
+        let draw = |dpm: bool, ts: &[usize]| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+            let mut m = model.clone();
+            let noise = &mut RngNoise(&mut rng);
+            if dpm {
+                sample_dpm_solver(&schedule, &mut m, 4000, ts, noise, &mut ())
+            } else {
+                sample_ddim(&schedule, &mut m, 4000, ts, 0.0, noise, &mut ())
+            }
+            .unwrap()
+        };
+        // Two steps: the first is DDIM's, the last returns x0 in both: the same samples.
+        let two = log_snr_timesteps(&schedule, 2);
+        assert_eq!(two, vec![200, 1]);
+        assert_eq!(draw(true, &two), draw(false, &two));
+        for steps in [6, 10] {
+            let grid = log_snr_timesteps(&schedule, steps);
+            assert_eq!((grid.len(), grid[0], grid[steps - 1]), (steps, 200, 1));
+            let (dpm_mean, dpm_std) = flow_errors(&model, &draw(true, &grid));
+            // DDIM on its own strided grid (what `--solver ddim` runs) and on the same grid.
+            let (ddim_mean, ddim_std) =
+                flow_errors(&model, &draw(false, &strided_timesteps(200, steps)));
+            let (_, ddim_same_grid_std) = flow_errors(&model, &draw(false, &grid));
+            assert!(
+                dpm_mean < 0.06 && dpm_std < 0.06,
+                "{steps} steps: DPM-Solver++ mean error {dpm_mean}, std error {dpm_std} (of the exact std)"
+            );
+            assert!(
+                dpm_std < ddim_std && dpm_std < ddim_same_grid_std && dpm_mean < ddim_mean,
+                "{steps} steps: DPM-Solver++ ({dpm_mean}, {dpm_std}) should beat DDIM ({ddim_mean}, {ddim_std}; same grid std {ddim_same_grid_std})"
+            );
+        }
+    }
+
+    #[test]
+    fn dpm_solver_is_deterministic_and_reports_the_strided_steps() {
+        struct Steps(Vec<usize>);
+        impl DenoiseObserver for Steps {
+            fn on_step(&mut self, t: usize, _: &[PoseVec]) {
+                self.0.push(t);
+            }
+        }
+        let schedule = Schedule::linear(200, 1e-4, 0.02).unwrap();
+        let ts = log_snr_timesteps(&schedule, 10);
+        let run = |seed| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let mut steps = Steps(vec![]);
+            let x = sample_dpm_solver(
+                &schedule,
+                &mut gaussian(),
+                16,
+                &ts,
+                &mut RngNoise(&mut rng),
+                &mut steps,
+            )
+            .unwrap();
+            (x, steps.0)
+        };
+        let (a, steps) = run(7);
+        assert_eq!(a, run(7).0);
+        assert_ne!(a, run(8).0);
+        let mut want = vec![201];
+        want.extend(ts.iter().skip(1).map(|s| s + 1));
+        want.push(1);
+        assert_eq!(steps, want, "x_T, then each strided step, then x_0");
     }
 
     #[test]

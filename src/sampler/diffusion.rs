@@ -42,6 +42,28 @@ impl Selection {
     }
 }
 
+/// The solver that runs fewer steps than the model was trained with (at the model's T every
+/// solver is DDPM, the paper's Algorithm 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Solver {
+    /// DDIM (η = 0) on evenly strided timesteps ([`ddpm::strided_timesteps`]).
+    #[default]
+    Ddim,
+    /// DPM-Solver++(2M) on a log-SNR grid ending one step from the data
+    /// ([`ddpm::log_snr_timesteps`]): second order at one network call per step.
+    DpmSolver,
+}
+
+impl Solver {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Solver::Ddim => "ddim",
+            Solver::DpmSolver => "dpm-solver",
+        }
+    }
+}
+
 /// What text the model is conditioned on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -71,8 +93,10 @@ pub struct DiffusionOptions {
     /// Samples drawn in one batch (1: the paper's setting).
     pub samples: usize,
     /// Denoising steps: `None` or the model's T runs DDPM (Algorithm 1); fewer runs DDIM
-    /// (η = 0) over evenly strided timesteps of the same model.
+    /// (η = 0) over evenly strided timesteps of the same model, or `solver`.
     pub steps: Option<usize>,
+    /// The solver for fewer steps than T.
+    pub solver: Solver,
     pub select: Selection,
     /// Physics guidance scale (see [`PhysicsGuide`]); `None`: the model's `sport.guidance`
     /// metadata, or 0 (off) when it has none.
@@ -89,6 +113,7 @@ impl Default for DiffusionOptions {
         DiffusionOptions {
             samples: 1,
             steps: None,
+            solver: Solver::default(),
             select: Selection::Penetration,
             guidance: None,
             verify_threads: std::thread::available_parallelism()
@@ -135,7 +160,7 @@ impl DiffusionSampler {
         if let Some(n) = options.steps {
             if n == 0 || n > t {
                 return Err(ModelError::Inputs(format!(
-                    "--steps {n}: this model was trained with {t} diffusion steps; use 1 to {t} ({t} = DDPM, fewer = DDIM)"
+                    "--steps {n}: this model was trained with {t} diffusion steps; use 1 to {t} ({t} = DDPM, fewer = DDIM or --solver dpm-solver)"
                 )));
             }
         }
@@ -217,8 +242,16 @@ impl DiffusionSampler {
         let result = if steps == schedule.steps() {
             ddpm::sample_with_noise(&schedule, &mut predictor, batch, noise, observer)
         } else {
-            let ts = ddpm::strided_timesteps(schedule.steps(), steps);
-            ddpm::sample_ddim(&schedule, &mut predictor, batch, &ts, 0.0, noise, observer)
+            match self.options.solver {
+                Solver::Ddim => {
+                    let ts = ddpm::strided_timesteps(schedule.steps(), steps);
+                    ddpm::sample_ddim(&schedule, &mut predictor, batch, &ts, 0.0, noise, observer)
+                }
+                Solver::DpmSolver => {
+                    let ts = ddpm::log_snr_timesteps(&schedule, steps);
+                    ddpm::sample_dpm_solver(&schedule, &mut predictor, batch, &ts, noise, observer)
+                }
+            }
         };
         result.map_err(|e| match e {
             ddpm::SampleError::Predictor { source, .. } => source,
@@ -412,7 +445,14 @@ impl GoalSampler for DiffusionSampler {
             last: Default::default(),
             x0: Default::default(),
         };
-        let finals = {
+        let finals = if !observer.wants_denoise_steps() {
+            self.run_steps(
+                &inputs,
+                &mut ddpm::RngNoise(&mut rng),
+                &mut (),
+                Some(&guide),
+            )?
+        } else {
             let mut reporter = StepReporter {
                 meta: &meta,
                 inputs: &inputs,

@@ -61,6 +61,11 @@ pub trait SamplerObserver {
     fn on_region(&mut self, _region: &Region) {}
     fn on_candidate(&mut self, _candidate: &Candidate) {}
     fn on_denoise_step(&mut self, _step: &DenoiseStep) {}
+    /// Whether [`Self::on_denoise_step`] is worth its cost: each step's poses and relation
+    /// verdicts are computed only for observers that want them (evaluation's `()` does not).
+    fn wants_denoise_steps(&self) -> bool {
+        true
+    }
     /// The text a learned sampler conditions on (the command, or its canonical wording).
     fn on_model_text(&mut self, _text: &str) {}
 }
@@ -80,7 +85,11 @@ pub trait GoalSampler {
     ) -> Result<Placement, SamplerError>;
 }
 
-impl SamplerObserver for () {}
+impl SamplerObserver for () {
+    fn wants_denoise_steps(&self) -> bool {
+        false
+    }
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum SamplerError {
