@@ -363,8 +363,14 @@ pub fn run_generation(
     })
 }
 
-/// The DPM-Solver++ steps `bench --diffusion` times (chosen on the dev seed: README, Table 1).
-pub const DPM_SOLVER_STEPS: usize = 10;
+/// The fast solvers `bench --diffusion` times against DDPM: the DDIM 20 and the
+/// DPM-Solver++ step counts of Table 1 (chosen on the dev seed 99: 10 and 4 steps were within
+/// 0.3 points of DDPM there).
+pub const FAST_SOLVERS: [(crate::sampler::diffusion::Solver, usize); 3] = [
+    (crate::sampler::diffusion::Solver::Ddim, 20),
+    (crate::sampler::diffusion::Solver::DpmSolver, 10),
+    (crate::sampler::diffusion::Solver::DpmSolver, 4),
+];
 
 /// Latency of the learned sampler on the bundled demo scene, single-threaded ONNX Runtime.
 #[derive(Debug, Clone)]
@@ -403,6 +409,8 @@ pub struct PlacementTiming {
 
 impl std::fmt::Display for DiffusionBenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // What no solver can remove: the encoders run once per placement whatever the steps.
+        let fixed_ms = self.text_ms + self.encoder_ms;
         writeln!(
             f,
             "diffusion sampler ({} steps, 1 core, median of {}): text encoder {:.2} ms, scene encoder {:.2} ms, one full sample at batch 1 {:.1} ms",
@@ -416,11 +424,12 @@ impl std::fmt::Display for DiffusionBenchReport {
         }
         writeln!(
             f,
-            "  DDIM {} steps (same model, eta 0): one full sample at batch 1 {:.1} ms, {:.1}x faster than {}-step DDPM",
+            "  DDIM {} steps (same model, eta 0): one full sample at batch 1 {:.1} ms, {:.1}x faster than {}-step DDPM (the denoising alone {:.1}x)",
             self.ddim.0,
             self.ddim.1,
             self.sample_ms / self.ddim.1.max(1e-9),
-            self.steps
+            self.steps,
+            (self.sample_ms - fixed_ms) / (self.ddim.1 - fixed_ms).max(1e-9)
         )?;
         if let Some((scenes, k, ms, per_s)) = self.multi_scene {
             writeln!(
@@ -449,8 +458,6 @@ impl std::fmt::Display for DiffusionBenchReport {
             }
             writeln!(f)?;
         }
-        // What no solver can remove: the encoders run once per placement whatever the steps.
-        let fixed_ms = self.text_ms + self.encoder_ms;
         if let Some(p) = self
             .placements
             .iter()
@@ -624,10 +631,10 @@ pub fn diffusion_latency(
     // physics]` does between loading and recording.
     use crate::sampler::diffusion::{DiffusionOptions, Selection, Solver};
     use crate::sampler::GoalSampler;
-    let fast = vec![
-        (Solver::Ddim, ddim_steps),
-        (Solver::DpmSolver, DPM_SOLVER_STEPS.min(schedule.steps())),
-    ];
+    let fast: Vec<(Solver, usize)> = FAST_SOLVERS
+        .iter()
+        .map(|&(solver, n)| (solver, n.min(schedule.steps())))
+        .collect();
     let guidance = s.guidance();
     let mut placements = vec![];
     // The sampler rows of Table 1, each with DDPM and with every fast solver.

@@ -742,3 +742,27 @@ fn an_unobserved_run_places_exactly_where_an_observed_one_does() {
     assert_eq!(watched.goal_pose, unwatched.goal_pose);
     assert_eq!(watched.verdict, unwatched.verdict);
 }
+
+/// `bench --diffusion` times every Table 1 sampler row with DDPM and each fast solver in one
+/// run (the figures README quotes); fewer steps must be faster whatever else runs beside it.
+#[test]
+fn diffusion_bench_times_every_sampler_row_with_each_solver() {
+    let report = sport_viz::bench::diffusion_latency(&default_model_dir(), 1, &[]).unwrap();
+    assert_eq!(report.placements.len(), 4, "{report}");
+    assert_eq!(report.fast.len(), sport_viz::bench::FAST_SOLVERS.len());
+    for p in &report.placements {
+        assert_eq!(p.fast_ms.len(), report.fast.len());
+        for ms in &p.fast_ms {
+            assert!(*ms > 0.0 && *ms < p.ddpm_ms, "{report}");
+        }
+    }
+    let text = report.to_string();
+    for needle in [
+        "dpm-solver 10 steps",
+        "ddim 20 steps",
+        "K = 8 (physics)",
+        "bound for one sample",
+    ] {
+        assert!(text.contains(needle), "{needle} missing:\n{text}");
+    }
+}
