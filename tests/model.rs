@@ -629,6 +629,17 @@ fn ddim_runs_the_requested_steps_on_the_same_model_deterministically() {
         .expect("out-of-range steps are refused");
         assert!(err.to_string().contains("--steps"), "{err}");
     }
+    // A fast solver without fewer steps would silently be DDPM: refused, saying what to give.
+    for steps in [None, Some(200)] {
+        let err = sampler_with(DiffusionOptions {
+            steps,
+            solver: sport_viz::sampler::diffusion::Solver::DpmSolver,
+            ..DiffusionOptions::default()
+        })
+        .err()
+        .expect("dpm-solver at T steps is refused");
+        assert!(err.to_string().contains("--steps N below 200"), "{err}");
+    }
 }
 
 /// `--guidance`: physics guidance lowers the penetration it follows, on the same samples.

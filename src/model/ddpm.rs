@@ -381,6 +381,14 @@ mod tests {
         }
     }
 
+    /// Records the timesteps the sampler reports.
+    struct Steps(Vec<usize>);
+    impl DenoiseObserver for Steps {
+        fn on_step(&mut self, t: usize, _: &[PoseVec]) {
+            self.0.push(t);
+        }
+    }
+
     fn gaussian() -> Gaussian {
         Gaussian {
             schedule: Schedule::linear(200, 1e-4, 0.02).unwrap(),
@@ -414,12 +422,6 @@ mod tests {
 
     #[test]
     fn same_seed_same_trajectory_and_every_step_is_observed() {
-        struct Steps(Vec<usize>);
-        impl DenoiseObserver for Steps {
-            fn on_step(&mut self, t: usize, _: &[PoseVec]) {
-                self.0.push(t);
-            }
-        }
         let schedule = Schedule::linear(200, 1e-4, 0.02).unwrap();
         let run = |seed| {
             let mut steps = Steps(vec![]);
@@ -457,35 +459,22 @@ mod tests {
         let mut model = Gaussian { std, ..gaussian() };
         let schedule = model.schedule.clone();
         let ts = strided_timesteps(200, n_steps);
-        let n = 4000;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let xs = sample_ddim(
             &schedule,
             &mut model,
-            n,
+            4000,
             &ts,
             0.0,
             &mut RngNoise(&mut rng),
             &mut (),
         )
         .unwrap();
-        let ab_t = *schedule.alpha_bars.last().unwrap();
-        let s_t = (ab_t * std * std + 1.0 - ab_t).sqrt();
-        for k in 0..POSE_DIM {
-            let mu = model.mean[k] as f64;
-            let (want_mean, want_std) = (mu - std * ab_t.sqrt() * mu / s_t, std / s_t);
-            let mean = xs.iter().map(|x| x[k] as f64).sum::<f64>() / n as f64;
-            let var = xs.iter().map(|x| (x[k] as f64 - mean).powi(2)).sum::<f64>() / n as f64;
-            assert!(
-                (mean - want_mean).abs() < 0.1 * want_std,
-                "{n_steps} steps, std {std}, dim {k}: mean {mean}, want {want_mean}"
-            );
-            assert!(
-                (var.sqrt() - want_std).abs() < 0.1 * want_std,
-                "{n_steps} steps, std {std}, dim {k}: std {}, want {want_std}",
-                var.sqrt()
-            );
-        }
+        let (mean_err, std_err) = flow_errors(&model, &xs);
+        assert!(
+            mean_err < 0.1 && std_err < 0.1,
+            "{n_steps} steps, std {std}: mean error {mean_err}, std error {std_err} (of the exact std)"
+        );
     }
 
     #[test]
@@ -560,12 +549,6 @@ mod tests {
 
     #[test]
     fn dpm_solver_is_deterministic_and_reports_the_strided_steps() {
-        struct Steps(Vec<usize>);
-        impl DenoiseObserver for Steps {
-            fn on_step(&mut self, t: usize, _: &[PoseVec]) {
-                self.0.push(t);
-            }
-        }
         let schedule = Schedule::linear(200, 1e-4, 0.02).unwrap();
         let ts = log_snr_timesteps(&schedule, 10);
         let run = |seed| {

@@ -92,8 +92,8 @@ impl TextInput {
 pub struct DiffusionOptions {
     /// Samples drawn in one batch (1: the paper's setting).
     pub samples: usize,
-    /// Denoising steps: `None` or the model's T runs DDPM (Algorithm 1); fewer runs DDIM
-    /// (η = 0) over evenly strided timesteps of the same model, or `solver`.
+    /// Denoising steps: `None` or the model's T runs DDPM (Algorithm 1); fewer runs `solver`
+    /// on the same model.
     pub steps: Option<usize>,
     /// The solver for fewer steps than T.
     pub solver: Solver,
@@ -163,6 +163,12 @@ impl DiffusionSampler {
                     "--steps {n}: this model was trained with {t} diffusion steps; use 1 to {t} ({t} = DDPM, fewer = DDIM or --solver dpm-solver)"
                 )));
             }
+        }
+        if options.solver != Solver::Ddim && options.steps.is_none_or(|n| n == t) {
+            return Err(ModelError::Inputs(format!(
+                "--solver {}: give --steps N below {t} (e.g. --steps 10); at the model's {t} steps the sampler is DDPM",
+                options.solver.as_str()
+            )));
         }
         if let Some(g) = options.guidance {
             if !(g.is_finite() && g >= 0.0) {
