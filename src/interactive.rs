@@ -146,6 +146,12 @@ impl<R: BufRead, W: Write> SamplerObserver for Stepper<'_, R, W> {
     fn on_candidate(&mut self, c: &Candidate) {
         self.recording.on_candidate(c)
     }
+    fn on_model_text(&mut self, text: &str) {
+        self.recording.on_model_text(text)
+    }
+    fn on_sampler_settings(&mut self, settings: &crate::sampler::SamplerSettings) {
+        self.recording.on_sampler_settings(settings)
+    }
     fn on_denoise_step(&mut self, step: &DenoiseStep) {
         self.recording.on_denoise_step(step);
         let stop = match self.mode {

@@ -314,6 +314,9 @@ impl SamplerObserver for Forward<'_> {
     fn on_model_text(&mut self, text: &str) {
         self.0.on_model_text(text)
     }
+    fn on_sampler_settings(&mut self, settings: &crate::sampler::SamplerSettings) {
+        self.0.on_sampler_settings(settings)
+    }
 }
 
 /// The short text summary the CLI prints.

@@ -21,7 +21,7 @@
 //! | `/world/denoise_path/<k>` | sample k's translation path so far | `denoise_step` |
 //! | `/plots/denoise/{margin_m,inside}/<k>` | the relation's margin at sample k's pose, and 1 inside / 0 outside | `denoise_step` |
 //! | `/world/ground_truth/goal` (+ `/mesh`) | a goal stored with the instruction (datasets) | static |
-//! | `/parse`, `/verdict` | markdown: parse and grounding; the final verdict | static |
+//! | `/parse`, `/verdict` | markdown: parse and grounding, what the model reads and how it sampled; the final verdict | static |
 //! | `/world/capture/plane` | captured scenes: the table plane's inlier points | static |
 //! | `/world/capture/clusters/<k>` | every cluster above the table, green kept / red dropped | static |
 //! | `/capture` | markdown: the plane and why each cluster was kept or dropped | static |
@@ -126,6 +126,8 @@ pub struct Recording {
     scene_poses: BTreeMap<u16, Pose3>,
     /// The Parse document so far (the model's text is appended when a sampler reports it).
     parse_md: String,
+    /// The learned sampler's settings, appended to `/parse`.
+    sampler_md: String,
     /// The relation's region outline (world frame), for the density image.
     region_outline: Vec<Vec3>,
 }
@@ -288,6 +290,7 @@ impl Recording {
             x0_inside_since: Vec::new(),
             scene_poses: BTreeMap::new(),
             parse_md: String::new(),
+            sampler_md: String::new(),
             region_outline: Vec::new(),
         })
     }
@@ -706,8 +709,26 @@ impl SamplerObserver for Recording {
         );
     }
 
+    fn on_sampler_settings(&mut self, s: &crate::sampler::SamplerSettings) {
+        let steps = if s.steps == s.trained_steps {
+            format!("{} steps of DDPM (the paper's Algorithm 1)", s.steps)
+        } else {
+            format!(
+                "{} {} steps (the model was trained with {})",
+                s.steps, s.solver, s.trained_steps
+            )
+        };
+        self.sampler_md = format!(
+            "\n## How it sampled\n\n- model: `{}` (training step {})\n- {steps}\n- physics guidance {}\n- {} sample(s), selection `{}`\n- text: `{}`, seed {}\n",
+            s.model_dir, s.train_step, s.guidance, s.samples, s.select, s.text, s.seed
+        );
+    }
+
     fn on_model_text(&mut self, text: &str) {
-        let md = format!("{}\n## What the model reads\n\n{text}\n", self.parse_md);
+        let md = format!(
+            "{}\n## What the model reads\n\n{text}\n{}",
+            self.parse_md, self.sampler_md
+        );
         self.log_static("/parse", &rerun::TextDocument::from_markdown(md));
     }
 

@@ -777,3 +777,41 @@ fn diffusion_bench_times_every_sampler_row_with_each_solver() {
         assert!(text.contains(needle), "{needle} missing:\n{text}");
     }
 }
+
+/// A recording says how it was sampled: model, solver and steps, guidance, K and selection, in
+/// `/parse` as the stock reader sees it.
+#[test]
+fn a_recording_says_which_solver_and_steps_sampled_it() {
+    let v = record_demo(&[
+        "--steps",
+        "10",
+        "--solver",
+        "dpm-solver",
+        "--samples",
+        "2",
+        "--select",
+        "physics",
+    ]);
+    let parse = v["parse"].as_str().expect("a /parse document");
+    for needle in [
+        "## How it sampled",
+        "10 dpm-solver steps (the model was trained with 200)",
+        "physics guidance 1",
+        "2 sample(s), selection `physics`",
+        "sport-minilm",
+    ] {
+        assert!(
+            parse.contains(needle),
+            "{needle} missing from /parse:\n{parse}"
+        );
+    }
+    assert_eq!(v["rows"]["denoise_step"], 11, "x_T and 10 steps");
+    let ddpm = record_demo(&[]);
+    assert!(
+        ddpm["parse"]
+            .as_str()
+            .unwrap()
+            .contains("200 steps of DDPM"),
+        "{ddpm}"
+    );
+}

@@ -433,6 +433,24 @@ impl GoalSampler for DiffusionSampler {
             TextInput::Parsed => crate::language::canonical_command(scene, cmd),
             TextInput::Raw => command.to_string(),
         };
+        let trained_steps = self.model.meta.schedule.steps();
+        let steps_run = self.steps().min(trained_steps);
+        observer.on_sampler_settings(&super::SamplerSettings {
+            model_dir: self.model.dir.display().to_string(),
+            train_step: self.model.meta.train_step,
+            steps: steps_run,
+            trained_steps,
+            solver: if steps_run == trained_steps {
+                "ddpm"
+            } else {
+                self.options.solver.as_str()
+            },
+            guidance: self.guidance(),
+            samples: self.options.samples,
+            select: self.options.select.as_str(),
+            text: self.options.text.as_str(),
+            seed: self.seed,
+        });
         observer.on_model_text(&text);
         let inputs = self.inputs(scene, &text, clouds)?;
         let judge = |p: &Pose3| {

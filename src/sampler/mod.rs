@@ -68,6 +68,27 @@ pub trait SamplerObserver {
     }
     /// The text a learned sampler conditions on (the command, or its canonical wording).
     fn on_model_text(&mut self, _text: &str) {}
+    /// How a learned sampler samples (reported before [`Self::on_model_text`]), so a recording
+    /// says which model, solver and steps made it.
+    fn on_sampler_settings(&mut self, _settings: &SamplerSettings) {}
+}
+
+/// The settings a learned sampler ran with.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SamplerSettings {
+    pub model_dir: String,
+    /// The training step the model's graphs were exported at.
+    pub train_step: u64,
+    /// Denoising steps run, of the `trained_steps` the model knows (equal: DDPM).
+    pub steps: usize,
+    pub trained_steps: usize,
+    /// "ddpm", "ddim" or "dpm-solver".
+    pub solver: &'static str,
+    pub guidance: f32,
+    pub samples: usize,
+    pub select: &'static str,
+    pub text: &'static str,
+    pub seed: u64,
 }
 
 /// Anything that proposes a goal pose for the movable object of a grounded command.
