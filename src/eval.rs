@@ -312,7 +312,7 @@ pub fn evaluate(
                         let (inst, _) = datagen::generate_instance(&gen, i);
                         let inst =
                             inst.map_err(|source| EvalError::Instance { index: i, source })?;
-                        let seed = cfg.seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                        let seed = instance_seed(cfg.seed, i);
                         sampler.set_seed(seed);
                         let command = inst.meta.instruction.clone();
                         let (outcome, report, detail) = run_instance(
@@ -383,7 +383,7 @@ pub fn evaluate(
                 // Successes (with --triage-all) are cases, not recordings of their own.
                 (first_report.clone(), None)
             } else {
-                let seed = cfg.seed ^ r.index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                let seed = instance_seed(cfg.seed, r.index);
                 sampler.set_seed(seed);
                 let name = format!("{:05}-{}.rrd", r.index, r.outcome.as_str());
                 let path = dir.join(&name);
@@ -472,6 +472,12 @@ pub fn evaluate(
         results,
         triage,
     })
+}
+
+/// The sampler's seed for instance `index` of an evaluation seeded `eval_seed`: the evaluation,
+/// its triage recordings and `--compare-model` reruns must all draw the same noise.
+fn instance_seed(eval_seed: u64, index: u64) -> u64 {
+    eval_seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15)
 }
 
 /// The instance's scene with its truth as the stored instruction (text, objects, relation and
@@ -718,7 +724,7 @@ pub fn compare(
                 source,
             })?;
             let scene = scene_with_truth(inst);
-            let seed = cfg.seed ^ ra.index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            let seed = instance_seed(cfg.seed, ra.index);
             sampler_a.set_seed(seed);
             sampler_b.set_seed(seed);
             let name = format!("compare-{:05}.rrd", ra.index);

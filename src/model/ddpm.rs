@@ -72,6 +72,13 @@ impl Schedule {
     pub fn steps(&self) -> usize {
         self.betas.len()
     }
+
+    /// Log signal-to-noise ratio `λ_t = ln(sqrt(ᾱ_t) / sqrt(1 - ᾱ_t))` at timestep t (1-based):
+    /// it falls as t grows.
+    pub fn log_snr(&self, t: usize) -> f64 {
+        let ab = self.alpha_bars[t - 1];
+        0.5 * (ab / (1.0 - ab)).ln()
+    }
 }
 
 /// Predicts the noise in a batch of noisy poses at timestep t (1-based).
@@ -213,23 +220,19 @@ pub fn strided_timesteps(total: usize, n: usize) -> Vec<usize> {
 pub fn log_snr_timesteps(schedule: &Schedule, n: usize) -> Vec<usize> {
     let total = schedule.steps();
     let n = n.clamp(1, total.max(1));
-    let lambda = |t: usize| {
-        let ab = schedule.alpha_bars[t - 1];
-        0.5 * (ab / (1.0 - ab)).ln()
-    };
     if n == 1 {
         return vec![total];
     }
-    let (lo, hi) = (lambda(total), lambda(1));
+    let (lo, hi) = (schedule.log_snr(total), schedule.log_snr(1));
     let mut ts: Vec<usize> = (0..n)
         .map(|i| {
             let target = lo + (hi - lo) * i as f64 / (n - 1) as f64;
             // λ falls with t: the timestep whose λ is nearest the target.
             (1..=total)
                 .min_by(|&a, &b| {
-                    (lambda(a) - target)
+                    (schedule.log_snr(a) - target)
                         .abs()
-                        .total_cmp(&(lambda(b) - target).abs())
+                        .total_cmp(&(schedule.log_snr(b) - target).abs())
                 })
                 .unwrap_or(1)
         })
@@ -306,10 +309,6 @@ pub fn sample_dpm_solver<P: NoisePredictor>(
         let ab = schedule.alpha_bars[t - 1];
         (ab.sqrt(), (1.0 - ab).sqrt())
     };
-    let lambda = |t: usize| {
-        let (a, s) = alpha_sigma(t);
-        (a / s).ln()
-    };
     let mut x = initial_noise(batch, noise);
     observer.on_step(schedule.steps() + 1, &x);
     // (the previous step's x0 predictions, its h).
@@ -331,7 +330,7 @@ pub fn sample_dpm_solver<P: NoisePredictor>(
             break;
         }
         let (a_s, sig_s) = alpha_sigma(s);
-        let h = lambda(s) - lambda(t);
+        let h = schedule.log_snr(s) - schedule.log_snr(t);
         let (c_x, c_d) = (sig_s / sig_t, -a_s * ((-h).exp() - 1.0));
         for (i, xi) in x.iter_mut().enumerate() {
             for k in 0..POSE_DIM {

@@ -190,11 +190,10 @@ impl DiffusionSampler {
             .or(self.model.meta.guidance)
             .unwrap_or(0.0)
     }
-    /// The solver's steps (T: DDPM).
+    /// The solver's steps, at most the model's T (T: DDPM).
     pub fn steps(&self) -> usize {
-        self.options
-            .steps
-            .unwrap_or_else(|| self.model.meta.schedule.steps())
+        let t = self.model.meta.schedule.steps();
+        self.options.steps.unwrap_or(t).min(t)
     }
 
     /// The model inputs of a scene and command (text encoded, clouds in object frames).
@@ -225,6 +224,7 @@ impl DiffusionSampler {
         guide: Option<&PhysicsGuide>,
     ) -> Result<Vec<PoseVec>, ModelError> {
         let encoded = self.model.encode(inputs)?;
+        let steps = self.steps();
         let schedule = self.model.meta.schedule.clone();
         let meta = self.model.meta.clone();
         let mut predictor = GuidedPredictor {
@@ -240,11 +240,6 @@ impl DiffusionSampler {
         };
         // Each sample holds one pose per noised object (the movable first).
         let batch = self.options.samples * inputs.noised_slots.len();
-        let steps = self
-            .options
-            .steps
-            .unwrap_or(schedule.steps())
-            .min(schedule.steps());
         let result = if steps == schedule.steps() {
             ddpm::sample_with_noise(&schedule, &mut predictor, batch, noise, observer)
         } else {
@@ -434,7 +429,7 @@ impl GoalSampler for DiffusionSampler {
             TextInput::Raw => command.to_string(),
         };
         let trained_steps = self.model.meta.schedule.steps();
-        let steps_run = self.steps().min(trained_steps);
+        let steps_run = self.steps();
         observer.on_sampler_settings(&super::SamplerSettings {
             model_dir: self.model.dir.display().to_string(),
             train_step: self.model.meta.train_step,
