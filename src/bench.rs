@@ -661,7 +661,9 @@ pub fn diffusion_latency(
             for r in 0..repeats {
                 s.set_seed(r as u64);
                 let t0 = Instant::now();
-                s.sample(&scene, command, &grounded, &clouds, &mut ())
+                // As the pipeline does: the sampler works on the observed scene.
+                let observed = crate::scene::observed::observed_scene(&scene, &clouds);
+                s.sample(&observed, command, &grounded, &clouds, &mut ())
                     .map_err(|e| e.to_string())?;
                 times.push(ms(t0));
             }

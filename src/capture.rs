@@ -12,7 +12,7 @@
 //! front). The result is an ordinary [`Scene`]: the pipeline, physics and recording run on it as
 //! on simulated ones, and it is written as the usual ROS 2 MCAP scene file.
 
-use crate::geometry::{Pose3, Shape, Vec3};
+use crate::geometry::{Pose3, Vec3};
 use crate::scene::{Camera, Images, Intrinsics, Scene, SceneObject, Table};
 use crate::segmentation::{self, ShapeClass};
 use std::path::Path;
@@ -730,25 +730,14 @@ pub fn scene_from_frame_with_masks(
         let origin = Vec3::new(centroid.x, centroid.y, 0.0);
         // Hull of the seen points and their shadow on the table: fills the unseen back. A static
         // obstacle that does not rest on the table (a shelf, a lamp) is not extended down.
-        let mut hull_in: Vec<Vec3> = world.iter().map(|p| *p - origin).collect();
-        if resting {
-            // A four-cornered base inside the shadow, not the shadow itself: a base polygon of
-            // many vertices rocks (parry keeps four of a face's vertices in a contact manifold);
-            // inside it, so the base never makes the object wider than it was seen.
-            let shadow: Vec<[f32; 2]> = world
-                .iter()
-                .map(|p| [p.x - origin.x, p.y - origin.y])
-                .collect();
-            hull_in.extend(
-                base_rectangle(&shadow)
-                    .iter()
-                    .map(|c| Vec3::new(c[0], c[1], 0.0)),
-            );
-        }
-        let (v, t) = parry3d::transformation::convex_hull(&hull_in);
-        let shape = Shape::Mesh {
-            vertices_m: v.iter().map(|p| p.to_array()).collect(),
-            triangles: t,
+        let Some(shape) = crate::scene::observed::hull_from_cloud(
+            &Pose3::from_translation(origin),
+            &world,
+            resting,
+        ) else {
+            verdict.reason = "too thin for a hull".into();
+            verdicts.push(verdict);
+            continue;
         };
         let Ok(mesh) = shape.to_mesh() else {
             verdict.reason = "too thin for a hull".into();

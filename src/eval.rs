@@ -1,22 +1,32 @@
 //! Evaluation: the paper's Table 1 on objects never seen in training.
 //!
 //! Instances come from the dataset generator on the test split (Google Scanned Objects and HOPE
-//! scans; optionally the held-out phrasings) with an evaluation seed of their own, so every
-//! instance is known to be solvable. Each is run through the same [`pipeline::run_with`] the
-//! debugger runs, with `()` as observer, ground-truth masks (the paper's SPORT* setting) and
-//! the parser's grounding. An instance counts for:
+//! scans; optionally the held-out phrasings, or only objects of categories training never saw)
+//! with an evaluation seed of their own, so every instance is known to be solvable. The
+//! generator made each instruction from the instance's objects and relation (it never asks the
+//! parser), so that is the truth the parse is scored against. Each instance is run through the
+//! same [`pipeline::run_grounded`] the debugger runs, with `()` as observer: the parser's
+//! grounding, the masks ([`Masks`]: the simulator's, the paper's SPORT* setting, or our own
+//! segmentation of a noisy rendering), and a sampler that sees only the observed scene (the
+//! segmented clouds' hulls and the table). The judge has the truth. An instance counts for:
 //!
-//! - **pose accuracy**: the relation holds at the sampled pose;
+//! - **pose accuracy**: the relation holds for the final poses, after the rapier settle (the
+//!   paper's definition); the relation at the sampled pose is kept as a diagnostic column;
 //! - **physical realism**: collision-free, stable, nothing else displaced (rapier settle);
 //! - **overall success**: both.
 //!
-//! Parse/grounding failures (the command did not resolve to the instance's objects) are
-//! reported separately and count as failures in every column.
+//! A parse that fails, or names other objects or another relation than the instance, and a
+//! movable or reference object no segment covers, fail the instance in every column.
+//! Diagnostics that put an oracle back (`oracle_parse`, [`SamplingGeometry::Truth`]) exist only
+//! to measure what each oracle was worth; reports say when one was used.
 
 use crate::assets::Split;
 use crate::datagen::{self, grammar::Phrasing, GenConfig};
 use crate::model::ModelError;
-use crate::pipeline::{self, RunError, RunObserver, RunOptions, RunReport, SamplerKind};
+use crate::language::GroundedCommand;
+use crate::pipeline::{
+    self, RunError, RunObserver, RunOptions, RunReport, SamplerKind, SamplingGeometry,
+};
 use crate::relation::Relation;
 use crate::sampler::diffusion::DiffusionOptions;
 use crate::sampler::GoalSampler;
@@ -45,6 +55,37 @@ pub struct EvalConfig {
     /// With `triage`: every instance is a case of the triage recording and report, not only
     /// the failures (per-instance recordings stay failures only).
     pub triage_all: bool,
+    /// What the sampler's physics sees (observed: the robot's view; truth: a diagnostic oracle).
+    pub geometry: SamplingGeometry,
+    /// Diagnostic oracle: the instance's truth instead of the parse.
+    pub oracle_parse: bool,
+    pub masks: Masks,
+    /// Only instances whose movable and reference objects are of categories training never saw.
+    pub novel_only: bool,
+    /// The command line, stored in the report.
+    pub command: String,
+}
+
+/// Where the object masks come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Masks {
+    /// The simulator's instance masks (the paper's SPORT*).
+    #[default]
+    Truth,
+    /// Our capture segmentation ([`crate::capture::scene_from_frame`]: plane, clusters, splits)
+    /// of the instance's rendering with Kinect-like depth noise; each segment takes the name of
+    /// the simulated object it overlaps most (a stand-in for an open-vocabulary recognizer).
+    Segmented,
+}
+
+impl Masks {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Masks::Truth => "truth",
+            Masks::Segmented => "segmented",
+        }
+    }
 }
 
 impl Default for EvalConfig {
@@ -60,6 +101,11 @@ impl Default for EvalConfig {
             model_dir: crate::model::sport::default_model_dir(),
             triage: None,
             triage_all: false,
+            geometry: SamplingGeometry::Observed,
+            oracle_parse: false,
+            masks: Masks::Truth,
+            novel_only: false,
+            command: String::new(),
         }
     }
 }
@@ -73,11 +119,15 @@ pub enum Outcome {
     GroundingFailed,
     /// A confident parse that means other objects or another relation than the instance.
     WrongParse,
+    /// The segmentation covered no part of the movable object or a reference.
+    NotSegmented,
     SamplerFailed,
     WrongRegion,
     Collision,
     Unstable,
     OthersDisplaced,
+    /// Realistic and right at the sampled pose, but the relation no longer holds once settled.
+    RelationLostInSettle,
 }
 
 impl Outcome {
@@ -86,11 +136,13 @@ impl Outcome {
             Outcome::Success => "success",
             Outcome::GroundingFailed => "grounding-failed",
             Outcome::WrongParse => "wrong-parse",
+            Outcome::NotSegmented => "not-segmented",
             Outcome::SamplerFailed => "sampler-failed",
             Outcome::WrongRegion => "wrong-region",
             Outcome::Collision => "collision",
             Outcome::Unstable => "unstable",
             Outcome::OthersDisplaced => "others-displaced",
+            Outcome::RelationLostInSettle => "relation-lost-in-settle",
         }
     }
 
@@ -104,6 +156,8 @@ impl Outcome {
             Outcome::Unstable
         } else if !r.others_undisturbed {
             Outcome::OthersDisplaced
+        } else if !report.settled_verdict.holds {
+            Outcome::RelationLostInSettle
         } else {
             Outcome::Success
         }
@@ -117,7 +171,10 @@ pub struct InstanceResult {
     pub relation: &'static str,
     pub instruction: String,
     pub outcome: Outcome,
+    /// The relation holds once settled (the paper's pose accuracy).
     pub pose_accurate: bool,
+    /// The relation held at the sampled pose (diagnostic).
+    pub sampled_pose_accurate: bool,
     pub realistic: bool,
     pub success: bool,
     pub detail: String,
@@ -125,6 +182,8 @@ pub struct InstanceResult {
     pub parse_confidence: Option<f32>,
     /// The relation the parser read (`null` when the command did not ground).
     pub parsed_relation: Option<&'static str>,
+    /// The movable and every reference are of categories absent from the training split.
+    pub novel: bool,
 }
 
 /// A rate with its 95% Wilson score interval.
@@ -165,7 +224,10 @@ impl Rate {
 #[derive(Debug, Clone, Serialize)]
 pub struct Row {
     pub name: String,
+    /// After the settle (the paper's definition).
     pub pose_accuracy: Rate,
+    /// At the sampled pose (diagnostic).
+    pub sampled_pose_accuracy: Rate,
     pub physical_realism: Rate,
     pub overall: Rate,
 }
@@ -178,6 +240,7 @@ impl Row {
         Row {
             name: name.to_string(),
             pose_accuracy: Rate::new(count(&|r| r.pose_accurate), n),
+            sampled_pose_accuracy: Rate::new(count(&|r| r.sampled_pose_accurate), n),
             physical_realism: Rate::new(count(&|r| r.realistic), n),
             overall: Rate::new(count(&|r| r.success), n),
         }
@@ -202,7 +265,23 @@ pub struct EvalReport {
     pub text: &'static str,
     pub seed: u64,
     pub model: Option<String>,
+    /// "truth" (the simulator's, SPORT*) or "segmented".
+    pub masks: &'static str,
+    /// What the sampler's physics saw: "observed" (the robot's view) or "truth" (oracle).
+    pub geometry: &'static str,
+    /// "parser", or "oracle" (the instance's truth: a diagnostic).
+    pub parse: &'static str,
+    /// "all" or "novel" (only objects of categories training never saw).
+    pub categories: &'static str,
+    /// The command that made this report.
+    pub command: String,
+    /// The date it was measured (UTC, YYYY-MM-DD).
+    pub date: String,
     pub overall: Row,
+    /// The instances whose movable and reference categories never occur in training.
+    pub novel_subset: Row,
+    /// The test split's categories absent from training (what `novel` means).
+    pub novel_categories: Vec<String>,
     pub per_relation: Vec<Row>,
     /// Counts per outcome (grounding failures, wrong region, collision, ...).
     pub outcomes: Vec<(Outcome, u64)>,
@@ -229,8 +308,74 @@ fn gen_config(cfg: &EvalConfig) -> GenConfig {
         split: cfg.split,
         phrasing: cfg.phrasing,
         seed: cfg.seed,
+        novel_only: cfg.novel_only,
         ..Default::default()
     }
+}
+
+fn run_options(cfg: &EvalConfig) -> RunOptions {
+    RunOptions {
+        geometry: cfg.geometry,
+        ..RunOptions::default()
+    }
+}
+
+/// The instance's scene as our own segmentation sees it (see [`Masks::Segmented`]): the
+/// images' depth with sensor noise, and the mask of the segments, each relabelled with the
+/// simulated object it overlaps most. Returns the ids some segment covers.
+pub fn segmented_view(scene: &Scene, seed: u64) -> Result<(Scene, Vec<u16>), String> {
+    use rand::SeedableRng;
+    let images = scene.images.as_ref().ok_or("the scene has no images")?;
+    let truth_mask = images
+        .instance_mask
+        .as_ref()
+        .ok_or("the scene has no instance mask")?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5E67_3E47);
+    let mut depth_m = images.depth_m.clone();
+    crate::sim::add_depth_noise(&mut depth_m, &mut rng);
+    let k = scene.camera.intrinsics;
+    let mut mask = vec![0u16; depth_m.len()];
+    let mut covered = Vec::new();
+    // A frame our segmentation finds nothing in leaves every object uncovered.
+    if let Ok((seen, _)) = crate::capture::scene_from_frame(
+        &scene.name,
+        k,
+        images.color_rgb.clone(),
+        depth_m.clone(),
+        seed,
+    ) {
+        let seg = seen
+            .images
+            .as_ref()
+            .and_then(|i| i.instance_mask.clone())
+            .unwrap_or_default();
+        for o in seen.objects.iter().filter(|o| !o.fixed) {
+            let mut overlap: std::collections::BTreeMap<u16, usize> = Default::default();
+            for (px, _) in seg.iter().enumerate().filter(|(_, c)| **c == o.id) {
+                if let Some(&t) = truth_mask.get(px).filter(|t| **t != 0) {
+                    *overlap.entry(t).or_default() += 1;
+                }
+            }
+            let Some((&name, _)) = overlap.iter().max_by_key(|(id, n)| (**n, std::cmp::Reverse(**id))) else {
+                continue;
+            };
+            for (px, c) in seg.iter().enumerate() {
+                if *c == o.id {
+                    mask[px] = name;
+                }
+            }
+            if !covered.contains(&name) {
+                covered.push(name);
+            }
+        }
+    }
+    let mut out = scene.clone();
+    out.images = Some(crate::scene::Images {
+        depth_m,
+        instance_mask: Some(mask),
+        ..images.clone()
+    });
+    Ok((out, covered))
 }
 
 /// The sampler of one worker thread.
@@ -242,15 +387,50 @@ fn make_sampler(cfg: &EvalConfig, seed: u64) -> Result<Box<dyn GoalSampler>, Mod
     cfg.sampler.build(&cfg.model_dir, diffusion, seed)
 }
 
-/// Runs one instance's scene and command with `observer`.
+/// Runs one instance's scene and command with `observer` (with `cfg`'s masks, geometry and
+/// parse).
 fn run_instance(
+    cfg: &EvalConfig,
     scene: &Scene,
     command: &str,
     expected: (u16, &[u16], Option<Relation>),
     sampler: &mut dyn GoalSampler,
     observer: &mut dyn RunObserver,
 ) -> (Outcome, Option<RunReport>, String) {
-    match pipeline::run_with(scene, command, &RunOptions::default(), sampler, observer) {
+    let seg;
+    let scene = match cfg.masks {
+        Masks::Truth => scene,
+        Masks::Segmented => match segmented_view(scene, scene.seed.unwrap_or(0)) {
+            Ok((s, covered)) => {
+                let missing: Vec<u16> = std::iter::once(expected.0)
+                    .chain(expected.1.iter().copied())
+                    .filter(|id| !covered.contains(id))
+                    .collect();
+                if !missing.is_empty() {
+                    observer.on_scene(&s);
+                    return (
+                        Outcome::NotSegmented,
+                        None,
+                        format!("no segment covers object(s) {missing:?}"),
+                    );
+                }
+                seg = s;
+                &seg
+            }
+            Err(e) => return (Outcome::NotSegmented, None, e),
+        },
+    };
+    let known = cfg.oracle_parse.then(|| {
+        GroundedCommand::known(expected.0, expected.1, expected.2.unwrap_or(Relation::LeftOf))
+    });
+    match pipeline::run_grounded(
+        scene,
+        command,
+        known.as_ref(),
+        &run_options(cfg),
+        sampler,
+        observer,
+    ) {
         Ok(report) => {
             let mut refs = report.grounded.reference_ids.clone();
             let mut want = expected.1.to_vec();
@@ -293,6 +473,7 @@ pub fn evaluate(
     if cfg.sampler == SamplerKind::Diffusion {
         crate::model::sport::SportModel::load(&cfg.model_dir)?;
     }
+    let training_categories = &training_categories()?;
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
     let threads = cfg.threads.max(1);
@@ -315,7 +496,9 @@ pub fn evaluate(
                         let seed = instance_seed(cfg.seed, i);
                         sampler.set_seed(seed);
                         let command = inst.meta.instruction.clone();
+                        let novel = is_novel(&inst.scene, &inst.meta, training_categories);
                         let (outcome, report, detail) = run_instance(
+                            cfg,
                             &inst.scene,
                             &command,
                             (
@@ -329,7 +512,9 @@ pub fn evaluate(
                         let grounded_ok =
                             !matches!(outcome, Outcome::GroundingFailed | Outcome::WrongParse);
                         let pose_accurate =
-                            grounded_ok && report.as_ref().is_some_and(|r| r.verdict.holds);
+                            grounded_ok && report.as_ref().is_some_and(|r| r.pose_accurate());
+                        let sampled_pose_accurate = grounded_ok
+                            && report.as_ref().is_some_and(|r| r.sampled_pose_accurate());
                         let realistic =
                             grounded_ok && report.as_ref().is_some_and(|r| r.realism.realistic);
                         let keep_scene =
@@ -341,6 +526,7 @@ pub fn evaluate(
                                 instruction: command,
                                 outcome,
                                 pose_accurate,
+                                sampled_pose_accurate,
                                 realistic,
                                 success: pose_accurate && realistic,
                                 detail,
@@ -348,6 +534,7 @@ pub fn evaluate(
                                 parsed_relation: report
                                     .as_ref()
                                     .map(|r| r.grounded.parsed.relation.as_str()),
+                                novel,
                             },
                             // The run's report too: a success's triage case needs
                             // no second run.
@@ -387,7 +574,7 @@ pub fn evaluate(
                 sampler.set_seed(seed);
                 let name = format!("{:05}-{}.rrd", r.index, r.outcome.as_str());
                 let path = dir.join(&name);
-                let report = write_triage(scene, r, sampler.as_mut(), &path)?;
+                let report = write_triage(cfg, scene, r, sampler.as_mut(), &path)?;
                 triage.push(path.display().to_string());
                 (report, Some(name))
             };
@@ -421,6 +608,8 @@ pub fn evaluate(
 
     let results: Vec<InstanceResult> = all.into_iter().map(|(r, _)| r).collect();
     let refs: Vec<&InstanceResult> = results.iter().collect();
+    let novel: Vec<&InstanceResult> = results.iter().filter(|r| r.novel).collect();
+    let novel_categories = novel_category_names(cfg.split, training_categories)?;
     let per_relation = Relation::ALL
         .iter()
         .map(|rel| {
@@ -435,11 +624,13 @@ pub fn evaluate(
         Outcome::Success,
         Outcome::GroundingFailed,
         Outcome::WrongParse,
+        Outcome::NotSegmented,
         Outcome::SamplerFailed,
         Outcome::WrongRegion,
         Outcome::Collision,
         Outcome::Unstable,
         Outcome::OthersDisplaced,
+        Outcome::RelationLostInSettle,
     ];
     let outcomes = kinds
         .iter()
@@ -465,13 +656,58 @@ pub fn evaluate(
         text: cfg.diffusion.text.as_str(),
         seed: cfg.seed,
         model: (cfg.sampler == SamplerKind::Diffusion).then(|| cfg.model_dir.display().to_string()),
+        masks: cfg.masks.as_str(),
+        geometry: cfg.geometry.as_str(),
+        parse: if cfg.oracle_parse { "oracle" } else { "parser" },
+        categories: if cfg.novel_only { "novel" } else { "all" },
+        command: cfg.command.clone(),
+        date: crate::util::utc_date_today(),
         overall: Row::of("overall", &refs),
+        novel_subset: Row::of("novel categories", &novel),
+        novel_categories,
         per_relation,
         outcomes,
         seconds: started.elapsed().as_secs_f64(),
         results,
         triage,
     })
+}
+
+/// The categories of the training split's objects.
+fn training_categories() -> Result<std::collections::BTreeSet<String>, EvalError> {
+    let lib = crate::assets::library(Split::Train).map_err(|e| EvalError::Instance {
+        index: 0,
+        source: datagen::GenError::Split(e),
+    })?;
+    Ok(lib.iter().map(|a| a.category.to_string()).collect())
+}
+
+/// The categories of `split` that training never saw, sorted.
+fn novel_category_names(
+    split: Split,
+    training: &std::collections::BTreeSet<String>,
+) -> Result<Vec<String>, EvalError> {
+    let lib = crate::assets::library(split).map_err(|e| EvalError::Instance {
+        index: 0,
+        source: datagen::GenError::Split(e),
+    })?;
+    let names: std::collections::BTreeSet<String> = lib
+        .iter()
+        .map(|a| a.category.to_string())
+        .filter(|c| !training.contains(c))
+        .collect();
+    Ok(names.into_iter().collect())
+}
+
+/// Whether the instance's movable and references are all of categories training never saw.
+fn is_novel(
+    scene: &Scene,
+    meta: &datagen::InstanceMeta,
+    training: &std::collections::BTreeSet<String>,
+) -> bool {
+    std::iter::once(meta.movable_id)
+        .chain(meta.reference_ids.iter().copied())
+        .all(|id| scene.object(id).is_some_and(|o| !training.contains(&o.category)))
 }
 
 /// The sampler's seed for instance `index` of an evaluation seeded `eval_seed`: the evaluation,
@@ -518,17 +754,7 @@ fn triage_case(
     // The region of the instance's own relation and objects (what it should have been).
     let region = ins
         .and_then(|i| {
-            let cmd = crate::language::GroundedCommand {
-                parsed: crate::language::ParsedCommand {
-                    movable: String::new(),
-                    references: vec![],
-                    relation: i.relation,
-                },
-                movable_id: i.movable_id,
-                reference_ids: i.reference_ids.clone(),
-                confidence: 1.0,
-                readings: vec![],
-            };
+            let cmd = GroundedCommand::known(i.movable_id, &i.reference_ids, i.relation);
             let (movable, refs) = crate::sampler::movable_and_references(scene, &cmd).ok()?;
             let view = crate::relation::ViewFrame::from_camera(&scene.camera);
             crate::relation::region(
@@ -561,6 +787,7 @@ fn triage_case(
 }
 
 fn write_triage(
+    cfg: &EvalConfig,
     scene: &Scene,
     r: &InstanceResult,
     sampler: &mut dyn GoalSampler,
@@ -575,6 +802,7 @@ fn write_triage(
     let mut rec = file_recording(path, &title)?;
     let expected = expected_of(scene);
     let (_, report, _) = run_instance(
+        cfg,
         scene,
         &r.instruction,
         (expected.0, &expected.1, expected.2),
@@ -622,31 +850,41 @@ pub fn format_table(report: &EvalReport) -> String {
     };
     let steps = format!("{steps}, text {}", report.text);
     let mut s = format!(
-        "sampler {} ({} sample(s) per instance, select {}, {steps}), split {} (phrasings: {}), {} instances, seed {}\n\n",
+        "sampler {} ({} sample(s) per instance, select {}, {steps}), split {} (phrasings: {}, categories: {}), masks {}, sampler geometry {}, parse {}, {} instances, seed {}\n\n",
         report.sampler,
         report.samples,
         report.select,
         report.split,
         report.phrasing,
+        report.categories,
+        report.masks,
+        report.geometry,
+        report.parse,
         report.overall.overall.n,
         report.seed
     );
     s.push_str(&format!(
-        "| {:<17} | {:<24} | {:<24} | {:<24} |\n|{}|{}|{}|{}|\n",
+        "| {:<22} | {:<24} | {:<24} | {:<24} | {:<24} |\n|{}|{}|{}|{}|{}|\n",
         "",
-        "pose accuracy",
+        "pose accuracy (settled)",
+        "at the sampled pose",
         "physical realism",
         "overall success",
-        "-".repeat(19),
+        "-".repeat(24),
+        "-".repeat(26),
         "-".repeat(26),
         "-".repeat(26),
         "-".repeat(26)
     ));
-    for row in std::iter::once(&report.overall).chain(&report.per_relation) {
+    for row in std::iter::once(&report.overall)
+        .chain(std::iter::once(&report.novel_subset))
+        .chain(&report.per_relation)
+    {
         s.push_str(&format!(
-            "| {:<17} | {:<24} | {:<24} | {:<24} |\n",
+            "| {:<22} | {:<24} | {:<24} | {:<24} | {:<24} |\n",
             format!("{} ({})", row.name, row.overall.n),
             pct(&row.pose_accuracy),
+            pct(&row.sampled_pose_accuracy),
             pct(&row.physical_realism),
             pct(&row.overall)
         ));
@@ -739,10 +977,22 @@ pub fn compare(
             let mut rec = file_recording(&path, &title)?;
             let expected = expected_of(&scene);
             let want = (expected.0, &expected.1[..], expected.2);
-            let (_, rep_a, _) =
-                run_instance(&scene, &ra.instruction, want, sampler_a.as_mut(), &mut rec);
-            let (_, rep_b, _) =
-                run_instance(&scene, &ra.instruction, want, sampler_b.as_mut(), &mut ());
+            let (_, rep_a, _) = run_instance(
+                &cfg_a,
+                &scene,
+                &ra.instruction,
+                want,
+                sampler_a.as_mut(),
+                &mut rec,
+            );
+            let (_, rep_b, _) = run_instance(
+                &cfg_b,
+                &scene,
+                &ra.instruction,
+                want,
+                sampler_b.as_mut(),
+                &mut (),
+            );
             rec.log_comparison(
                 &scene,
                 (

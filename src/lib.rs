@@ -40,6 +40,7 @@ pub mod sampler;
 pub mod scene;
 pub mod segmentation;
 pub mod sim;
+pub mod table1;
 pub mod triage;
 pub mod util;
 pub mod viz;

@@ -251,6 +251,35 @@ enum Command {
         /// this model's run with the other model's goal beside it.
         #[arg(long)]
         compare_model: Option<PathBuf>,
+        /// Object masks: the simulator's (the paper's SPORT*), or our own segmentation of the
+        /// noisy rendering, each segment named after the object it overlaps most.
+        #[arg(long, value_enum, default_value_t = MasksArg::Truth)]
+        masks: MasksArg,
+        /// Only instances whose movable and reference objects are of categories training never
+        /// saw.
+        #[arg(long, value_enum, default_value_t = CategoriesArg::All)]
+        categories: CategoriesArg,
+        /// Diagnostic oracle: physics guidance and selection see the simulator's true shapes
+        /// instead of the observed clouds' hulls (to measure what that was worth; never a
+        /// result).
+        #[arg(long)]
+        oracle_geometry: bool,
+        /// Diagnostic oracle: the instance's truth instead of the parse.
+        #[arg(long)]
+        oracle_parse: bool,
+        /// Also write the full report (JSON, with the command) to this file, atomically.
+        #[arg(long)]
+        report: Option<PathBuf>,
+    },
+    /// Regenerate Table 1 in README.md and the model card from the committed reports
+    /// (reports/table1/table.json lists the rows); --check only compares.
+    Table1 {
+        /// Fail (exit 1) when README.md or the model card differs from the reports.
+        #[arg(long)]
+        check: bool,
+        /// The repository root.
+        #[arg(long, default_value = ".")]
+        root: PathBuf,
     },
     /// The object library.
     #[command(subcommand)]
@@ -281,6 +310,18 @@ enum Command {
         #[arg(long, default_value_t = 5)]
         repeats: usize,
     },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum MasksArg {
+    Truth,
+    Segmented,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum CategoriesArg {
+    All,
+    Novel,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -470,6 +511,13 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             print_info(&scene::read_scene(&path)?);
             Ok(ExitCode::SUCCESS)
         }
+        Some(Command::Table1 { check, root }) => {
+            let paths = sport_viz::table1::update(&root, check)?;
+            for p in paths {
+                println!("{} {}", if check { "checked" } else { "wrote" }, p.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Some(Command::Bench {
             scenes,
             checks,
@@ -576,6 +624,11 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             triage,
             triage_all,
             compare_model,
+            masks,
+            categories,
+            oracle_geometry,
+            oracle_parse,
+            report: report_path,
         }) => {
             if instances == 0 {
                 bail!("--instances 0: evaluate at least one instance (Table 1 uses 1200)");
@@ -599,6 +652,21 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
                 model_dir: sampler.model_dir(),
                 triage,
                 triage_all,
+                geometry: if oracle_geometry {
+                    pipeline::SamplingGeometry::Truth
+                } else {
+                    pipeline::SamplingGeometry::Observed
+                },
+                oracle_parse,
+                masks: match masks {
+                    MasksArg::Truth => eval::Masks::Truth,
+                    MasksArg::Segmented => eval::Masks::Segmented,
+                },
+                novel_only: matches!(categories, CategoriesArg::Novel),
+                command: std::iter::once("sport-viz".to_string())
+                    .chain(std::env::args().skip(1))
+                    .collect::<Vec<_>>()
+                    .join(" "),
             };
             let pb = indicatif::ProgressBar::new(instances);
             pb.set_style(
@@ -649,6 +717,11 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             }
             let report = eval::evaluate(&cfg, &|n| pb.set_position(n))?;
             pb.finish_and_clear();
+            if let Some(path) = &report_path {
+                let bytes = serde_json::to_vec(&report)?;
+                sport_viz::util::write_atomic(path, &bytes)
+                    .with_context(|| format!("writing the report {}", path.display()))?;
+            }
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {

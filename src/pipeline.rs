@@ -1,6 +1,12 @@
-//! One debugger run, the same code the recording and (later) evaluation use: ground the
-//! command, segment the clouds, sample a goal pose, check the relation and place the object in
-//! physics. Every stage reports to a [`RunObserver`]; `()` observes nothing.
+//! One debugger run, the same code the recording and evaluation use: ground the command,
+//! segment the clouds, build the observed scene from them, sample a goal pose on it, then judge:
+//! place the object in physics on the true scene and check the relation once it has settled.
+//! Every stage reports to a [`RunObserver`]; `()` observes nothing.
+//!
+//! What the sampler sees is what a robot would have ([`SamplingGeometry::Observed`]: the
+//! segmented clouds, their hulls, the table, the parse); the true shapes are for the judge
+//! ([`physics::check_placement`], [`relation::evaluate`]) and, explicitly, for the data
+//! generator ([`SamplingGeometry::Truth`]).
 
 use crate::cloud::{self, CloudError};
 use crate::geometry::{Pose3, Vec3};
@@ -84,12 +90,34 @@ impl SamplerKind {
     }
 }
 
+/// Which scene a sampler works on (its physics guidance, selection and region).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SamplingGeometry {
+    /// The observed scene ([`crate::scene::observed`]): hulls of the segmented clouds. What a
+    /// robot has; the default everywhere a placement is predicted.
+    #[default]
+    Observed,
+    /// The simulator's true shapes: for the data generator (which may use the truth to make
+    /// valid goals) and for measuring what that oracle was worth (`eval --oracle-geometry`).
+    Truth,
+}
+
+impl SamplingGeometry {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SamplingGeometry::Observed => "observed",
+            SamplingGeometry::Truth => "truth",
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 pub struct RunOptions {
     pub sampler: SamplerKind,
     pub seed: u64,
     pub points_per_object: usize,
     pub thresholds: RealismThresholds,
+    pub geometry: SamplingGeometry,
 }
 
 impl Default for RunOptions {
@@ -99,6 +127,7 @@ impl Default for RunOptions {
             seed: 0,
             points_per_object: cloud::DEFAULT_POINTS_PER_OBJECT,
             thresholds: RealismThresholds::default(),
+            geometry: SamplingGeometry::Observed,
         }
     }
 }
@@ -117,9 +146,10 @@ pub struct RunReport {
     pub grounded: GroundedCommand,
     pub goal_pose: Pose3,
     pub candidates_tried: usize,
-    /// The relation at the sampled pose: "pose accuracy".
+    /// The relation at the sampled pose, judged on the true shapes (a diagnostic: the paper
+    /// scores the final poses).
     pub verdict: Verdict,
-    /// The relation once physics has settled the placement.
+    /// The relation once physics has settled the placement, on the true shapes: "pose accuracy".
     pub settled_verdict: Verdict,
     pub realism: RealismReport,
     /// The segmented clouds the run used (scene order).
@@ -127,11 +157,16 @@ pub struct RunReport {
 }
 
 impl RunReport {
+    /// The paper's pose accuracy: the relation holds for the final (settled) poses.
     pub fn pose_accurate(&self) -> bool {
+        self.settled_verdict.holds
+    }
+    /// The relation at the sampled pose, before physics (a diagnostic column).
+    pub fn sampled_pose_accurate(&self) -> bool {
         self.verdict.holds
     }
     pub fn success(&self) -> bool {
-        self.verdict.holds && self.realism.realistic
+        self.pose_accurate() && self.realism.realistic
     }
 }
 
@@ -201,8 +236,21 @@ pub fn run_with(
     sampler: &mut dyn GoalSampler,
     observer: &mut dyn RunObserver,
 ) -> Result<RunReport, RunError> {
+    run_grounded(scene, command, None, opts, sampler, observer)
+}
+
+/// As [`run_with`]; with `known`, that grounding is used instead of parsing `command` (the data
+/// generator, which knows what its sentence means, and `eval --oracle-parse`).
+pub fn run_grounded(
+    scene: &Scene,
+    command: &str,
+    known: Option<&GroundedCommand>,
+    opts: &RunOptions,
+    sampler: &mut dyn GoalSampler,
+    observer: &mut dyn RunObserver,
+) -> Result<RunReport, RunError> {
     observer.on_scene(scene);
-    let result = run_stages(scene, command, opts, sampler, observer);
+    let result = run_stages(scene, command, known, opts, sampler, observer);
     if let Err(e) = &result {
         observer.on_error(e);
     }
@@ -212,28 +260,45 @@ pub fn run_with(
 fn run_stages(
     scene: &Scene,
     command: &str,
+    known: Option<&GroundedCommand>,
     opts: &RunOptions,
     sampler: &mut dyn GoalSampler,
     observer: &mut dyn RunObserver,
 ) -> Result<RunReport, RunError> {
-    let grounded = language::ground(scene, command)?;
+    let grounded = match known {
+        Some(g) => g.clone(),
+        None => language::ground(scene, command)?,
+    };
     observer.on_grounded(scene, command, &grounded);
 
-    let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
-    let clouds = cloud::object_clouds(
-        &scene.camera,
-        scene.images.as_ref(),
-        &ids,
-        opts.points_per_object,
-    )?;
-    let with_roles: Vec<(u16, Role, Vec<Vec3>)> = clouds
-        .into_iter()
-        .map(|(id, pts)| (id, Role::of(id, &grounded), pts))
-        .collect();
+    // The clouds the masks give. An irrelevant object no mask covers (hidden, or missed by a
+    // segmenter) is simply unknown to the sampler; the command's own objects must be seen.
+    let mut with_roles: Vec<(u16, Role, Vec<Vec3>)> = Vec::with_capacity(scene.objects.len());
+    for o in &scene.objects {
+        let role = Role::of(o.id, &grounded);
+        match cloud::object_clouds(
+            &scene.camera,
+            scene.images.as_ref(),
+            &[o.id],
+            opts.points_per_object,
+        ) {
+            Ok(mut c) => with_roles.extend(c.pop().map(|(id, pts)| (id, role, pts))),
+            Err(CloudError::NotVisible(_)) if role == Role::Irrelevant => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
     observer.on_clouds(&with_roles);
 
+    let observed;
+    let sampling_scene = match opts.geometry {
+        SamplingGeometry::Observed => {
+            observed = crate::scene::observed::observed_scene(scene, &with_roles);
+            &observed
+        }
+        SamplingGeometry::Truth => scene,
+    };
     let placement = sampler.sample(
-        scene,
+        sampling_scene,
         command,
         &grounded,
         &with_roles,
@@ -274,6 +339,18 @@ fn run_stages(
         })
         .collect();
     let view = ViewFrame::from_camera(&scene.camera);
+    // The judge: the true shapes, at the sampled pose and once settled.
+    let initial_references: Vec<Body> = grounded
+        .reference_ids
+        .iter()
+        .filter_map(|&id| scene.object(id).map(Body::of))
+        .collect();
+    let verdict = relation::evaluate(
+        grounded.parsed.relation,
+        &view,
+        &Body::at(movable, placement.world_from_object),
+        &initial_references,
+    )?;
     let settled_verdict = relation::evaluate(
         grounded.parsed.relation,
         &view,
@@ -285,7 +362,7 @@ fn run_stages(
         command: command.to_string(),
         goal_pose: placement.world_from_object,
         candidates_tried: placement.candidates_tried,
-        verdict: placement.verdict,
+        verdict,
         settled_verdict,
         realism,
         grounded,

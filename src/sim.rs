@@ -490,10 +490,7 @@ pub fn cluttered_frame(
         add_flying_pixels(&k, &mut depth_m, &mut rng);
     }
     if artefacts.noise {
-        for d in depth_m.iter_mut().filter(|d| d.is_finite()) {
-            *d += crate::segmentation::depth_noise_m(*d)
-                * crate::model::ddpm::standard_normal(&mut rng);
-        }
+        add_depth_noise(&mut depth_m, &mut rng);
     }
     if artefacts.holes {
         add_holes(&k, &mut depth_m, &mut rng);
@@ -514,6 +511,14 @@ pub fn cluttered_frame(
         rgb: clean.color_rgb,
         depth_m,
     })
+}
+
+/// Kinect-like depth noise ([`crate::segmentation::depth_noise_m`], growing with the square of
+/// the distance) on every measured pixel.
+pub fn add_depth_noise(depth_m: &mut [f32], rng: &mut impl Rng) {
+    for d in depth_m.iter_mut().filter(|d| d.is_finite() && **d > 0.0) {
+        *d += crate::segmentation::depth_noise_m(*d) * crate::model::ddpm::standard_normal(rng);
+    }
 }
 
 /// Mixed depths on the far side of each depth edge (> 2 cm), one pixel wide, sometimes two.

@@ -231,3 +231,69 @@ fn eval_json_carries_the_sampler_settings() {
     let results: Vec<Value> = serde_json::from_value(v["results"].clone()).unwrap();
     assert_eq!(results.len(), 2);
 }
+
+/// The protocol is in the report: masks, categories, sampler geometry, parse and the command,
+/// and `--report` writes the same report to a file.
+#[test]
+fn eval_json_carries_the_protocol_and_writes_its_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("row.json");
+    let v = eval(&[
+        "--instances",
+        "6",
+        "--sampler",
+        "region",
+        "--categories",
+        "novel",
+        "--masks",
+        "segmented",
+        "--oracle-geometry",
+        "--report",
+        path.to_str().unwrap(),
+    ]);
+    assert_eq!(v["masks"], "segmented", "{v}");
+    assert_eq!(v["categories"], "novel");
+    assert_eq!(v["geometry"], "truth");
+    assert_eq!(v["parse"], "parser");
+    assert!(v["command"]
+        .as_str()
+        .unwrap()
+        .contains("--masks segmented"));
+    assert_eq!(v["date"].as_str().unwrap().len(), 10);
+    let results = v["results"].as_array().unwrap();
+    assert!(results.iter().all(|r| r["novel"] == true), "{results:?}");
+    assert_eq!(v["novel_subset"]["overall"]["n"], 6);
+    let training: Vec<Value> = serde_json::from_value(v["novel_categories"].clone()).unwrap();
+    assert!(!training.is_empty());
+    let written: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    assert_eq!(written, v);
+}
+
+/// Our segmentation of a noisy rendering finds the objects of a simulated instance and names
+/// each segment after a real object.
+#[test]
+fn segmented_masks_cover_the_objects_and_use_their_ids() {
+    use sport_viz::sim::{generate, SceneConfig};
+    let mut covered_total = 0;
+    let mut objects_total = 0;
+    for seed in 0..4 {
+        let scene = generate(
+            &SceneConfig::default()
+                .seed(seed)
+                .object_count(4)
+                .image_size(160, 120),
+        )
+        .unwrap();
+        let (seen, covered) = sport_viz::eval::segmented_view(&scene, seed).unwrap();
+        let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
+        assert!(covered.iter().all(|c| ids.contains(c)));
+        let mask = seen.images.unwrap().instance_mask.unwrap();
+        assert!(mask.iter().all(|m| *m == 0 || covered.contains(m)));
+        covered_total += covered.len();
+        objects_total += ids.len();
+    }
+    assert!(
+        covered_total * 4 >= objects_total * 3,
+        "{covered_total}/{objects_total} objects covered"
+    );
+}

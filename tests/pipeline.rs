@@ -81,7 +81,7 @@ fn every_stage_reports_to_the_observer() {
 
 #[test]
 fn region_baseline_places_correctly_across_relations_and_scenes() {
-    let (mut total, mut runs, mut accurate, mut realistic) = (0, 0, 0, 0);
+    let (mut total, mut runs, mut accurate, mut sampled, mut realistic) = (0, 0, 0, 0, 0);
     let mut seen = std::collections::BTreeSet::new();
     for seed in 20..32 {
         let scene = generate(
@@ -105,17 +105,20 @@ fn region_baseline_places_correctly_across_relations_and_scenes() {
             runs += 1;
             seen.insert(ins.relation);
             accurate += report.pose_accurate() as usize;
+            sampled += report.sampled_pose_accurate() as usize;
             realistic += report.realism.realistic as usize;
         }
     }
-    println!("{runs}/{total} feasible, {realistic} realistic");
+    println!("{runs}/{total} feasible, {sampled} in the region as sampled, {accurate} once settled, {realistic} realistic");
     assert!(
         runs * 2 >= total,
         "most example instructions have room: {runs}/{total}"
     );
     assert_eq!(seen.len(), 6, "all six relations exercised: {seen:?}");
-    // The sampler only returns poses inside the region: pose accuracy is by construction.
-    assert_eq!(accurate, runs);
+    // The sampler returns poses inside the region of the *observed* shapes (hulls of partial
+    // clouds), so nearly every one is inside the true region too, and stays there once settled.
+    assert!(sampled * 20 >= runs * 19, "{sampled}/{runs} in the true region");
+    assert!(accurate * 10 >= runs * 9, "{accurate}/{runs} once settled");
     // Physics must agree for most of them (upright, collision-free, resting poses).
     assert!(realistic * 10 >= runs * 8, "{realistic}/{runs} realistic");
 }
@@ -139,4 +142,59 @@ fn same_seed_same_run() {
     let b = run(&scene, text, &RunOptions::default().seeded(5), &mut ()).unwrap();
     assert_eq!(a.goal_pose, b.goal_pose);
     assert_eq!(a.realism, b.realism);
+}
+
+/// A sampler that proposes one fixed pose (the region baseline's, raised), to pin the judge.
+struct Raised {
+    lift_m: f32,
+}
+
+impl sport_viz::sampler::GoalSampler for Raised {
+    fn name(&self) -> &'static str {
+        "raised"
+    }
+    fn set_seed(&mut self, _: u64) {}
+    fn sample(
+        &mut self,
+        scene: &sport_viz::scene::Scene,
+        _command: &str,
+        cmd: &sport_viz::language::GroundedCommand,
+        _clouds: &[(u16, Role, Vec<sport_viz::geometry::Vec3>)],
+        observer: &mut dyn SamplerObserver,
+    ) -> Result<sport_viz::sampler::Placement, sport_viz::sampler::SamplerError> {
+        let mut p = sport_viz::sampler::RegionSampler::default().sample(scene, cmd, observer)?;
+        p.world_from_object.translation.z += self.lift_m;
+        Ok(p)
+    }
+}
+
+/// Pose accuracy is the paper's: the relation of the final poses, after the settle. An object
+/// released 3 cm above its reference's top is not "on top of" it where it was sampled, but is
+/// once it has landed there.
+#[test]
+fn pose_accuracy_is_judged_after_the_settle_not_at_the_sampled_pose() {
+    let mut checked = 0;
+    for seed in 0..40 {
+        let scene = generate(&SceneConfig::default().seed(seed).object_count(3).image_size(160, 120)).unwrap();
+        for ins in scene.instructions.iter().filter(|i| i.relation == sport_viz::relation::Relation::OnTopOf) {
+            let known = sport_viz::language::GroundedCommand::known(ins.movable_id, &ins.reference_ids, ins.relation);
+            let opts = RunOptions {
+                geometry: sport_viz::pipeline::SamplingGeometry::Truth,
+                ..RunOptions::default().seeded(seed)
+            };
+            let Ok(report) = sport_viz::pipeline::run_grounded(&scene, &ins.text, Some(&known), &opts, &mut Raised { lift_m: 0.03 }, &mut ()) else {
+                continue;
+            };
+            assert!(!report.sampled_pose_accurate(), "3 cm above the top is not resting on it");
+            assert!(!report.verdict.holds);
+            assert_eq!(report.pose_accurate(), report.settled_verdict.holds);
+            if report.settled_verdict.holds {
+                checked += 1;
+            }
+        }
+        if checked >= 2 {
+            break;
+        }
+    }
+    assert!(checked >= 2, "dropped objects that landed on their reference: {checked}");
 }

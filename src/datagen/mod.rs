@@ -3,7 +3,8 @@
 //!
 //! Each instance: objects from the split's library (one movable, one reference, two for
 //! "between", and 0–4 irrelevant ones) dropped and settled; an instruction from the grammar
-//! ([`grammar`]); a goal pose for the movable object sampled inside the relation's region (the
+//! ([`grammar`], which proves its object names unambiguous and never consults the parser: the
+//! instance's objects and relation are the truth of its sentence); a goal pose for the movable object sampled inside the relation's region (the
 //! same predicate code evaluation uses); kept only if the placement is physically valid
 //! (collision-free, stable, nothing else displaced) and the relation still holds once settled.
 //! Relations are balanced: instance `i` has relation `i mod 6`. Everything is a function of
@@ -33,7 +34,7 @@ pub mod shard;
 
 use crate::assets::{self, Split};
 use crate::geometry::{pose9_from_pose, Pose3};
-use crate::pipeline::{self, Role, RunError, RunOptions};
+use crate::pipeline::{self, Role, RunError, RunOptions, SamplingGeometry};
 use crate::relation::Relation;
 use crate::sampler::SamplerError;
 use crate::scene::{Instruction, Scene};
@@ -63,6 +64,9 @@ pub struct GenConfig {
     pub image_width: u32,
     pub image_height: u32,
     pub per_shard: usize,
+    /// Only movable and reference objects of categories the training split never has (the
+    /// novel-category evaluation; irrelevant objects may be of any test category).
+    pub novel_only: bool,
 }
 
 impl Default for GenConfig {
@@ -75,6 +79,7 @@ impl Default for GenConfig {
             image_width: 160,
             image_height: 120,
             per_shard: 500,
+            novel_only: false,
         }
     }
 }
@@ -246,6 +251,21 @@ pub fn generate_instance(cfg: &GenConfig, index: u64) -> (Result<Instance, GenEr
         // Movable and references: "on top of" needs a reference that can carry objects.
         let mut ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
         ids.shuffle(&mut rng);
+        if cfg.novel_only {
+            let training = match assets::library(Split::Train) {
+                Ok(l) => l,
+                Err(e) => return (Err(GenError::Split(e)), stats),
+            };
+            ids.retain(|&id| {
+                scene.object(id).is_some_and(|o| {
+                    !training.iter().any(|a| a.category == o.category.as_str())
+                })
+            });
+            if ids.len() < 1 + refs {
+                s.other += 1;
+                continue;
+            }
+        }
         let (movable_id, reference_ids) = if relation == Relation::OnTopOf {
             let Some(&r) = ids.iter().find(|&&id| {
                 scene
@@ -274,12 +294,24 @@ pub fn generate_instance(cfg: &GenConfig, index: u64) -> (Result<Instance, GenEr
             s.unnameable += 1;
             continue;
         };
+        // The generator knows what its sentence means and may use the true shapes to make a
+        // valid goal: the truth, never a parse of its own text.
         let opts = RunOptions {
             seed,
             points_per_object: cfg.points_per_object,
+            geometry: SamplingGeometry::Truth,
             ..Default::default()
         };
-        let report = match pipeline::run(&scene, &generated.text, &opts, &mut ()) {
+        let truth = crate::language::GroundedCommand::known(movable_id, &reference_ids, relation);
+        let mut region = crate::sampler::RegionSampler::default().seed(seed);
+        let report = match pipeline::run_grounded(
+            &scene,
+            &generated.text,
+            Some(&truth),
+            &opts,
+            &mut region,
+            &mut (),
+        ) {
             Ok(r) => r,
             Err(RunError::Cloud(_)) => {
                 s.not_visible += 1;
@@ -295,7 +327,11 @@ pub fn generate_instance(cfg: &GenConfig, index: u64) -> (Result<Instance, GenEr
             }
         };
         let r = &report.realism;
-        if !r.collision_free {
+        if report.clouds.len() != scene.objects.len() {
+            // Training needs every object's cloud (a hidden irrelevant object is skipped by
+            // the pipeline, not by the dataset).
+            s.not_visible += 1;
+        } else if !r.collision_free {
             s.collision += 1;
         } else if !r.stable {
             s.unstable += 1;
@@ -651,6 +687,7 @@ pub fn config_of_shard(contents: &ShardContents) -> Result<GenConfig, String> {
         image_width: w,
         image_height: h,
         per_shard: contents.instances.len(),
+        novel_only: false,
     })
 }
 

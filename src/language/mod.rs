@@ -321,6 +321,24 @@ pub struct GroundedCommand {
     pub readings: Vec<String>,
 }
 
+impl GroundedCommand {
+    /// A grounding known without parsing (an instance's truth): the data generator, which
+    /// made the sentence from these objects, and the judge's own region in triage.
+    pub fn known(movable_id: u16, reference_ids: &[u16], relation: Relation) -> GroundedCommand {
+        GroundedCommand {
+            parsed: ParsedCommand {
+                movable: String::new(),
+                references: vec![],
+                relation,
+            },
+            movable_id,
+            reference_ids: reference_ids.to_vec(),
+            confidence: 1.0,
+            readings: vec!["known (not parsed): the instance's truth".to_string()],
+        }
+    }
+}
+
 /// The grounded command in the one canonical wording the model was trained on ("Put the red
 /// mug to the left of the white bowl"): what the diffusion model reads by default
 /// ([`crate::sampler::diffusion::TextInput::Parsed`]), so wording the parser understands but

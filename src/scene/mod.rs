@@ -7,6 +7,7 @@
 //! (with its JSON schema) that describes the objects, the table and the instructions.
 
 mod io;
+pub mod observed;
 pub mod ros;
 
 pub use io::{

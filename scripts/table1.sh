@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Measures every Table 1 row into reports/table1/<row>.json (resumable: a row whose report
+# exists is skipped; delete it to measure again), then regenerates the tables in README.md and
+# the model card from the reports. Reported seed: 7000001 (fixed before measuring; choose
+# settings on the dev seed 99, never here). About 1 hour on 2 cores.
+#
+#   bash scripts/table1.sh            every row
+#   bash scripts/table1.sh default    only the named rows
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-$HOME/.cache/sport-viz-target}
+BIN=${SPORT_VIZ:-$CARGO_TARGET_DIR/release/sport-viz}
+N=${INSTANCES:-1200}
+SEED=7000001
+OUT=reports/table1
+mkdir -p "$OUT"
+paper=(--text raw --guidance 0 --samples 1)
+declare -A ROWS=(
+  [paper-protocol]="${paper[*]}"
+  [paper-protocol-segmented]="${paper[*]} --masks segmented"
+  [novel-paper-protocol]="${paper[*]} --categories novel"
+  [default]=""
+  [novel-default]="--categories novel"
+  [default-oracle-parse]="--oracle-parse"
+  [default-oracle-geometry]="--oracle-geometry"
+  [held-out]="--phrasing held-out"
+  [k8-physics]="--samples 8 --steps 10 --solver dpm-solver --select physics"
+  [k8-physics-oracle-geometry]="--samples 8 --steps 10 --solver dpm-solver --select physics --oracle-geometry"
+  [region]="--sampler region"
+)
+ORDER=(paper-protocol default paper-protocol-segmented novel-paper-protocol default-oracle-geometry default-oracle-parse novel-default held-out k8-physics k8-physics-oracle-geometry region)
+[ $# -gt 0 ] && ORDER=("$@")
+for row in "${ORDER[@]}"; do
+  [ -n "${ROWS[$row]+x}" ] || { echo "unknown row: $row (rows: ${!ROWS[*]})" >&2; exit 2; }
+  if [ -f "$OUT/$row.json" ]; then
+    echo "$row: kept (delete $OUT/$row.json to measure again)"
+    continue
+  fi
+  echo "$row: measuring"
+  # shellcheck disable=SC2086
+  "$BIN" eval --instances "$N" --seed "$SEED" ${ROWS[$row]} --report "$OUT/$row.json" | head -20
+done
+"$BIN" table1

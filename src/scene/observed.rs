@@ -1,0 +1,143 @@
+//! The scene as a robot sees it: one object per segmented partial cloud, its shape the convex
+//! hull of the seen points and their shadow on the table (the unseen back filled in), on the
+//! table the images show. Everything a sampler does at inference time (physics guidance,
+//! physics-verified selection, the relation check of `--select full`, the region baseline) runs
+//! on this; the judge keeps the simulator's true shapes.
+//!
+//! Captured frames are already observed scenes (their objects are these hulls, built by
+//! [`crate::capture`] with [`hull_from_cloud`]), so they pass through unchanged.
+//!
+//! Object frames are the scene's: the model is conditioned on each object's pose (as in the
+//! paper) and its goal is a pose of the movable object's frame, so the hull of each cloud is
+//! expressed in that frame. Only the geometry comes from the clouds.
+
+use crate::geometry::{Pose3, Shape, Vec3};
+use crate::pipeline::Role;
+use crate::scene::{Scene, SceneObject};
+
+/// An object whose lowest seen point is this close to the table rests on it: its hull is
+/// extended down to the table (the shadow), as a robot would assume.
+pub const RESTING_BELOW_M: f32 = 0.03;
+
+/// The convex hull of `points_world` (and, when `resting`, a four-cornered base on the table
+/// z = 0 inside their shadow), in the frame `world_from_frame`. `None` when too few or too flat
+/// points make no solid.
+pub fn hull_from_cloud(world_from_frame: &Pose3, points_world: &[Vec3], resting: bool) -> Option<Shape> {
+    if points_world.len() < 4 {
+        return None;
+    }
+    let origin = world_from_frame.translation;
+    let frame_from_world = world_from_frame.inverse();
+    let mut hull_in: Vec<Vec3> = points_world.iter().map(|p| frame_from_world * *p).collect();
+    if resting {
+        // A four-cornered base inside the shadow, not the shadow itself: a base polygon of
+        // many vertices rocks (parry keeps four of a face's vertices in a contact manifold);
+        // inside it, so the base never makes the object wider than it was seen.
+        let shadow: Vec<[f32; 2]> = points_world
+            .iter()
+            .map(|p| [p.x - origin.x, p.y - origin.y])
+            .collect();
+        hull_in.extend(
+            crate::capture::base_rectangle(&shadow)
+                .iter()
+                .map(|c| frame_from_world * Vec3::new(c[0] + origin.x, c[1] + origin.y, 0.0)),
+        );
+    }
+    let (v, t) = parry3d::transformation::convex_hull(&hull_in);
+    if t.is_empty() {
+        return None;
+    }
+    let shape = Shape::Mesh {
+        vertices_m: v.iter().map(|p| p.to_array()).collect(),
+        triangles: t,
+    };
+    shape.to_mesh().ok().map(|_| shape)
+}
+
+/// The eight corners of the points' bounding box, each side at least 5 mm.
+fn padded_box(points: &[Vec3]) -> Vec<Vec3> {
+    let Some(bb) = crate::geometry::Aabb::from_points(points.iter().copied()) else {
+        return Vec::new();
+    };
+    let pad = (Vec3::splat(0.005) - bb.size()).max(Vec3::ZERO) * 0.5;
+    let (lo, hi) = (bb.min - pad, bb.max + pad);
+    (0..8)
+        .map(|i| {
+            Vec3::new(
+                if i & 1 == 0 { lo.x } else { hi.x },
+                if i & 2 == 0 { lo.y } else { hi.y },
+                if i & 4 == 0 { lo.z } else { hi.z },
+            )
+        })
+        .collect()
+}
+
+fn is_captured(o: &SceneObject) -> bool {
+    o.asset_id.starts_with("captured/")
+}
+
+/// The observed scene of `scene` from its segmented `clouds` (world frame, as
+/// [`crate::cloud::object_clouds`] returns them): the same objects (ids, names, colours,
+/// frames), each with the hull of its cloud as shape and mesh; objects without a cloud (or too
+/// few points for a hull) are left out, as a robot would not know them. Images, camera and
+/// instructions are kept; the table is the scene's (for a captured frame the fitted one; a
+/// simulated table is flat at z = 0 and as large as the rendered table top).
+pub fn observed_scene(scene: &Scene, clouds: &[(u16, Role, Vec<Vec3>)]) -> Scene {
+    let mut objects = Vec::with_capacity(scene.objects.len());
+    for o in &scene.objects {
+        if is_captured(o) {
+            objects.push(o.clone());
+            continue;
+        }
+        let Some((_, _, points)) = clouds.iter().find(|(id, _, _)| *id == o.id) else {
+            continue;
+        };
+        let lowest = points.iter().map(|p| p.z).fold(f32::INFINITY, f32::min);
+        let resting = lowest <= RESTING_BELOW_M;
+        // A cloud too flat for a hull (a thin sliver seen edge-on) becomes its padded box.
+        let Some(shape) = hull_from_cloud(&o.world_from_object, points, resting)
+            .or_else(|| hull_from_cloud(&o.world_from_object, &padded_box(points), resting))
+        else {
+            continue;
+        };
+        let Ok(mesh) = shape.to_mesh() else { continue };
+        objects.push(SceneObject {
+            shape,
+            mesh,
+            asset_id: format!("observed/{}", o.asset_id),
+            ..o.clone()
+        });
+    }
+    Scene {
+        objects,
+        ..scene.clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::yaw_pose;
+
+    #[test]
+    fn a_seen_front_face_becomes_a_solid_resting_on_the_table() {
+        // The camera saw only the front face and top of a 10 cm box.
+        let mut pts = Vec::new();
+        for i in 0..=10 {
+            for j in 0..=10 {
+                let (a, b) = (i as f32 * 0.01 - 0.05, j as f32 * 0.01);
+                pts.push(Vec3::new(0.3 + a, -0.05, b)); // front face, y = -0.05
+                pts.push(Vec3::new(0.3 + a, -0.05 + b, 0.1)); // top
+            }
+        }
+        let frame = yaw_pose(Vec3::new(0.3, 0.0, 0.0), 0.4);
+        let shape = hull_from_cloud(&frame, &pts, true).unwrap();
+        let mesh = shape.to_mesh().unwrap();
+        let bb = mesh.world_aabb(&frame);
+        assert!(bb.min.z.abs() < 1e-4, "rests on the table: {bb:?}");
+        assert!((bb.max.z - 0.1).abs() < 1e-3);
+        assert!((bb.size().x - 0.1).abs() < 2e-3, "{bb:?}");
+        // Too few points: no hull.
+        assert!(hull_from_cloud(&frame, &pts[..3], true).is_none());
+    }
+}
