@@ -2,7 +2,8 @@
 # Measures every Table 1 row into reports/table1/<row>.json (resumable: a row whose report
 # exists is skipped; delete it to measure again), then regenerates the tables in README.md and
 # the model card from the reports. Reported seed: 7000001 (fixed before measuring; choose
-# settings on the dev seed 99, never here). About 1 hour on 2 cores.
+# settings on the dev seed 99, never here; one row checks a seed nobody evaluated before,
+# 20261217). About 20 minutes on 2 cores.
 #
 #   bash scripts/table1.sh            every row
 #   bash scripts/table1.sh default    only the named rows
@@ -24,11 +25,13 @@ declare -A ROWS=(
   [default-oracle-parse]="--oracle-parse"
   [default-oracle-geometry]="--oracle-geometry"
   [held-out]="--phrasing held-out"
+  [held-out-raw]="--phrasing held-out --text raw"
+  [paper-protocol-fresh-seed]="${paper[*]} --seed 20261217"
   [k8-physics]="--samples 8 --steps 10 --solver dpm-solver --select physics"
   [k8-physics-oracle-geometry]="--samples 8 --steps 10 --solver dpm-solver --select physics --oracle-geometry"
   [region]="--sampler region"
 )
-ORDER=(paper-protocol default paper-protocol-segmented novel-paper-protocol default-oracle-geometry default-oracle-parse novel-default held-out k8-physics k8-physics-oracle-geometry region)
+ORDER=(paper-protocol default paper-protocol-segmented novel-paper-protocol default-oracle-geometry default-oracle-parse novel-default held-out held-out-raw paper-protocol-fresh-seed k8-physics k8-physics-oracle-geometry region)
 [ $# -gt 0 ] && ORDER=("$@")
 for row in "${ORDER[@]}"; do
   [ -n "${ROWS[$row]+x}" ] || { echo "unknown row: $row (rows: ${!ROWS[*]})" >&2; exit 2; }
@@ -37,7 +40,10 @@ for row in "${ORDER[@]}"; do
     continue
   fi
   echo "$row: measuring"
+  args=${ROWS[$row]}
+  # A row may name its own seed; every other row is on the reported seed.
+  [[ " $args " == *" --seed "* ]] || args="--seed $SEED $args"
   # shellcheck disable=SC2086
-  "$BIN" eval --instances "$N" --seed "$SEED" ${ROWS[$row]} --report "$OUT/$row.json" | head -20
+  "$BIN" eval --instances "$N" $args --report "$OUT/$row.json" | head -20
 done
 "$BIN" table1

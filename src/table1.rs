@@ -70,6 +70,7 @@ struct Row {
 struct Instance {
     index: u64,
     success: bool,
+    pose_accurate: bool,
     sampled_pose_accurate: bool,
     realistic: bool,
 }
@@ -102,6 +103,15 @@ fn pct(r: &Rate) -> String {
         r.ci95_low * 100.0,
         r.ci95_high * 100.0
     )
+}
+
+/// A p-value as people read it: three decimals, or scientific below 0.001.
+fn p_value(p: f64) -> String {
+    if p >= 0.001 {
+        format!("{p:.3}")
+    } else {
+        format!("{p:.1e}")
+    }
 }
 
 /// Two-sided exact McNemar p-value for `b` and `c` discordant pairs.
@@ -182,30 +192,30 @@ pub fn render(root: &Path) -> Result<String, TableError> {
         "\nNovel categories (test categories that never occur in training): {}.\n",
         novel_names.join(", ")
     ));
-    if !manifest.deltas.is_empty() || !manifest.settle_deltas.is_empty() {
-        s.push_str("\nWhat each former oracle was worth (overall success on the same instances and seeds; exact McNemar):\n\n| oracle | with it | without it | change | instances won / lost without it | p |\n|---|---|---|---|---|---|\n");
+    if !manifest.settle_deltas.is_empty() {
+        s.push_str("\nJudged at the sampled pose (the former protocol) instead of on the final poses after the settle, same runs (exact McNemar):\n\n| report | pose accuracy: sampled -> final | p | overall success: sampled -> final | p |\n|---|---|---|---|---|\n");
     }
     for f in &manifest.settle_deltas {
         let r: Report = read(&dir.join(f))?;
-        let n = r.results.len() as u64;
-        let with = r
-            .results
-            .iter()
-            .filter(|x| x.sampled_pose_accurate && x.realistic)
-            .count() as u64;
-        let without = r.results.iter().filter(|x| x.success).count() as u64;
-        let (won, lost) = r.results.iter().fold((0, 0), |(w, l), x| {
-            let before = x.sampled_pose_accurate && x.realistic;
-            (w + (!before && x.success) as u64, l + (before && !x.success) as u64)
-        });
-        let rate = |h: u64| 100.0 * h as f64 / n.max(1) as f64;
-        s.push_str(&format!(
-            "| pose accuracy judged at the sampled pose instead of the final one (`{f}`) | {:.1}% ({with}/{n}) | {:.1}% ({without}/{n}) | {:+.1} points | +{won} / -{lost} | {:.2e} |\n",
-            rate(with),
-            rate(without),
-            rate(without) - rate(with),
-            mcnemar_exact(won, lost)
-        ));
+        let n = r.results.len();
+        let paired = |before: &dyn Fn(&Instance) -> bool, after: &dyn Fn(&Instance) -> bool| {
+            let count = |g: &dyn Fn(&Instance) -> bool| r.results.iter().filter(|x| g(x)).count();
+            let (b, a) = (count(before), count(after));
+            let won = r.results.iter().filter(|x| !before(x) && after(x)).count() as u64;
+            let lost = r.results.iter().filter(|x| before(x) && !after(x)).count() as u64;
+            let pct = |h: usize| 100.0 * h as f64 / n.max(1) as f64;
+            (
+                format!("{:.1}% -> {:.1}% ({:+.1} points, +{won} / -{lost})", pct(b), pct(a), pct(a) - pct(b)),
+                p_value(mcnemar_exact(won, lost)),
+            )
+        };
+        let (pose, pose_p) = paired(&|x| x.sampled_pose_accurate, &|x| x.pose_accurate);
+        let (overall, overall_p) =
+            paired(&|x| x.sampled_pose_accurate && x.realistic, &|x| x.success);
+        s.push_str(&format!("| `{f}` | {pose} | {pose_p} | {overall} | {overall_p} |\n"));
+    }
+    if !manifest.deltas.is_empty() {
+        s.push_str("\nWhat each former oracle was worth (overall success on the same instances and seeds; exact McNemar):\n\n| oracle | with it | without it | change | instances won / lost without it | p |\n|---|---|---|---|---|---|\n");
     }
     {
         for d in &manifest.deltas {
@@ -232,7 +242,7 @@ pub fn render(root: &Path) -> Result<String, TableError> {
                 without.n,
                 (without.rate - with.rate) * 100.0,
                 if paired { format!("+{won} / -{lost}") } else { "not paired (different instances)".into() },
-                if paired { format!("{:.2e}", mcnemar_exact(won, lost)) } else { "—".into() },
+                if paired { p_value(mcnemar_exact(won, lost)) } else { "—".into() },
             ));
         }
     }

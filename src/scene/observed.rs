@@ -18,6 +18,8 @@ use crate::scene::{Scene, SceneObject};
 /// An object whose lowest seen point is this close to the table rests on it: its hull is
 /// extended down to the table (the shadow), as a robot would assume.
 pub const RESTING_BELOW_M: f32 = 0.03;
+/// A hull thinner than this along any axis has no volume to speak of.
+pub const MIN_EXTENT_M: f32 = 0.001;
 
 /// The convex hull of `points_world` (and, when `resting`, a four-cornered base on the table
 /// z = 0 inside their shadow), in the frame `world_from_frame`. `None` when too few or too flat
@@ -43,8 +45,11 @@ pub fn hull_from_cloud(world_from_frame: &Pose3, points_world: &[Vec3], resting:
                 .map(|c| frame_from_world * Vec3::new(c[0] + origin.x, c[1] + origin.y, 0.0)),
         );
     }
-    let (v, t) = parry3d::transformation::convex_hull(&hull_in);
-    if t.is_empty() {
+    // `try_`: degenerate clouds (all points on a line or plane) are an answer, not a panic.
+    let (v, t) = parry3d::transformation::try_convex_hull(&hull_in).ok()?;
+    // A hull without volume (points on a line or a plane) is no solid for physics.
+    let extent = crate::geometry::Aabb::from_points(v.iter().copied())?.size();
+    if t.is_empty() || extent.min_element() < MIN_EXTENT_M {
         return None;
     }
     let shape = Shape::Mesh {
@@ -139,5 +144,9 @@ mod tests {
         assert!((bb.size().x - 0.1).abs() < 2e-3, "{bb:?}");
         // Too few points: no hull.
         assert!(hull_from_cloud(&frame, &pts[..3], true).is_none());
+        // Regression: a flat cloud once panicked inside parry ("no triangle found").
+        let flat: Vec<Vec3> = (0..50).map(|i| Vec3::new(0.3 + i as f32 * 1e-3, 0.1, 0.05)).collect();
+        assert!(hull_from_cloud(&frame, &flat, false).is_none());
+        let _ = hull_from_cloud(&frame, &flat, true);
     }
 }
