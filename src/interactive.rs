@@ -183,6 +183,9 @@ impl<R: BufRead, W: Write> RunObserver for Stepper<'_, R, W> {
     fn on_clouds(&mut self, clouds: &[(u16, crate::pipeline::Role, Vec<crate::geometry::Vec3>)]) {
         self.recording.on_clouds(clouds)
     }
+    fn on_observed_scene(&mut self, observed: &Scene) {
+        self.recording.on_observed_scene(observed)
+    }
     fn on_report(&mut self, scene: &Scene, report: &RunReport) {
         self.recording.on_report(scene, report)
     }

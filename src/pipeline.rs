@@ -191,6 +191,8 @@ pub trait RunObserver: SamplerObserver + SettleObserver {
     fn on_scene(&mut self, _scene: &Scene) {}
     fn on_grounded(&mut self, _scene: &Scene, _command: &str, _grounded: &GroundedCommand) {}
     fn on_clouds(&mut self, _clouds: &[(u16, Role, Vec<Vec3>)]) {}
+    /// The scene the sampler works on (hulls of the clouds; see [`SamplingGeometry`]).
+    fn on_observed_scene(&mut self, _observed: &Scene) {}
     fn on_report(&mut self, _scene: &Scene, _report: &RunReport) {}
     /// A stage failed; the observer may record why before the error is returned.
     fn on_error(&mut self, _error: &RunError) {}
@@ -293,6 +295,7 @@ fn run_stages(
     let sampling_scene = match opts.geometry {
         SamplingGeometry::Observed => {
             observed = crate::scene::observed::observed_scene(scene, &with_roles);
+            observer.on_observed_scene(&observed);
             &observed
         }
         SamplingGeometry::Truth => scene,

@@ -584,6 +584,20 @@ impl RunObserver for Recording {
         }
     }
 
+    fn on_observed_scene(&mut self, observed: &Scene) {
+        // What the sampler believed each object to be: the hull of its cloud, translucent over
+        // the true mesh, so a collision behind a neighbour's unseen back is visible at once.
+        for o in &observed.objects {
+            let path = format!("/world/objects/{}/observed", o.id);
+            self.log_static(&path, &transform(&o.world_from_object));
+            let [r, g, b] = o.color_rgb;
+            self.log_static(
+                &path,
+                &mesh3d(&o.mesh, [r, g, b]).with_albedo_factor(Rgba32::from_unmultiplied_rgba(r, g, b, 90)),
+            );
+        }
+    }
+
     fn on_clouds(&mut self, clouds: &[(u16, Role, Vec<Vec3>)]) {
         for (id, role, pts) in clouds {
             self.log_static(

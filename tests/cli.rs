@@ -60,6 +60,8 @@ fn demo_recording_verifies_and_holds_every_part() {
         for part in [
             "/world/objects/{id}/mesh",
             "/world/objects/{id}/cloud",
+            // What the sampler saw: the hull of the cloud (read back by the stock reader).
+            "/world/objects/{id}/observed",
             "/physics/objects/{id}",
             "/physics/objects/{id}/mesh",
         ] {
