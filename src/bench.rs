@@ -662,7 +662,11 @@ pub fn diffusion_latency(
                 s.set_seed(r as u64);
                 let t0 = Instant::now();
                 // As the pipeline does: the sampler works on the observed scene.
-                let observed = crate::scene::observed::observed_scene(&scene, &clouds);
+                let observed = crate::scene::observed::observed_scene(
+                    &scene,
+                    &clouds,
+                    crate::scene::observed::ObjectFrames::Observed,
+                );
                 s.sample(&observed, command, &grounded, &clouds, &mut ())
                     .map_err(|e| e.to_string())?;
                 times.push(ms(t0));

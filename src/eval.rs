@@ -59,6 +59,8 @@ pub struct EvalConfig {
     pub geometry: SamplingGeometry,
     /// Diagnostic oracle: the instance's truth instead of the parse.
     pub oracle_parse: bool,
+    /// Object frames of the observed scene (the scene's poses, or the clouds' centroids).
+    pub frames: crate::scene::observed::ObjectFrames,
     pub masks: Masks,
     /// Only instances whose movable and reference objects are of categories training never saw.
     pub novel_only: bool,
@@ -103,6 +105,7 @@ impl Default for EvalConfig {
             triage_all: false,
             geometry: SamplingGeometry::Observed,
             oracle_parse: false,
+            frames: crate::scene::observed::ObjectFrames::Observed,
             masks: Masks::Truth,
             novel_only: false,
             command: String::new(),
@@ -271,6 +274,9 @@ pub struct EvalReport {
     pub geometry: &'static str,
     /// "parser", or "oracle" (the instance's truth: a diagnostic).
     pub parse: &'static str,
+    /// Object frames the sampler knew: "scene" (the simulator's initial poses) or "observed"
+    /// (the clouds' centroids, no rotation).
+    pub frames: &'static str,
     /// "all" or "novel" (only objects of categories training never saw).
     pub categories: &'static str,
     /// The command that made this report.
@@ -316,6 +322,7 @@ fn gen_config(cfg: &EvalConfig) -> GenConfig {
 fn run_options(cfg: &EvalConfig) -> RunOptions {
     RunOptions {
         geometry: cfg.geometry,
+        frames: cfg.frames,
         ..RunOptions::default()
     }
 }
@@ -659,6 +666,7 @@ pub fn evaluate(
         masks: cfg.masks.as_str(),
         geometry: cfg.geometry.as_str(),
         parse: if cfg.oracle_parse { "oracle" } else { "parser" },
+        frames: cfg.frames.as_str(),
         categories: if cfg.novel_only { "novel" } else { "all" },
         command: cfg.command.clone(),
         date: crate::util::utc_date_today(),

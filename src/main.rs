@@ -267,6 +267,10 @@ enum Command {
         /// Diagnostic oracle: the instance's truth instead of the parse.
         #[arg(long)]
         oracle_parse: bool,
+        /// Diagnostic oracle: the sampler knows each object by the simulator's pose (its frame
+        /// and rotation) instead of its cloud's centroid on the table.
+        #[arg(long)]
+        oracle_frames: bool,
         /// Also write the full report (JSON, with the command) to this file, atomically.
         #[arg(long)]
         report: Option<PathBuf>,
@@ -628,6 +632,7 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             categories,
             oracle_geometry,
             oracle_parse,
+            oracle_frames,
             report: report_path,
         }) => {
             if instances == 0 {
@@ -658,6 +663,11 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
                     pipeline::SamplingGeometry::Observed
                 },
                 oracle_parse,
+                frames: if oracle_frames {
+                    sport_viz::scene::observed::ObjectFrames::Scene
+                } else {
+                    sport_viz::scene::observed::ObjectFrames::Observed
+                },
                 masks: match masks {
                     MasksArg::Truth => eval::Masks::Truth,
                     MasksArg::Segmented => eval::Masks::Segmented,

@@ -118,6 +118,8 @@ pub struct RunOptions {
     pub points_per_object: usize,
     pub thresholds: RealismThresholds,
     pub geometry: SamplingGeometry,
+    /// With [`SamplingGeometry::Observed`]: where the observed objects' frames come from.
+    pub frames: crate::scene::observed::ObjectFrames,
 }
 
 impl Default for RunOptions {
@@ -128,6 +130,7 @@ impl Default for RunOptions {
             points_per_object: cloud::DEFAULT_POINTS_PER_OBJECT,
             thresholds: RealismThresholds::default(),
             geometry: SamplingGeometry::Observed,
+            frames: crate::scene::observed::ObjectFrames::Observed,
         }
     }
 }
@@ -294,7 +297,7 @@ fn run_stages(
     let observed;
     let sampling_scene = match opts.geometry {
         SamplingGeometry::Observed => {
-            observed = crate::scene::observed::observed_scene(scene, &with_roles);
+            observed = crate::scene::observed::observed_scene(scene, &with_roles, opts.frames);
             observer.on_observed_scene(&observed);
             &observed
         }
@@ -311,6 +314,20 @@ fn run_stages(
     let movable = scene
         .object(grounded.movable_id)
         .ok_or(SamplerError::MissingObject(grounded.movable_id))?;
+    // The goal is a pose of the frame the sampler knew the movable object by; the robot moves
+    // the real object by the same rigid motion.
+    let world_from_goal = match sampling_scene.object(movable.id) {
+        Some(seen) if seen.world_from_object != movable.world_from_object => {
+            placement.world_from_object
+                * seen.world_from_object.inverse()
+                * movable.world_from_object
+        }
+        _ => placement.world_from_object,
+    };
+    let placement = crate::sampler::Placement {
+        world_from_object: world_from_goal,
+        ..placement
+    };
     let others = BodySpec::all_except(&scene.objects, movable.id);
     let placed = BodySpec::at(movable, placement.world_from_object);
     let realism =

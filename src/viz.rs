@@ -124,6 +124,9 @@ pub struct Recording {
     x0_inside_since: Vec<Option<usize>>,
     /// Every object's `world_from_object` in the scene as loaded.
     scene_poses: BTreeMap<u16, Pose3>,
+    /// Per object, `sampler_from_object`: the sampler's (observed) frame from the true one, so
+    /// a candidate pose of the observed frame draws the true mesh where the robot would put it.
+    sampler_from_object: BTreeMap<u16, Pose3>,
     /// The Parse document so far (the model's text is appended when a sampler reports it).
     parse_md: String,
     /// The learned sampler's settings, appended to `/parse`.
@@ -289,6 +292,7 @@ impl Recording {
             denoise_paths: Vec::new(),
             x0_inside_since: Vec::new(),
             scene_poses: BTreeMap::new(),
+            sampler_from_object: BTreeMap::new(),
             parse_md: String::new(),
             sampler_md: String::new(),
             region_outline: Vec::new(),
@@ -451,6 +455,7 @@ impl Recording {
 
 impl RunObserver for Recording {
     fn on_scene(&mut self, scene: &Scene) {
+        self.sampler_from_object.clear();
         self.scene_poses = scene
             .objects
             .iter()
@@ -588,6 +593,12 @@ impl RunObserver for Recording {
         // What the sampler believed each object to be: the hull of its cloud, translucent over
         // the true mesh, so a collision behind a neighbour's unseen back is visible at once.
         for o in &observed.objects {
+            if let Some(true_pose) = self.scene_poses.get(&o.id).copied() {
+                self.sampler_from_object
+                    .insert(o.id, o.world_from_object.inverse() * true_pose);
+                // Denoising poses are of the observed frame: the cloud rides in that frame.
+                self.scene_poses.insert(o.id, o.world_from_object);
+            }
             let path = format!("/world/objects/{}/observed", o.id);
             self.log_static(&path, &transform(&o.world_from_object));
             let [r, g, b] = o.color_rgb;
@@ -843,9 +854,20 @@ impl SamplerObserver for Recording {
         self.mark_x0_entries();
         self.rec
             .set_time_sequence(CANDIDATE_TIMELINE, c.index as i64);
-        let t = c.world_from_object.translation;
+        let movable = self
+            .roles
+            .iter()
+            .find(|(_, r)| **r == Role::Movable)
+            .map(|(id, _)| *id);
+        let offset = movable
+            .and_then(|id| self.sampler_from_object.get(&id))
+            .copied()
+            .unwrap_or(Pose3::IDENTITY);
+        // Where the real object would go (the sampler's pose is of its observed frame).
+        let drawn = c.world_from_object * offset;
+        let t = drawn.translation;
         self.candidates.push(([t.x, t.y, t.z], c.accepted));
-        self.log("/world/sampler/candidate", &transform(&c.world_from_object));
+        self.log("/world/sampler/candidate", &transform(&drawn));
         if let Some(mesh) = self
             .roles
             .iter()

@@ -25,8 +25,10 @@ fn eval_reports_table1_per_relation_with_intervals() {
         rel.iter().all(|r| r["overall"]["n"] == 2),
         "balanced relations: {rel:?}"
     );
-    // The region baseline knows the region: every pose is inside it.
-    assert_eq!(v["overall"]["pose_accuracy"]["hits"], 12, "{v}");
+    // The region baseline knows the region of the observed shapes (hulls of partial clouds):
+    // nearly every pose is inside the true region too.
+    let sampled = v["overall"]["sampled_pose_accuracy"]["hits"].as_u64().unwrap();
+    assert!(sampled >= 10, "{sampled}/12 in the true region: {v}");
     let r = &v["overall"]["physical_realism"];
     let (lo, p, hi) = (
         r["ci95_low"].as_f64().unwrap(),

@@ -525,7 +525,8 @@ fn several_scenes_in_one_denoiser_call_match_separate_calls() {
 }
 
 /// Collects every candidate the sampler reports.
-struct Candidates(Vec<sport_viz::sampler::Candidate>);
+/// The candidates a sampler reports, and the observed scene it drew them on.
+struct Candidates(Vec<sport_viz::sampler::Candidate>, Option<sport_viz::scene::Scene>);
 
 impl sport_viz::sampler::SamplerObserver for Candidates {
     fn on_candidate(&mut self, c: &sport_viz::sampler::Candidate) {
@@ -535,7 +536,11 @@ impl sport_viz::sampler::SamplerObserver for Candidates {
 impl sport_viz::physics::SettleObserver for Candidates {
     fn on_step(&mut self, _: usize, _: f32, _: &[sport_viz::physics::BodyState]) {}
 }
-impl sport_viz::pipeline::RunObserver for Candidates {}
+impl sport_viz::pipeline::RunObserver for Candidates {
+    fn on_observed_scene(&mut self, observed: &sport_viz::scene::Scene) {
+        self.1 = Some(observed.clone());
+    }
+}
 
 fn sampler_with(
     options: sport_viz::sampler::diffusion::DiffusionOptions,
@@ -566,18 +571,25 @@ fn verified_selection_never_returns_an_unverified_sample_when_a_verified_one_exi
             ..DiffusionOptions::default()
         })
         .unwrap();
-        let mut seen = Candidates(vec![]);
+        let mut seen = Candidates(vec![], None);
         let report = pipeline::run_with(&scene, cmd, &RunOptions::default(), &mut s, &mut seen)
             .expect("samples");
         assert_eq!(seen.0.len(), 8, "every candidate is reported");
         let accepted: Vec<_> = seen.0.iter().filter(|c| c.accepted).collect();
         assert_eq!(accepted.len(), 1, "exactly one candidate is accepted");
-        assert_eq!(accepted[0].world_from_object, report.goal_pose);
-        let movable = scene.object(report.grounded.movable_id).unwrap();
-        let others = BodySpec::all_except(&scene.objects, movable.id);
+        // Selection verifies on the scene the sampler saw (the observed hulls, in their own
+        // frames); the goal is the accepted pose applied to the real object.
+        let observed = seen.1.clone().expect("the pipeline reports the observed scene");
+        let movable = observed.object(report.grounded.movable_id).unwrap();
+        let truth = scene.object(movable.id).unwrap();
+        let goal = accepted[0].world_from_object
+            * movable.world_from_object.inverse()
+            * truth.world_from_object;
+        assert!((goal.translation - report.goal_pose.translation).length() < 1e-5);
+        let others = BodySpec::all_except(&observed.objects, movable.id);
         let verified = |c: &sport_viz::sampler::Candidate| {
             let r = check_placement(
-                &scene.table,
+                &observed.table,
                 &others,
                 &BodySpec::at(movable, c.world_from_object),
                 &RealismThresholds::default(),
@@ -658,7 +670,7 @@ fn physics_guidance_lowers_the_penetration_of_the_samples() {
         })
         .unwrap()
         .seed(11);
-        let mut seen = Candidates(vec![]);
+        let mut seen = Candidates(vec![], None);
         pipeline::run_with(&scene, cmd, &RunOptions::default(), &mut s, &mut seen)
             .expect("samples");
         assert_eq!(seen.0.len(), 16);

@@ -198,3 +198,74 @@ fn pose_accuracy_is_judged_after_the_settle_not_at_the_sampled_pose() {
     }
     assert!(checked >= 2, "dropped objects that landed on their reference: {checked}");
 }
+
+/// Records the scene a sampler is handed, then defers to the region baseline.
+struct Watching {
+    seen: Option<sport_viz::scene::Scene>,
+}
+
+impl sport_viz::sampler::GoalSampler for Watching {
+    fn name(&self) -> &'static str {
+        "watching"
+    }
+    fn set_seed(&mut self, _: u64) {}
+    fn sample(
+        &mut self,
+        scene: &sport_viz::scene::Scene,
+        _command: &str,
+        cmd: &sport_viz::language::GroundedCommand,
+        _clouds: &[(u16, Role, Vec<sport_viz::geometry::Vec3>)],
+        observer: &mut dyn SamplerObserver,
+    ) -> Result<sport_viz::sampler::Placement, sport_viz::sampler::SamplerError> {
+        self.seen = Some(scene.clone());
+        sport_viz::sampler::RegionSampler::default().sample(scene, cmd, observer)
+    }
+}
+
+/// The sampler never sees the judge's shapes: it gets the hulls of the segmented clouds (with
+/// the scene's frames, or frames of their own), and only the generator's Truth geometry hands it
+/// the simulator's objects. The goal found in an observed frame is applied to the real object.
+#[test]
+fn samplers_see_the_observed_scene_not_the_true_shapes() {
+    use sport_viz::pipeline::{run_grounded, SamplingGeometry};
+    use sport_viz::scene::observed::ObjectFrames;
+    let scene = generate(&SceneConfig::default().seed(4).object_count(4).image_size(160, 120)).unwrap();
+    let ins = &scene.instructions[0];
+    let known = sport_viz::language::GroundedCommand::known(ins.movable_id, &ins.reference_ids, ins.relation);
+    for (geometry, frames) in [
+        (SamplingGeometry::Observed, ObjectFrames::Scene),
+        (SamplingGeometry::Observed, ObjectFrames::Observed),
+        (SamplingGeometry::Truth, ObjectFrames::Scene),
+    ] {
+        let opts = RunOptions { geometry, frames, ..RunOptions::default().seeded(1) };
+        let mut w = Watching { seen: None };
+        let report = run_grounded(&scene, &ins.text, Some(&known), &opts, &mut w, &mut ()).unwrap();
+        let seen = w.seen.unwrap();
+        assert_eq!(seen.objects.len(), scene.objects.len());
+        for (s, t) in seen.objects.iter().zip(&scene.objects) {
+            assert_eq!((s.id, &s.label, &s.color_name), (t.id, &t.label, &t.color_name));
+            match geometry {
+                SamplingGeometry::Observed => {
+                    assert!(s.asset_id.starts_with("observed/"), "{}", s.asset_id);
+                    assert!(matches!(s.shape, sport_viz::geometry::Shape::Mesh { .. }));
+                    assert_ne!(s.shape, t.shape);
+                    // The hull of what the camera saw is no larger than the object, give or
+                    // take the base it is extended down to.
+                    let (a, b) = (s.mesh.world_aabb(&s.world_from_object), t.mesh.world_aabb(&t.world_from_object));
+                    assert!(a.size().z <= b.size().z + 0.01, "{a:?} vs {b:?}");
+                }
+                SamplingGeometry::Truth => assert_eq!(s, t),
+            }
+            match frames {
+                ObjectFrames::Scene => assert_eq!(s.world_from_object, t.world_from_object),
+                ObjectFrames::Observed => {
+                    assert_eq!(s.world_from_object.rotation, sport_viz::geometry::Quat::IDENTITY);
+                    assert_eq!(s.world_from_object.translation.z, 0.0);
+                }
+            }
+        }
+        // The goal is a pose of the real object, upright as the region sampler made it.
+        let g = report.goal_pose;
+        assert!(g.translation.is_finite());
+    }
+}

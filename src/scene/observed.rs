@@ -7,13 +7,35 @@
 //! Captured frames are already observed scenes (their objects are these hulls, built by
 //! [`crate::capture`] with [`hull_from_cloud`]), so they pass through unchanged.
 //!
-//! Object frames are the scene's: the model is conditioned on each object's pose (as in the
-//! paper) and its goal is a pose of the movable object's frame, so the hull of each cloud is
-//! expressed in that frame. Only the geometry comes from the clouds.
+//! Object frames ([`ObjectFrames`]): by default as a robot has them, from the clouds: the
+//! cloud's centroid on the table, no rotation (what [`crate::capture`] gives a captured
+//! object); the model is conditioned on these poses and its goal is a pose of the movable
+//! object's observed frame, which the pipeline applies to the real object as the same rigid
+//! motion. The scene's own poses (a simulator's truth) are a diagnostic oracle.
 
 use crate::geometry::{Pose3, Shape, Vec3};
 use crate::pipeline::Role;
 use crate::scene::{Scene, SceneObject};
+
+/// Where each observed object's frame comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ObjectFrames {
+    /// The scene's object poses (a simulated scene's true initial poses: an oracle, for
+    /// measuring what it is worth).
+    Scene,
+    /// The cloud's centroid on the table, axes of the table: nothing the camera cannot see.
+    #[default]
+    Observed,
+}
+
+impl ObjectFrames {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ObjectFrames::Scene => "scene",
+            ObjectFrames::Observed => "observed",
+        }
+    }
+}
 
 /// An object whose lowest seen point is this close to the table rests on it: its hull is
 /// extended down to the table (the shadow), as a robot would assume.
@@ -87,7 +109,11 @@ fn is_captured(o: &SceneObject) -> bool {
 /// few points for a hull) are left out, as a robot would not know them. Images, camera and
 /// instructions are kept; the table is the scene's (for a captured frame the fitted one; a
 /// simulated table is flat at z = 0 and as large as the rendered table top).
-pub fn observed_scene(scene: &Scene, clouds: &[(u16, Role, Vec<Vec3>)]) -> Scene {
+pub fn observed_scene(
+    scene: &Scene,
+    clouds: &[(u16, Role, Vec<Vec3>)],
+    frames: ObjectFrames,
+) -> Scene {
     let mut objects = Vec::with_capacity(scene.objects.len());
     for o in &scene.objects {
         if is_captured(o) {
@@ -99,9 +125,16 @@ pub fn observed_scene(scene: &Scene, clouds: &[(u16, Role, Vec<Vec3>)]) -> Scene
         };
         let lowest = points.iter().map(|p| p.z).fold(f32::INFINITY, f32::min);
         let resting = lowest <= RESTING_BELOW_M;
+        let world_from_object = match frames {
+            ObjectFrames::Scene => o.world_from_object,
+            ObjectFrames::Observed => {
+                let c = points.iter().copied().sum::<Vec3>() / points.len().max(1) as f32;
+                Pose3::from_translation(Vec3::new(c.x, c.y, 0.0))
+            }
+        };
         // A cloud too flat for a hull (a thin sliver seen edge-on) becomes its padded box.
-        let Some(shape) = hull_from_cloud(&o.world_from_object, points, resting)
-            .or_else(|| hull_from_cloud(&o.world_from_object, &padded_box(points), resting))
+        let Some(shape) = hull_from_cloud(&world_from_object, points, resting)
+            .or_else(|| hull_from_cloud(&world_from_object, &padded_box(points), resting))
         else {
             continue;
         };
@@ -109,6 +142,7 @@ pub fn observed_scene(scene: &Scene, clouds: &[(u16, Role, Vec<Vec3>)]) -> Scene
         objects.push(SceneObject {
             shape,
             mesh,
+            world_from_object,
             asset_id: format!("observed/{}", o.asset_id),
             ..o.clone()
         });
