@@ -27,12 +27,13 @@ declare -A ROWS=(
   [paper-protocol-oracle-frames]="${paper[*]} --oracle-frames"
   [held-out]="--phrasing held-out"
   [held-out-raw]="--phrasing held-out --text raw"
+  [held-out-paper-protocol]="${paper[*]} --phrasing held-out"
   [paper-protocol-fresh-seed]="${paper[*]} --seed 20261217"
   [k8-physics]="--samples 8 --steps 10 --solver dpm-solver --select physics"
   [k8-physics-oracle-geometry]="--samples 8 --steps 10 --solver dpm-solver --select physics --oracle-geometry"
   [region]="--sampler region"
 )
-ORDER=(paper-protocol default paper-protocol-segmented novel-paper-protocol default-oracle-geometry default-oracle-parse paper-protocol-oracle-frames novel-default held-out held-out-raw paper-protocol-fresh-seed k8-physics k8-physics-oracle-geometry region)
+ORDER=(paper-protocol default paper-protocol-segmented novel-paper-protocol default-oracle-geometry default-oracle-parse paper-protocol-oracle-frames novel-default held-out held-out-raw held-out-paper-protocol paper-protocol-fresh-seed k8-physics k8-physics-oracle-geometry region)
 [ $# -gt 0 ] && ORDER=("$@")
 for row in "${ORDER[@]}"; do
   [ -n "${ROWS[$row]+x}" ] || { echo "unknown row: $row (rows: ${!ROWS[*]})" >&2; exit 2; }

@@ -59,7 +59,7 @@ pub struct EvalConfig {
     pub geometry: SamplingGeometry,
     /// Diagnostic oracle: the instance's truth instead of the parse.
     pub oracle_parse: bool,
-    /// Object frames of the observed scene (the scene's poses, or the clouds' centroids).
+    /// Object frames of the observed scene (the scene's poses, or the clouds' footprints).
     pub frames: crate::scene::observed::ObjectFrames,
     pub masks: Masks,
     /// Only instances whose movable and reference objects are of categories training never saw.
@@ -275,7 +275,7 @@ pub struct EvalReport {
     /// "parser", or "oracle" (the instance's truth: a diagnostic).
     pub parse: &'static str,
     /// Object frames the sampler knew: "scene" (the simulator's initial poses) or "observed"
-    /// (the clouds' centroids, no rotation).
+    /// (the middle of each cloud's footprint, no rotation).
     pub frames: &'static str,
     /// "all" or "novel" (only objects of categories training never saw).
     pub categories: &'static str,

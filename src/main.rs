@@ -268,7 +268,7 @@ enum Command {
         #[arg(long)]
         oracle_parse: bool,
         /// Diagnostic oracle: the sampler knows each object by the simulator's pose (its frame
-        /// and rotation) instead of its cloud's centroid on the table.
+        /// and rotation) instead of the middle of its cloud's footprint on the table.
         #[arg(long)]
         oracle_frames: bool,
         /// Also write the full report (JSON, with the command) to this file, atomically.

@@ -115,10 +115,11 @@ fn region_baseline_places_correctly_across_relations_and_scenes() {
         "most example instructions have room: {runs}/{total}"
     );
     assert_eq!(seen.len(), 6, "all six relations exercised: {seen:?}");
-    // The sampler returns poses inside the region of the *observed* shapes (hulls of partial
-    // clouds), so nearly every one is inside the true region too, and stays there once settled.
-    assert!(sampled * 20 >= runs * 19, "{sampled}/{runs} in the true region");
-    assert!(accurate * 10 >= runs * 9, "{accurate}/{runs} once settled");
+    // The sampler returns poses inside the region of the *observed* scene (hulls of partial
+    // clouds, frames at the middle of each seen footprint), so most are inside the true region
+    // too (57 of 62 when written; with the clouds' mean as frames it was about 84%).
+    assert!(sampled * 100 >= runs * 88, "{sampled}/{runs} in the true region");
+    assert!(accurate * 100 >= runs * 88, "{accurate}/{runs} once settled");
     // Physics must agree for most of them (upright, collision-free, resting poses).
     assert!(realistic * 10 >= runs * 8, "{realistic}/{runs} realistic");
 }
@@ -144,14 +145,16 @@ fn same_seed_same_run() {
     assert_eq!(a.realism, b.realism);
 }
 
-/// A sampler that proposes one fixed pose (the region baseline's, raised), to pin the judge.
-struct Raised {
+/// The region baseline's pose, raised by `lift_m`, recording the scene it was handed: pins the
+/// judge and what a sampler sees.
+struct Probe {
     lift_m: f32,
+    seen: Option<sport_viz::scene::Scene>,
 }
 
-impl sport_viz::sampler::GoalSampler for Raised {
+impl sport_viz::sampler::GoalSampler for Probe {
     fn name(&self) -> &'static str {
-        "raised"
+        "probe"
     }
     fn set_seed(&mut self, _: u64) {}
     fn sample(
@@ -162,6 +165,7 @@ impl sport_viz::sampler::GoalSampler for Raised {
         _clouds: &[(u16, Role, Vec<sport_viz::geometry::Vec3>)],
         observer: &mut dyn SamplerObserver,
     ) -> Result<sport_viz::sampler::Placement, sport_viz::sampler::SamplerError> {
+        self.seen = Some(scene.clone());
         let mut p = sport_viz::sampler::RegionSampler::default().sample(scene, cmd, observer)?;
         p.world_from_object.translation.z += self.lift_m;
         Ok(p)
@@ -182,7 +186,7 @@ fn pose_accuracy_is_judged_after_the_settle_not_at_the_sampled_pose() {
                 geometry: sport_viz::pipeline::SamplingGeometry::Truth,
                 ..RunOptions::default().seeded(seed)
             };
-            let Ok(report) = sport_viz::pipeline::run_grounded(&scene, &ins.text, Some(&known), &opts, &mut Raised { lift_m: 0.03 }, &mut ()) else {
+            let Ok(report) = sport_viz::pipeline::run_grounded(&scene, &ins.text, Some(&known), &opts, &mut Probe { lift_m: 0.03, seen: None }, &mut ()) else {
                 continue;
             };
             assert!(!report.sampled_pose_accurate(), "3 cm above the top is not resting on it");
@@ -197,29 +201,6 @@ fn pose_accuracy_is_judged_after_the_settle_not_at_the_sampled_pose() {
         }
     }
     assert!(checked >= 2, "dropped objects that landed on their reference: {checked}");
-}
-
-/// Records the scene a sampler is handed, then defers to the region baseline.
-struct Watching {
-    seen: Option<sport_viz::scene::Scene>,
-}
-
-impl sport_viz::sampler::GoalSampler for Watching {
-    fn name(&self) -> &'static str {
-        "watching"
-    }
-    fn set_seed(&mut self, _: u64) {}
-    fn sample(
-        &mut self,
-        scene: &sport_viz::scene::Scene,
-        _command: &str,
-        cmd: &sport_viz::language::GroundedCommand,
-        _clouds: &[(u16, Role, Vec<sport_viz::geometry::Vec3>)],
-        observer: &mut dyn SamplerObserver,
-    ) -> Result<sport_viz::sampler::Placement, sport_viz::sampler::SamplerError> {
-        self.seen = Some(scene.clone());
-        sport_viz::sampler::RegionSampler::default().sample(scene, cmd, observer)
-    }
 }
 
 /// The sampler never sees the judge's shapes: it gets the hulls of the segmented clouds (with
@@ -238,7 +219,7 @@ fn samplers_see_the_observed_scene_not_the_true_shapes() {
         (SamplingGeometry::Truth, ObjectFrames::Scene),
     ] {
         let opts = RunOptions { geometry, frames, ..RunOptions::default().seeded(1) };
-        let mut w = Watching { seen: None };
+        let mut w = Probe { lift_m: 0.0, seen: None };
         let report = run_grounded(&scene, &ins.text, Some(&known), &opts, &mut w, &mut ()).unwrap();
         let seen = w.seen.unwrap();
         assert_eq!(seen.objects.len(), scene.objects.len());

@@ -8,8 +8,8 @@
 //! [`crate::capture`] with [`hull_from_cloud`]), so they pass through unchanged.
 //!
 //! Object frames ([`ObjectFrames`]): by default as a robot has them, from the clouds: the
-//! cloud's centroid on the table, no rotation (what [`crate::capture`] gives a captured
-//! object); the model is conditioned on these poses and its goal is a pose of the movable
+//! middle of the cloud's seen footprint on the table, no rotation (a captured object's frame is
+//! likewise on the table without rotation, at its cloud's mean); the model is conditioned on these poses and its goal is a pose of the movable
 //! object's observed frame, which the pipeline applies to the real object as the same rigid
 //! motion. The scene's own poses (a simulator's truth) are a diagnostic oracle.
 
@@ -23,7 +23,8 @@ pub enum ObjectFrames {
     /// The scene's object poses (a simulated scene's true initial poses: an oracle, for
     /// measuring what it is worth).
     Scene,
-    /// The cloud's centroid on the table, axes of the table: nothing the camera cannot see.
+    /// The middle of the cloud's seen footprint on the table, axes of the table: nothing the
+    /// camera cannot see.
     #[default]
     Observed,
 }
@@ -128,7 +129,11 @@ pub fn observed_scene(
         let world_from_object = match frames {
             ObjectFrames::Scene => o.world_from_object,
             ObjectFrames::Observed => {
-                let c = points.iter().copied().sum::<Vec3>() / points.len().max(1) as f32;
+                // The middle of the seen footprint, not the mean of the points: the mean leans
+                // toward the camera (the front face is seen, the back is not), while the
+                // footprint's extent usually spans the whole top.
+                let bb = crate::geometry::Aabb::from_points(points.iter().copied());
+                let c = bb.map(|b| b.center()).unwrap_or(o.world_from_object.translation);
                 Pose3::from_translation(Vec3::new(c.x, c.y, 0.0))
             }
         };

@@ -326,7 +326,7 @@ def noise_poses(x0, noised, t, alpha_bars, eps):
 
 
 def diffusion_loss(model, batch, draws, generator=None, free_references=False, relation_head=None,
-                   relation_weight=0.0, parts=None):
+                   relation_weight=0.0, parts=None, physics_weight=0.0, physics_max_t=50):
     """L1 on the noised objects' prediction (the noise, or x0 for x0 models), `draws` noise
     draws per encoder pass. With a `relation_head` (training only, never exported) the movable
     token's final state also predicts the instruction's relation (`batch["relation"]`,
@@ -352,6 +352,17 @@ def diffusion_loss(model, batch, draws, generator=None, free_references=False, r
     loss = err.sum() / (noised.sum() * 9).clamp(min=1)
     if parts is not None:
         parts["pose"] = float(loss)
+    if physics_weight > 0 and model.cfg.prediction == "x0":
+        # Realism from what the model sees (training only): the predicted clean pose must not
+        # enter the table or the other objects' observed boxes, and must rest on what is under
+        # it; only late timesteps, where x0 is meant to be exact.
+        late = (t <= physics_max_t).to(pred.dtype)
+        pred_m = denormalise_poses(torch.where(noised[..., None], pred, x0), model.cfg.translation_scale_m)
+        pen, sup = physics_terms(pred_m, rep(batch["clouds"]), types)
+        phys = ((pen + sup) * late).sum() / late.sum().clamp(min=1)
+        loss = loss + physics_weight * phys
+        if parts is not None:
+            parts["physics_m"] = float(phys)
     if relation_head is not None and relation_weight > 0:
         movable = hidden[types == MOVABLE]  # one movable per instance, in batch order
         logits = relation_head(movable)
@@ -360,6 +371,59 @@ def diffusion_loss(model, batch, draws, generator=None, free_references=False, r
         if parts is not None:
             parts["relation"] = float(ce)
     return loss
+
+
+def rotation_from_6d(a, b, eps=1e-6):
+    """Differentiable Gram-Schmidt (torch twin of `pose.gram_schmidt`): (..., 3) x 2 -> (..., 3, 3)."""
+    c0 = a / a.norm(dim=-1, keepdim=True).clamp(min=eps)
+    b = b - c0 * (c0 * b).sum(-1, keepdim=True)
+    c1 = b / b.norm(dim=-1, keepdim=True).clamp(min=eps)
+    return torch.stack([c0, c1, torch.cross(c0, c1, dim=-1)], dim=-1)
+
+
+def physics_terms(x0_m, clouds, types, upright_cos=0.9, float_tolerance_m=0.015):
+    """What the observed scene says about a movable pose, per instance (training only, never
+    exported): its points' penetration of the table (z < 0) and of every other object's box (the
+    object-frame bounding box of its cloud, extended down to the table for upright objects), and
+    how far its lowest point floats above what the boxes and the table put under its centre
+    (beyond `float_tolerance_m`). x0_m (B, O, 9) poses in metres (table at z = 0, as in the canonical frame),
+    clouds (B, O, P, 3) in object frames. Returns (penetration_m, support_m), each (B,): the
+    penetration is the mean over the movable's deepest eighth of points."""
+    rot = rotation_from_6d(x0_m[..., 3:6], x0_m[..., 6:9])  # (B, O, 3, 3)
+    trans = x0_m[..., :3]
+    movable = types == MOVABLE
+    b = types.shape[0]
+    idx = movable.float().argmax(1)
+    ar = torch.arange(b, device=x0_m.device)
+    r_m, t_m, pts_m = rot[ar, idx], trans[ar, idx], clouds[ar, idx]  # (B,3,3) (B,3) (B,P,3)
+    q = torch.einsum("bij,bpj->bpi", r_m, pts_m) + t_m[:, None]  # movable points, model frame
+    pen_table = torch.relu(-q[..., 2])  # (B, P)
+    # Other objects' boxes in their own frames.
+    other = (types != 0) & ~movable
+    lo = clouds.amin(2)
+    hi = clouds.amax(2)
+    upright = rot[..., 2, 2] > upright_cos
+    table_in_obj = -trans[..., 2] / rot[..., 2, 2].clamp(min=1e-3)  # the table's z in the object frame
+    lo_z = torch.where(upright, torch.minimum(lo[..., 2], table_in_obj), lo[..., 2])
+    lo = torch.cat([lo[..., :2], lo_z[..., None]], -1)
+    # q in each object's frame: R^T (q - t)
+    qo = torch.einsum("boji,bopj->bopi", rot, q[:, None] - trans[:, :, None])  # (B, O, P, 3)
+    inside = torch.minimum(qo - lo[:, :, None], hi[:, :, None] - qo).amin(-1)  # (B, O, P) > 0 inside
+    pen_obj = (torch.relu(inside) * other[..., None].to(q.dtype)).amax(1)  # deepest, per point
+    # The deepest eighth of the points: a contact is a few points deep, not the whole cloud.
+    per_point = pen_table + pen_obj
+    penetration = per_point.topk(max(1, per_point.shape[-1] // 8), dim=-1).values.mean(-1)
+    # Support: the highest box top (world z of hi for upright objects) under the movable's centre.
+    centre = q.mean(1)  # (B, 3)
+    co = torch.einsum("boji,boj->boi", rot, centre[:, None] - trans)  # (B, O, 3)
+    over = ((co[..., :2] >= lo[..., :2]) & (co[..., :2] <= hi[..., :2])).all(-1) & other & upright
+    top = trans[..., 2] + hi[..., 2] * rot[..., 2, 2]
+    support = torch.where(over, top, torch.zeros_like(top)).amax(1).clamp(min=0.0)
+    # A soft minimum of the movable's heights (the lowest few points, not one outlier).
+    lowest = -torch.logsumexp(-q[..., 2] / 0.003, dim=-1) * 0.003
+    # Sinking in is the penetration term's; floating counts beyond what a partial view explains
+    # (the lowest seen point of a resting object is up to ~1 cm above its base).
+    return penetration, torch.relu(lowest - support - float_tolerance_m)
 
 
 @torch.no_grad()

@@ -62,6 +62,14 @@ def parse_args(argv=None):
                    help="exponential moving average of the weights, exported and validated (0: off)")
     p.add_argument("--relation-loss", type=float, default=0.1,
                    help="weight of the training-only auxiliary loss: the movable token predicts the relation (0: off)")
+    p.add_argument("--physics-loss", type=float, default=0.0,
+                   help="weight of the training-only realism loss on the predicted x0 (metres): penetration of "
+                        "the table and the other objects' observed boxes, and distance from the support under it, "
+                        "at timesteps <= --physics-max-t (0: off; x0 prediction only)")
+    p.add_argument("--physics-max-t", type=int, default=50)
+    p.add_argument("--init-from", default=None,
+                   help="start a new run from these weights (a model folder's model.pt or a checkpoint.pt); "
+                        "ignored when the run resumes")
     p.add_argument("--paper-faithful", action="store_true",
                    help="the paper's recipe: --frame world --prediction eps --ema-decay 0 --relation-loss 0")
     p.add_argument("--no-progress", action="store_true")
@@ -178,6 +186,18 @@ def main(argv=None):
     ckpt_path = out / "checkpoint.pt"
     rng = np.random.default_rng(args.seed + 1000 * rank)
     torch.manual_seed(args.seed + 1000 * rank)
+    if args.init_from and not ckpt_path.exists():
+        init = torch.load(args.init_from, map_location=device, weights_only=False)
+        if ModelConfig.from_dict(init["config"]).to_dict() != cfg.to_dict():
+            raise SystemExit(f"{args.init_from} has config {init['config']}, not {cfg.to_dict()}")
+        model.load_state_dict(init["model"])
+        if relation_head is not None and "relation_head" in init:
+            relation_head.load_state_dict(init["relation_head"])
+        if ema is not None:
+            ema = Ema(model, args.ema_decay)
+            ema.updates = 1000  # start the average at the given weights, not at a ramp
+        if rank == 0:
+            print(f"initialised from {args.init_from} (step {init.get('step', '?')})")
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
         if ModelConfig.from_dict(ckpt["config"]).to_dict() != cfg.to_dict():
@@ -227,7 +247,7 @@ def main(argv=None):
         from tqdm import tqdm
 
         bar = tqdm(total=args.steps, initial=step, desc="training", unit="step")
-    running, running_relation = [], []
+    running, running_relation, running_physics = [], [], []
     while step < args.steps:
         if args.minutes is not None and time.time() - started > args.minutes * 60:
             break
@@ -235,7 +255,8 @@ def main(argv=None):
         batch = with_text(data.batch(idx, device), text_encoder)
         parts = {}
         loss = diffusion_loss(model, batch, args.draws, free_references=args.free_references,
-                              relation_head=relation_head, relation_weight=args.relation_loss, parts=parts)
+                              relation_head=relation_head, relation_weight=args.relation_loss, parts=parts,
+                              physics_weight=args.physics_loss, physics_max_t=args.physics_max_t)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if world > 1:  # data parallel: average the gradients of all ranks (what DDP does)
@@ -249,6 +270,7 @@ def main(argv=None):
         step += 1
         running.append(loss.item())
         running_relation.append(parts.get("relation", 0.0))
+        running_physics.append(parts.get("physics_m", 0.0))
         if bar:
             bar.update(1)
             bar.set_postfix(loss=f"{np.mean(running[-50:]):.4f}")
@@ -257,6 +279,8 @@ def main(argv=None):
                      "elapsed_s": round(time.time() - started, 1), "lr": args.lr}
             if relation_head is not None:
                 entry["relation_loss"] = float(np.mean(running_relation[-args.log_every:]))
+            if args.physics_loss > 0:
+                entry["physics_m"] = float(np.mean(running_physics[-args.log_every:]))
             log.write(json.dumps(entry) + "\n")
             log.flush()
         if log and (step % args.val_every == 0 or step == args.steps):

@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# Fine-tuning probes from the committed model (models/sport-minilm/model.pt) on data from the
+# current generator: each arm trains STEPS more steps at 1e-4 with its flags, is exported and is
+# evaluated on the dev seed (99, never a reported seed) under the paper's protocol (one sample,
+# DDPM, the command as written, no guidance), so an arm is chosen before anything is measured on
+# the reported seed. Resumable: finished runs and evaluations are kept.
+#
+#   bash training/finetune.sh                       # arms "continue" and "physics", 750 steps
+#   ARMS=physics STEPS=500 bash training/finetune.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+DATA=${DATA:-data/train}
+STEPS=${STEPS:-750}
+THREADS=${THREADS:-2}
+INSTANCES=${INSTANCES:-1200}
+ARMS=${ARMS:-"committed continue physics"}
+export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-$HOME/.cache/sport-viz-target}
+BIN=$CARGO_TARGET_DIR/release/sport-viz
+flags() {
+  case "$1" in
+    committed) echo "" ;;                                  # no training: the baseline
+    continue) echo "" ;;                                   # the same recipe, more steps (the control)
+    physics) echo "--physics-loss 10 --physics-max-t 50" ;; # + the realism loss on x0
+    *) echo "unknown arm '$1'" >&2; exit 2 ;;
+  esac
+}
+bash .ci/setup
+cargo build --release --locked
+"$BIN" gen --split train --instances 40000 --out "$DATA"   # keeps complete shards
+for arm in $ARMS; do
+  run="runs/finetune-$arm"
+  f=$(flags "$arm")
+  model="$run/model"
+  [ "$arm" = committed ] && model=models/sport-minilm
+  mkdir -p "$run"
+  if [ ! -s "$run/dev.json" ] && [ "$arm" != committed ]; then
+    # shellcheck disable=SC2086
+    (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --out "../$run" \
+      --init-from ../models/sport-minilm/model.pt --steps "$STEPS" --batch 64 --draws 8 --lr 1e-4 \
+      --threads "$THREADS" --no-progress $f)
+    (cd training && ../.venv/bin/python -m sport_train.export \
+      --checkpoint "../$run/checkpoint.pt" --out "../$run/model" --guidance 1)
+  fi
+  if [ ! -s "$run/dev.json" ]; then
+    "$BIN" eval --instances "$INSTANCES" --seed 99 --model "$model" --text raw --guidance 0 \
+      --samples 1 --report "$run/dev.json.tmp" | head -14
+    mv "$run/dev.json.tmp" "$run/dev.json"
+  fi
+done
