@@ -413,12 +413,14 @@ def physics_terms(x0_m, clouds, types, upright_cos=0.9, float_tolerance_m=0.015)
     # The deepest eighth of the points: a contact is a few points deep, not the whole cloud.
     per_point = pen_table + pen_obj
     penetration = per_point.topk(max(1, per_point.shape[-1] // 8), dim=-1).values.mean(-1)
-    # Support: the highest box top (world z of hi for upright objects) under the movable's centre.
+    # Support: the highest seen point of any object whose seen footprint (2 cm margin: the view
+    # is partial) is under the movable's centre, else the table.
     centre = q.mean(1)  # (B, 3)
-    co = torch.einsum("boji,boj->boi", rot, centre[:, None] - trans)  # (B, O, 3)
-    over = ((co[..., :2] >= lo[..., :2]) & (co[..., :2] <= hi[..., :2])).all(-1) & other & upright
-    top = trans[..., 2] + hi[..., 2] * rot[..., 2, 2]
-    support = torch.where(over, top, torch.zeros_like(top)).amax(1).clamp(min=0.0)
+    wp = torch.einsum("boij,bopj->bopi", rot, clouds) + trans[:, :, None]  # (B, O, P, 3) model frame
+    lo_w, hi_w = wp.amin(2), wp.amax(2)
+    margin = 0.02
+    over = ((centre[:, None, :2] >= lo_w[..., :2] - margin) & (centre[:, None, :2] <= hi_w[..., :2] + margin)).all(-1) & other
+    support = torch.where(over, hi_w[..., 2], torch.zeros_like(hi_w[..., 2])).amax(1).clamp(min=0.0)
     # A soft minimum of the movable's heights (the lowest few points, not one outlier).
     lowest = -torch.logsumexp(-q[..., 2] / 0.003, dim=-1) * 0.003
     # Sinking in is the penetration term's; floating counts beyond what a partial view explains
