@@ -5,14 +5,15 @@
 //!
 //! A run ([`pipeline::run_with`]) takes a scene ([`scene`]) and an English command; it parses and
 //! grounds the command ([`language`]), segments the objects into partial clouds ([`cloud`]),
-//! samples a goal pose for the movable object ([`sampler`]), checks the spatial relation
+//! builds the scene a robot would see from them ([`scene::observed`]), samples a goal pose for
+//! the movable object on it ([`sampler`]), then judges on the true scene: the spatial relation
 //! ([`relation`]) and the physical realism of the placement in rapier ([`physics`]). Every stage
 //! reports to an observer; [`viz`] is the one observer that writes a Rerun recording, and the
 //! only module that knows about Rerun.
 //!
 //! The default sampler is the learned SPORT model ([`sampler::diffusion`] over [`model`]: DDPM,
 //! ONNX Runtime, the frozen text encoder); [`eval`] measures the paper's Table 1 with the same
-//! pipeline and no observer; [`interactive`] steps the sampler from a terminal.
+//! pipeline and no observer, and [`table1`] writes its committed reports into the documents; [`interactive`] steps the sampler from a terminal.
 //!
 //! Captured frames become scenes through [`capture`] (RGB-D files) and [`bag`] (ROS 2 bags),
 //! using [`segmentation`] (table plane, clusters, their colour/size/shape).
