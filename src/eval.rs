@@ -22,8 +22,8 @@
 
 use crate::assets::Split;
 use crate::datagen::{self, grammar::Phrasing, GenConfig};
-use crate::model::ModelError;
 use crate::language::GroundedCommand;
+use crate::model::ModelError;
 use crate::pipeline::{
     self, RunError, RunObserver, RunOptions, RunReport, SamplerKind, SamplingGeometry,
 };
@@ -305,6 +305,8 @@ pub enum EvalError {
         index: u64,
         source: datagen::GenError,
     },
+    #[error("object library: {0}")]
+    Library(String),
     #[error("triage recording {path}: {detail}")]
     Triage { path: String, detail: String },
 }
@@ -363,7 +365,10 @@ pub fn segmented_view(scene: &Scene, seed: u64) -> Result<(Scene, Vec<u16>), Str
                     *overlap.entry(t).or_default() += 1;
                 }
             }
-            let Some((&name, _)) = overlap.iter().max_by_key(|(id, n)| (**n, std::cmp::Reverse(**id))) else {
+            let Some((&name, _)) = overlap
+                .iter()
+                .max_by_key(|(id, n)| (**n, std::cmp::Reverse(**id)))
+            else {
                 continue;
             };
             for (px, c) in seg.iter().enumerate() {
@@ -428,7 +433,11 @@ fn run_instance(
         },
     };
     let known = cfg.oracle_parse.then(|| {
-        GroundedCommand::known(expected.0, expected.1, expected.2.unwrap_or(Relation::LeftOf))
+        GroundedCommand::known(
+            expected.0,
+            expected.1,
+            expected.2.unwrap_or(Relation::LeftOf),
+        )
     });
     match pipeline::run_grounded(
         scene,
@@ -480,7 +489,7 @@ pub fn evaluate(
     if cfg.sampler == SamplerKind::Diffusion {
         crate::model::sport::SportModel::load(&cfg.model_dir)?;
     }
-    let training_categories = &training_categories()?;
+    let training_categories = crate::assets::training_categories().map_err(EvalError::Library)?;
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
     let threads = cfg.threads.max(1);
@@ -681,24 +690,12 @@ pub fn evaluate(
     })
 }
 
-/// The categories of the training split's objects.
-fn training_categories() -> Result<std::collections::BTreeSet<String>, EvalError> {
-    let lib = crate::assets::library(Split::Train).map_err(|e| EvalError::Instance {
-        index: 0,
-        source: datagen::GenError::Split(e),
-    })?;
-    Ok(lib.iter().map(|a| a.category.to_string()).collect())
-}
-
 /// The categories of `split` that training never saw, sorted.
 fn novel_category_names(
     split: Split,
     training: &std::collections::BTreeSet<String>,
 ) -> Result<Vec<String>, EvalError> {
-    let lib = crate::assets::library(split).map_err(|e| EvalError::Instance {
-        index: 0,
-        source: datagen::GenError::Split(e),
-    })?;
+    let lib = crate::assets::library(split).map_err(EvalError::Library)?;
     let names: std::collections::BTreeSet<String> = lib
         .iter()
         .map(|a| a.category.to_string())
@@ -715,7 +712,11 @@ fn is_novel(
 ) -> bool {
     std::iter::once(meta.movable_id)
         .chain(meta.reference_ids.iter().copied())
-        .all(|id| scene.object(id).is_some_and(|o| !training.contains(&o.category)))
+        .all(|id| {
+            scene
+                .object(id)
+                .is_some_and(|o| !training.contains(&o.category))
+        })
 }
 
 /// The sampler's seed for instance `index` of an evaluation seeded `eval_seed`: the evaluation,

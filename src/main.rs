@@ -518,7 +518,11 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
         Some(Command::Table1 { check, root }) => {
             let paths = sport_viz::table1::update(&root, check)?;
             for p in paths {
-                println!("{} {}", if check { "checked" } else { "wrote" }, p.display());
+                println!(
+                    "{} {}",
+                    if check { "checked" } else { "wrote" },
+                    p.display()
+                );
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -278,16 +278,16 @@ fn run_stages(
 
     // The clouds the masks give. An irrelevant object no mask covers (hidden, or missed by a
     // segmenter) is simply unknown to the sampler; the command's own objects must be seen.
+    let images = scene.images.as_ref().ok_or(CloudError::NoImages)?;
     let mut with_roles: Vec<(u16, Role, Vec<Vec3>)> = Vec::with_capacity(scene.objects.len());
     for o in &scene.objects {
         let role = Role::of(o.id, &grounded);
-        match cloud::object_clouds(
-            &scene.camera,
-            scene.images.as_ref(),
-            &[o.id],
-            opts.points_per_object,
-        ) {
-            Ok(mut c) => with_roles.extend(c.pop().map(|(id, pts)| (id, role, pts))),
+        match cloud::back_project(&scene.camera, images, o.id) {
+            Ok(pts) => with_roles.push((
+                o.id,
+                role,
+                cloud::farthest_point_sample(&pts, opts.points_per_object),
+            )),
             Err(CloudError::NotVisible(_)) if role == Role::Irrelevant => {}
             Err(e) => return Err(e.into()),
         }
@@ -324,12 +324,8 @@ fn run_stages(
         }
         _ => placement.world_from_object,
     };
-    let placement = crate::sampler::Placement {
-        world_from_object: world_from_goal,
-        ..placement
-    };
     let others = BodySpec::all_except(&scene.objects, movable.id);
-    let placed = BodySpec::at(movable, placement.world_from_object);
+    let placed = BodySpec::at(movable, world_from_goal);
     let realism =
         physics::check_placement(&scene.table, &others, &placed, &opts.thresholds, observer)?;
 
@@ -339,7 +335,7 @@ fn run_stages(
         .iter()
         .find(|s| s.id == movable.id)
         .map(|s| s.pose)
-        .unwrap_or(placement.world_from_object);
+        .unwrap_or(world_from_goal);
     // References as they are after the settle (they may have been pushed).
     let settled_of = |id: u16| {
         realism
@@ -368,7 +364,7 @@ fn run_stages(
     let verdict = relation::evaluate(
         grounded.parsed.relation,
         &view,
-        &Body::at(movable, placement.world_from_object),
+        &Body::at(movable, world_from_goal),
         &initial_references,
     )?;
     let settled_verdict = relation::evaluate(
@@ -380,7 +376,7 @@ fn run_stages(
 
     let report = RunReport {
         command: command.to_string(),
-        goal_pose: placement.world_from_object,
+        goal_pose: world_from_goal,
         candidates_tried: placement.candidates_tried,
         verdict,
         settled_verdict,

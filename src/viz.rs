@@ -604,7 +604,8 @@ impl RunObserver for Recording {
             let [r, g, b] = o.color_rgb;
             self.log_static(
                 &path,
-                &mesh3d(&o.mesh, [r, g, b]).with_albedo_factor(Rgba32::from_unmultiplied_rgba(r, g, b, 90)),
+                &mesh3d(&o.mesh, [r, g, b])
+                    .with_albedo_factor(Rgba32::from_unmultiplied_rgba(r, g, b, 90)),
             );
         }
     }
@@ -868,12 +869,7 @@ impl SamplerObserver for Recording {
         let t = drawn.translation;
         self.candidates.push(([t.x, t.y, t.z], c.accepted));
         self.log("/world/sampler/candidate", &transform(&drawn));
-        if let Some(mesh) = self
-            .roles
-            .iter()
-            .find(|(_, r)| **r == Role::Movable)
-            .and_then(|(id, _)| self.meshes.get(id))
-        {
+        if let Some(mesh) = movable.and_then(|id| self.meshes.get(&id)) {
             self.log(
                 "/world/sampler/candidate/mesh",
                 &mesh3d(mesh, candidate_rgb(c.accepted)),

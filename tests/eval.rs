@@ -27,7 +27,9 @@ fn eval_reports_table1_per_relation_with_intervals() {
     );
     // The region baseline knows the region of the observed shapes (hulls of partial clouds):
     // nearly every pose is inside the true region too.
-    let sampled = v["overall"]["sampled_pose_accuracy"]["hits"].as_u64().unwrap();
+    let sampled = v["overall"]["sampled_pose_accuracy"]["hits"]
+        .as_u64()
+        .unwrap();
     assert!(sampled >= 10, "{sampled}/12 in the true region: {v}");
     let r = &v["overall"]["physical_realism"];
     let (lo, p, hi) = (
@@ -257,10 +259,7 @@ fn eval_json_carries_the_protocol_and_writes_its_report() {
     assert_eq!(v["categories"], "novel");
     assert_eq!(v["geometry"], "truth");
     assert_eq!(v["parse"], "parser");
-    assert!(v["command"]
-        .as_str()
-        .unwrap()
-        .contains("--masks segmented"));
+    assert!(v["command"].as_str().unwrap().contains("--masks segmented"));
     assert_eq!(v["date"].as_str().unwrap().len(), 10);
     let results = v["results"].as_array().unwrap();
     assert!(results.iter().all(|r| r["novel"] == true), "{results:?}");

@@ -526,7 +526,10 @@ fn several_scenes_in_one_denoiser_call_match_separate_calls() {
 
 /// Collects every candidate the sampler reports.
 /// The candidates a sampler reports, and the observed scene it drew them on.
-struct Candidates(Vec<sport_viz::sampler::Candidate>, Option<sport_viz::scene::Scene>);
+struct Candidates(
+    Vec<sport_viz::sampler::Candidate>,
+    Option<sport_viz::scene::Scene>,
+);
 
 impl sport_viz::sampler::SamplerObserver for Candidates {
     fn on_candidate(&mut self, c: &sport_viz::sampler::Candidate) {
@@ -579,7 +582,10 @@ fn verified_selection_never_returns_an_unverified_sample_when_a_verified_one_exi
         assert_eq!(accepted.len(), 1, "exactly one candidate is accepted");
         // Selection verifies on the scene the sampler saw (the observed hulls, in their own
         // frames); the goal is the accepted pose applied to the real object.
-        let observed = seen.1.clone().expect("the pipeline reports the observed scene");
+        let observed = seen
+            .1
+            .clone()
+            .expect("the pipeline reports the observed scene");
         let movable = observed.object(report.grounded.movable_id).unwrap();
         let truth = scene.object(movable.id).unwrap();
         let goal = accepted[0].world_from_object

@@ -118,8 +118,14 @@ fn region_baseline_places_correctly_across_relations_and_scenes() {
     // The sampler returns poses inside the region of the *observed* scene (hulls of partial
     // clouds, frames at the middle of each seen footprint), so most are inside the true region
     // too (57 of 62 when written; with the clouds' mean as frames it was about 84%).
-    assert!(sampled * 100 >= runs * 88, "{sampled}/{runs} in the true region");
-    assert!(accurate * 100 >= runs * 88, "{accurate}/{runs} once settled");
+    assert!(
+        sampled * 100 >= runs * 88,
+        "{sampled}/{runs} in the true region"
+    );
+    assert!(
+        accurate * 100 >= runs * 88,
+        "{accurate}/{runs} once settled"
+    );
     // Physics must agree for most of them (upright, collision-free, resting poses).
     assert!(realistic * 10 >= runs * 8, "{realistic}/{runs} realistic");
 }
@@ -179,17 +185,44 @@ impl sport_viz::sampler::GoalSampler for Probe {
 fn pose_accuracy_is_judged_after_the_settle_not_at_the_sampled_pose() {
     let mut checked = 0;
     for seed in 0..40 {
-        let scene = generate(&SceneConfig::default().seed(seed).object_count(3).image_size(160, 120)).unwrap();
-        for ins in scene.instructions.iter().filter(|i| i.relation == sport_viz::relation::Relation::OnTopOf) {
-            let known = sport_viz::language::GroundedCommand::known(ins.movable_id, &ins.reference_ids, ins.relation);
+        let scene = generate(
+            &SceneConfig::default()
+                .seed(seed)
+                .object_count(3)
+                .image_size(160, 120),
+        )
+        .unwrap();
+        for ins in scene
+            .instructions
+            .iter()
+            .filter(|i| i.relation == sport_viz::relation::Relation::OnTopOf)
+        {
+            let known = sport_viz::language::GroundedCommand::known(
+                ins.movable_id,
+                &ins.reference_ids,
+                ins.relation,
+            );
             let opts = RunOptions {
                 geometry: sport_viz::pipeline::SamplingGeometry::Truth,
                 ..RunOptions::default().seeded(seed)
             };
-            let Ok(report) = sport_viz::pipeline::run_grounded(&scene, &ins.text, Some(&known), &opts, &mut Probe { lift_m: 0.03, seen: None }, &mut ()) else {
+            let Ok(report) = sport_viz::pipeline::run_grounded(
+                &scene,
+                &ins.text,
+                Some(&known),
+                &opts,
+                &mut Probe {
+                    lift_m: 0.03,
+                    seen: None,
+                },
+                &mut (),
+            ) else {
                 continue;
             };
-            assert!(!report.sampled_pose_accurate(), "3 cm above the top is not resting on it");
+            assert!(
+                !report.sampled_pose_accurate(),
+                "3 cm above the top is not resting on it"
+            );
             assert!(!report.verdict.holds);
             assert_eq!(report.pose_accurate(), report.settled_verdict.holds);
             if report.settled_verdict.holds {
@@ -200,7 +233,10 @@ fn pose_accuracy_is_judged_after_the_settle_not_at_the_sampled_pose() {
             break;
         }
     }
-    assert!(checked >= 2, "dropped objects that landed on their reference: {checked}");
+    assert!(
+        checked >= 2,
+        "dropped objects that landed on their reference: {checked}"
+    );
 }
 
 /// The sampler never sees the judge's shapes: it gets the hulls of the segmented clouds (with
@@ -210,21 +246,41 @@ fn pose_accuracy_is_judged_after_the_settle_not_at_the_sampled_pose() {
 fn samplers_see_the_observed_scene_not_the_true_shapes() {
     use sport_viz::pipeline::{run_grounded, SamplingGeometry};
     use sport_viz::scene::observed::ObjectFrames;
-    let scene = generate(&SceneConfig::default().seed(4).object_count(4).image_size(160, 120)).unwrap();
+    let scene = generate(
+        &SceneConfig::default()
+            .seed(4)
+            .object_count(4)
+            .image_size(160, 120),
+    )
+    .unwrap();
     let ins = &scene.instructions[0];
-    let known = sport_viz::language::GroundedCommand::known(ins.movable_id, &ins.reference_ids, ins.relation);
+    let known = sport_viz::language::GroundedCommand::known(
+        ins.movable_id,
+        &ins.reference_ids,
+        ins.relation,
+    );
     for (geometry, frames) in [
         (SamplingGeometry::Observed, ObjectFrames::Scene),
         (SamplingGeometry::Observed, ObjectFrames::Observed),
         (SamplingGeometry::Truth, ObjectFrames::Scene),
     ] {
-        let opts = RunOptions { geometry, frames, ..RunOptions::default().seeded(1) };
-        let mut w = Probe { lift_m: 0.0, seen: None };
+        let opts = RunOptions {
+            geometry,
+            frames,
+            ..RunOptions::default().seeded(1)
+        };
+        let mut w = Probe {
+            lift_m: 0.0,
+            seen: None,
+        };
         let report = run_grounded(&scene, &ins.text, Some(&known), &opts, &mut w, &mut ()).unwrap();
         let seen = w.seen.unwrap();
         assert_eq!(seen.objects.len(), scene.objects.len());
         for (s, t) in seen.objects.iter().zip(&scene.objects) {
-            assert_eq!((s.id, &s.label, &s.color_name), (t.id, &t.label, &t.color_name));
+            assert_eq!(
+                (s.id, &s.label, &s.color_name),
+                (t.id, &t.label, &t.color_name)
+            );
             match geometry {
                 SamplingGeometry::Observed => {
                     assert!(s.asset_id.starts_with("observed/"), "{}", s.asset_id);
@@ -232,7 +288,10 @@ fn samplers_see_the_observed_scene_not_the_true_shapes() {
                     assert_ne!(s.shape, t.shape);
                     // The hull of what the camera saw is no larger than the object, give or
                     // take the base it is extended down to.
-                    let (a, b) = (s.mesh.world_aabb(&s.world_from_object), t.mesh.world_aabb(&t.world_from_object));
+                    let (a, b) = (
+                        s.mesh.world_aabb(&s.world_from_object),
+                        t.mesh.world_aabb(&t.world_from_object),
+                    );
                     assert!(a.size().z <= b.size().z + 0.01, "{a:?} vs {b:?}");
                 }
                 SamplingGeometry::Truth => assert_eq!(s, t),
@@ -240,7 +299,10 @@ fn samplers_see_the_observed_scene_not_the_true_shapes() {
             match frames {
                 ObjectFrames::Scene => assert_eq!(s.world_from_object, t.world_from_object),
                 ObjectFrames::Observed => {
-                    assert_eq!(s.world_from_object.rotation, sport_viz::geometry::Quat::IDENTITY);
+                    assert_eq!(
+                        s.world_from_object.rotation,
+                        sport_viz::geometry::Quat::IDENTITY
+                    );
                     assert_eq!(s.world_from_object.translation.z, 0.0);
                 }
             }

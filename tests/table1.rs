@@ -31,7 +31,17 @@ fn every_table1_report_says_how_it_was_made() {
             serde_json::from_slice(&std::fs::read(dir.join(&f)).unwrap()).unwrap();
         let command = v["command"].as_str().unwrap_or_default();
         assert!(command.starts_with("sport-viz eval"), "{f}: {command}");
-        for key in ["seed", "date", "masks", "geometry", "frames", "parse", "categories", "text", "select"] {
+        for key in [
+            "seed",
+            "date",
+            "masks",
+            "geometry",
+            "frames",
+            "parse",
+            "categories",
+            "text",
+            "select",
+        ] {
             assert!(!v[key].is_null(), "{f} lacks {key}");
         }
         // The seed reported on is the one fixed before measuring, never the dev seed.

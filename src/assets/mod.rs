@@ -196,6 +196,22 @@ pub fn library(split: Split) -> Result<&'static [AssetSpec], String> {
     .map_err(Clone::clone)
 }
 
+/// The categories of the training split's objects: what "novel category" is measured against
+/// (the novel-category evaluation and its generator).
+pub fn training_categories() -> Result<&'static std::collections::BTreeSet<String>, String> {
+    static CATEGORIES: OnceLock<Result<std::collections::BTreeSet<String>, String>> =
+        OnceLock::new();
+    CATEGORIES
+        .get_or_init(|| {
+            Ok(library(Split::Train)?
+                .iter()
+                .map(|a| a.category.to_string())
+                .collect())
+        })
+        .as_ref()
+        .map_err(Clone::clone)
+}
+
 /// Leaks a string for the process lifetime: registry specs live as long as the registry.
 fn leak(s: &str) -> &'static str {
     Box::leak(s.to_string().into_boxed_str())

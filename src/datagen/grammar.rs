@@ -152,9 +152,7 @@ pub fn noun_fits(noun: &str, o: &SceneObject) -> bool {
     let Some(head) = noun.split_whitespace().last().map(stem) else {
         return false;
     };
-    names_of(o).any(|n| {
-        n.to_lowercase() == noun || n.split_whitespace().any(|w| stem(w) == head)
-    })
+    names_of(o).any(|n| n.to_lowercase() == noun || n.split_whitespace().any(|w| stem(w) == head))
 }
 
 /// Whether colour word `c` could describe `o`: its colour, or a word of its names ("red bull").
@@ -222,7 +220,12 @@ impl Description {
             let at = a.world_from_object.translation.truncate();
             let mut near: Vec<(&SceneObject, f32)> = fits
                 .iter()
-                .map(|o| (*o, (o.world_from_object.translation.truncate() - at).length()))
+                .map(|o| {
+                    (
+                        *o,
+                        (o.world_from_object.translation.truncate() - at).length(),
+                    )
+                })
                 .collect();
             near.sort_by(|x, y| x.1.total_cmp(&y.1));
             return match near.as_slice() {
@@ -273,8 +276,8 @@ impl Description {
 fn usable_nouns(target: &SceneObject, phrasing: Phrasing) -> Vec<&str> {
     let mut nouns: Vec<&str> = Vec::new();
     for n in names_of(target) {
-        let allowed = n == target.label
-            || (phrasing == Phrasing::HeldOut) == HELD_OUT_SYNONYMS.contains(&n);
+        let allowed =
+            n == target.label || (phrasing == Phrasing::HeldOut) == HELD_OUT_SYNONYMS.contains(&n);
         if allowed && !nouns.contains(&n) {
             nouns.push(n);
         }
@@ -302,7 +305,9 @@ pub fn object_descriptions(
             plain.push(d);
         }
     }
-    let small = *["small", "smaller", "little"].choose(rng).unwrap_or(&"small");
+    let small = *["small", "smaller", "little"]
+        .choose(rng)
+        .unwrap_or(&"small");
     let large = *["large", "big", "bigger"].choose(rng).unwrap_or(&"large");
     for base in &plain {
         for size in [(SizeWord::Small, small), (SizeWord::Large, large)] {
@@ -431,7 +436,14 @@ mod tests {
     use crate::scene::{Camera, Intrinsics, Table};
     use rand::SeedableRng;
 
-    fn obj(id: u16, label: &str, synonyms: &[&str], colour: &str, size: f32, x: f32) -> SceneObject {
+    fn obj(
+        id: u16,
+        label: &str,
+        synonyms: &[&str],
+        colour: &str,
+        size: f32,
+        x: f32,
+    ) -> SceneObject {
         let shape = Shape::Box {
             size_m: [size, size, size],
         };
@@ -506,12 +518,21 @@ mod tests {
                 "the small mug",
                 "the large mug",
             ] {
-                assert!(!names.iter().any(|n| n == bad), "{bad} emitted for {target}: {names:?}");
+                assert!(
+                    !names.iter().any(|n| n == bad),
+                    "{bad} emitted for {target}: {names:?}"
+                );
             }
             // Neither is clearly nearer the plate (0.35 vs 0.45 m: within the margin rule only
             // for one of them, and beyond reach for the other).
             for n in &names {
-                assert!(n.contains(" near ") || n.contains(" beside ") || n.contains(" next to ") || n.contains(" closest to "), "{n}");
+                assert!(
+                    n.contains(" near ")
+                        || n.contains(" beside ")
+                        || n.contains(" next to ")
+                        || n.contains(" closest to "),
+                    "{n}"
+                );
             }
         }
         // The plate is unique: its plain names are emitted.
@@ -525,10 +546,22 @@ mod tests {
             obj(2, "mug", &[], "red", 0.1, 0.3),
         ]);
         let small = emitted(&s, 1);
-        assert!(small.iter().any(|n| n.contains("small") || n.contains("little")), "{small:?}");
-        assert!(small.iter().all(|n| !n.contains("large") && !n.contains("big")));
+        assert!(
+            small
+                .iter()
+                .any(|n| n.contains("small") || n.contains("little")),
+            "{small:?}"
+        );
+        assert!(small
+            .iter()
+            .all(|n| !n.contains("large") && !n.contains("big")));
         let large = emitted(&s, 2);
-        assert!(large.iter().any(|n| n.contains("large") || n.contains("big")), "{large:?}");
+        assert!(
+            large
+                .iter()
+                .any(|n| n.contains("large") || n.contains("big")),
+            "{large:?}"
+        );
         assert!(!large.contains(&"the mug".to_string()));
     }
 
@@ -543,10 +576,21 @@ mod tests {
         ]);
         for target in [1, 2] {
             let names = emitted(&s, target);
-            assert!(!names.iter().any(|n| n == "the bowl" || n == "the blue bowl"), "{names:?}");
+            assert!(
+                !names
+                    .iter()
+                    .any(|n| n == "the bowl" || n == "the blue bowl"),
+                "{names:?}"
+            );
         }
         assert!(!emitted(&s, 3).iter().any(|n| n.starts_with("the dish")));
-        assert!(!emitted(&s, 2).iter().any(|n| n.starts_with("the dish bowl") && !n.contains(" near ") && !n.contains(" beside ") && !n.contains(" next to ") && !n.contains(" closest to ")));
+        assert!(
+            !emitted(&s, 2).iter().any(|n| n.starts_with("the dish bowl")
+                && !n.contains(" near ")
+                && !n.contains(" beside ")
+                && !n.contains(" next to ")
+                && !n.contains(" closest to "))
+        );
         assert!(emitted(&s, 3).contains(&"the ramekin".to_string()));
     }
 

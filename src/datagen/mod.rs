@@ -4,8 +4,8 @@
 //! Each instance: objects from the split's library (one movable, one reference, two for
 //! "between", and 0–4 irrelevant ones) dropped and settled; an instruction from the grammar
 //! ([`grammar`], which proves its object names unambiguous and never consults the parser: the
-//! instance's objects and relation are the truth of its sentence); a goal pose for the movable object sampled inside the relation's region (the
-//! same predicate code evaluation uses); kept only if the placement is physically valid
+//! instance's objects and relation are the truth of its sentence); a goal pose for the movable
+//! object sampled inside the relation's region (the same predicate code evaluation uses); kept only if the placement is physically valid
 //! (collision-free, stable, nothing else displaced) and the relation still holds once settled.
 //! Relations are balanced: instance `i` has relation `i mod 6`. Everything is a function of
 //! (seed, instance index): shards can be made on many machines (`--shard k/n`) and resumed.
@@ -252,14 +252,14 @@ pub fn generate_instance(cfg: &GenConfig, index: u64) -> (Result<Instance, GenEr
         let mut ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
         ids.shuffle(&mut rng);
         if cfg.novel_only {
-            let training = match assets::library(Split::Train) {
-                Ok(l) => l,
+            let training = match assets::training_categories() {
+                Ok(c) => c,
                 Err(e) => return (Err(GenError::Split(e)), stats),
             };
             ids.retain(|&id| {
-                scene.object(id).is_some_and(|o| {
-                    !training.iter().any(|a| a.category == o.category.as_str())
-                })
+                scene
+                    .object(id)
+                    .is_some_and(|o| !training.contains(&o.category))
             });
             if ids.len() < 1 + refs {
                 s.other += 1;

@@ -9,9 +9,9 @@
 //!
 //! Object frames ([`ObjectFrames`]): by default as a robot has them, from the clouds: the
 //! middle of the cloud's seen footprint on the table, no rotation (a captured object's frame is
-//! likewise on the table without rotation, at its cloud's mean); the model is conditioned on these poses and its goal is a pose of the movable
-//! object's observed frame, which the pipeline applies to the real object as the same rigid
-//! motion. The scene's own poses (a simulator's truth) are a diagnostic oracle.
+//! likewise on the table without rotation, at its cloud's mean); the model is conditioned on
+//! these poses and its goal is a pose of the movable object's observed frame, which the pipeline
+//! applies to the real object as the same rigid motion. The scene's own poses (a simulator's truth) are a diagnostic oracle.
 
 use crate::geometry::{Pose3, Shape, Vec3};
 use crate::pipeline::Role;
@@ -47,7 +47,11 @@ pub const MIN_EXTENT_M: f32 = 0.001;
 /// The convex hull of `points_world` (and, when `resting`, a four-cornered base on the table
 /// z = 0 inside their shadow), in the frame `world_from_frame`. `None` when too few or too flat
 /// points make no solid.
-pub fn hull_from_cloud(world_from_frame: &Pose3, points_world: &[Vec3], resting: bool) -> Option<Shape> {
+pub fn hull_from_cloud(
+    world_from_frame: &Pose3,
+    points_world: &[Vec3],
+    resting: bool,
+) -> Option<Shape> {
     if points_world.len() < 4 {
         return None;
     }
@@ -133,7 +137,9 @@ pub fn observed_scene(
                 // toward the camera (the front face is seen, the back is not), while the
                 // footprint's extent usually spans the whole top.
                 let bb = crate::geometry::Aabb::from_points(points.iter().copied());
-                let c = bb.map(|b| b.center()).unwrap_or(o.world_from_object.translation);
+                let c = bb
+                    .map(|b| b.center())
+                    .unwrap_or(o.world_from_object.translation);
                 Pose3::from_translation(Vec3::new(c.x, c.y, 0.0))
             }
         };
@@ -184,7 +190,9 @@ mod tests {
         // Too few points: no hull.
         assert!(hull_from_cloud(&frame, &pts[..3], true).is_none());
         // Regression: a flat cloud once panicked inside parry ("no triangle found").
-        let flat: Vec<Vec3> = (0..50).map(|i| Vec3::new(0.3 + i as f32 * 1e-3, 0.1, 0.05)).collect();
+        let flat: Vec<Vec3> = (0..50)
+            .map(|i| Vec3::new(0.3 + i as f32 * 1e-3, 0.1, 0.05))
+            .collect();
         assert!(hull_from_cloud(&frame, &flat, false).is_none());
         let _ = hull_from_cloud(&frame, &flat, true);
     }
