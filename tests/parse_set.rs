@@ -112,8 +112,10 @@ struct Case {
     relation: Option<String>,
 }
 
-fn cases() -> Vec<Case> {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/instructions.tsv");
+fn cases(file: &str) -> Vec<Case> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(file);
     let text = std::fs::read_to_string(&path).unwrap();
     text.lines()
         .enumerate()
@@ -123,7 +125,7 @@ fn cases() -> Vec<Case> {
             assert_eq!(
                 f.len(),
                 4,
-                "line {}: expected 4 tab-separated fields: {l}",
+                "{file} line {}: expected 4 tab-separated fields: {l}",
                 i + 1
             );
             Case {
@@ -141,8 +143,23 @@ fn cases() -> Vec<Case> {
         .collect()
 }
 
-#[test]
-fn hand_written_instructions_parse_exactly_and_never_confidently_wrong() {
+/// How the parser did on one set: exact parses (a refusal counts as exact where the set says
+/// "ambiguous"), refusals of definite commands, and silent wrong parses (a run on other
+/// objects or another relation than the writer meant, or a guess where it had to refuse).
+struct Score {
+    n: usize,
+    exact: usize,
+    not_parsed: Vec<String>,
+    wrong: Vec<String>,
+}
+
+impl Score {
+    fn percent(&self) -> f64 {
+        100.0 * self.exact as f64 / self.n as f64
+    }
+}
+
+fn score(file: &str) -> Score {
     let scene = desk_scene();
     let label = |id: u16| {
         scene
@@ -150,32 +167,39 @@ fn hand_written_instructions_parse_exactly_and_never_confidently_wrong() {
             .map(|o| o.label.clone())
             .unwrap_or_default()
     };
-    let cases = cases();
-    assert!(cases.len() >= 150, "{} instructions", cases.len());
-    let (mut exact, mut uncertain_or_failed) = (0, Vec::new());
-    let mut wrong = Vec::new();
+    let cases = cases(file);
+    let mut out = Score {
+        n: cases.len(),
+        exact: 0,
+        not_parsed: Vec::new(),
+        wrong: Vec::new(),
+    };
     for c in &cases {
         match (ground(&scene, &c.text), &c.relation) {
             (Ok(g), Some(rel)) => {
+                let mut refs: Vec<String> = g.reference_ids.iter().map(|i| label(*i)).collect();
+                let mut want = c.references.clone();
+                // "between A and B" is the same place as "between B and A".
+                if rel == "between" {
+                    refs.sort();
+                    want.sort();
+                }
                 let got = (
                     label(g.movable_id),
-                    g.reference_ids
-                        .iter()
-                        .map(|i| label(*i))
-                        .collect::<Vec<_>>(),
+                    refs,
                     g.parsed.relation.as_str().to_string(),
                 );
-                if got == (c.movable.clone(), c.references.clone(), rel.clone()) {
-                    exact += 1;
+                if got == (c.movable.clone(), want, rel.clone()) {
+                    out.exact += 1;
                 } else {
-                    wrong.push(format!(
+                    out.wrong.push(format!(
                         "line {}: \"{}\" -> {got:?} (confidence {:.2})",
                         c.line, c.text, g.confidence
                     ));
                 }
             }
-            (Ok(g), None) => wrong.push(format!(
-                "line {}: \"{}\" should be uncertain, got {} {:?} {} (confidence {:.2})",
+            (Ok(g), None) => out.wrong.push(format!(
+                "line {}: \"{}\" should be refused, got {} {:?} {} (confidence {:.2})",
                 c.line,
                 c.text,
                 label(g.movable_id),
@@ -183,8 +207,8 @@ fn hand_written_instructions_parse_exactly_and_never_confidently_wrong() {
                 g.parsed.relation.as_str(),
                 g.confidence
             )),
-            (Err(_), None) => exact += 1,
-            (Err(e), Some(_)) => uncertain_or_failed.push(format!(
+            (Err(_), None) => out.exact += 1,
+            (Err(e), Some(_)) => out.not_parsed.push(format!(
                 "line {}: \"{}\": {}",
                 c.line,
                 c.text,
@@ -192,25 +216,46 @@ fn hand_written_instructions_parse_exactly_and_never_confidently_wrong() {
             )),
         }
     }
-    let n = cases.len();
     eprintln!(
-        "parse set: {exact} of {n} exact ({:.1}%), {} not parsed or uncertain, {} confidently wrong",
-        100.0 * exact as f64 / n as f64,
-        uncertain_or_failed.len(),
-        wrong.len()
+        "{file}: {} of {} exact ({:.1}%), {} not parsed, {} silently wrong",
+        out.exact,
+        out.n,
+        out.percent(),
+        out.not_parsed.len(),
+        out.wrong.len()
     );
-    eprintln!("not parsed:\n{}", uncertain_or_failed.join("\n"));
+    eprintln!("not parsed:\n{}", out.not_parsed.join("\n"));
+    out
+}
+
+/// Asserts no silent wrong parse and at least `floor_percent` exact.
+fn check(file: &str, min_cases: usize, floor_percent: f64) {
+    let s = score(file);
+    assert!(s.n >= min_cases, "{file}: {} instructions", s.n);
     assert!(
-        wrong.is_empty(),
-        "confidently wrong:\n{}\n\nnot parsed:\n{}",
-        wrong.join("\n"),
-        uncertain_or_failed.join("\n")
+        s.wrong.is_empty(),
+        "{file}: silently wrong:\n{}\n\nnot parsed:\n{}",
+        s.wrong.join("\n"),
+        s.not_parsed.join("\n")
     );
     assert!(
-        exact * 100 >= n * 95,
-        "{exact} of {n} exact; not parsed or uncertain:\n{}",
-        uncertain_or_failed.join("\n")
+        s.percent() >= floor_percent,
+        "{file}: {} of {} exact, below {floor_percent}%; not parsed:\n{}",
+        s.exact,
+        s.n,
+        s.not_parsed.join("\n")
     );
+}
+
+#[test]
+fn hand_written_instructions_parse_exactly_and_never_confidently_wrong() {
+    check("instructions.tsv", 150, 95.0);
+}
+
+/// Blind set 1 (README, "Instructions": its first-run score and commits).
+#[test]
+fn blind_set_1_parses_without_a_silent_wrong_parse() {
+    check("parse-blind-1.tsv", 190, 95.0);
 }
 
 #[test]

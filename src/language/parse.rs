@@ -60,6 +60,38 @@ fn strong_phrases() -> Vec<(Vec<&'static str>, Relation)> {
             add(leak(template.replace("{}", side)), rel);
         }
     }
+    // Every light preposition, with or without "the", around a direction word and an optional
+    // "side" (edges, ends and flanks become "side" in `normalise_words`): "by the front side
+    // of", "along the left of", "in the back of", "front of".
+    for (dir, rel) in [
+        ("left", LeftOf),
+        ("right", RightOf),
+        ("front", InFrontOf),
+        ("near", InFrontOf),
+        ("back", Behind),
+        ("far", Behind),
+    ] {
+        for prep in LIGHT_PREPOSITIONS {
+            for det in ["", "the"] {
+                for side in ["", "side"] {
+                    // "near"/"far" without "side" are other words ("near" is a weak cue); a
+                    // bare "back of" is too often the back of an object being named.
+                    let needs_side = matches!(dir, "near" | "far");
+                    if (needs_side && side.is_empty())
+                        || (prep.is_empty() && !det.is_empty())
+                        || (dir == "back" && prep.is_empty() && side.is_empty())
+                    {
+                        continue;
+                    }
+                    let words: Vec<&str> = [*prep, det, dir, side, "of"]
+                        .into_iter()
+                        .filter(|w| !w.is_empty())
+                        .collect();
+                    add(leak(words.join(" ")), rel);
+                }
+            }
+        }
+    }
     for p in [
         "in front of",
         "to the front of",
@@ -108,6 +140,9 @@ fn strong_phrases() -> Vec<(Vec<&'static str>, Relation)> {
     for p in [
         "on top of",
         "on the top of",
+        "on the top side of",
+        "onto the top of",
+        "at the top of",
         "on to",
         "onto",
         "atop",
@@ -138,7 +173,201 @@ fn strong_phrases() -> Vec<(Vec<&'static str>, Relation)> {
         add(p, Between);
     }
     out.sort_by(|a, b| b.0.len().cmp(&a.0.len()));
+    out.dedup_by(|a, b| a.0 == b.0);
     out
+}
+
+/// Prepositions that may stand before a direction phrase ("" = none: "left of the bowl").
+const LIGHT_PREPOSITIONS: &[&str] = &[
+    "", "on", "at", "to", "by", "along", "toward", "towards", "in", "onto",
+];
+
+/// Words that name a direction or a relation: the parts run-together spellings are split into
+/// ("infront", "ontop", "lefthand", "backside") and the words a choice ("left or right") is
+/// between.
+const RELATION_PARTS: &[&str] = &[
+    "in", "on", "front", "top", "left", "right", "hand", "side", "back", "between", "near", "far",
+    "rear", "up", "upper", "edge", "behind", "of",
+];
+
+/// Whole words of the lexicon that must not be split ("onto", "upon", "inside").
+const WHOLE_WORDS: &[&str] = &[
+    "onto",
+    "into",
+    "upon",
+    "inside",
+    "beside",
+    "besides",
+    "behind",
+    "before",
+    "between",
+    "nearby",
+    "atop",
+    "underneath",
+    "upside",
+    "offside",
+];
+
+/// Direction words a "-ward"/"-wards" derivation may be built on ("leftward" = "left").
+const WARD_STEMS: &[&str] = &["left", "right", "rear", "back", "front"];
+
+/// Nouns that, after a direction word, mean the same as "side" ("the left edge of").
+const SIDE_NOUNS: &[&str] = &[
+    "edge", "edges", "end", "flank", "half", "part", "portion", "area", "sides",
+];
+
+/// The ways people build and spell relation words, reduced to the lexicon's: run-together
+/// words split ("infront" -> "in front"), "-ward(s)" derivations stemmed ("rearwards" ->
+/// "rear"), synonyms of a head ("rear" = "back", "beyond" = behind from the viewer, "betwixt" =
+/// "between", "upper side" = "top"), side nouns after a direction ("left edge" = "left side"),
+/// and the side of an object named by the viewer ("the side of the bowl facing me" = "the
+/// front of the bowl").
+fn normalise_words(w: Vec<String>) -> Vec<String> {
+    let mut out: Vec<String> = Vec::with_capacity(w.len() + 4);
+    for t in w {
+        let split = (!WHOLE_WORDS.contains(&t.as_str()) && !RELATION_PARTS.contains(&t.as_str()))
+            .then(|| {
+                (1..t.len())
+                    .filter(|&k| t.is_char_boundary(k))
+                    .find_map(|k| {
+                        let (a, b) = t.split_at(k);
+                        (RELATION_PARTS.contains(&a) && RELATION_PARTS.contains(&b))
+                            .then(|| [a.to_string(), b.to_string()])
+                    })
+            })
+            .flatten();
+        match split {
+            Some(parts) => out.extend(parts),
+            None => out.push(t),
+        }
+    }
+    let mut w: Vec<String> = Vec::with_capacity(out.len());
+    for t in out {
+        let stem = t
+            .strip_suffix("wards")
+            .or_else(|| t.strip_suffix("ward"))
+            .filter(|s| WARD_STEMS.contains(s));
+        // "rearward(s) of" / "backward(s) of" say behind; "leftwards of" = "left of".
+        let t = match stem {
+            Some("rear" | "back") => "behind".to_string(),
+            Some(s) => s.to_string(),
+            None => t,
+        };
+        let prev = w.last().map(String::as_str);
+        // "left hand" = "left" (also when it was written "lefthand").
+        if t == "hand" && matches!(prev, Some("left" | "right")) {
+            continue;
+        }
+        let t = match t.as_str() {
+            "rear" => "back".to_string(),
+            "beyond" => "behind".to_string(),
+            "betwixt" => "between".to_string(),
+            n if SIDE_NOUNS.contains(&n)
+                && matches!(
+                    prev,
+                    Some("left" | "right" | "front" | "back" | "near" | "far")
+                ) =>
+            {
+                "side".to_string()
+            }
+            _ => t,
+        };
+        // "upper side/surface" and "top side/surface" are the top.
+        if matches!(t.as_str(), "side" | "surface" | "face")
+            && matches!(prev, Some("upper" | "top"))
+        {
+            w.pop();
+            w.push("top".to_string());
+            continue;
+        }
+        w.push(t);
+    }
+    viewer_sides(w)
+}
+
+fn is_viewer(w: &[String]) -> Option<usize> {
+    const VIEWERS: &[&[&str]] = &[
+        &["me"],
+        &["us"],
+        &["you"],
+        &["the", "camera"],
+        &["the", "viewer"],
+        &["the", "robot"],
+    ];
+    VIEWERS
+        .iter()
+        .find(|v| w.len() >= v.len() && w[..v.len()].iter().zip(v.iter()).all(|(a, b)| a == b))
+        .map(|v| v.len())
+}
+
+/// "[on] the side of X facing me" -> "in front of X"; "... away from me" -> "behind X";
+/// "towards me from X" -> "in front of X".
+fn viewer_sides(mut w: Vec<String>) -> Vec<String> {
+    let strs = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let mut i = 0;
+    while i + 2 < w.len() {
+        if matches!(w[i].as_str(), "toward" | "towards") {
+            if let Some(n) = is_viewer(&w[i + 1..]) {
+                if w.get(i + 1 + n).is_some_and(|x| x == "from") {
+                    w.splice(i..i + n + 2, strs(&["in", "front", "of"]));
+                }
+            }
+        }
+        if w[i] == "side" && w[i + 1] == "of" {
+            // The clause's end: the viewer phrase must be in it.
+            let end = (i + 2..w.len())
+                .find(|&j| is_punct(&w[j]))
+                .unwrap_or(w.len());
+            let found = (i + 2..end).find_map(|j| {
+                let (rel, len) = match w[j].as_str() {
+                    "facing" | "toward" | "towards" | "nearest" | "closest" => {
+                        (["in", "front", "of"].as_slice(), 1)
+                    }
+                    "away" if w.get(j + 1).is_some_and(|x| x == "from") => {
+                        (["behind"].as_slice(), 2)
+                    }
+                    "farthest" | "furthest" => (["behind"].as_slice(), 1),
+                    _ => return None,
+                };
+                let skip = w.get(j + len).is_some_and(|x| x == "to" || x == "from") as usize;
+                is_viewer(&w[j + len + skip..]).map(|n| (j, j + len + skip + n, rel))
+            });
+            if let Some((from, to, rel)) = found {
+                // Drop "[on|at|to] the" before "side of" and the viewer phrase.
+                let mut start = i;
+                if start >= 1 && w[start - 1] == "the" {
+                    start -= 1;
+                }
+                if start >= 1 && matches!(w[start - 1].as_str(), "on" | "at" | "to" | "by") {
+                    start -= 1;
+                }
+                let reference: Vec<String> = w[i + 2..from].to_vec();
+                let mut out: Vec<String> = w[..start].to_vec();
+                out.extend(strs(rel));
+                out.extend(reference);
+                out.extend(w[to..].iter().cloned());
+                w = out;
+            }
+        }
+        i += 1;
+    }
+    w
+}
+
+/// "left or right of", "on or beside": the command offers a choice of relations.
+fn offers_a_choice(w: &[String]) -> bool {
+    const DIRECTIONS: &[&str] = &[
+        "left", "right", "front", "behind", "back", "top", "on", "between", "under", "above",
+    ];
+    w.iter().enumerate().any(|(i, t)| {
+        t == "or"
+            && i >= 1
+            && DIRECTIONS.contains(&w[i - 1].as_str())
+            && w[i + 1..]
+                .iter()
+                .take(3)
+                .any(|x| DIRECTIONS.contains(&x.as_str()))
+    })
 }
 
 fn leak(s: String) -> &'static str {
@@ -414,7 +643,8 @@ fn rewrite_possessives(t: Vec<String>) -> (Vec<String>, bool) {
 }
 
 /// "the box on the left" names an object: "on the left/right" not followed by "of"/"side"
-/// becomes "leftmost"/"rightmost" (unless it is a side given after a weak cue: see `side_suffix`).
+/// becomes "leftmost"/"rightmost" (unless it is a side given after a weak cue: see `side_suffix`),
+/// and "at/in the front/back" becomes "frontmost"/"backmost".
 fn position_modifiers(w: Vec<String>) -> Vec<String> {
     let mut out = Vec::with_capacity(w.len());
     let mut i = 0;
@@ -426,6 +656,14 @@ fn position_modifiers(w: Vec<String>) -> Vec<String> {
             && matches!(side, Some("left" | "right"))
             && !matches!(next, Some("of" | "side"))
         {
+            out.push(format!("{}most", side.unwrap_or_default()));
+            i += 3;
+        } else if matches!(w[i].as_str(), "at" | "in")
+            && w.get(i + 1).is_some_and(|x| x == "the")
+            && matches!(side, Some("front" | "back"))
+            && !matches!(next, Some("of" | "side"))
+        {
+            // "the yellow one at the front": the object nearest the viewer.
             out.push(format!("{}most", side.unwrap_or_default()));
             i += 3;
         } else {
@@ -669,7 +907,8 @@ pub fn readings(command: &str) -> Result<Vec<Reading>, super::LanguageError> {
     if raw.iter().all(|t| is_punct(t)) {
         return Err(LanguageError::Empty);
     }
-    let (w, possessive) = rewrite_possessives(raw);
+    let (w, possessive) = rewrite_possessives(normalise_words(raw));
+    let choice = offers_a_choice(&w);
     let w = position_modifiers(w);
     let mut out = Vec::new();
     if let Some(r) = inverted_reading(&w) {
@@ -691,12 +930,19 @@ pub fn readings(command: &str) -> Result<Vec<Reading>, super::LanguageError> {
             first_error.get_or_insert(LanguageError::NoMovable(command.to_string(), text.clone()));
             continue;
         }
-        // The reference runs to the next punctuation (or a colon-introduced movable).
+        // The reference runs to the next punctuation (or a colon-introduced movable), or to the
+        // next strong cue: "left of the bowl and behind the plate" are two readings that
+        // compete, not one reference "the bowl and behind the plate".
+        let next_strong = found
+            .iter()
+            .find(|c| c.0 > *start && matches!(c.2, Cue::Strong(_)))
+            .map(|c| c.0 - (start + len));
         let tail: Vec<String> = w[start + len..].to_vec();
         let stop = tail
             .iter()
             .position(|t| is_punct(t) && t != "(")
-            .unwrap_or(tail.len());
+            .unwrap_or(tail.len())
+            .min(next_strong.unwrap_or(usize::MAX));
         let mut reference: Vec<String> = tail[..stop]
             .iter()
             .take_while(|t| !REFERENCE_STOP.contains(&t.as_str()))
@@ -744,6 +990,10 @@ pub fn readings(command: &str) -> Result<Vec<Reading>, super::LanguageError> {
         };
         if possessive {
             score = score.min(0.92);
+        }
+        if choice {
+            score = score.min(0.4);
+            why.push_str(", but the command offers a choice (\"or\")");
         }
         // A trailing side phrase agreeing with a strong cue ("before the bowl, on the near side").
         let after_text = join(&after);
@@ -892,5 +1142,92 @@ mod tests {
             best("put the mug next to the bowl on the left").2,
             Relation::LeftOf
         );
+    }
+
+    #[test]
+    fn run_together_and_derived_relation_words_read_as_their_parts() {
+        for (cmd, rel) in [
+            ("put the mug infront of the bowl", Relation::InFrontOf),
+            ("put the mug ontop of the bowl", Relation::OnTopOf),
+            (
+                "put the mug on the lefthand side of the bowl",
+                Relation::LeftOf,
+            ),
+            ("put the mug on the backside of the bowl", Relation::Behind),
+            ("put the mug rightward of the bowl", Relation::RightOf),
+            ("put the mug rearwards of the bowl", Relation::Behind),
+            ("put the mug frontward of the bowl", Relation::InFrontOf),
+            ("put the mug to the rear of the bowl", Relation::Behind),
+            ("put the mug beyond the bowl", Relation::Behind),
+            (
+                "put the mug betwixt the bowl and the plate",
+                Relation::Between,
+            ),
+            (
+                "put the mug on the upper side of the plate",
+                Relation::OnTopOf,
+            ),
+        ] {
+            assert_eq!(best(cmd).2, rel, "{cmd}");
+        }
+        // Lexicon words that look like two parts stay whole.
+        assert_eq!(best("put the mug onto the plate").2, Relation::OnTopOf);
+        assert_eq!(best("put the mug behind the plate").2, Relation::Behind);
+    }
+
+    #[test]
+    fn any_light_preposition_and_side_noun_build_a_direction_phrase() {
+        for (cmd, rel) in [
+            (
+                "place the mug at the left edge of the bowl",
+                Relation::LeftOf,
+            ),
+            (
+                "put the mug by the front edge of the bowl",
+                Relation::InFrontOf,
+            ),
+            ("put the mug by the back edge of the bowl", Relation::Behind),
+            (
+                "set the mug along the right flank of the bowl",
+                Relation::RightOf,
+            ),
+            ("put the mug in the back of the bowl", Relation::Behind),
+        ] {
+            let (_, refs, got) = best(cmd);
+            assert_eq!((got, refs), (rel, vec!["the bowl".to_string()]), "{cmd}");
+        }
+    }
+
+    #[test]
+    fn the_side_named_by_the_viewer_is_front_or_behind() {
+        let (_, refs, rel) = best("put the mug on the side of the bowl facing me");
+        assert_eq!(
+            (rel, refs),
+            (Relation::InFrontOf, vec!["the bowl".to_string()])
+        );
+        assert_eq!(
+            best("put the mug on the side of the bowl away from the camera").2,
+            Relation::Behind
+        );
+        assert_eq!(
+            best("put the mug towards me from the bowl").2,
+            Relation::InFrontOf
+        );
+    }
+
+    #[test]
+    fn a_choice_or_two_relations_are_never_confident() {
+        for cmd in [
+            "put the mug to the left or the right of the bowl",
+            "put the mug to the left of the bowl and behind the plate",
+        ] {
+            let r = readings(cmd).unwrap();
+            let confident: Vec<&Reading> =
+                r.iter().filter(|r| r.score >= CONFIDENT_SCORE).collect();
+            let rival = confident
+                .iter()
+                .any(|x| x.relation != confident[0].relation);
+            assert!(confident.is_empty() || rival, "{cmd}: {r:?}");
+        }
     }
 }
