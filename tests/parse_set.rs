@@ -258,6 +258,12 @@ fn blind_set_1_parses_without_a_silent_wrong_parse() {
     check("parse-blind-1.tsv", 190, 95.0);
 }
 
+/// Blind set 2, written after set 1's fixes (README: its first-run score).
+#[test]
+fn blind_set_2_parses_without_a_silent_wrong_parse() {
+    check("parse-blind-2.tsv", 120, 97.0);
+}
+
 #[test]
 fn an_uncertain_parse_lists_its_readings() {
     let scene = desk_scene();

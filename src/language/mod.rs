@@ -14,6 +14,20 @@ pub use parse::{readings, Reading, COMPETITOR_GAP, CONFIDENT_SCORE};
 const DETERMINERS: &[&str] = &[
     "the", "a", "an", "that", "this", "those", "these", "one", "object", "thing", "item",
 ];
+/// Nouns of a shape or a kind of packaging, which people use for any object of that look.
+const SHAPE_NOUNS: &[&str] = &[
+    "box",
+    "boxes",
+    "block",
+    "cube",
+    "package",
+    "packet",
+    "pack",
+    "container",
+    "carton",
+    "tub",
+    "tin",
+];
 const SIZE_SMALL: &[&str] = &["small", "smaller", "smallest", "little", "tiny"];
 const SIZE_LARGE: &[&str] = &[
     "big", "bigger", "biggest", "large", "larger", "largest", "huge",
@@ -277,6 +291,22 @@ fn head_candidates<'s>(
                 .all(|c| o.color_name == **c || (c.as_str() == "gray" && o.color_name == "grey"))
         })
         .collect();
+    // "the small yellow box": a shape noun that names no object of that colour is a shape word
+    // (the cheese block is the small yellow box; "box" names only the juice box).
+    if candidates.is_empty()
+        && !nouns.is_empty()
+        && nouns.iter().all(|n| SHAPE_NOUNS.contains(&n.as_str()))
+    {
+        candidates = scene
+            .objects
+            .iter()
+            .filter(|o| {
+                colors.iter().all(|c| {
+                    o.color_name == **c || (c.as_str() == "gray" && o.color_name == "grey")
+                })
+            })
+            .collect();
+    }
     if nouns.is_empty() && colors.is_empty() && pick.is_none() && !small && !large {
         return Err(unknown());
     }

@@ -320,7 +320,7 @@ fn viewer_sides(mut w: Vec<String>) -> Vec<String> {
                 .unwrap_or(w.len());
             let found = (i + 2..end).find_map(|j| {
                 let (rel, len) = match w[j].as_str() {
-                    "facing" | "toward" | "towards" | "nearest" | "closest" => {
+                    "facing" | "faces" | "face" | "toward" | "towards" | "nearest" | "closest" => {
                         (["in", "front", "of"].as_slice(), 1)
                     }
                     "away" if w.get(j + 1).is_some_and(|x| x == "from") => {
@@ -341,7 +341,14 @@ fn viewer_sides(mut w: Vec<String>) -> Vec<String> {
                 if start >= 1 && matches!(w[start - 1].as_str(), "on" | "at" | "to" | "by") {
                     start -= 1;
                 }
-                let reference: Vec<String> = w[i + 2..from].to_vec();
+                // "the side of the bowl that faces me": the relative pronoun goes too.
+                let mut reference: Vec<String> = w[i + 2..from].to_vec();
+                while reference
+                    .last()
+                    .is_some_and(|x| matches!(x.as_str(), "that" | "which" | "is"))
+                {
+                    reference.pop();
+                }
                 let mut out: Vec<String> = w[..start].to_vec();
                 out.extend(strs(rel));
                 out.extend(reference);
@@ -354,6 +361,75 @@ fn viewer_sides(mut w: Vec<String>) -> Vec<String> {
     w
 }
 
+/// Words of a trailing viewpoint phrase ("from my side", "as I see it", "from where I stand").
+const VIEWPOINT_WORDS: &[&str] = &[
+    "from",
+    "as",
+    "my",
+    "our",
+    "your",
+    "me",
+    "i",
+    "you",
+    "we",
+    "side",
+    "view",
+    "viewpoint",
+    "perspective",
+    "angle",
+    "point",
+    "of",
+    "here",
+    "where",
+    "stand",
+    "standing",
+    "am",
+    "sit",
+    "see",
+    "it",
+    "look",
+    "looking",
+    "at",
+    "seen",
+    "the",
+    "camera",
+    "viewer",
+    "position",
+    "is",
+    "are",
+    "this",
+    "end",
+];
+
+/// Drops a trailing viewpoint phrase from a reference ("the bowl from my side" -> "the bowl"):
+/// the relations are the viewer's already. It starts at "from" or "as" and holds only
+/// viewpoint words, one of them a viewer or a view.
+fn strip_viewpoint(reference: &mut Vec<String>) {
+    let Some(start) = (1..reference.len()).find(|&k| {
+        matches!(reference[k].as_str(), "from" | "as")
+            && reference[k..]
+                .iter()
+                .all(|x| VIEWPOINT_WORDS.contains(&x.as_str()))
+            && reference[k + 1..].iter().any(|x| {
+                matches!(
+                    x.as_str(),
+                    "my" | "me"
+                        | "i"
+                        | "you"
+                        | "your"
+                        | "we"
+                        | "our"
+                        | "here"
+                        | "camera"
+                        | "viewer"
+                )
+            })
+    }) else {
+        return;
+    };
+    reference.truncate(start);
+}
+
 /// "left or right of", "on or beside": the command offers a choice of relations.
 fn offers_a_choice(w: &[String]) -> bool {
     const DIRECTIONS: &[&str] = &[
@@ -362,7 +438,7 @@ fn offers_a_choice(w: &[String]) -> bool {
     w.iter().enumerate().any(|(i, t)| {
         t == "or"
             && i >= 1
-            && DIRECTIONS.contains(&w[i - 1].as_str())
+            && (DIRECTIONS.contains(&w[i - 1].as_str()) || w[i - 1] == "of")
             && w[i + 1..]
                 .iter()
                 .take(3)
@@ -925,7 +1001,13 @@ pub fn readings(command: &str) -> Result<Vec<Reading>, super::LanguageError> {
         if *cue == Cue::Weak && strong_count > 0 {
             continue;
         }
-        let head = movable_phrase(&w[..*start], &w[start + len..]);
+        // The movable is named before every relation phrase: "put the mug behind the bowl and
+        // to the right of the plate" moves "the mug" in both readings, which then compete.
+        let head_end = found
+            .iter()
+            .find(|c| matches!(c.2, Cue::Strong(_)) && c.0 < *start)
+            .map_or(*start, |c| c.0);
+        let head = movable_phrase(&w[..head_end], &w[start + len..]);
         if !has_content(&head) {
             first_error.get_or_insert(LanguageError::NoMovable(command.to_string(), text.clone()));
             continue;
@@ -948,6 +1030,7 @@ pub fn readings(command: &str) -> Result<Vec<Reading>, super::LanguageError> {
             .take_while(|t| !REFERENCE_STOP.contains(&t.as_str()))
             .cloned()
             .collect();
+        strip_viewpoint(&mut reference);
         let after: Vec<String> = tail[stop..].to_vec();
         let mut score: f32 = 0.95;
         let mut why = format!("\"{text}\"");
@@ -995,6 +1078,7 @@ pub fn readings(command: &str) -> Result<Vec<Reading>, super::LanguageError> {
             score = score.min(0.4);
             why.push_str(", but the command offers a choice (\"or\")");
         }
+
         // A trailing side phrase agreeing with a strong cue ("before the bowl, on the near side").
         let after_text = join(&after);
         let disagrees = match relation {
@@ -1213,6 +1297,25 @@ mod tests {
             best("put the mug towards me from the bowl").2,
             Relation::InFrontOf
         );
+        let (_, refs, rel) = best("place the mug on the side of the bowl that faces me");
+        assert_eq!(
+            (rel, refs),
+            (Relation::InFrontOf, vec!["the bowl".to_string()])
+        );
+    }
+
+    #[test]
+    fn a_trailing_viewpoint_is_not_part_of_the_reference() {
+        for cmd in [
+            "put the mug to the right of the bowl from my side",
+            "put the mug to the right of the bowl as I see it",
+            "put the mug to the right of the bowl from where I stand",
+            "put the mug to the right of the bowl from the camera's point of view",
+        ] {
+            let r = readings(cmd).unwrap().remove(0);
+            assert_eq!(r.references, vec!["the bowl".to_string()], "{cmd}");
+            assert!(r.score >= CONFIDENT_SCORE, "{cmd}: {r:?}");
+        }
     }
 
     #[test]
@@ -1220,6 +1323,8 @@ mod tests {
         for cmd in [
             "put the mug to the left or the right of the bowl",
             "put the mug to the left of the bowl and behind the plate",
+            "put the mug in front of or behind the bowl",
+            "put the mug behind the bowl and to the right of the plate",
         ] {
             let r = readings(cmd).unwrap();
             let confident: Vec<&Reading> =
