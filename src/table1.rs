@@ -28,6 +28,9 @@ struct Manifest {
     rows: Vec<RowEntry>,
     #[serde(default)]
     deltas: Vec<DeltaEntry>,
+    /// Two models (or recipes) on the same instances: `with` is the earlier, `without` the newer.
+    #[serde(default)]
+    comparisons: Vec<DeltaEntry>,
     /// Reports whose overall success is also shown as the former protocol scored it: pose
     /// accuracy at the sampled pose instead of after the settle (paired by construction).
     #[serde(default)]
@@ -218,59 +221,74 @@ pub fn render(root: &Path) -> Result<String, TableError> {
             "| `{f}` | {pose} | {pose_p} | {overall} | {overall_p} |\n"
         ));
     }
-    if !manifest.deltas.is_empty() {
-        s.push_str("\nWhat each former oracle was worth (overall success on the same instances and seeds; exact McNemar):\n\n| oracle | with it | without it | change | instances won / lost without it | p |\n|---|---|---|---|---|---|\n");
-    }
-    {
-        for d in &manifest.deltas {
-            let a: Report = read(&dir.join(&d.with))?;
-            let b: Report = read(&dir.join(&d.without))?;
-            let (with, without) = (&a.overall.overall, &b.overall.overall);
-            let paired = a.results.len() == b.results.len()
-                && a.results
-                    .iter()
-                    .zip(&b.results)
-                    .all(|(x, y)| x.index == y.index);
-            let (won, lost) = if paired {
-                a.results
-                    .iter()
-                    .zip(&b.results)
-                    .fold((0, 0), |(w, l), (x, y)| {
-                        (
-                            w + (!x.success && y.success) as u64,
-                            l + (x.success && !y.success) as u64,
-                        )
-                    })
-            } else {
-                (0, 0)
-            };
-            s.push_str(&format!(
-                "| {} | {:.1}% ({}/{}) | {:.1}% ({}/{}) | {:+.1} points | {} | {} |\n",
-                d.what,
-                with.rate * 100.0,
-                with.hits,
-                with.n,
-                without.rate * 100.0,
-                without.hits,
-                without.n,
-                (without.rate - with.rate) * 100.0,
-                if paired {
-                    format!("+{won} / -{lost}")
-                } else {
-                    "not paired (different instances)".into()
-                },
-                if paired {
-                    p_value(mcnemar_exact(won, lost))
-                } else {
-                    "—".into()
-                },
-            ));
+    let tables = [
+        (
+            &manifest.comparisons,
+            "\nThis model against the one committed before it (overall success on the same instances and seeds; exact McNemar):\n\n| comparison | before | now | change | instances won / lost now | p |\n|---|---|---|---|---|---|\n",
+        ),
+        (
+            &manifest.deltas,
+            "\nWhat each former oracle was worth (overall success on the same instances and seeds; exact McNemar):\n\n| oracle | with it | without it | change | instances won / lost without it | p |\n|---|---|---|---|---|---|\n",
+        ),
+    ];
+    for (entries, header) in tables {
+        if !entries.is_empty() {
+            s.push_str(header);
+        }
+        for d in entries {
+            s.push_str(&delta_row(&dir, d)?);
         }
     }
     s.push_str(
         "\nEvery row's command is in its report (`command`), with the model, seed and settings.\n",
     );
     Ok(s)
+}
+
+/// One paired row: `d.with` against `d.without` on overall success.
+fn delta_row(dir: &Path, d: &DeltaEntry) -> Result<String, TableError> {
+    let a: Report = read(&dir.join(&d.with))?;
+    let b: Report = read(&dir.join(&d.without))?;
+    let (with, without) = (&a.overall.overall, &b.overall.overall);
+    let paired = a.results.len() == b.results.len()
+        && a.results
+            .iter()
+            .zip(&b.results)
+            .all(|(x, y)| x.index == y.index);
+    let (won, lost) = if paired {
+        a.results
+            .iter()
+            .zip(&b.results)
+            .fold((0, 0), |(w, l), (x, y)| {
+                (
+                    w + (!x.success && y.success) as u64,
+                    l + (x.success && !y.success) as u64,
+                )
+            })
+    } else {
+        (0, 0)
+    };
+    Ok(format!(
+        "| {} | {:.1}% ({}/{}) | {:.1}% ({}/{}) | {:+.1} points | {} | {} |\n",
+        d.what,
+        with.rate * 100.0,
+        with.hits,
+        with.n,
+        without.rate * 100.0,
+        without.hits,
+        without.n,
+        (without.rate - with.rate) * 100.0,
+        if paired {
+            format!("+{won} / -{lost}")
+        } else {
+            "not paired (different instances)".into()
+        },
+        if paired {
+            p_value(mcnemar_exact(won, lost))
+        } else {
+            "—".into()
+        },
+    ))
 }
 
 fn splice(doc: &str, block: &str, path: &Path) -> Result<String, TableError> {

@@ -5,7 +5,7 @@ mod common;
 
 use sport_viz::geometry::{pose9_from_pose, Vec3};
 use sport_viz::model::ddpm::{DenoiseObserver, NoiseSource, PoseVec, Schedule};
-use sport_viz::model::sport::{default_model_dir, SportModel};
+use sport_viz::model::sport::{default_model_dir, HeightTarget, SportModel};
 use sport_viz::model::ModelError;
 use sport_viz::pipeline::{self, RunOptions};
 use sport_viz::sampler::diffusion::DiffusionSampler;
@@ -414,6 +414,46 @@ fn an_ablation_export_samples_from_rust() {
         steps.1, 1,
         "one movable pose per step (references are denoised, not reported)"
     );
+}
+
+/// An above-support export (`--height above-support`, `geometry::support`): Rust reads
+/// `sport.height` and decodes a sampled z as the height above the seen clouds under the sampled
+/// xy, so the same vector rests on a reference over it and on the table away from everything.
+#[test]
+fn an_above_support_export_decodes_the_height_on_the_seen_clouds() {
+    let (_dir, model) = train_and_export(&["--height", "above-support"]);
+    let mut s = DiffusionSampler::load(&model).expect("above-support export loads");
+    assert_eq!(s.model.meta.height, HeightTarget::AboveSupport);
+    let inputs = scene_inputs(&mut s, "scenes/demo.mcap", DEMO_CMD);
+    let (map, _) = inputs
+        .support
+        .as_ref()
+        .expect("the model keeps a support map");
+    assert!(
+        !map.is_empty(),
+        "the other objects' clouds fill the height map"
+    );
+    let meta = s.model.meta.clone();
+    let at = |x: f32, y: f32| -> f32 {
+        let v: PoseVec = [x, y, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+        inputs.world_from_object(&meta, &v).unwrap().translation.z
+    };
+    let plate = (0..inputs.objects())
+        .find(|&k| inputs.object_type[k] == sport_viz::model::sport::TYPE_REFERENCE)
+        .unwrap();
+    let (px, py) = (inputs.poses[plate * 9], inputs.poses[plate * 9 + 1]);
+    let on_plate = at(px, py);
+    assert!(
+        on_plate > 0.005,
+        "over the plate the goal rests on its seen top, not on the table: z = {on_plate}"
+    );
+    assert!(
+        at(px + 4.0, py + 4.0).abs() < 1e-6,
+        "1 m away it rests on the table"
+    );
+    let report = pipeline::run_with(&demo(), DEMO_CMD, &RunOptions::default(), &mut s, &mut ())
+        .expect("samples");
+    assert!(report.goal_pose.translation.is_finite());
 }
 
 struct StepCount(usize, usize);

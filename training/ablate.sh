@@ -4,8 +4,10 @@
 # 1,200 unseen-object instances (`sport-viz eval --json`), then one table with exact McNemar
 # tests against the paper-faithful row. Resumable: finished runs and evaluations are kept.
 #
-#   bash training/ablate.sh                    # every arm, 500 steps each
+#   bash training/ablate.sh                    # the lever arms, 500 steps each
 #   ARMS="paper-faithful full" bash training/ablate.sh
+#   ARMS="support free-references train-text-encoder fraction-50 fraction-25 fraction-10" \
+#     STEPS=5000 bash training/ablate.sh       # the paper's ablation rows at the final budget
 #   STEPS=750 THREADS=1 bash training/ablate.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,12 +21,19 @@ ARMS=${ARMS:-"paper-faithful canonical canonical-x0 canonical-x0-ema full world-
 EVAL_FLAGS=${EVAL_FLAGS:-"--text raw"}
 flags() {
   case "$1" in
-    paper-faithful) echo "--paper-faithful" ;;                      # world frame, epsilon, no EMA, no aux loss
-    canonical) echo "--frame canonical --prediction eps --ema-decay 0 --relation-loss 0" ;;
-    canonical-x0) echo "--frame canonical --prediction x0 --ema-decay 0 --relation-loss 0" ;;
-    canonical-x0-ema) echo "--frame canonical --prediction x0 --relation-loss 0" ;;
-    full) echo "" ;;                                                 # the committed recipe (train.py defaults)
-    world-x0-ema-relation) echo "--frame world" ;;                   # the committed recipe without the frame
+    paper-faithful) echo "--paper-faithful" ;;                      # world frame, epsilon, no EMA, no aux loss, absolute z
+    canonical) echo "--frame canonical --prediction eps --ema-decay 0 --relation-loss 0 --height absolute" ;;
+    canonical-x0) echo "--frame canonical --prediction x0 --ema-decay 0 --relation-loss 0 --height absolute" ;;
+    canonical-x0-ema) echo "--frame canonical --prediction x0 --relation-loss 0 --height absolute" ;;
+    full) echo "--height absolute" ;;                                # the recipe before the height target
+    world-x0-ema-relation) echo "--frame world --height absolute" ;; # that recipe without the frame
+    support) echo "" ;;                                              # today's recipe (train.py defaults)
+    # The paper's own ablation rows, on today's recipe:
+    free-references) echo "--free-references" ;;                    # "Poses-train": references noised too
+    train-text-encoder) echo "--train-text-encoder" ;;              # "BERT-train": the text encoder fine-tuned
+    fraction-50) echo "--fraction 0.5" ;;
+    fraction-25) echo "--fraction 0.25" ;;
+    fraction-10) echo "--fraction 0.1" ;;
     *) echo "unknown arm '$1'" >&2; exit 2 ;;
   esac
 }

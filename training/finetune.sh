@@ -5,7 +5,8 @@
 # DDPM, the command as written, no guidance), so an arm is chosen before anything is measured on
 # the reported seed. Resumable: finished runs and evaluations are kept.
 #
-#   bash training/finetune.sh                       # arms "continue" and "physics", 750 steps
+#   bash training/finetune.sh                       # arms "committed", "continue", "physics", 750 steps
+#   ARMS=height bash training/finetune.sh           # z as the height above the seen support
 #   ARMS=physics STEPS=500 bash training/finetune.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,8 +20,9 @@ BIN=$CARGO_TARGET_DIR/release/sport-viz
 flags() {
   case "$1" in
     committed) echo "" ;;                                  # no training: the baseline
-    continue) echo "" ;;                                   # the same recipe, more steps (the control)
-    physics) echo "--physics-loss 10 --physics-max-t 50" ;; # + the realism loss on x0
+    continue) echo "--height absolute" ;;                  # the same recipe, more steps (the control)
+    physics) echo "--height absolute --physics-loss 10 --physics-max-t 50" ;; # + the realism loss on x0
+    height) echo "--height above-support" ;;               # z above the seen support (support.py)
     *) echo "unknown arm '$1'" >&2; exit 2 ;;
   esac
 }

@@ -2,12 +2,17 @@
 # Reproduces the committed model (models/sport-minilm) from nothing: generates the 40K-instance
 # training set, trains, exports and checks the ONNX graphs. Every stage resumes: run it again
 # after an interruption and it goes on where it stopped (complete shards are kept, training
-# resumes from runs/sport-minilm/checkpoint.pt).
+# resumes from $RUN/checkpoint.pt).
 #
-# The recipe (train.py's defaults; the model card's ablation table measures each lever):
-# canonical scene frame, x0 prediction, EMA weights (decay 0.995), the training-only auxiliary
-# relation loss (x 0.1); Adam at 3e-4 for WARMUP_STEPS, then 1e-4 to STEPS (a step schedule).
-# The paper-faithful recipe is `--paper-faithful` (see training/ablate.sh).
+# The recipe, two stages (the model card's "Training" and its ablation and probe tables measure
+# each lever): stage 1 is the recipe of 2026-12-14 (canonical scene frame, x0 prediction, EMA
+# weights with decay 0.995, the training-only auxiliary relation loss x 0.1, the movable z
+# absolute; Adam 3e-4 for 1,750 steps, then 1e-4 to 2,000); stage 2 goes on from stage 1's EMA
+# weights for 750 steps at 1e-4 with the movable z as its height above the seen support
+# (`--height above-support`, support.py), the lever that lifted "on top of" from 27% to 78% on
+# the dev seed. (The same recipe from scratch for 5,000 steps was measured and is worse: model
+# card, "Fine-tuning probes".) The committed stage 1 was trained on the 2026-12-14 generator's
+# data, which today's generator no longer makes; this script trains both stages on today's.
 #
 #   bash training/reproduce.sh                 # CPU, 2 threads (what made the committed model)
 #   THREADS=16 bash training/reproduce.sh      # more cores
@@ -15,19 +20,23 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/train}
-RUN=${RUN:-runs/sport-minilm}
-WARMUP_STEPS=${WARMUP_STEPS:-1750}  # the committed model: 1,750 steps at lr 3e-4 ...
-STEPS=${STEPS:-2000}                # ... then on to 2,000 at 1e-4
+STAGE1=${STAGE1:-runs/sport-minilm-stage1}
+RUN=${RUN:-runs/sport-minilm-stage2}
 THREADS=${THREADS:-2}
 bash .ci/setup
 cargo run --release -- gen --split train --instances 40000 --out "$DATA"
-(cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --out "../$RUN" \
-  --steps "$WARMUP_STEPS" --batch 64 --draws 8 --lr 3e-4 --threads "$THREADS")
-(cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --out "../$RUN" \
-  --steps "$STEPS" --batch 64 --draws 8 --lr 1e-4 --threads "$THREADS")
+train() { (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --batch 64 --draws 8 \
+  --threads "$THREADS" "$@"); }
+train --out "../$STAGE1" --height absolute --steps 1750 --lr 3e-4
+train --out "../$STAGE1" --height absolute --steps 2000 --lr 1e-4
+[ -s "$STAGE1/model/model.pt" ] || (cd training && ../.venv/bin/python -m sport_train.export \
+  --checkpoint "../$STAGE1/checkpoint.pt" --out "../$STAGE1/model")
+train --out "../$RUN" --height above-support --steps 750 --lr 1e-4 --init-from "../$STAGE1/model/model.pt"
 # --guidance 1: the Rust sampler's default physics guidance (model card: with and without).
 (cd training && ../.venv/bin/python -m sport_train.export --checkpoint "../$RUN/checkpoint.pt" \
   --out ../models/sport-minilm --guidance 1)
 cp "$RUN/log.jsonl" models/sport-minilm/training-log.jsonl
 cp "$RUN/config.json" models/sport-minilm/training-config.json
+cp "$STAGE1/log.jsonl" models/sport-minilm/training-log-stage1.jsonl
+cp "$STAGE1/config.json" models/sport-minilm/training-config-stage1.json
 echo "done: models/sport-minilm (evaluate with: cargo run --release -- eval --instances 1200)"

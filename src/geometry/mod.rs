@@ -9,6 +9,7 @@
 
 mod mesh;
 mod pose;
+pub mod support;
 
 pub use mesh::{Aabb, Mesh, Shape, ShapeError};
 pub use pose::{

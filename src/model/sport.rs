@@ -12,6 +12,7 @@ use super::ddpm::{NoisePredictor, PoseVec, Schedule, POSE_DIM};
 use super::runtime::{self, port};
 use super::text::{TextStates, TEXT_DIM};
 use super::ModelError;
+use crate::geometry::support::SupportMap;
 use crate::geometry::{pose9_from_pose, pose_from_pose9, Pose3, Vec2, Vec3};
 use crate::pipeline::Role;
 use crate::relation::ViewFrame;
@@ -51,6 +52,18 @@ pub struct ModelMeta {
     pub prediction: String,
     /// The physics guidance scale the sampler uses by default (`sport.guidance`; absent: none).
     pub guidance: Option<f32>,
+    /// What the movable pose's z means (`sport.height`; absent = absolute).
+    pub height: HeightTarget,
+}
+
+/// What the z of the movable object's pose vector means.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HeightTarget {
+    /// The frame origin's height above the table (the paper).
+    Absolute,
+    /// The height above where the object would rest on the seen clouds under it
+    /// ([`crate::geometry::support`]); decoded with the scene's clouds.
+    AboveSupport,
 }
 
 /// The frame of the poses the model reads and writes.
@@ -81,6 +94,10 @@ pub struct SceneInputs {
     pub ids: Vec<u16>,
     /// Where the model's frame is: identity for world-frame models.
     pub world_from_model: Pose3,
+    /// For [`HeightTarget::AboveSupport`] models: the other objects' clouds as a height map in
+    /// the model frame, and the movable cloud in its own frame (the graphs' points). Built from
+    /// the observed poses, also for free-reference models (as their training targets were).
+    pub support: Option<(SupportMap, Vec<Vec3>)>,
 }
 
 impl SceneInputs {
@@ -88,13 +105,22 @@ impl SceneInputs {
         self.object_type.len()
     }
 
-    /// A sampled (normalised) vector as the object's pose in the world.
+    /// A sampled (normalised) vector as the object's pose in the world; an above-support
+    /// height is decoded on the seen surfaces under the sampled xy and rotation.
     pub fn world_from_object(
         &self,
         meta: &ModelMeta,
         v: &PoseVec,
     ) -> Result<Pose3, crate::geometry::Pose9Error> {
-        Ok(self.world_from_model * pose_from_pose9(&meta.denormalise(v))?)
+        let mut model_from_object = pose_from_pose9(&meta.denormalise(v))?;
+        if let Some((map, cloud)) = &self.support {
+            model_from_object.translation.z += map.resting_z_m(
+                cloud,
+                model_from_object.rotation,
+                model_from_object.translation.truncate(),
+            );
+        }
+        Ok(self.world_from_model * model_from_object)
     }
 }
 
@@ -166,7 +192,7 @@ fn meta_of(session: &Session, path: &Path) -> Result<ModelMeta, ModelError> {
             .parse::<u64>()
             .map_err(|e| bad(format!("{key}: {e}")))
     };
-    Ok(ModelMeta {
+    let meta = ModelMeta {
         schedule,
         translation_scale_m,
         points_per_object: int("sport.points_per_object")? as usize,
@@ -200,6 +226,15 @@ fn meta_of(session: &Session, path: &Path) -> Result<ModelMeta, ModelError> {
                     })?,
             ),
         },
+        height: match md.custom("sport.height").as_deref() {
+            None | Some("absolute") => HeightTarget::Absolute,
+            Some("above-support") => HeightTarget::AboveSupport,
+            Some(other) => {
+                return Err(bad(format!(
+                    "sport.height is '{other}', expected 'absolute' or 'above-support'"
+                )))
+            }
+        },
         free_references: match get("sport.noised")?.as_str() {
             "movable" => false,
             "free-references" => true,
@@ -209,7 +244,8 @@ fn meta_of(session: &Session, path: &Path) -> Result<ModelMeta, ModelError> {
                 )))
             }
         },
-    })
+    };
+    Ok(meta)
 }
 
 impl ModelMeta {
@@ -322,6 +358,8 @@ impl SportModel {
         let mut poses = Vec::new();
         let mut ids = Vec::new();
         let mut movable_slot = None;
+        let mut seen_in_model: Vec<Vec<Vec3>> = Vec::new();
+        let mut movable_cloud = Vec::new();
         for (slot, (id, role, pts)) in clouds.iter().enumerate() {
             if pts.is_empty() {
                 return Err(ModelError::Inputs(format!(
@@ -330,10 +368,19 @@ impl SportModel {
             }
             let pose = pose_of(id)?;
             let object_from_world = pose.inverse();
+            if *role != Role::Movable {
+                seen_in_model.push(Vec::with_capacity(p));
+            }
             // Repeat the last points when an object shows fewer than p (as the shards do).
             for k in 0..p {
-                let q = object_from_world * pts[k.min(pts.len() - 1)];
+                let point = pts[k.min(pts.len() - 1)];
+                let q = object_from_world * point;
                 out_clouds.extend_from_slice(&q.to_array());
+                if *role == Role::Movable {
+                    movable_cloud.push(q);
+                } else if let Some(seen) = seen_in_model.last_mut() {
+                    seen.push(model_from_world * point);
+                }
             }
             types.push(match role {
                 Role::Movable => TYPE_MOVABLE,
@@ -373,6 +420,10 @@ impl SportModel {
             noised_slots,
             ids,
             world_from_model,
+            support: (self.meta.height == HeightTarget::AboveSupport).then(|| {
+                let map = SupportMap::from_objects(seen_in_model.iter().map(|c| &c[..]));
+                (map, movable_cloud)
+            }),
         })
     }
 

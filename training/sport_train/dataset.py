@@ -69,10 +69,12 @@ class PlacementData:
     """All instances of a dataset folder, ready to batch."""
 
     def __init__(self, folder, points=128, encoder_factory=None, fraction=1.0, progress=True, tokens=False,
-                 frame="world"):
+                 frame="world", height="absolute"):
         """`tokens`: keep token ids instead of cached frozen states (trainable text encoder).
         `frame`: "world" (the table frame of the shards) or "canonical" (`frame.py`): poses and
-        camera moved into the reference-centred, view-aligned frame; clouds do not change."""
+        camera moved into the reference-centred, view-aligned frame; clouds do not change.
+        `height`: "absolute" or "above-support" (`support.py`): the movable goal's z becomes its
+        height above where it would rest on the other objects' seen clouds."""
         tensors, instances = load_dataset(folder)
         n = len(instances)
         if fraction < 1.0:  # the "fraction of data" ablation: a deterministic prefix
@@ -96,6 +98,13 @@ class PlacementData:
         elif frame != "world":
             raise ValueError(f"frame {frame!r}: expected 'world' or 'canonical'")
         self.frame = frame
+        from .support import HEIGHTS, resting_z
+
+        if height not in HEIGHTS:
+            raise ValueError(f"height {height!r}: expected one of {list(HEIGHTS)}")
+        if height == "above-support":
+            poses[mov, 2] -= resting_z(self.clouds, poses, types)
+        self.height = height
         self.poses = poses
         self.relation = tensors["relation"].astype(np.int64)
         sentences = [i["instruction"] for i in instances]

@@ -50,7 +50,7 @@ def linear_betas(steps=200, beta_start=1e-4, beta_end=0.02):
 class ModelConfig:
     def __init__(self, d_model=128, shape_dim=64, heads=4, layers=4, ff=256, dropout=0.0,
                  steps=200, beta_start=1e-4, beta_end=0.02, translation_scale_m=(0.25, 0.25, 0.05),
-                 point_encoder="pointnet", frame="world", prediction="eps"):
+                 point_encoder="pointnet", frame="world", prediction="eps", height="absolute"):
         if point_encoder not in POINT_ENCODERS:
             raise ValueError(f"point_encoder {point_encoder!r}: expected one of {sorted(POINT_ENCODERS)}")
         if frame not in FRAMES:
@@ -73,6 +73,11 @@ class ModelConfig:
         # exported denoiser outputs the noise, so the Rust sampler runs Algorithm 1 unchanged.
         self.frame = frame
         self.prediction = prediction
+        # What the movable pose's z means (support.py): the data is transformed, the network is
+        # the same, and the Rust sampler decodes the height on the scene's clouds.
+        if height not in ("absolute", "above-support"):
+            raise ValueError(f"height {height!r}: expected 'absolute' or 'above-support'")
+        self.height = height
 
     def to_dict(self):
         return dict(self.__dict__)

@@ -58,6 +58,9 @@ def parse_args(argv=None):
                    help="pose frame: canonical (reference-centred, view-aligned; frame.py) or world")
     p.add_argument("--prediction", choices=list(PREDICTIONS), default="x0",
                    help="what the head predicts: x0 (the clean pose) or eps (the noise, the paper)")
+    p.add_argument("--height", choices=["absolute", "above-support"], default="above-support",
+                   help="the movable z target: its height above where it would rest on the other objects' "
+                        "seen clouds (support.py; decoded by the Rust sampler), or absolute (the paper)")
     p.add_argument("--ema-decay", type=float, default=0.995,
                    help="exponential moving average of the weights, exported and validated (0: off)")
     p.add_argument("--relation-loss", type=float, default=0.1,
@@ -71,11 +74,15 @@ def parse_args(argv=None):
                    help="start a new run from these weights (a model folder's model.pt or a checkpoint.pt); "
                         "ignored when the run resumes")
     p.add_argument("--paper-faithful", action="store_true",
-                   help="the paper's recipe: --frame world --prediction eps --ema-decay 0 --relation-loss 0")
+                   help="the paper's recipe: --frame world --prediction eps --ema-decay 0 --relation-loss 0 "
+                        "--height absolute")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     if args.paper_faithful:
         args.frame, args.prediction, args.ema_decay, args.relation_loss = "world", "eps", 0.0, 0.0
+        args.height = "absolute"
+    if args.height == "above-support" and args.physics_loss > 0:
+        p.error("--physics-loss reads the movable z as absolute: add --height absolute")
     if not 0.0 <= args.ema_decay < 1.0:
         p.error(f"--ema-decay {args.ema_decay}: expected a number in [0, 1)")
     return args
@@ -163,11 +170,12 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     data = PlacementData(args.data, points=args.points, fraction=args.fraction,
                          progress=rank == 0 and not args.no_progress, tokens=args.train_text_encoder,
-                         frame=args.frame)
+                         frame=args.frame, height=args.height)
     train_idx, val_idx = split_indices(data.n, args.val_fraction, seed=args.seed)
 
     cfg = ModelConfig(d_model=args.d_model, shape_dim=args.d_model // 2, layers=args.layers,
-                      point_encoder=args.point_encoder, frame=args.frame, prediction=args.prediction)
+                      point_encoder=args.point_encoder, frame=args.frame, prediction=args.prediction,
+                      height=args.height)
     model = SportModel(cfg).to(device)
     text_encoder = None
     params = list(model.parameters())
@@ -188,7 +196,9 @@ def main(argv=None):
     torch.manual_seed(args.seed + 1000 * rank)
     if args.init_from and not ckpt_path.exists():
         init = torch.load(args.init_from, map_location=device, weights_only=False)
-        if ModelConfig.from_dict(init["config"]).to_dict() != cfg.to_dict():
+        # The height target is a reading of the same output: a model may start from either.
+        same = lambda c: {k: v for k, v in c.items() if k != "height"}
+        if same(ModelConfig.from_dict(init["config"]).to_dict()) != same(cfg.to_dict()):
             raise SystemExit(f"{args.init_from} has config {init['config']}, not {cfg.to_dict()}")
         model.load_state_dict(init["model"])
         if relation_head is not None and "relation_head" in init:

@@ -1,0 +1,76 @@
+"""The "above support" height target: the Python twin of `src/geometry/support.rs`.
+
+A model trained with `--height above-support` predicts the movable object's z as its height
+above where it would rest on the seen clouds under it, so "on top of" needs no learned stacking
+height. The rule (the module docs of support.rs state it; tests/test_support.py and the Rust unit
+tests pin the same fixture): every other object stands as a prism at its seen top (its highest
+point above the table) over the `CELL_M` cells its points fall in (a bowl is a support at its
+rim, not at its seen inside); the movable cloud and its shadow on its base
+(z = 0 of its frame), rotated as the pose says and moved to its xy, covers some cells; the object
+rests at max(height of the covered cells, 0) - (lowest rotated point).
+
+Computed in float32, in the model's frame (canonical or world), from the same points the graphs
+see (the first `points` of each cloud), as the Rust sampler does when it decodes a sample.
+"""
+import numpy as np
+
+from .data import MOVABLE
+from .pose import gram_schmidt
+
+CELL_M = 0.005  # see SUPPORT_CELL_M in support.rs for why
+HEIGHTS = ("absolute", "above-support")  # ModelConfig.height; metadata sport.height
+_OFFSET = 1 << 20  # cell indices are shifted to be non-negative before packing into one key
+
+
+def _keys(instance, xy):
+    cell = np.floor(xy.astype(np.float32) / np.float32(CELL_M)).astype(np.int64) + _OFFSET
+    return (instance.astype(np.int64) << 42) | (cell[..., 0] << 21) | cell[..., 1]
+
+
+def resting_z(clouds, poses, types):
+    """clouds (N, O, P, 3) in object frames, poses (N, O, 9) frame_from_object (the movable
+    slot: the pose to rest, of which only xy and rotation count), types (N, O) ->
+    (N,) float32: the z at which each movable object's frame rests."""
+    clouds = np.asarray(clouds, dtype=np.float32)
+    poses = np.asarray(poses, dtype=np.float64)
+    types = np.asarray(types)
+    n, o, p, _ = clouds.shape
+    mov = types == MOVABLE
+    if not np.all(mov.sum(1) == 1):
+        raise ValueError("every instance needs exactly one movable object")
+    real = np.abs(poses[..., 3:]).sum(-1) > 0
+    rot = np.broadcast_to(np.eye(3, dtype=np.float32), (n, o, 3, 3)).copy()
+    rot[real] = gram_schmidt(poses[real][:, 3:6], poses[real][:, 6:9])
+    trans = poses[..., :3].astype(np.float32)
+    # The other objects' points in the model frame, above the table.
+    world = np.einsum("noij,nopj->nopi", rot, clouds) + trans[:, :, None]
+    other = (types != MOVABLE) & (types != 0)
+    inst = np.broadcast_to(np.arange(n)[:, None, None], (n, o, p))
+    keep = other[:, :, None] & (world[..., 2] > 0) & np.all(np.isfinite(world), -1)
+    keys = _keys(inst[keep], world[keep][:, :2])
+    # Each seen cell of an object stands at the object's seen top (a prism per object): a bowl's
+    # or basket's inside is seen low, but what rests on it rests on its rim.
+    top = np.where(keep, world[..., 2], -np.inf).max(2)  # (N, O)
+    heights = np.broadcast_to(top[:, :, None], (n, o, p))[keep]
+    order = np.argsort(keys, kind="stable")
+    keys, heights = keys[order], heights[order]
+    if len(keys):
+        starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+        cell_keys, cell_top = keys[starts], np.maximum.reduceat(heights, starts)
+    else:
+        cell_keys, cell_top = keys, heights
+    # The movable cloud and its base shadow, turned and moved to its xy.
+    m_cloud = clouds[mov]  # (N, P, 3)
+    shadow = m_cloud.copy()
+    shadow[..., 2] = 0.0
+    pts = np.concatenate([m_cloud, shadow], 1)
+    turned = np.einsum("nij,npj->npi", rot[mov], pts)
+    lowest = turned[..., 2].min(1)
+    xy = turned[..., :2] + trans[mov][:, None, :2]
+    q = _keys(np.broadcast_to(np.arange(n)[:, None], xy.shape[:2]), xy).ravel()
+    at = np.searchsorted(cell_keys, q)
+    at_c = np.minimum(at, max(len(cell_keys) - 1, 0))
+    hit = (at < len(cell_keys)) & (cell_keys[at_c] == q) if len(cell_keys) else np.zeros_like(q, bool)
+    under = np.where(hit, cell_top[at_c] if len(cell_keys) else 0.0, 0.0).reshape(xy.shape[:2])
+    surface = np.maximum(under.max(1), 0.0)
+    return (surface - lowest).astype(np.float32)
