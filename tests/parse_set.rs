@@ -207,7 +207,16 @@ fn score(file: &str) -> Score {
                 g.parsed.relation.as_str(),
                 g.confidence
             )),
-            (Err(_), None) => out.exact += 1,
+            (Err(e), None) => {
+                out.exact += 1;
+                // Where a reader of last resort (a sentence encoder) would be asked.
+                if matches!(e, LanguageError::NoRelation(_)) {
+                    eprintln!(
+                        "no reading (refused, as it should be): line {}: {}",
+                        c.line, c.text
+                    );
+                }
+            }
             (Err(e), Some(_)) => out.not_parsed.push(format!(
                 "line {}: \"{}\": {}",
                 c.line,
@@ -262,6 +271,12 @@ fn blind_set_1_parses_without_a_silent_wrong_parse() {
 #[test]
 fn blind_set_2_parses_without_a_silent_wrong_parse() {
     check("parse-blind-2.tsv", 120, 97.0);
+}
+
+/// Blind set 3, written after set 2's fixes (README: its first-run score).
+#[test]
+fn blind_set_3_parses_without_a_silent_wrong_parse() {
+    check("parse-blind-3.tsv", 85, 97.0);
 }
 
 #[test]

@@ -8,7 +8,14 @@ parse_set`). A second opinion is worth keeping only if it is right where the gra
 without doubting it where it is right.
 
     cd training && ../.venv/bin/python -m sport_train.relation_probe
+    cd training && ../.venv/bin/python -m sport_train.relation_probe --fallback
+
+`--fallback` measures it as a reader of last resort, asked only where the grammar found no
+relation (`tests/data/parse-fallback-cases.tsv`): at each abstention margin, how many of the
+grammar's first-run misses it would have rescued, how many it would have got wrong, and on how
+many commands that must be refused it would have placed anyway.
 """
+import sys
 import re
 from pathlib import Path
 
@@ -43,7 +50,35 @@ def embed(enc, sentences):
     return v / np.linalg.norm(v, axis=1, keepdims=True)
 
 
+def fallback(enc, protos):
+    path = Path(__file__).resolve().parents[2] / "tests" / "data" / "parse-fallback-cases.tsv"
+    rows = [l.split("\t") for l in path.read_text().splitlines() if l and not l.startswith("#")]
+    sims = embed(enc, [masked(r[3]) for r in rows]) @ protos.T
+    top2 = np.sort(sims, 1)
+    margin = top2[:, -1] - top2[:, -2]
+    pred = [RELATIONS[i] for i in sims.argmax(1)]
+    rescue = [i for i, r in enumerate(rows) if r[2] == "rescue"]
+    refuse = [i for i, r in enumerate(rows) if r[2] == "refuse"]
+    print(f"{len(rescue)} first-run misses to rescue, {len(refuse)} commands to refuse")
+    print("| abstain below margin | rescued | wrong on a miss | placed where it must refuse |")
+    print("|---|---|---|---|")
+    for th in [0.0, 0.02, 0.05, 0.1, 0.15, 0.2]:
+        answered = [i for i in range(len(rows)) if margin[i] >= th]
+        ok = sum(1 for i in answered if i in rescue and pred[i] == rows[i][4].strip())
+        bad = sum(1 for i in answered if i in rescue and pred[i] != rows[i][4].strip())
+        placed = sum(1 for i in answered if i in refuse)
+        print(f"| {th:.2f} | {ok} / {len(rescue)} | {bad} | {placed} / {len(refuse)} |")
+    for i, r in enumerate(rows):
+        print(f"  {r[2]}: {r[3]!r}: {pred[i]} (margin {margin[i]:.3f}; want {r[4].strip()})")
+
+
 def main():
+    enc = TextEncoder(threads=2)
+    protos = np.stack([embed(enc, PROTOTYPES[r]).mean(0) for r in RELATIONS])
+    protos /= np.linalg.norm(protos, axis=1, keepdims=True)
+    if "--fallback" in sys.argv[1:]:
+        fallback(enc, protos)
+        return
     path = Path(__file__).resolve().parents[2] / "tests" / "data" / "instructions.tsv"
     rows = [
         line.split("\t")
@@ -51,9 +86,6 @@ def main():
         if line and not line.startswith("#")
     ]
     rows = [r for r in rows if r[3].strip() != "ambiguous"]
-    enc = TextEncoder(threads=2)
-    protos = np.stack([embed(enc, PROTOTYPES[r]).mean(0) for r in RELATIONS])
-    protos /= np.linalg.norm(protos, axis=1, keepdims=True)
     texts = [masked(r[0]) for r in rows]
     sims = embed(enc, texts) @ protos.T
     pred = [RELATIONS[i] for i in sims.argmax(1)]
