@@ -25,7 +25,8 @@ use std::collections::HashMap;
 /// height (1 cm cells: 99% / 91%, as a neighbour within a cell lifts the object).
 pub const SUPPORT_CELL_M: f32 = 0.005;
 
-/// The highest seen point per cell of the table plane (see the module docs).
+/// Per cell of the table plane, the seen top of the highest object with a point in it (see the
+/// module docs).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SupportMap {
     cells: HashMap<(i32, i32), f32>,

@@ -281,15 +281,16 @@ fn head_candidates<'s>(
         usize::from(whole) * 100 + words
     };
     let best_fit = scene.objects.iter().map(fit).max().unwrap_or(0);
+    let has_colours = |o: &&SceneObject| {
+        colors
+            .iter()
+            .all(|c| o.color_name == **c || (c.as_str() == "gray" && o.color_name == "grey"))
+    };
     let mut candidates: Vec<&SceneObject> = scene
         .objects
         .iter()
         .filter(|o| nouns.is_empty() || (best_fit > 0 && fit(o) == best_fit))
-        .filter(|o| {
-            colors
-                .iter()
-                .all(|c| o.color_name == **c || (c.as_str() == "gray" && o.color_name == "grey"))
-        })
+        .filter(has_colours)
         .collect();
     // "the small yellow box": a shape noun that names no object of that colour is a shape word
     // (the cheese block is the small yellow box; "box" names only the juice box).
@@ -297,15 +298,7 @@ fn head_candidates<'s>(
         && !nouns.is_empty()
         && nouns.iter().all(|n| SHAPE_NOUNS.contains(&n.as_str()))
     {
-        candidates = scene
-            .objects
-            .iter()
-            .filter(|o| {
-                colors.iter().all(|c| {
-                    o.color_name == **c || (c.as_str() == "gray" && o.color_name == "grey")
-                })
-            })
-            .collect();
+        candidates = scene.objects.iter().filter(has_colours).collect();
     }
     if nouns.is_empty() && colors.is_empty() && pick.is_none() && !small && !large {
         return Err(unknown());

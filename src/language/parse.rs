@@ -105,7 +105,7 @@ fn strong_phrases() -> Vec<(Vec<&'static str>, Relation)> {
     ] {
         add(p, InFrontOf);
     }
-    for viewer in ["me", "the camera", "you", "the viewer", "us", "the robot"] {
+    for viewer in VIEWERS {
         for p in [
             format!("between {viewer} and"),
             format!("closer to {viewer} than"),
@@ -183,8 +183,7 @@ const LIGHT_PREPOSITIONS: &[&str] = &[
 ];
 
 /// Words that name a direction or a relation: the parts run-together spellings are split into
-/// ("infront", "ontop", "lefthand", "backside") and the words a choice ("left or right") is
-/// between.
+/// ("infront", "ontop", "lefthand", "backside").
 const RELATION_PARTS: &[&str] = &[
     "in", "on", "front", "top", "left", "right", "hand", "side", "back", "between", "near", "far",
     "rear", "up", "upper", "edge", "behind", "of",
@@ -285,19 +284,15 @@ fn normalise_words(w: Vec<String>) -> Vec<String> {
     viewer_sides(w)
 }
 
+/// How the viewer is named ("closer to me than", "the side of the bowl facing the camera").
+const VIEWERS: &[&str] = &["me", "the camera", "you", "the viewer", "us", "the robot"];
+
+/// The number of words of a viewer phrase at the start of `w`, if one is there.
 fn is_viewer(w: &[String]) -> Option<usize> {
-    const VIEWERS: &[&[&str]] = &[
-        &["me"],
-        &["us"],
-        &["you"],
-        &["the", "camera"],
-        &["the", "viewer"],
-        &["the", "robot"],
-    ];
-    VIEWERS
-        .iter()
-        .find(|v| w.len() >= v.len() && w[..v.len()].iter().zip(v.iter()).all(|(a, b)| a == b))
-        .map(|v| v.len())
+    VIEWERS.iter().find_map(|v| {
+        let v: Vec<&str> = v.split(' ').collect();
+        (w.len() >= v.len() && w.iter().zip(&v).all(|(a, b)| a == b)).then_some(v.len())
+    })
 }
 
 /// "[on] the side of X facing me" -> "in front of X"; "... away from me" -> "behind X";

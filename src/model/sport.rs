@@ -192,7 +192,7 @@ fn meta_of(session: &Session, path: &Path) -> Result<ModelMeta, ModelError> {
             .parse::<u64>()
             .map_err(|e| bad(format!("{key}: {e}")))
     };
-    let meta = ModelMeta {
+    Ok(ModelMeta {
         schedule,
         translation_scale_m,
         points_per_object: int("sport.points_per_object")? as usize,
@@ -244,8 +244,7 @@ fn meta_of(session: &Session, path: &Path) -> Result<ModelMeta, ModelError> {
                 )))
             }
         },
-    };
-    Ok(meta)
+    })
 }
 
 impl ModelMeta {

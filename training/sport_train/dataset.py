@@ -15,6 +15,7 @@ import torch
 
 from .data import load_dataset, MOVABLE
 from .pose import gram_schmidt
+from .support import HEIGHTS, resting_z
 
 CACHE_NAME = "text-cache-minilm-int8.npz"
 
@@ -98,8 +99,6 @@ class PlacementData:
         elif frame != "world":
             raise ValueError(f"frame {frame!r}: expected 'world' or 'canonical'")
         self.frame = frame
-        from .support import HEIGHTS, resting_z
-
         if height not in HEIGHTS:
             raise ValueError(f"height {height!r}: expected one of {list(HEIGHTS)}")
         if height == "above-support":

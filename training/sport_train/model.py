@@ -28,6 +28,8 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
+from .support import HEIGHTS
+
 TEXT_DIM = 384  # all-MiniLM-L6-v2 hidden size
 POSE_DIM = 9
 EMPTY, MOVABLE, REFERENCE, IRRELEVANT = 0, 1, 2, 3
@@ -75,8 +77,8 @@ class ModelConfig:
         self.prediction = prediction
         # What the movable pose's z means (support.py): the data is transformed, the network is
         # the same, and the Rust sampler decodes the height on the scene's clouds.
-        if height not in ("absolute", "above-support"):
-            raise ValueError(f"height {height!r}: expected 'absolute' or 'above-support'")
+        if height not in HEIGHTS:
+            raise ValueError(f"height {height!r}: expected one of {list(HEIGHTS)}")
         self.height = height
 
     def to_dict(self):

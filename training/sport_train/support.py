@@ -52,13 +52,6 @@ def resting_z(clouds, poses, types):
     # or basket's inside is seen low, but what rests on it rests on its rim.
     top = np.where(keep, world[..., 2], -np.inf).max(2)  # (N, O)
     heights = np.broadcast_to(top[:, :, None], (n, o, p))[keep]
-    order = np.argsort(keys, kind="stable")
-    keys, heights = keys[order], heights[order]
-    if len(keys):
-        starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
-        cell_keys, cell_top = keys[starts], np.maximum.reduceat(heights, starts)
-    else:
-        cell_keys, cell_top = keys, heights
     # The movable cloud and its base shadow, turned and moved to its xy.
     m_cloud = clouds[mov]  # (N, P, 3)
     shadow = m_cloud.copy()
@@ -68,9 +61,13 @@ def resting_z(clouds, poses, types):
     lowest = turned[..., 2].min(1)
     xy = turned[..., :2] + trans[mov][:, None, :2]
     q = _keys(np.broadcast_to(np.arange(n)[:, None], xy.shape[:2]), xy).ravel()
-    at = np.searchsorted(cell_keys, q)
-    at_c = np.minimum(at, max(len(cell_keys) - 1, 0))
-    hit = (at < len(cell_keys)) & (cell_keys[at_c] == q) if len(cell_keys) else np.zeros_like(q, bool)
-    under = np.where(hit, cell_top[at_c] if len(cell_keys) else 0.0, 0.0).reshape(xy.shape[:2])
-    surface = np.maximum(under.max(1), 0.0)
+    under = np.zeros(q.shape, np.float32)
+    if len(keys):  # one height per seen cell, looked up for every covered cell
+        order = np.argsort(keys, kind="stable")
+        keys, heights = keys[order], heights[order]
+        starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+        cell_keys, cell_top = keys[starts], np.maximum.reduceat(heights, starts)
+        at = np.minimum(np.searchsorted(cell_keys, q), len(cell_keys) - 1)
+        under = np.where(cell_keys[at] == q, cell_top[at], 0.0)
+    surface = np.maximum(under.reshape(xy.shape[:2]).max(1), 0.0)
     return (surface - lowest).astype(np.float32)

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from .dataset import PlacementData, split_indices
+from .support import HEIGHTS
 from .model import FRAMES, POINT_ENCODERS, PREDICTIONS, RELATION_COUNT, ModelConfig, SportModel, diffusion_loss
 
 
@@ -58,7 +59,7 @@ def parse_args(argv=None):
                    help="pose frame: canonical (reference-centred, view-aligned; frame.py) or world")
     p.add_argument("--prediction", choices=list(PREDICTIONS), default="x0",
                    help="what the head predicts: x0 (the clean pose) or eps (the noise, the paper)")
-    p.add_argument("--height", choices=["absolute", "above-support"], default="above-support",
+    p.add_argument("--height", choices=list(HEIGHTS), default="above-support",
                    help="the movable z target: its height above where it would rest on the other objects' "
                         "seen clouds (support.py; decoded by the Rust sampler), or absolute (the paper)")
     p.add_argument("--ema-decay", type=float, default=0.995,
