@@ -195,6 +195,13 @@ pub struct GenBenchReport {
     pub full_per_sec_per_core: f64,
     /// The physics-and-render workload alone (settle initial scene, render, settle check), per second on one core.
     pub workload_per_sec: f64,
+    /// Where a workload instance's time goes (ms): settle of the dropped scene, render
+    /// (rasterised), settle check of the goal.
+    pub workload_ms: [f64; 3],
+    /// The same scenes rendered by the reference per-pixel ray cast (ms per frame).
+    pub ray_cast_render_ms: f64,
+    /// The instances' image size (pixels).
+    pub image_size: (u32, u32),
     /// The same workload in PyBullet, per second on one core.
     pub pybullet_per_sec: Option<f64>,
     /// How many goal placements PyBullet found realistic (all of them passed rapier's check).
@@ -213,6 +220,15 @@ impl std::fmt::Display for GenBenchReport {
             f,
             "workload (settle, render, check) in sport-viz/rapier: {:.1} instances/s",
             self.workload_per_sec
+        )?;
+        let [settle, render, check] = self.workload_ms;
+        writeln!(
+            f,
+            "  per instance: settle {settle:.2} ms, render {render:.2} ms ({}x{}, rasterised; the per-pixel ray cast takes {:.2} ms, {:.1}x), settle check {check:.2} ms",
+            self.image_size.0,
+            self.image_size.1,
+            self.ray_cast_render_ms,
+            self.ray_cast_render_ms / render.max(1e-9),
         )?;
         match (self.pybullet_per_sec, &self.pybullet_note) {
             (Some(pb), _) => write!(
@@ -260,15 +276,22 @@ pub fn run_generation(
     let lift =
         |p: &Pose3| Pose3::from_parts(p.translation + Vec3::new(0.0, 0.0, 0.005), p.rotation);
     let thresholds = RealismThresholds::default();
+    let (mut settle_secs, mut render_secs, mut check_secs, mut ray_cast_secs) =
+        (0.0, 0.0, 0.0, 0.0);
     let t = Instant::now();
     for inst in &instances {
+        let t_phase = Instant::now();
         let mut objects = inst.scene.objects.clone();
         for o in &mut objects {
             o.world_from_object = lift(&o.world_from_object);
         }
         crate::sim::settle_in_place(&inst.scene.table, &mut objects).map_err(|e| e.to_string())?;
+        settle_secs += t_phase.elapsed().as_secs_f64();
+        let t_phase = Instant::now();
         let renderer = Renderer::new(&inst.scene.table, &objects).map_err(|e| e.to_string())?;
         let _ = renderer.render(&inst.scene.camera);
+        render_secs += t_phase.elapsed().as_secs_f64();
+        let t_phase = Instant::now();
         let movable = inst
             .scene
             .object(inst.meta.movable_id)
@@ -282,8 +305,18 @@ pub fn run_generation(
             &mut (),
         )
         .map_err(|e| e.to_string())?;
+        check_secs += t_phase.elapsed().as_secs_f64();
     }
     let workload = n as f64 / t.elapsed().as_secs_f64();
+    // The reference ray-cast renderer on the same scenes, outside the workload.
+    for inst in &instances {
+        let t_phase = Instant::now();
+        let renderer =
+            Renderer::new(&inst.scene.table, &inst.scene.objects).map_err(|e| e.to_string())?;
+        let _ = renderer.render_ray_cast(&inst.scene.camera);
+        ray_cast_secs += t_phase.elapsed().as_secs_f64();
+    }
+    let per_ms = |secs: f64| secs * 1e3 / n as f64;
 
     let (mut pybullet_per_sec, mut pybullet_realistic, mut pybullet_note) = (None, None, None);
     if let Some((python, script)) = python {
@@ -357,6 +390,17 @@ pub fn run_generation(
         instances: n,
         full_per_sec_per_core: full,
         workload_per_sec: workload,
+        workload_ms: [per_ms(settle_secs), per_ms(render_secs), per_ms(check_secs)],
+        ray_cast_render_ms: per_ms(ray_cast_secs),
+        image_size: instances
+            .first()
+            .map(|i| {
+                (
+                    i.scene.camera.intrinsics.width,
+                    i.scene.camera.intrinsics.height,
+                )
+            })
+            .unwrap_or_default(),
         pybullet_per_sec,
         pybullet_realistic,
         pybullet_note,
@@ -378,6 +422,8 @@ pub struct DiffusionBenchReport {
     pub steps: usize,
     pub repeats: usize,
     pub text_ms: f64,
+    /// The text encoder run back to back (warm CPU caches): what a loop of it alone measures.
+    pub text_warm_ms: f64,
     pub encoder_ms: f64,
     /// One full sample at batch 1: text encoding + encoder + every denoiser step (median).
     pub sample_ms: f64,
@@ -405,6 +451,13 @@ pub struct PlacementTiming {
     pub ddpm_ms: f64,
     /// One per [`DiffusionBenchReport::fast`] solver.
     pub fast_ms: Vec<f64>,
+    /// The same command placed again right after (text states from the cache): DDPM first,
+    /// then each fast solver.
+    pub cached_ms: Vec<f64>,
+    /// The parts of each placement (DDPM first, then each fast solver), measured inside it
+    /// ([`crate::sampler::diffusion::SampleTimings`]): text, scene encoder, denoising steps,
+    /// selection (ms, medians; they need not add up to the median total exactly).
+    pub parts_ms: Vec<[f64; 4]>,
 }
 
 impl std::fmt::Display for DiffusionBenchReport {
@@ -415,6 +468,11 @@ impl std::fmt::Display for DiffusionBenchReport {
             f,
             "diffusion sampler ({} steps, 1 core, median of {}): text encoder {:.2} ms, scene encoder {:.2} ms, one full sample at batch 1 {:.1} ms",
             self.steps, self.repeats, self.text_ms, self.encoder_ms, self.sample_ms
+        )?;
+        writeln!(
+            f,
+            "  (the text encoder alone, back to back with warm CPU caches: {:.2} ms; every figure below is measured inside whole samples or placements)",
+            self.text_warm_ms
         )?;
         for (b, ms, per_s) in &self.batches {
             writeln!(
@@ -439,22 +497,39 @@ impl std::fmt::Display for DiffusionBenchReport {
         }
         writeln!(
             f,
-            "whole placements (text, scene encoder, steps, guidance, selection; 1 core, no observer, median of {}):",
+            "whole placements of a new command (text, scene encoder, steps, guidance, selection; 1 core, no observer, median of {}, all rows interleaved after one warm-up round):",
             self.repeats
         )?;
+        let names: Vec<String> = std::iter::once(format!("{}-step DDPM", self.steps))
+            .chain(
+                self.fast
+                    .iter()
+                    .map(|(solver, steps)| format!("{} {steps} steps", solver.as_str())),
+            )
+            .collect();
         for p in &self.placements {
             write!(
                 f,
-                "  K = {} ({}), guidance {}: {}-step DDPM {:7.1} ms",
-                p.samples, p.select, p.guidance, self.steps, p.ddpm_ms,
+                "  K = {} ({}), guidance {}: {} {:7.1} ms",
+                p.samples, p.select, p.guidance, names[0], p.ddpm_ms,
             )?;
-            for ((solver, steps), ms) in self.fast.iter().zip(&p.fast_ms) {
+            for (name, ms) in names[1..].iter().zip(&p.fast_ms) {
                 write!(
                     f,
-                    "; {} {steps} steps {ms:6.1} ms ({:.1}x faster)",
-                    solver.as_str(),
+                    "; {name} {ms:6.1} ms ({:.1}x faster)",
                     p.ddpm_ms / ms.max(1e-9)
                 )?;
+            }
+            writeln!(f)?;
+            for (name, [text, enc, denoise, select]) in names.iter().zip(&p.parts_ms) {
+                writeln!(
+                    f,
+                    "      {name:<22} text {text:5.2} ms, scene encoder {enc:5.2} ms, steps {denoise:7.1} ms, selection {select:6.1} ms"
+                )?;
+            }
+            write!(f, "      the same command again (text cached):")?;
+            for (name, ms) in names.iter().zip(&p.cached_ms) {
+                write!(f, " {name} {ms:.1} ms;")?;
             }
             writeln!(f)?;
         }
@@ -463,9 +538,11 @@ impl std::fmt::Display for DiffusionBenchReport {
             .iter()
             .find(|p| p.samples == 1 && p.guidance > 0.0)
         {
+            // What no solver can remove, measured inside the same placements.
+            let fixed_ms = p.parts_ms[0][0] + p.parts_ms[0][1];
             writeln!(
                 f,
-                "  bound for one sample: the text and scene encoders ({fixed_ms:.1} ms) are paid once per placement, so no solver makes it more than {:.1}x faster",
+                "  bound for one sample: the text and scene encoders ({fixed_ms:.1} ms inside the DDPM placement) are paid once per new command, so no solver makes it more than {:.1}x faster",
                 p.ddpm_ms / fixed_ms.max(1e-9)
             )?;
         }
@@ -491,7 +568,7 @@ fn timed_sample(
     use crate::model::ddpm::{sample_ddim, sample_with_noise, RngNoise};
     let schedule = s.model.meta.schedule.clone();
     let t0 = Instant::now();
-    let _ = s.text.encode(command).map_err(|e| e.to_string())?;
+    let _ = s.text.encode_uncached(command).map_err(|e| e.to_string())?;
     let encoded = s.model.encode(inputs).map_err(|e| e.to_string())?;
     let mut p = crate::model::sport::ScenePredictor {
         model: &mut s.model,
@@ -552,7 +629,7 @@ pub fn diffusion_latency(
     let pb = bar((repeats * (1 + batches.len())) as u64, "diffusion");
     for _ in 0..repeats {
         let t0 = Instant::now();
-        let _ = s.text.encode(command).map_err(|e| e.to_string())?;
+        let _ = s.text.encode_uncached(command).map_err(|e| e.to_string())?;
         text.push(ms(t0));
         let t1 = Instant::now();
         let encoded = s.model.encode(&inputs).map_err(|e| e.to_string())?;
@@ -566,6 +643,14 @@ pub fn diffusion_latency(
             .map_err(|e| e.to_string())?;
         full.push(ms(t0));
         pb.inc(1);
+    }
+    // The text encoder back to back (its weights stay in the CPU caches), to show what a
+    // figure measured that way leaves out: inside a placement it runs after other work.
+    let mut text_warm = vec![];
+    for _ in 0..repeats {
+        let t0 = Instant::now();
+        let _ = s.text.encode_uncached(command).map_err(|e| e.to_string())?;
+        text_warm.push(ms(t0));
     }
     // DDIM: interleaved with nothing else, same inputs, same repeats.
     let ddim_steps = 20.min(schedule.steps());
@@ -636,17 +721,30 @@ pub fn diffusion_latency(
         .map(|&(solver, n)| (solver, n.min(schedule.steps())))
         .collect();
     let guidance = s.guidance();
-    let mut placements = vec![];
-    // The sampler rows of Table 1, each with DDPM and with every fast solver.
-    for (k, select, g) in [
+    // The sampler rows of Table 1, each with DDPM and with every fast solver. Every
+    // configuration runs once untimed (ONNX Runtime sizes its buffers on a new batch), then
+    // the timed repeats go round all configurations in turn, so drift and cache warmth fall
+    // on every row alike. Each timed placement is of a new command (text cache emptied) and is
+    // followed by the same command again (text from the cache).
+    let sampler_rows = [
         (1usize, Selection::Penetration, 0.0f32),
         (1, Selection::Penetration, guidance),
         (8, Selection::Physics, guidance),
         (8, Selection::Full, guidance),
-    ] {
-        let mut row = vec![];
-        let runs = std::iter::once((Solver::Ddim, schedule.steps())).chain(fast.iter().copied());
-        for (solver, steps) in runs {
+    ];
+    let solvers: Vec<(Solver, usize)> = std::iter::once((Solver::Ddim, schedule.steps()))
+        .chain(fast.iter().copied())
+        .collect();
+    let configs: Vec<(usize, usize)> = (0..sampler_rows.len())
+        .flat_map(|r| (0..solvers.len()).map(move |v| (r, v)))
+        .collect();
+    let mut new_times = vec![vec![]; configs.len()];
+    let mut cached_times = vec![vec![]; configs.len()];
+    let mut parts = vec![vec![]; configs.len()];
+    for r in 0..=repeats {
+        for (c, &(row, solver)) in configs.iter().enumerate() {
+            let (k, select, g) = sampler_rows[row];
+            let (solver, steps) = solvers[solver];
             let options = DiffusionOptions {
                 samples: k,
                 steps: Some(steps),
@@ -657,8 +755,7 @@ pub fn diffusion_latency(
                 ..DiffusionOptions::default()
             };
             s = s.options(options).map_err(|e| e.to_string())?;
-            let mut times = vec![];
-            for r in 0..repeats {
+            let place = |s: &mut DiffusionSampler| -> Result<f64, String> {
                 s.set_seed(r as u64);
                 let t0 = Instant::now();
                 // As the pipeline does: the sampler works on the observed scene.
@@ -669,18 +766,56 @@ pub fn diffusion_latency(
                 );
                 s.sample(&observed, command, &grounded, &clouds, &mut ())
                     .map_err(|e| e.to_string())?;
-                times.push(ms(t0));
+                Ok(ms(t0))
+            };
+            s.text.clear_cache();
+            let new = place(&mut s)?;
+            let t = s.last_timings;
+            let cached = place(&mut s)?;
+            if r == 0 {
+                continue; // the warm-up round
             }
-            row.push(median(times));
+            new_times[c].push(new);
+            cached_times[c].push(cached);
+            parts[c].push([
+                t.text_secs * 1e3,
+                t.scene_encoder_secs * 1e3,
+                t.denoise_secs * 1e3,
+                t.select_secs * 1e3,
+            ]);
         }
-        placements.push(PlacementTiming {
-            samples: k,
-            select: select.as_str(),
-            guidance: g,
-            ddpm_ms: row[0],
-            fast_ms: row[1..].to_vec(),
-        });
     }
+    let median_parts = |v: &[[f64; 4]]| -> [f64; 4] {
+        std::array::from_fn(|i| median(v.iter().map(|p| p[i]).collect()))
+    };
+    let placements = (0..sampler_rows.len())
+        .map(|row| {
+            let (k, select, g) = sampler_rows[row];
+            let of = |v: &Vec<Vec<f64>>| -> Vec<f64> {
+                configs
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, c)| c.0 == row)
+                    .map(|(i, _)| median(v[i].clone()))
+                    .collect()
+            };
+            let all = of(&new_times);
+            PlacementTiming {
+                samples: k,
+                select: select.as_str(),
+                guidance: g,
+                ddpm_ms: all[0],
+                fast_ms: all[1..].to_vec(),
+                cached_ms: of(&cached_times),
+                parts_ms: configs
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, c)| c.0 == row)
+                    .map(|(i, _)| median_parts(&parts[i]))
+                    .collect(),
+            }
+        })
+        .collect();
     pb.finish_and_clear();
     Ok(DiffusionBenchReport {
         placements,
@@ -690,6 +825,7 @@ pub fn diffusion_latency(
         steps: schedule.steps(),
         repeats,
         text_ms: median(text),
+        text_warm_ms: median(text_warm),
         encoder_ms: median(enc),
         sample_ms: median(full),
         batches: rows,

@@ -7,6 +7,7 @@ use crate::geometry::{Pose3, Vec3};
 use crate::scene::{Camera, Images, SceneObject, Table};
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::{Cuboid, TriMesh};
+use std::sync::Arc;
 
 /// Table top thickness used for rendering and physics.
 pub const TABLE_THICKNESS_M: f32 = 0.04;
@@ -20,12 +21,59 @@ pub enum RenderError {
     BadMesh(u16, String),
 }
 
+/// Per-pixel working memory of one render, shared by its objects (stamped with the object's
+/// index + 1, so nothing is cleared between objects).
+struct Scratch {
+    local_rays: Vec<Ray>,
+    ray_stamp: Vec<u32>,
+    before: Vec<Option<Hit>>,
+    saved_stamp: Vec<u32>,
+}
+
+impl Scratch {
+    fn new(pixels: usize) -> Scratch {
+        Scratch {
+            local_rays: vec![Ray::new(Vec3::ZERO, Vec3::Z); pixels],
+            ray_stamp: vec![0; pixels],
+            before: vec![None; pixels],
+            saved_stamp: vec![0; pixels],
+        }
+    }
+}
+
+/// The nearest surface a pixel's ray met so far.
+#[derive(Debug, Clone, Copy)]
+struct Hit {
+    toi: f32,
+    normal: Vec3,
+    rgb: [f32; 3],
+    id: u16,
+}
+
 struct Target {
     id: u16,
     rgb: [f32; 3],
-    shape: TriMesh,
+    vertices: Vec<Vec3>,
+    triangles: Vec<[u32; 3]>,
     world_from_object: Pose3,
-    aabb: parry3d::bounding_volume::Aabb,
+    /// The ray-cast structure (a BVH), built only where a ray cast needs it (the rasteriser
+    /// needs it only at near ties); a library asset's is built once per process.
+    mesh: std::sync::OnceLock<Arc<TriMesh>>,
+    /// The library asset whose mesh this is, when it is one.
+    asset: Option<&'static crate::assets::registry::MeshAsset>,
+}
+
+impl Target {
+    fn mesh(&self) -> &TriMesh {
+        self.mesh.get_or_init(|| {
+            self.asset.and_then(|a| a.ray_mesh()).unwrap_or_else(|| {
+                Arc::new(
+                    TriMesh::new(self.vertices.clone(), self.triangles.clone())
+                        .expect("checked non-empty with valid indices in Renderer::new"),
+                )
+            })
+        })
+    }
 }
 
 /// A scene prepared for rendering (meshes turned into ray-cast structures once).
@@ -42,15 +90,30 @@ impl Renderer {
         let targets = objects
             .iter()
             .map(|o| {
-                let shape = TriMesh::new(o.mesh.vertices.clone(), o.mesh.triangles.clone())
-                    .map_err(|e| RenderError::BadMesh(o.id, e.to_string()))?;
-                let aabb = parry3d::shape::Shape::compute_aabb(&shape, &o.world_from_object);
+                let n = o.mesh.vertices.len() as u32;
+                if o.mesh.triangles.is_empty() {
+                    return Err(RenderError::BadMesh(o.id, "it has no triangles".into()));
+                }
+                if o.mesh.triangles.iter().flatten().any(|&i| i >= n) {
+                    return Err(RenderError::BadMesh(
+                        o.id,
+                        format!("a triangle indexes past its {n} vertices"),
+                    ));
+                }
                 Ok(Target {
                     id: o.id,
                     rgb: o.color_rgb.map(f32::from),
-                    shape,
+                    vertices: o.mesh.vertices.clone(),
+                    triangles: o.mesh.triangles.clone(),
                     world_from_object: o.world_from_object,
-                    aabb,
+                    mesh: Default::default(),
+                    // The shared BVH only where the object's mesh is the asset's, unchanged.
+                    asset: match &o.shape {
+                        crate::geometry::Shape::Asset { asset_id } => {
+                            crate::assets::registry::find(asset_id).filter(|a| *a.mesh == o.mesh)
+                        }
+                        _ => None,
+                    },
                 })
             })
             .collect::<Result<Vec<_>, RenderError>>()?;
@@ -67,18 +130,220 @@ impl Renderer {
         })
     }
 
-    /// Renders colour, depth and mask.
+    /// Renders colour, depth and mask: the table by a ray per pixel, each object by
+    /// rasterising its triangles. A triangle is tested only at the pixel centres its projection
+    /// covers and where nothing nearer was hit yet, with the very ray-triangle routine parry's
+    /// mesh ray cast runs at its leaves, in the object's own frame: the depth and mask are
+    /// bit-identical to [`Self::render_ray_cast`] (pinned by a test) at a fraction of its cost.
     pub fn render(&self, camera: &Camera) -> Images {
         let k = &camera.intrinsics;
         let n = (k.width * k.height) as usize;
+        let origin = camera.world_from_camera.translation;
+        let rays: Vec<Ray> = (0..n)
+            .map(|i| {
+                Ray::new(
+                    origin,
+                    camera.world_from_camera.rotation * k.ray_through_pixel(i),
+                )
+            })
+            .collect();
+        let mut hits: Vec<Option<Hit>> = rays.iter().map(|r| self.table_hit(r)).collect();
+        let camera_from_world = camera.world_from_camera.inverse();
+        let mut scratch = Scratch::new(n);
+        for (index, t) in self.targets.iter().enumerate() {
+            let stamp = index as u32 + 1;
+            if !self.rasterise(
+                t,
+                stamp,
+                k,
+                &camera_from_world,
+                &rays,
+                &mut hits,
+                &mut scratch,
+            ) {
+                // Part of the object is behind the camera plane: no projection, cast instead.
+                for (ray, hit) in rays.iter().zip(hits.iter_mut()) {
+                    if let Some(h) = Self::target_hit(t, ray, hit.map_or(MAX_RANGE_M, |b| b.toi)) {
+                        *hit = Some(h);
+                    }
+                }
+            }
+        }
+        self.images(k, &rays, &hits)
+    }
+
+    /// The reference renderer: one parry ray cast per pixel against the table and every mesh.
+    pub fn render_ray_cast(&self, camera: &Camera) -> Images {
+        let k = &camera.intrinsics;
+        let n = (k.width * k.height) as usize;
+        let origin = camera.world_from_camera.translation;
+        let rays: Vec<Ray> = (0..n)
+            .map(|i| {
+                Ray::new(
+                    origin,
+                    camera.world_from_camera.rotation * k.ray_through_pixel(i),
+                )
+            })
+            .collect();
+        let hits: Vec<Option<Hit>> = rays
+            .iter()
+            .map(|ray| {
+                let mut best = self.table_hit(ray);
+                for t in &self.targets {
+                    let limit = best.map_or(MAX_RANGE_M, |b| b.toi);
+                    if let Some(h) = Self::target_hit(t, ray, limit) {
+                        best = Some(h);
+                    }
+                }
+                best
+            })
+            .collect();
+        self.images(k, &rays, &hits)
+    }
+
+    fn table_hit(&self, ray: &Ray) -> Option<Hit> {
+        self.table
+            .cast_ray_and_get_normal(&self.table_pose, ray, MAX_RANGE_M, true)
+            .map(|h| Hit {
+                toi: h.time_of_impact,
+                normal: h.normal,
+                rgb: self.table_rgb,
+                id: 0,
+            })
+    }
+
+    /// The mesh hit nearer than `limit`, as parry's mesh ray cast reports it.
+    fn target_hit(t: &Target, ray: &Ray, limit: f32) -> Option<Hit> {
+        t.mesh()
+            .cast_ray_and_get_normal(&t.world_from_object, ray, limit, false)
+            .filter(|h| h.time_of_impact < limit)
+            .map(|h| Hit {
+                toi: h.time_of_impact,
+                normal: h.normal,
+                rgb: t.rgb,
+                id: t.id,
+            })
+    }
+
+    /// Draws one object into `hits`; false (nothing drawn) when a vertex is not in front of
+    /// the camera, where a projection would fold.
+    #[allow(clippy::too_many_arguments)]
+    fn rasterise(
+        &self,
+        t: &Target,
+        stamp: u32,
+        k: &crate::scene::Intrinsics,
+        camera_from_world: &Pose3,
+        rays: &[Ray],
+        hits: &mut [Option<Hit>],
+        scratch: &mut Scratch,
+    ) -> bool {
+        const NEAR_M: f32 = 1e-3;
+        let camera_from_object = *camera_from_world * t.world_from_object;
+        let verts: Vec<Vec3> = t
+            .vertices
+            .iter()
+            .map(|&v| camera_from_object.transform_point(v))
+            .collect();
+        if verts.iter().any(|v| !(v.z > NEAR_M)) {
+            return false;
+        }
+        let (w, h) = (k.width as i64, k.height as i64);
+        let project = |v: &Vec3| glamx::Vec2::new(k.fx * v.x / v.z + k.cx, k.fy * v.y / v.z + k.cy);
+        let projected: Vec<glamx::Vec2> = verts.iter().map(project).collect();
+        // Pixels where two hits came within NEAR_TIE of each other: there parry's tree walk
+        // may keep either (it skips a box whose entry rounds to the best so far), so the
+        // mesh ray cast decides.
+        let mut near_ties: Vec<usize> = Vec::new();
+        const NEAR_TIE: f32 = 1e-6;
+        for idx in &t.triangles {
+            let [a, b, c] = idx.map(|i| i as usize);
+            let (pa, pb, pc) = (projected[a], projected[b], projected[c]);
+            // Pixel centres are at integer + 0.5. The screen-space tests below only skip
+            // pixels that are outside by more than SLACK_PX, far beyond the projection's
+            // rounding; the hit itself is decided by the ray-triangle routine.
+            const SLACK_PX: f32 = 0.01;
+            let lo = pa.min(pb).min(pc) - glamx::Vec2::splat(0.5 + SLACK_PX);
+            let hi = pa.max(pb).max(pc) - glamx::Vec2::splat(0.5 - SLACK_PX);
+            let (u0, v0) = ((lo.x.ceil() as i64).max(0), (lo.y.ceil() as i64).max(0));
+            let (u1, v1) = (
+                (hi.x.floor() as i64).min(w - 1),
+                (hi.y.floor() as i64).min(h - 1),
+            );
+            if u0 > u1 || v0 > v1 {
+                continue;
+            }
+            // Signed distances to the three edges (either winding); a pixel outside any
+            // edge by more than the slack cannot be hit.
+            let area = (pb - pa).perp_dot(pc - pa);
+            let edges = [(pa, pb), (pb, pc), (pc, pa)].map(|(p, q)| {
+                let len = (q - p).length().max(1e-12);
+                (p, (q - p) / len * area.signum())
+            });
+            let degenerate = area.abs() < 1e-9;
+            // A hit's time of impact is its camera z (the ray's camera-frame z is 1), never
+            // below the nearest vertex's: farther pixels already hit nearer need no test.
+            let z_min = verts[a].z.min(verts[b].z).min(verts[c].z) * (1.0 - 1e-4) - 1e-6;
+            let tri = parry3d::shape::Triangle::new(t.vertices[a], t.vertices[b], t.vertices[c]);
+            for v in v0..=v1 {
+                for u in u0..=u1 {
+                    let q = glamx::Vec2::new(u as f32 + 0.5, v as f32 + 0.5);
+                    if !degenerate && edges.iter().any(|(p, d)| d.perp_dot(q - *p) < -SLACK_PX) {
+                        continue;
+                    }
+                    let p = (v * w + u) as usize;
+                    let limit = hits[p].map_or(MAX_RANGE_M, |b| b.toi);
+                    if limit < z_min {
+                        continue;
+                    }
+                    // The pixel's ray in the object's frame, made once as parry makes it.
+                    if scratch.ray_stamp[p] != stamp {
+                        scratch.ray_stamp[p] = stamp;
+                        scratch.local_rays[p] = rays[p].inverse_transform_by(&t.world_from_object);
+                    }
+                    let ray = scratch.local_rays[p];
+                    let reach = limit * (1.0 + NEAR_TIE);
+                    if let Some(hit) = tri.cast_local_ray_and_get_normal(&ray, reach, false) {
+                        if (hit.time_of_impact - limit).abs() <= limit * NEAR_TIE {
+                            near_ties.push(p);
+                        }
+                        if hit.time_of_impact < limit {
+                            if scratch.saved_stamp[p] != stamp {
+                                scratch.saved_stamp[p] = stamp;
+                                scratch.before[p] = hits[p];
+                            }
+                            let hit = hit.transform_by(&t.world_from_object);
+                            hits[p] = Some(Hit {
+                                toi: hit.time_of_impact,
+                                normal: hit.normal,
+                                rgb: t.rgb,
+                                id: t.id,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        for p in near_ties {
+            // What the pixel held before this object: the mesh ray cast starts from there.
+            let prior = if scratch.saved_stamp[p] == stamp {
+                scratch.before[p]
+            } else {
+                hits[p]
+            };
+            let limit = prior.map_or(MAX_RANGE_M, |b| b.toi);
+            hits[p] = Self::target_hit(t, &rays[p], limit).or(prior);
+        }
+        true
+    }
+
+    fn images(&self, k: &crate::scene::Intrinsics, rays: &[Ray], hits: &[Option<Hit>]) -> Images {
+        let n = hits.len();
         let mut color_rgb = Vec::with_capacity(n * 3);
         let mut depth_m = Vec::with_capacity(n);
         let mut mask = Vec::with_capacity(n);
-        let origin = camera.world_from_camera.translation;
-        for index in 0..n {
-            let dir = camera.world_from_camera.rotation * k.ray_through_pixel(index);
-            // The camera-frame ray has z = 1, so the hit's time of impact is its z-depth.
-            let (rgb, depth, id) = self.shade(&Ray::new(origin, dir));
+        for (ray, hit) in rays.iter().zip(hits) {
+            let (rgb, depth, id) = self.shade(ray, hit.as_ref());
             color_rgb.extend(rgb.map(|c| c.round().clamp(0.0, 255.0) as u8));
             depth_m.push(depth);
             mask.push(id);
@@ -92,39 +357,18 @@ impl Renderer {
         }
     }
 
-    fn shade(&self, ray: &Ray) -> ([f32; 3], f32, u16) {
-        let mut best: Option<(f32, Vec3, [f32; 3], u16)> = None;
-        if let Some(hit) =
-            self.table
-                .cast_ray_and_get_normal(&self.table_pose, ray, MAX_RANGE_M, true)
-        {
-            best = Some((hit.time_of_impact, hit.normal, self.table_rgb, 0));
-        }
-        for t in &self.targets {
-            let limit = best.map_or(MAX_RANGE_M, |b| b.0);
-            if t.aabb.cast_local_ray(ray, limit, true).is_none() {
-                continue;
-            }
-            if let Some(hit) =
-                t.shape
-                    .cast_ray_and_get_normal(&t.world_from_object, ray, limit, false)
-            {
-                if hit.time_of_impact < limit {
-                    best = Some((hit.time_of_impact, hit.normal, t.rgb, t.id));
-                }
-            }
-        }
-        match best {
+    fn shade(&self, ray: &Ray, hit: Option<&Hit>) -> ([f32; 3], f32, u16) {
+        match hit {
             None => (BACKGROUND_RGB, f32::NAN, 0),
-            Some((toi, normal, rgb, id)) => {
+            Some(h) => {
                 // Inner walls (a bowl's inside) face away from the ray: light their visible side.
-                let n = if normal.dot(ray.dir) > 0.0 {
-                    -normal
+                let n = if h.normal.dot(ray.dir) > 0.0 {
+                    -h.normal
                 } else {
-                    normal
+                    h.normal
                 };
                 let lambert = AMBIENT + (1.0 - AMBIENT) * n.dot(self.light_dir).max(0.0);
-                (rgb.map(|c| c * lambert), toi, id)
+                (h.rgb.map(|c| c * lambert), h.toi, h.id)
             }
         }
     }
@@ -172,5 +416,49 @@ mod tests {
         assert_eq!(img.instance_mask.as_ref().unwrap()[0], 0);
         assert!((img.depth_m[0] - 1.0).abs() < 1e-2);
         assert!(img.color_rgb[centre * 3] > img.color_rgb[centre * 3 + 1]);
+    }
+
+    /// The rasteriser must give the ray cast's depth and mask bit for bit (the dataset's
+    /// clouds come from them), on procedural and library scenes, concave objects included.
+    #[test]
+    fn rasterised_depth_and_mask_are_the_ray_casts_bit_for_bit() {
+        let mut scenes = vec![];
+        for seed in 0..8u64 {
+            let cfg = crate::sim::SceneConfig::default()
+                .seed(seed)
+                .object_count(5)
+                .image_size(160, 120);
+            scenes.push(crate::sim::generate(&cfg).unwrap());
+            if let Ok(library) = crate::assets::library(crate::assets::Split::Train) {
+                scenes.push(crate::sim::generate_from(&cfg, library).unwrap());
+            }
+        }
+        let (mut pixels, mut colour_differs) = (0usize, 0usize);
+        for scene in &scenes {
+            let r = Renderer::new(&scene.table, &scene.objects).unwrap();
+            let (fast, slow) = (r.render(&scene.camera), r.render_ray_cast(&scene.camera));
+            assert_eq!(fast.instance_mask, slow.instance_mask, "{}", scene.name);
+            for (i, (a, b)) in fast.depth_m.iter().zip(&slow.depth_m).enumerate() {
+                assert_eq!(
+                    a.to_bits(),
+                    b.to_bits(),
+                    "{} pixel {i}: depth {a} vs {b}",
+                    scene.name
+                );
+            }
+            pixels += fast.depth_m.len();
+            colour_differs += fast
+                .color_rgb
+                .chunks(3)
+                .zip(slow.color_rgb.chunks(3))
+                .filter(|(a, b)| a != b)
+                .count();
+        }
+        // Colour may differ only where a ray meets two triangles at the same depth (a shared
+        // edge), whose normals the two renderers may pick differently.
+        assert!(
+            colour_differs * 1000 <= pixels,
+            "{colour_differs} of {pixels} pixels differ in colour"
+        );
     }
 }

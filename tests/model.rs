@@ -873,3 +873,31 @@ fn a_recording_says_which_solver_and_steps_sampled_it() {
         "{ddpm}"
     );
 }
+
+/// Text states are cached per command within a run: a repeated command (K samples, a
+/// resample in `--interactive`, an evaluation's repeated command) is not encoded again, and
+/// the cached states are exactly what the encoder gives.
+#[test]
+fn a_repeated_command_is_answered_from_the_text_cache() {
+    let mut s = DiffusionSampler::load(&default_model_dir()).expect("committed model loads");
+    let first = s.text.encode(DEMO_CMD).unwrap();
+    assert_eq!(s.text.cache_hits(), 0);
+    let again = s.text.encode(DEMO_CMD).unwrap();
+    assert_eq!(s.text.cache_hits(), 1);
+    assert_eq!(first, again);
+    assert_eq!(s.text.encode_uncached(DEMO_CMD).unwrap(), first);
+    let other = s
+        .text
+        .encode("put the orange can left of the blue plate")
+        .unwrap();
+    assert_eq!(s.text.cache_hits(), 1, "another command is encoded");
+    assert_ne!(other, first);
+    // Two placements of one command encode it once.
+    let scene = demo();
+    let opts = RunOptions::default();
+    let hits = s.text.cache_hits();
+    for _ in 0..2 {
+        pipeline::run_with(&scene, DEMO_CMD, &opts, &mut s, &mut ()).unwrap();
+    }
+    assert_eq!(s.text.cache_hits(), hits + 1);
+}

@@ -60,6 +60,26 @@ pub struct MeshAsset {
     /// The collision proxy (a box or a cylinder, base on z = 0).
     pub proxy: Shape,
     pub supports_objects: bool,
+    /// The mesh's ray-cast structure (parry's BVH), built once per process on first use: a
+    /// BVH of a 10k-triangle scan costs milliseconds, and every render of the asset needs the
+    /// same one (it is in the object's frame).
+    ray_mesh: OnceLock<Option<Arc<parry3d::shape::TriMesh>>>,
+}
+
+impl MeshAsset {
+    /// The asset's mesh as a parry `TriMesh` (None for a mesh parry refuses: no triangles).
+    pub fn ray_mesh(&self) -> Option<Arc<parry3d::shape::TriMesh>> {
+        self.ray_mesh
+            .get_or_init(|| {
+                parry3d::shape::TriMesh::new(
+                    self.mesh.vertices.clone(),
+                    self.mesh.triangles.clone(),
+                )
+                .ok()
+                .map(Arc::new)
+            })
+            .clone()
+    }
 }
 
 /// Grid of the vertex clustering applied to library meshes: 3 mm is below a pixel of the
@@ -476,6 +496,7 @@ fn finish(
         color_rgb,
         mesh: Arc::new(mesh),
         proxy,
+        ray_mesh: OnceLock::new(),
     })
 }
 

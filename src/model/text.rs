@@ -24,7 +24,16 @@ pub struct TextStates {
 pub struct TextEncoder {
     tokenizer: tokenizers::Tokenizer,
     session: Session,
+    /// Hidden states of the commands already encoded in this run: K samples, `--interactive`
+    /// resampling, an evaluation whose commands repeat. The encoder is deterministic, so a hit
+    /// is exactly what a new run would give.
+    cache: std::collections::HashMap<String, TextStates>,
+    cache_hits: u64,
 }
+
+/// Commands whose states are kept (~100 KB each at 64 tokens); beyond it the cache is emptied
+/// and starts again, which bounds memory on an evaluation of many distinct commands.
+pub const TEXT_CACHE_ENTRIES: usize = 1024;
 
 /// Where the two files are: `SPORT_VIZ_TEXT_ENCODER` (a folder holding `model.onnx` and
 /// `tokenizer.json`) or the two packages in `.venv`.
@@ -96,6 +105,8 @@ impl TextEncoder {
         Ok(TextEncoder {
             tokenizer: tok,
             session,
+            cache: Default::default(),
+            cache_hits: 0,
         })
     }
 
@@ -108,7 +119,32 @@ impl TextEncoder {
         Ok(enc.get_ids().iter().map(|&i| i as i64).collect())
     }
 
+    /// The hidden states of `text`, from this run's cache when it was encoded before.
     pub fn encode(&mut self, text: &str) -> Result<TextStates, ModelError> {
+        if let Some(states) = self.cache.get(text) {
+            self.cache_hits += 1;
+            return Ok(states.clone());
+        }
+        let states = self.encode_uncached(text)?;
+        if self.cache.len() >= TEXT_CACHE_ENTRIES {
+            self.cache.clear();
+        }
+        self.cache.insert(text.to_string(), states.clone());
+        Ok(states)
+    }
+
+    /// Forgets every cached command (the next encode of each runs the encoder again).
+    pub fn clear_cache(&mut self) {
+        self.cache.clear();
+    }
+
+    /// How many [`Self::encode`] calls this encoder answered from its cache.
+    pub fn cache_hits(&self) -> u64 {
+        self.cache_hits
+    }
+
+    /// Runs the encoder whatever the cache holds (what `bench --diffusion` times).
+    pub fn encode_uncached(&mut self, text: &str) -> Result<TextStates, ModelError> {
         let ids = self.token_ids(text)?;
         let n = ids.len();
         let mask = vec![1i64; n];

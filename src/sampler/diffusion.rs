@@ -124,12 +124,30 @@ impl Default for DiffusionOptions {
     }
 }
 
+/// Where the last [`GoalSampler::sample`] call spent its time (wall clock, seconds): the parts
+/// `bench --diffusion` reports for each row, measured inside the very placement it times.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SampleTimings {
+    /// Text states (tokeniser and encoder; near zero when the command was cached).
+    pub text_secs: f64,
+    /// Whether the text states came from this run's cache.
+    pub text_cached: bool,
+    /// The scene encoder (once per placement).
+    pub scene_encoder_secs: f64,
+    /// Every denoising step (the denoiser calls and guidance).
+    pub denoise_secs: f64,
+    /// Choosing among the samples (relation verdicts, penetration, rapier checks).
+    pub select_secs: f64,
+}
+
 /// The diffusion sampler: a loaded model, its text encoder and how to sample.
 pub struct DiffusionSampler {
     pub model: SportModel,
     pub text: TextEncoder,
     pub seed: u64,
     pub options: DiffusionOptions,
+    /// The parts of the last placement's time.
+    pub last_timings: SampleTimings,
 }
 
 impl DiffusionSampler {
@@ -139,6 +157,7 @@ impl DiffusionSampler {
             text: TextEncoder::for_model(model_dir)?,
             seed: 0,
             options: DiffusionOptions::default(),
+            last_timings: SampleTimings::default(),
         })
     }
     pub fn seed(mut self, seed: u64) -> Self {
@@ -203,7 +222,10 @@ impl DiffusionSampler {
         command: &str,
         clouds: &[(u16, Role, Vec<Vec3>)],
     ) -> Result<SceneInputs, ModelError> {
+        let (t0, hits) = (std::time::Instant::now(), self.text.cache_hits());
         let text = self.text.encode(command)?;
+        self.last_timings.text_secs = t0.elapsed().as_secs_f64();
+        self.last_timings.text_cached = self.text.cache_hits() > hits;
         let poses: Vec<(u16, Pose3)> = scene
             .objects
             .iter()
@@ -223,7 +245,10 @@ impl DiffusionSampler {
         observer: &mut dyn DenoiseObserver,
         guide: Option<&PhysicsGuide>,
     ) -> Result<Vec<PoseVec>, ModelError> {
+        let t0 = std::time::Instant::now();
         let encoded = self.model.encode(inputs)?;
+        self.last_timings.scene_encoder_secs = t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
         let steps = self.steps();
         let schedule = self.model.meta.schedule.clone();
         let meta = self.model.meta.clone();
@@ -254,6 +279,7 @@ impl DiffusionSampler {
                 }
             }
         };
+        self.last_timings.denoise_secs = t0.elapsed().as_secs_f64();
         result.map_err(|e| match e {
             ddpm::SampleError::Predictor { source, .. } => source,
             other => ModelError::Inference(other.to_string()),
@@ -491,6 +517,7 @@ impl GoalSampler for DiffusionSampler {
 
         // Pick among the samples by physics (and, for `full`, the parsed relation); the
         // least penetrating one when no sample passes.
+        let t_select = std::time::Instant::now();
         let (obstacles, shape) = (&guide.obstacles, &guide.shape);
         let mut drawn: Vec<(usize, Pose3, Verdict, f32)> = Vec::new();
         for (index, v) in finals.iter().step_by(inputs.noised_slots.len()).enumerate() {
@@ -532,6 +559,7 @@ impl GoalSampler for DiffusionSampler {
                 accepted: Some(i) == chosen,
             });
         }
+        self.last_timings.select_secs = t_select.elapsed().as_secs_f64();
         let (_, world_from_object, verdict, _) =
             chosen
                 .map(|i| drawn.swap_remove(i))
