@@ -57,7 +57,7 @@ impl std::fmt::Display for BenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
         writeln!(
             f,
-            "scene render ({}x{}, ray cast): {:.2} ms per frame",
+            "scene render ({}x{}, rasterised): {:.2} ms per frame",
             self.render_width, self.render_height, self.render_ms_mean
         )?;
         writeln!(
