@@ -93,7 +93,7 @@ fn missing_mesh_packages_are_a_clear_error() {
     let out = common::sport_viz()
         .env("SPORT_VIZ_ASSETS", "/nonexistent/assets")
         .args(["gen", "--split", "test", "--instances", "2", "--out"])
-        .arg(tempfile::tempdir().unwrap().path())
+        .arg(common::tempdir().unwrap().path())
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(1), "{}", common::text(&out));
@@ -102,7 +102,7 @@ fn missing_mesh_packages_are_a_clear_error() {
 
 #[test]
 fn test_split_instances_use_only_unseen_objects() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let cfg = sport_viz::datagen::GenConfig {
         split: Split::Test,
         seed: 1,

@@ -180,7 +180,7 @@ fn import(dir: &Path) -> std::process::Output {
 fn a_degraded_simulated_capture_recovers_plane_objects_and_places() {
     let mut placed = 0;
     for seed in [3u64, 5, 7, 11] {
-        let dir = tempfile::tempdir().unwrap();
+        let dir = common::tempdir().unwrap();
         let truth = capture(dir.path(), seed);
         let out = import(dir.path());
         assert!(out.status.success(), "{}", common::text(&out));
@@ -252,7 +252,7 @@ fn a_degraded_simulated_capture_recovers_plane_objects_and_places() {
 
 #[test]
 fn bad_captures_are_clear_errors() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     capture(dir.path(), 3);
     let p = dir.path();
     // Mismatched sizes.
@@ -307,7 +307,7 @@ fn bad_captures_are_clear_errors() {
 
 #[test]
 fn intrinsics_json_with_rational_polynomial_distortion_reads() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let f = dir.path().join("cam.json");
     std::fs::write(&f, r#"{"width": 640, "height": 480, "K": [600, 0, 320, 0, 601, 240, 0, 0, 1], "distortion_model": "rational_polynomial", "D": [0.1, -0.2, 0.001, 0.002, 0.03, 0.4, -0.5, 0.06]}"#).unwrap();
     let cam = sport_viz::capture::read_intrinsics(&f).unwrap();
@@ -335,7 +335,7 @@ fn bag(dir: &Path, variant: &str) -> std::path::PathBuf {
 
 #[test]
 fn ros2_bags_written_by_python_are_read_and_recorded_end_to_end() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let truth = capture(dir.path(), 5);
     for variant in ["realsense", "kinect"] {
         let bag = bag(dir.path(), variant);
@@ -414,7 +414,7 @@ fn ros2_bags_written_by_python_are_read_and_recorded_end_to_end() {
 
 #[test]
 fn bags_with_unclear_or_missing_topics_are_clear_errors() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     capture(dir.path(), 5);
     let amb = bag(dir.path(), "ambiguous");
     let run = |extra: &[&str]| {
@@ -479,7 +479,7 @@ fn external_masks_with_labels_replace_the_clusters() {
 
 /// Imports with the mask; returns whether the scene had two unique labels to ground on.
 fn masked_import(seed: u64) -> bool {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let truth = capture(dir.path(), seed);
     let p = dir.path();
     let out = import_command(p, "rgb.png", "depth.png", "camera_info.yaml", "masked.mcap")
@@ -966,7 +966,7 @@ fn static_obstacles_round_trip_through_the_scene_file_and_cannot_be_moved() {
         .map(|o| o.id)
         .collect();
     assert!(!fixed.is_empty(), "the monitor is a static obstacle");
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let path = dir.path().join("cluttered.mcap");
     sport_viz::scene::write_scene(&got, &path).unwrap();
     let back = read_scene(&path).unwrap();

@@ -10,7 +10,7 @@ const DEMO_CMD: &str = "put the orange can on the blue plate";
 
 #[test]
 fn demo_recording_verifies_and_holds_every_part() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let rrd = dir.path().join("demo.rrd");
     // The region baseline: a known-valid placement whose candidates are in the recording too
     // (the default diffusion sampler's recording is checked in tests/model.rs).
@@ -111,7 +111,7 @@ fn demo_recording_verifies_and_holds_every_part() {
 /// stderr and in the recording's Parse document.
 #[test]
 fn an_uncertain_command_exits_2_and_records_its_readings() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let rrd = dir.path().join("uncertain.rrd");
     let out = sport_viz()
         .args([
@@ -154,7 +154,7 @@ fn default_recording_path_is_under_recordings() {
 
 #[test]
 fn scene_new_is_deterministic() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let (a, b) = (dir.path().join("a.mcap"), dir.path().join("b.mcap"));
     for p in [&a, &b] {
         let out = sport_viz()
@@ -181,7 +181,7 @@ fn scene_new_is_deterministic() {
 
 #[test]
 fn corrupt_scene_is_a_clear_error_not_a_panic() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let bad = dir.path().join("bad.mcap");
     let demo = std::fs::read(common::repo().join(DEMO)).unwrap();
     std::fs::write(&bad, &demo[..demo.len() / 2]).unwrap();
@@ -220,7 +220,7 @@ fn missing_scene_file_is_a_clear_error() {
 
 #[test]
 fn absent_object_lists_the_scene_and_still_records_the_failure() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let rrd = dir.path().join("fail.rrd");
     let out = sport_viz()
         .args([DEMO, "--cmd", "put the red mug left of the bowl", "--save"])
@@ -270,7 +270,7 @@ fn bad_instruction_index_and_bad_arguments_are_errors() {
 
 #[test]
 fn saving_into_a_missing_folder_is_a_clear_error() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let rrd = dir.path().join("missing-dir/x.rrd");
     let out = sport_viz()
         .args([DEMO, "--cmd", DEMO_CMD, "--save"])
@@ -284,7 +284,7 @@ fn saving_into_a_missing_folder_is_a_clear_error() {
 
 #[test]
 fn a_new_recording_replaces_the_old_one_only_when_complete() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let rrd = dir.path().join("keep.rrd");
     std::fs::write(&rrd, b"previous recording").unwrap();
     // A scene that cannot be read: nothing is recorded, the old file stays.

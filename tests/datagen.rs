@@ -40,7 +40,7 @@ fn bytes(dir: &Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn same_seed_same_bytes_and_balanced_relations() {
-    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let (a, b) = (common::tempdir().unwrap(), common::tempdir().unwrap());
     let sa = gen(&cfg(7), 12, a.path(), (0, 1));
     gen(&cfg(7), 12, b.path(), (0, 1));
     assert_eq!(sa.shards_written, 2);
@@ -57,7 +57,7 @@ fn same_seed_same_bytes_and_balanced_relations() {
 
 #[test]
 fn resume_keeps_finished_shards_and_remakes_missing_ones() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     gen(&cfg(3), 12, dir.path(), (0, 1));
     let before = bytes(dir.path());
     std::fs::remove_file(datagen::shard_path(dir.path(), 1)).unwrap();
@@ -74,7 +74,7 @@ fn resume_keeps_finished_shards_and_remakes_missing_ones() {
 
 #[test]
 fn machines_splitting_a_dataset_make_the_same_shards() {
-    let (whole, parts) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let (whole, parts) = (common::tempdir().unwrap(), common::tempdir().unwrap());
     gen(&cfg(5), 18, whole.path(), (0, 1));
     let p0 = gen(&cfg(5), 18, parts.path(), (0, 2));
     let p1 = gen(&cfg(5), 18, parts.path(), (1, 2));
@@ -85,7 +85,7 @@ fn machines_splitting_a_dataset_make_the_same_shards() {
 
 #[test]
 fn every_stored_goal_satisfies_its_relation_and_passes_physics() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let c = cfg(11);
     gen(&c, 12, dir.path(), (0, 1));
     let thresholds = RealismThresholds::default();
@@ -130,7 +130,7 @@ fn every_stored_goal_satisfies_its_relation_and_passes_physics() {
 
 #[test]
 fn shard_read_back_matches_the_generated_instances() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let c = cfg(2);
     gen(&c, 6, dir.path(), (0, 1));
     let shard = datagen::read_shard(&datagen::shard_path(dir.path(), 0)).unwrap();
@@ -166,7 +166,7 @@ fn shard_read_back_matches_the_generated_instances() {
 
 #[test]
 fn a_trainer_reads_shards_with_stock_safetensors() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     gen(&cfg(4), 6, dir.path(), (0, 1));
     let path = datagen::shard_path(dir.path(), 0);
     let out = common::run_python("read_shard.py", &[&path]);
@@ -194,7 +194,7 @@ fn a_trainer_reads_shards_with_stock_safetensors() {
 
 #[test]
 fn held_out_phrasings_never_appear_in_training_instructions() {
-    let (train, held) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let (train, held) = (common::tempdir().unwrap(), common::tempdir().unwrap());
     gen(&cfg(9), 12, train.path(), (0, 1));
     gen(
         &GenConfig {
@@ -244,7 +244,7 @@ fn held_out_phrasings_never_appear_in_training_instructions() {
 
 #[test]
 fn dataset_show_rebuilds_an_instance_as_a_scene_with_its_goal() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     gen(&cfg(6), 6, dir.path(), (0, 1));
     let (scene, meta, goal) = datagen::show_instance(dir.path(), 3).unwrap();
     assert_eq!(scene.instructions[0].text, meta.instruction);
@@ -263,7 +263,7 @@ fn dataset_show_rebuilds_an_instance_as_a_scene_with_its_goal() {
 /// `sport-viz gen --split train --instances 12 --per-shard 12 --seed 2026 --out scenes/dataset-sample`.
 #[test]
 fn committed_sample_matches_the_generator() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let c = GenConfig {
         seed: 2026,
         per_shard: 12,

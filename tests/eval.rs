@@ -62,7 +62,7 @@ fn eval_is_deterministic_and_the_random_baseline_is_worse_than_the_region_one() 
 
 #[test]
 fn eval_diffusion_on_held_out_phrasings_writes_triage_recordings_by_failure_kind() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let triage = dir.path().join("triage");
     let v = eval(&[
         "--instances",
@@ -117,7 +117,7 @@ fn eval_with_a_missing_model_is_a_clear_error() {
 /// links all resolve and whose thumbnails show the region and both poses, and a summary for CI.
 #[test]
 fn triage_writes_one_recording_a_report_and_a_summary() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let v = eval(&[
         "--instances",
         "24",
@@ -240,7 +240,7 @@ fn eval_json_carries_the_sampler_settings() {
 /// and `--report` writes the same report to a file.
 #[test]
 fn eval_json_carries_the_protocol_and_writes_its_report() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let path = dir.path().join("row.json");
     let v = eval(&[
         "--instances",

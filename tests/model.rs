@@ -95,7 +95,7 @@ fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
         .collect();
     assert_eq!(rust.len(), steps + 1);
 
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let poses: Vec<[f32; 9]> = inputs
         .ids
         .iter()
@@ -143,7 +143,7 @@ fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
 /// Runs the demo command with `extra` options, saves the recording and checks it with the stock
 /// Rerun tools (`check_rrd.py`): its summary, which verified.
 fn record_demo(extra: &[&str]) -> serde_json::Value {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let rrd = dir.path().join("demo.rrd");
     let out = common::sport_viz()
         .args(["scenes/demo.mcap", "--cmd", DEMO_CMD])
@@ -249,7 +249,7 @@ fn copy_model(to: &Path) {
 
 #[test]
 fn bad_model_files_are_clear_errors() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     // Missing folder / file.
     let e = SportModel::load(&dir.path().join("nope")).err().unwrap();
     assert!(matches!(e, ModelError::FileMissing { .. }), "{e}");
@@ -314,8 +314,8 @@ fn a_missing_onnx_runtime_is_a_clear_error() {
 }
 
 /// Trains a tiny model for 3 steps on the committed 12-instance sample and exports it.
-fn train_and_export(extra: &[&str]) -> (tempfile::TempDir, std::path::PathBuf) {
-    let dir = tempfile::tempdir().unwrap();
+fn train_and_export(extra: &[&str]) -> (common::TempDir, std::path::PathBuf) {
+    let dir = common::tempdir().unwrap();
     let run = dir.path().join("run");
     let model = dir.path().join("model");
     let train = std::process::Command::new(common::python())
@@ -471,7 +471,7 @@ impl sport_viz::pipeline::RunObserver for StepCount {}
 
 #[test]
 fn interactive_mode_steps_prints_and_resamples() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let rrd = dir.path().join("i.rrd");
     let scene = demo();
     let mut sampler = DiffusionSampler::load(&default_model_dir()).unwrap();
@@ -740,7 +740,7 @@ fn physics_guidance_lowers_the_penetration_of_the_samples() {
 #[test]
 fn compare_model_lists_the_differences_and_records_both_goals() {
     let (_dir, model_b) = train_and_export(&[]);
-    let out_dir = tempfile::tempdir().unwrap();
+    let out_dir = common::tempdir().unwrap();
     let out = common::sport_viz()
         .args([
             "eval",

@@ -20,7 +20,7 @@ fn small_scene(seed: u64) -> sport_viz::scene::Scene {
 #[test]
 fn round_trip_preserves_the_scene() {
     let scene = small_scene(5);
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let path = dir.path().join("s.mcap");
     write_scene(&scene, &path).unwrap();
     let back = read_scene(&path).unwrap();
@@ -63,7 +63,7 @@ fn same_scene_same_bytes() {
 #[test]
 fn python_ros2_decoder_reads_our_messages() {
     let scene = small_scene(6);
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let path = dir.path().join("s.mcap");
     write_scene(&scene, &path).unwrap();
     let out = common::run_python("read_ros2_scene.py", &[&path]);
@@ -98,7 +98,7 @@ fn python_ros2_decoder_reads_our_messages() {
 
 #[test]
 fn reads_a_scene_written_by_the_python_ros2_writer() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let path = dir.path().join("py.mcap");
     common::run_python("write_ros2_scene.py", &[&path]);
     let scene = read_scene(&path).unwrap();
@@ -190,7 +190,7 @@ fn corrupt_description_is_a_clear_error() {
 
 #[test]
 fn failed_write_keeps_the_old_file() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let path = dir.path().join("keep.mcap");
     write_scene(&small_scene(3), &path).unwrap();
     let before = std::fs::read(&path).unwrap();
@@ -207,7 +207,7 @@ fn failed_write_keeps_the_old_file() {
 
 #[test]
 fn rerun_turns_a_scene_file_into_images_camera_and_pose() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = common::tempdir().unwrap();
     let path = dir.path().join("s.mcap");
     write_scene(&small_scene(8), &path).unwrap();
     let out = common::run_python("rerun_reads_scene.py", &[&path, &dir.path().join("s.rrd")]);
