@@ -147,7 +147,7 @@ impl Renderer {
                 )
             })
             .collect();
-        let mut hits: Vec<Option<Hit>> = rays.iter().map(|r| self.table_hit(r)).collect();
+        let mut hits: Vec<Option<Hit>> = rays.iter().map(|r| self.table_hit_local(r)).collect();
         let camera_from_world = camera.world_from_camera.inverse();
         let mut scratch = Scratch::new(n);
         for (index, t) in self.targets.iter().enumerate() {
@@ -204,6 +204,20 @@ impl Renderer {
     fn table_hit(&self, ray: &Ray) -> Option<Hit> {
         self.table
             .cast_ray_and_get_normal(&self.table_pose, ray, MAX_RANGE_M, true)
+            .map(|h| Hit {
+                toi: h.time_of_impact,
+                normal: h.normal,
+                rgb: self.table_rgb,
+                id: 0,
+            })
+    }
+
+    /// [`Self::table_hit`] without the pose round trip: the table's pose is a pure
+    /// translation, so its frame's ray is the world ray shifted (what parry's transform gives).
+    fn table_hit_local(&self, ray: &Ray) -> Option<Hit> {
+        let local = Ray::new(ray.origin - self.table_pose.translation, ray.dir);
+        self.table
+            .cast_local_ray_and_get_normal(&local, MAX_RANGE_M, true)
             .map(|h| Hit {
                 toi: h.time_of_impact,
                 normal: h.normal,
