@@ -788,30 +788,26 @@ pub fn diffusion_latency(
     let median_parts = |v: &[[f64; 4]]| -> [f64; 4] {
         std::array::from_fn(|i| median(v.iter().map(|p| p[i]).collect()))
     };
+    // `configs` is row-major: a row's solvers are one contiguous run.
+    let per_row = solvers.len();
     let placements = (0..sampler_rows.len())
         .map(|row| {
             let (k, select, g) = sampler_rows[row];
-            let of = |v: &Vec<Vec<f64>>| -> Vec<f64> {
-                configs
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, c)| c.0 == row)
-                    .map(|(i, _)| median(v[i].clone()))
-                    .collect()
+            let range = row * per_row..(row + 1) * per_row;
+            let medians = |v: &[Vec<f64>]| -> Vec<f64> {
+                v[range.clone()].iter().cloned().map(median).collect()
             };
-            let all = of(&new_times);
+            let all = medians(&new_times);
             PlacementTiming {
                 samples: k,
                 select: select.as_str(),
                 guidance: g,
                 ddpm_ms: all[0],
                 fast_ms: all[1..].to_vec(),
-                cached_ms: of(&cached_times),
-                parts_ms: configs
+                cached_ms: medians(&cached_times),
+                parts_ms: parts[range.clone()]
                     .iter()
-                    .enumerate()
-                    .filter(|(_, c)| c.0 == row)
-                    .map(|(i, _)| median_parts(&parts[i]))
+                    .map(|p| median_parts(p))
                     .collect(),
             }
         })

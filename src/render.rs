@@ -21,6 +21,21 @@ pub enum RenderError {
     BadMesh(u16, String),
 }
 
+/// The world ray through each pixel centre, row-major (z-depth = time of impact: the
+/// camera-frame direction has z = 1).
+fn pixel_rays(camera: &Camera) -> Vec<Ray> {
+    let k = &camera.intrinsics;
+    let origin = camera.world_from_camera.translation;
+    (0..(k.width * k.height) as usize)
+        .map(|i| {
+            Ray::new(
+                origin,
+                camera.world_from_camera.rotation * k.ray_through_pixel(i),
+            )
+        })
+        .collect()
+}
+
 /// Per-pixel working memory of one render, shared by its objects (stamped with the object's
 /// index + 1, so nothing is cleared between objects).
 struct Scratch {
@@ -50,6 +65,17 @@ struct Hit {
     id: u16,
 }
 
+impl Hit {
+    fn new(h: &parry3d::query::RayIntersection, rgb: [f32; 3], id: u16) -> Hit {
+        Hit {
+            toi: h.time_of_impact,
+            normal: h.normal,
+            rgb,
+            id,
+        }
+    }
+}
+
 struct Target {
     id: u16,
     rgb: [f32; 3],
@@ -66,7 +92,13 @@ struct Target {
 impl Target {
     fn mesh(&self) -> &TriMesh {
         self.mesh.get_or_init(|| {
-            self.asset.and_then(|a| a.ray_mesh()).unwrap_or_else(|| {
+            // The shared BVH only where the object's mesh is the asset's, unchanged (compared
+            // here, where a BVH is needed, not on every render).
+            let shared = self
+                .asset
+                .filter(|a| a.mesh.vertices == self.vertices && a.mesh.triangles == self.triangles)
+                .and_then(|a| a.ray_mesh());
+            shared.unwrap_or_else(|| {
                 Arc::new(
                     TriMesh::new(self.vertices.clone(), self.triangles.clone())
                         .expect("checked non-empty with valid indices in Renderer::new"),
@@ -107,10 +139,9 @@ impl Renderer {
                     triangles: o.mesh.triangles.clone(),
                     world_from_object: o.world_from_object,
                     mesh: Default::default(),
-                    // The shared BVH only where the object's mesh is the asset's, unchanged.
                     asset: match &o.shape {
                         crate::geometry::Shape::Asset { asset_id } => {
-                            crate::assets::registry::find(asset_id).filter(|a| *a.mesh == o.mesh)
+                            crate::assets::registry::find(asset_id)
                         }
                         _ => None,
                     },
@@ -137,19 +168,10 @@ impl Renderer {
     /// bit-identical to [`Self::render_ray_cast`] (pinned by a test) at a fraction of its cost.
     pub fn render(&self, camera: &Camera) -> Images {
         let k = &camera.intrinsics;
-        let n = (k.width * k.height) as usize;
-        let origin = camera.world_from_camera.translation;
-        let rays: Vec<Ray> = (0..n)
-            .map(|i| {
-                Ray::new(
-                    origin,
-                    camera.world_from_camera.rotation * k.ray_through_pixel(i),
-                )
-            })
-            .collect();
+        let rays = pixel_rays(camera);
         let mut hits: Vec<Option<Hit>> = rays.iter().map(|r| self.table_hit_local(r)).collect();
         let camera_from_world = camera.world_from_camera.inverse();
-        let mut scratch = Scratch::new(n);
+        let mut scratch = Scratch::new(rays.len());
         for (index, t) in self.targets.iter().enumerate() {
             let stamp = index as u32 + 1;
             if !self.rasterise(
@@ -175,16 +197,7 @@ impl Renderer {
     /// The reference renderer: one parry ray cast per pixel against the table and every mesh.
     pub fn render_ray_cast(&self, camera: &Camera) -> Images {
         let k = &camera.intrinsics;
-        let n = (k.width * k.height) as usize;
-        let origin = camera.world_from_camera.translation;
-        let rays: Vec<Ray> = (0..n)
-            .map(|i| {
-                Ray::new(
-                    origin,
-                    camera.world_from_camera.rotation * k.ray_through_pixel(i),
-                )
-            })
-            .collect();
+        let rays = pixel_rays(camera);
         let hits: Vec<Option<Hit>> = rays
             .iter()
             .map(|ray| {
@@ -204,12 +217,7 @@ impl Renderer {
     fn table_hit(&self, ray: &Ray) -> Option<Hit> {
         self.table
             .cast_ray_and_get_normal(&self.table_pose, ray, MAX_RANGE_M, true)
-            .map(|h| Hit {
-                toi: h.time_of_impact,
-                normal: h.normal,
-                rgb: self.table_rgb,
-                id: 0,
-            })
+            .map(|h| Hit::new(&h, self.table_rgb, 0))
     }
 
     /// [`Self::table_hit`] without the pose round trip: the table's pose is a pure
@@ -218,12 +226,7 @@ impl Renderer {
         let local = Ray::new(ray.origin - self.table_pose.translation, ray.dir);
         self.table
             .cast_local_ray_and_get_normal(&local, MAX_RANGE_M, true)
-            .map(|h| Hit {
-                toi: h.time_of_impact,
-                normal: h.normal,
-                rgb: self.table_rgb,
-                id: 0,
-            })
+            .map(|h| Hit::new(&h, self.table_rgb, 0))
     }
 
     /// The mesh hit nearer than `limit`, as parry's mesh ray cast reports it.
@@ -231,12 +234,7 @@ impl Renderer {
         t.mesh()
             .cast_ray_and_get_normal(&t.world_from_object, ray, limit, false)
             .filter(|h| h.time_of_impact < limit)
-            .map(|h| Hit {
-                toi: h.time_of_impact,
-                normal: h.normal,
-                rgb: t.rgb,
-                id: t.id,
-            })
+            .map(|h| Hit::new(&h, t.rgb, t.id))
     }
 
     /// Draws one object into `hits`; false (nothing drawn) when a vertex is not in front of
@@ -327,17 +325,15 @@ impl Renderer {
                                 scratch.before[p] = hits[p];
                             }
                             let hit = hit.transform_by(&t.world_from_object);
-                            hits[p] = Some(Hit {
-                                toi: hit.time_of_impact,
-                                normal: hit.normal,
-                                rgb: t.rgb,
-                                id: t.id,
-                            });
+                            hits[p] = Some(Hit::new(&hit, t.rgb, t.id));
                         }
                     }
                 }
             }
         }
+        // A pixel can tie at several triangles: decide it once.
+        near_ties.sort_unstable();
+        near_ties.dedup();
         for p in near_ties {
             // What the pixel held before this object: the mesh ray cast starts from there.
             let prior = if scratch.saved_stamp[p] == stamp {
