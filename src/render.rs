@@ -22,38 +22,143 @@ pub enum RenderError {
 }
 
 /// The world ray through each pixel centre, row-major (z-depth = time of impact: the
-/// camera-frame direction has z = 1).
+/// camera-frame direction has z = 1). A camera-frame direction's x depends on the column and
+/// its y on the row only, so each is computed once, exactly as `ray_through_pixel` computes it.
 fn pixel_rays(camera: &Camera) -> Vec<Ray> {
     let k = &camera.intrinsics;
     let origin = camera.world_from_camera.translation;
-    (0..(k.width * k.height) as usize)
-        .map(|i| {
-            Ray::new(
-                origin,
-                camera.world_from_camera.rotation * k.ray_through_pixel(i),
-            )
-        })
-        .collect()
+    let rotation = camera.world_from_camera.rotation;
+    let xs: Vec<f32> = (0..k.width)
+        .map(|u| k.ray_in_camera(u as f32 + 0.5, 0.5).x)
+        .collect();
+    let mut rays = Vec::with_capacity((k.width * k.height) as usize);
+    for v in 0..k.height {
+        let y = k.ray_in_camera(0.5, v as f32 + 0.5).y;
+        rays.extend(
+            xs.iter()
+                .map(|&x| Ray::new(origin, rotation * Vec3::new(x, y, 1.0))),
+        );
+    }
+    rays
 }
 
-/// Per-pixel working memory of one render, shared by its objects (stamped with the object's
-/// index + 1, so nothing is cleared between objects).
+/// `c.round().clamp(0.0, 255.0) as u8` (NaN to 0) without the libm `roundf` call that was a
+/// tenth of the shading: below 2^23, `c - trunc(c)` is exact, so the half-way test is too.
+fn channel_u8(c: f32) -> u8 {
+    if !(c > 0.0) {
+        return 0;
+    }
+    if c >= 255.0 {
+        return 255;
+    }
+    let whole = c as u32;
+    (whole + u32::from(c - whole as f32 >= 0.5)) as u8
+}
+
+/// The solid ray cast against a box centred at its frame's origin, as parry's
+/// `Cuboid::cast_local_ray_and_get_normal(ray, max_toi, true)` gives it (slab test with the
+/// same operations, tie rule and normal signs; pinned by a test), without the generic
+/// feature bookkeeping: the table is cast at every pixel and this was a quarter of a render.
+fn solid_box_cast(half: Vec3, origin: Vec3, dir: Vec3, max_toi: f32) -> Option<(f32, Vec3)> {
+    let (lo, hi) = ((-half).to_array(), half.to_array());
+    let (o, d) = (origin.to_array(), dir.to_array());
+    let inside = || (0..3).all(|i| !(o[i] < lo[i] || o[i] > hi[i]));
+    let (mut t_near, mut t_far) = (-f32::MAX, f32::MAX);
+    // The axis whose slab the ray enters last, and whether it enters through the max side.
+    let mut near_face: Option<(usize, bool)> = None;
+    let (mut near_tie, mut far_tie, mut far_set) = (false, false, false);
+    for i in 0..3 {
+        if d[i] == 0.0 {
+            if o[i] < lo[i] || o[i] > hi[i] {
+                return None;
+            }
+            continue;
+        }
+        let inv = 1.0 / d[i];
+        let (a, b) = ((lo[i] - o[i]) * inv, (hi[i] - o[i]) * inv);
+        let (enter, leave, through_max) = if a > b { (b, a, true) } else { (a, b, false) };
+        if enter > t_near {
+            t_near = enter;
+            near_face = Some((i, through_max));
+            near_tie = false;
+        } else if enter == t_near {
+            near_tie = true;
+        }
+        if leave < t_far {
+            t_far = leave;
+            far_set = true;
+            far_tie = false;
+        } else if leave == t_far {
+            far_tie = true;
+        }
+        if t_far < 0.0 || t_near > t_far {
+            return None;
+        }
+    }
+    let normal = if near_tie {
+        -dir.normalize()
+    } else {
+        let Some((axis, through_max)) = near_face else {
+            return inside().then_some((0.0, Vec3::ZERO));
+        };
+        let mut n = [0.0; 3];
+        n[axis] = if through_max { 1.0 } else { -1.0 };
+        Vec3::from_array(n)
+    };
+    if !far_tie && !far_set {
+        return inside().then_some((0.0, Vec3::ZERO));
+    }
+    if t_near < 0.0 {
+        Some((0.0, Vec3::ZERO))
+    } else {
+        (t_near <= max_toi).then_some((t_near, normal))
+    }
+}
+
+/// Per-pixel working memory of the renders on one thread, kept between renders (a fresh
+/// 1.3 MB per frame was a fifth of a 160x120 render in page faults and zero-filling). Entries
+/// are valid where their stamp is the current object's; stamps only grow, so nothing is
+/// cleared between objects or frames.
 struct Scratch {
     local_rays: Vec<Ray>,
     ray_stamp: Vec<u32>,
     before: Vec<Option<Hit>>,
     saved_stamp: Vec<u32>,
+    last_stamp: u32,
 }
 
 impl Scratch {
-    fn new(pixels: usize) -> Scratch {
+    const fn new() -> Scratch {
         Scratch {
-            local_rays: vec![Ray::new(Vec3::ZERO, Vec3::Z); pixels],
-            ray_stamp: vec![0; pixels],
-            before: vec![None; pixels],
-            saved_stamp: vec![0; pixels],
+            local_rays: Vec::new(),
+            ray_stamp: Vec::new(),
+            before: Vec::new(),
+            saved_stamp: Vec::new(),
+            last_stamp: 0,
         }
     }
+
+    /// A stamp no entry holds yet, with room for `pixels` entries.
+    fn next_stamp(&mut self, pixels: usize) -> u32 {
+        if self.ray_stamp.len() < pixels || self.last_stamp == u32::MAX {
+            *self = Scratch {
+                local_rays: vec![Ray::new(Vec3::ZERO, Vec3::Z); pixels],
+                ray_stamp: vec![0; pixels],
+                before: vec![None; pixels],
+                saved_stamp: vec![0; pixels],
+                last_stamp: 0,
+            };
+        }
+        self.last_stamp += 1;
+        self.last_stamp
+    }
+}
+
+/// Frames up to this size (640x480) keep their scratch for the thread's next render.
+const KEEP_SCRATCH_PIXELS: usize = 640 * 480;
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = const { std::cell::RefCell::new(Scratch::new()) };
 }
 
 /// The nearest surface a pixel's ray met so far.
@@ -171,27 +276,39 @@ impl Renderer {
         let rays = pixel_rays(camera);
         let mut hits: Vec<Option<Hit>> = rays.iter().map(|r| self.table_hit_local(r)).collect();
         let camera_from_world = camera.world_from_camera.inverse();
-        let mut scratch = Scratch::new(rays.len());
-        for (index, t) in self.targets.iter().enumerate() {
-            let stamp = index as u32 + 1;
-            if !self.rasterise(
-                t,
-                stamp,
-                k,
-                &camera_from_world,
-                &rays,
-                &mut hits,
-                &mut scratch,
-            ) {
-                // Part of the object is behind the camera plane: no projection, cast instead.
-                for (ray, hit) in rays.iter().zip(hits.iter_mut()) {
-                    if let Some(h) = Self::target_hit(t, ray, hit.map_or(MAX_RANGE_M, |b| b.toi)) {
-                        *hit = Some(h);
-                    }
+        SCRATCH.with_borrow_mut(|scratch| {
+            for t in &self.targets {
+                let stamp = scratch.next_stamp(rays.len());
+                self.draw(t, stamp, k, &camera_from_world, &rays, &mut hits, scratch);
+            }
+            // A big frame's scratch (68 bytes a pixel: 140 MB at 1920x1080) is not kept.
+            if rays.len() > KEEP_SCRATCH_PIXELS {
+                *scratch = Scratch::new();
+            }
+        });
+        self.images(k, &rays, &hits)
+    }
+
+    /// Draws one object into `hits`: rasterised, or ray cast where it cannot be projected.
+    #[allow(clippy::too_many_arguments)]
+    fn draw(
+        &self,
+        t: &Target,
+        stamp: u32,
+        k: &crate::scene::Intrinsics,
+        camera_from_world: &Pose3,
+        rays: &[Ray],
+        hits: &mut [Option<Hit>],
+        scratch: &mut Scratch,
+    ) {
+        if !self.rasterise(t, stamp, k, camera_from_world, rays, hits, scratch) {
+            // Part of the object is behind the camera plane: no projection, cast instead.
+            for (ray, hit) in rays.iter().zip(hits.iter_mut()) {
+                if let Some(h) = Self::target_hit(t, ray, hit.map_or(MAX_RANGE_M, |b| b.toi)) {
+                    *hit = Some(h);
                 }
             }
         }
-        self.images(k, &rays, &hits)
     }
 
     /// The reference renderer: one parry ray cast per pixel against the table and every mesh.
@@ -223,10 +340,15 @@ impl Renderer {
     /// [`Self::table_hit`] without the pose round trip: the table's pose is a pure
     /// translation, so its frame's ray is the world ray shifted (what parry's transform gives).
     fn table_hit_local(&self, ray: &Ray) -> Option<Hit> {
-        let local = Ray::new(ray.origin - self.table_pose.translation, ray.dir);
-        self.table
-            .cast_local_ray_and_get_normal(&local, MAX_RANGE_M, true)
-            .map(|h| Hit::new(&h, self.table_rgb, 0))
+        let origin = ray.origin - self.table_pose.translation;
+        solid_box_cast(self.table.half_extents, origin, ray.dir, MAX_RANGE_M).map(
+            |(toi, normal)| Hit {
+                toi,
+                normal,
+                rgb: self.table_rgb,
+                id: 0,
+            },
+        )
     }
 
     /// The mesh hit nearer than `limit`, as parry's mesh ray cast reports it.
@@ -354,7 +476,7 @@ impl Renderer {
         let mut mask = Vec::with_capacity(n);
         for (ray, hit) in rays.iter().zip(hits) {
             let (rgb, depth, id) = self.shade(ray, hit.as_ref());
-            color_rgb.extend(rgb.map(|c| c.round().clamp(0.0, 255.0) as u8));
+            color_rgb.extend(rgb.map(channel_u8));
             depth_m.push(depth);
             mask.push(id);
         }
@@ -426,6 +548,66 @@ mod tests {
         assert_eq!(img.instance_mask.as_ref().unwrap()[0], 0);
         assert!((img.depth_m[0] - 1.0).abs() < 1e-2);
         assert!(img.color_rgb[centre * 3] > img.color_rgb[centre * 3 + 1]);
+    }
+
+    #[test]
+    fn solid_box_cast_is_parrys_cuboid_cast_to_the_bit() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let half = Vec3::new(0.6, 0.45, TABLE_THICKNESS_M / 2.0);
+        let cuboid = Cuboid::new(half);
+        let mut rays = vec![];
+        for _ in 0..200_000 {
+            let mut v = || rng.random_range(-1.5f32..1.5);
+            let origin = Vec3::new(v(), v(), v());
+            let mut dir = Vec3::new(v(), v(), v());
+            // Axis-parallel rays, rays through edges and corners, rays from inside.
+            match rng.random_range(0..6) {
+                0 => dir.x = 0.0,
+                1 => {
+                    dir.x = 0.0;
+                    dir.y = 0.0
+                }
+                2 => dir = half - origin,
+                3 => dir = Vec3::new(half.x, -half.y, half.z) - origin,
+                _ => {}
+            }
+            rays.push(Ray::new(origin, dir));
+            rays.push(Ray::new(origin * 0.01, dir));
+        }
+        rays.push(Ray::new(Vec3::ZERO, Vec3::ZERO));
+        rays.push(Ray::new(Vec3::new(2.0, 0.0, 0.0), Vec3::ZERO));
+        for ray in rays {
+            for max_toi in [MAX_RANGE_M, 0.5] {
+                let ours = solid_box_cast(half, ray.origin, ray.dir, max_toi);
+                let parry = cuboid
+                    .cast_local_ray_and_get_normal(&ray, max_toi, true)
+                    .map(|h| (h.time_of_impact, h.normal));
+                let bits = |h: Option<(f32, Vec3)>| {
+                    h.map(|(t, n)| (t.to_bits(), n.to_array().map(f32::to_bits)))
+                };
+                assert_eq!(bits(ours), bits(parry), "{ray:?} {max_toi}");
+            }
+        }
+    }
+
+    #[test]
+    fn channel_u8_rounds_as_round_clamp_cast_does() {
+        let mut specials = vec![f32::NAN, -0.0, -0.5, -1.0, 0.5, 254.5, 255.0, 255.49, 1e9];
+        // Every float within a few ulps of each half-way point, and a dense sweep.
+        for i in 0..=512 {
+            let h = i as f32 * 0.5;
+            let mut x = h;
+            for _ in 0..4 {
+                x = f32::from_bits(x.to_bits().saturating_sub(1));
+                specials.push(x);
+            }
+            specials.extend([h, f32::from_bits(h.to_bits() + 1)]);
+        }
+        specials.extend((0..300_000).map(|i| i as f32 * 0.001));
+        for c in specials {
+            assert_eq!(channel_u8(c), c.round().clamp(0.0, 255.0) as u8, "{c}");
+        }
     }
 
     /// The rasteriser must give the ray cast's depth and mask bit for bit (the dataset's

@@ -36,6 +36,16 @@ use crate::pipeline::{Role, RunError, RunObserver, RunReport};
 use crate::relation::Region;
 use crate::sampler::{Candidate, DenoiseStep, SamplerObserver};
 use crate::scene::Scene;
+/// The Rerun SDK under the names of the `rerun` crate (which is `re_sdk` and these types, plus
+/// a Data Platform client this product does not need; see Cargo.toml).
+mod rerun {
+    pub use re_sdk::*;
+    pub use re_sdk_types::archetypes::*;
+    pub use re_sdk_types::components::{Color, FillMode};
+    pub use re_sdk_types::datatypes::{ChannelDatatype, Quaternion, Rgba32};
+    pub use re_sdk_types::{components, datatypes};
+}
+
 use rerun::blueprint::{
     Blueprint, BlueprintActivation, Horizontal, Spatial2DView, Spatial3DView, Tabs,
     TextDocumentView, TimeSeriesView, Vertical,
