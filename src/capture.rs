@@ -7,9 +7,10 @@
 //! RealSense `aligned_depth_to_color` and Azure Kinect `depth_to_rgb` publish); other sizes are
 //! rejected. Both images are undistorted to the ideal pinhole, then [`crate::segmentation`]
 //! finds the table plane (which defines the world frame) and clusters the points above it into
-//! objects. Each object gets a colour name, a size, a rough shape class, and a collision mesh:
-//! the convex hull of its cloud extended straight down to the table (the camera sees only the
-//! front). The result is an ordinary [`Scene`]: the pipeline, physics and recording run on it as
+//! objects. Each object gets a colour name, a size, a rough shape class, and a collision shape
+//! fitted to its partial view by [`crate::geometry::fit`] (a box or a cylinder where the
+//! footprint says so, else the hull completed behind; always on a flat base on the table;
+//! static obstacles extruded down to the table). The result is an ordinary [`Scene`]: the pipeline, physics and recording run on it as
 //! on simulated ones, and it is written as the usual ROS 2 MCAP scene file.
 
 use crate::geometry::{Pose3, Vec3};
@@ -727,20 +728,17 @@ pub fn scene_from_frame_with_masks(
             pixels.clone(),
         );
         let desc = segmentation::describe(&segment, &plane, &rgb);
-        let origin = Vec3::new(centroid.x, centroid.y, 0.0);
-        // Hull of the seen points and their shadow on the table: fills the unseen back. A static
-        // obstacle that does not rest on the table (a shelf, a lamp) is not extended down.
-        let Some(shape) = crate::scene::observed::hull_from_cloud(
-            &Pose3::from_translation(origin),
-            &world,
-            resting,
-        ) else {
-            verdict.reason = "too thin for a hull".into();
-            verdicts.push(verdict);
-            continue;
+        // The collision shape the settle judges with (`geometry::fit`: base on the table, boxes
+        // and cylinders fitted as such, the unseen back completed; obstacles down to the table).
+        let fitted = if fixed {
+            crate::geometry::fit::fit_obstacle(&world, world_from_camera.translation)
+        } else {
+            crate::geometry::fit::fit_resting(&world, world_from_camera.translation)
         };
-        let Ok(mesh) = shape.to_mesh() else {
-            verdict.reason = "too thin for a hull".into();
+        let Some((fitted, mesh)) =
+            fitted.and_then(|f| f.shape.to_mesh().ok().map(|mesh| (f, mesh)))
+        else {
+            verdict.reason = "too thin for a collision shape".into();
             verdicts.push(verdict);
             continue;
         };
@@ -757,14 +755,15 @@ pub fn scene_from_frame_with_masks(
         };
         verdict.kept = true;
         verdict.fixed = fixed;
-        let size = extents(&world);
+        let size = fitted.size_m;
         verdict.reason = format!(
-            "{} {} ({:.0}x{:.0}x{:.0} cm) as object {id}{}",
+            "{} {} ({:.1}x{:.1}x{:.1} cm, {}) as object {id}{}",
             desc.color_name,
             label,
             size[0] * 100.0,
             size[1] * 100.0,
             size[2] * 100.0,
+            fitted.kind.as_str(),
             fixed_because
                 .map(|why| format!(", a static obstacle: {why}"))
                 .unwrap_or_default()
@@ -796,9 +795,9 @@ pub fn scene_from_frame_with_masks(
             synonyms,
             color_name: desc.color_name.to_string(),
             color_rgb: rgb_mean,
-            shape,
+            shape: fitted.shape,
             mesh,
-            world_from_object: Pose3::from_translation(origin),
+            world_from_object: fitted.world_from_object,
             fixed,
         });
     }

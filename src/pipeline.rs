@@ -428,8 +428,12 @@ pub fn summary(scene: &Scene, report: &RunReport) -> String {
         .collect();
     let t = report.goal_pose.translation;
     let yes = |b: bool| if b { "yes" } else { "NO" };
-    let mut s = format!(
-        "command:   {}\nparsed:    move {} {} {}\ngoal pose: ({:.3}, {:.3}, {:.3}) m after {} candidate(s)\nrelation:  {} (margin {:+.1} mm; after settling {:+.1} mm)\nphysics:   realistic {} (penetration {:.1} mm, settled in {:.2} s, drift {:.1} mm, others moved {:.1} mm)\nverdict:   pose accuracy {}, physical realism {}, overall {}\n",
+    let failures = match report.realism.failures() {
+        f if f.is_empty() => String::new(),
+        f => format!(": {}", f.join("; ")),
+    };
+    let s = format!(
+        "command:   {}\nparsed:    move {} {} {}\ngoal pose: ({:.3}, {:.3}, {:.3}) m after {} candidate(s)\nrelation:  {} (margin {:+.1} mm; after settling {:+.1} mm)\nphysics:   realistic {}{} (penetration {:.1} mm, settled in {:.2} s, drift {:.1} mm, turn {:.1}°, others moved {:.1} mm)\nverdict:   pose accuracy {}, physical realism {}, overall {}\n",
         report.command,
         name(report.grounded.movable_id),
         report.grounded.parsed.relation.phrase(),
@@ -442,16 +446,16 @@ pub fn summary(scene: &Scene, report: &RunReport) -> String {
         report.verdict.margin_m * 1e3,
         report.settled_verdict.margin_m * 1e3,
         yes(report.realism.realistic),
+        // Every failing check on the line itself, not only in the recording.
+        failures,
         report.realism.initial_penetration_m * 1e3,
         report.realism.settle.duration_secs,
         report.realism.movable_drift_m * 1e3,
+        report.realism.movable_turn_rad.to_degrees(),
         report.realism.max_other_displacement_m * 1e3,
         yes(report.pose_accurate()),
         yes(report.realism.realistic),
         yes(report.success()),
     );
-    for f in report.realism.failures() {
-        s.push_str(&format!("  - {f}\n"));
-    }
     s
 }

@@ -486,15 +486,7 @@ pub fn cluttered_frame(
     let clean = Renderer::new(&truth.table, &all)?.render(&truth.camera);
     let k = truth.camera.intrinsics;
     let mut depth_m = clean.depth_m.clone();
-    if artefacts.flying_pixels {
-        add_flying_pixels(&k, &mut depth_m, &mut rng);
-    }
-    if artefacts.noise {
-        add_depth_noise(&mut depth_m, &mut rng);
-    }
-    if artefacts.holes {
-        add_holes(&k, &mut depth_m, &mut rng);
-    }
+    degrade(&k, &mut depth_m, artefacts, &mut rng);
     // The ground truth's own images: the clean rendering, its mask with the objects on the
     // table only (the generated ones and the monitor).
     let mut images = clean.clone();
@@ -511,6 +503,20 @@ pub fn cluttered_frame(
         rgb: clean.color_rgb,
         depth_m,
     })
+}
+
+/// Degrades a clean depth image as a real RGB-D sensor would (`artefacts`, in this order:
+/// flying pixels at depth edges, distance-dependent noise, holes).
+pub fn degrade(k: &Intrinsics, depth_m: &mut [f32], artefacts: Artefacts, rng: &mut impl Rng) {
+    if artefacts.flying_pixels {
+        add_flying_pixels(k, depth_m, rng);
+    }
+    if artefacts.noise {
+        add_depth_noise(depth_m, rng);
+    }
+    if artefacts.holes {
+        add_holes(k, depth_m, rng);
+    }
 }
 
 /// Kinect-like depth noise ([`crate::segmentation::depth_noise_m`], growing with the square of

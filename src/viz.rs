@@ -66,6 +66,7 @@ const IRRELEVANT_RGB: [u8; 3] = [150, 150, 150];
 const ACCEPTED_RGB: [u8; 3] = [40, 200, 60];
 const REJECTED_RGB: [u8; 3] = [220, 40, 40];
 const COMPARE_RGB: [u8; 3] = [150, 60, 220];
+const COLLISION_RGB: [u8; 3] = [255, 200, 40];
 
 fn candidate_rgb(accepted: bool) -> [u8; 3] {
     if accepted {
@@ -123,6 +124,8 @@ pub struct Recording {
     rec: RecordingStream,
     tmp_and_final: Option<(PathBuf, PathBuf)>,
     meshes: BTreeMap<u16, Mesh>,
+    /// What the settle collides for each object (`physics::collision_mesh`).
+    collision_meshes: BTreeMap<u16, Mesh>,
     roles: BTreeMap<u16, Role>,
     /// The movable object's segmented cloud (world frame, at its scene pose).
     movable_cloud: Option<Vec<Vec3>>,
@@ -165,6 +168,16 @@ fn mesh3d(mesh: &Mesh, color: [u8; 3]) -> rerun::Mesh3D {
                 .map(|t| rerun::datatypes::UVec3D::from(*t)),
         )
         .with_albedo_factor(rgba(color))
+}
+
+/// A collision shape: translucent amber over the object's mesh.
+fn collision_mesh3d(mesh: &Mesh) -> rerun::Mesh3D {
+    mesh3d(mesh, COLLISION_RGB).with_albedo_factor(Rgba32::from_unmultiplied_rgba(
+        COLLISION_RGB[0],
+        COLLISION_RGB[1],
+        COLLISION_RGB[2],
+        110,
+    ))
 }
 
 fn role_rgb(role: Role) -> [u8; 3] {
@@ -295,6 +308,7 @@ impl Recording {
             rec,
             tmp_and_final,
             meshes: BTreeMap::new(),
+            collision_meshes: BTreeMap::new(),
             roles: BTreeMap::new(),
             movable_cloud: None,
             candidates: Vec::new(),
@@ -540,6 +554,13 @@ impl RunObserver for Recording {
             self.log_static(&path, &transform(&o.world_from_object));
             self.log_static(&path, &mesh3d(&o.mesh, o.color_rgb));
             self.meshes.insert(o.id, o.mesh.clone());
+            // The judge's idea of the object: its own entity, to toggle against the mesh.
+            if let Ok(collision) = crate::physics::collision_mesh(o.id, &o.shape) {
+                let path = format!("/world/objects/{}/collision", o.id);
+                self.log_static(&path, &transform(&o.world_from_object));
+                self.log_static(&path, &collision_mesh3d(&collision));
+                self.collision_meshes.insert(o.id, collision);
+            }
         }
     }
 
@@ -913,6 +934,12 @@ impl SettleObserver for Recording {
                     self.log_static(
                         &format!("/physics/objects/{}/mesh", s.id),
                         &mesh3d(mesh, color),
+                    );
+                }
+                if let Some(mesh) = self.collision_meshes.get(&s.id) {
+                    self.log_static(
+                        &format!("/physics/objects/{}/collision", s.id),
+                        &collision_mesh3d(mesh),
                     );
                 }
             }

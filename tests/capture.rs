@@ -756,7 +756,7 @@ fn region_baseline_places_validly_on_cluttered_frames() {
     eprintln!("region baseline: {ok} of {feasible} feasible instructions valid ({infeasible} infeasible on the true scene)");
     assert!(feasible >= 100, "only {feasible} feasible instructions");
     assert!(
-        ok * 100 >= feasible * 95,
+        ok * 100 >= feasible * 98,
         "region baseline valid on {ok} of {feasible}:\n{}",
         failures.join("\n")
     );
@@ -985,4 +985,315 @@ fn static_obstacles_round_trip_through_the_scene_file_and_cannot_be_moved() {
     );
     let err = sport_viz::language::ground(&back, &cmd).unwrap_err();
     assert!(err.to_string().contains("static obstacle"), "{err}");
+}
+
+// ---- Captured objects settle as the real ones would (issue: a captured cube tipped 15° and
+// sank into the table in the settle, and a 5.8 cm cube was measured 8 cm). ----
+
+use sport_viz::geometry::{Pose3, Shape};
+use sport_viz::physics::{check_placement, BodySpec, RealismThresholds};
+
+/// The fitted size of a captured object: footprint sides (smaller first) and height.
+fn fitted_size(o: &sport_viz::scene::SceneObject) -> [f32; 3] {
+    if let Shape::Cylinder { radius_m, height_m } = o.shape {
+        return [2.0 * radius_m, 2.0 * radius_m, height_m];
+    }
+    let xy: Vec<[f32; 2]> = o.mesh.vertices.iter().map(|v| [v.x, v.y]).collect();
+    let r = sport_viz::capture::min_area_rectangle(&xy);
+    let side = |a: [f32; 2], b: [f32; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+    let (a, b) = (side(r[0], r[1]), side(r[1], r[2]));
+    let h = o.mesh.vertices.iter().map(|v| v.z).fold(0.0, f32::max);
+    [a.min(b), a.max(b), h]
+}
+
+/// How one captured object settles when put down at `pose`: (drift m, turn rad, lowest point of
+/// its collision shape after settling, m; negative = sunk into the table).
+fn settle_at(scene: &Scene, o: &sport_viz::scene::SceneObject, pose: Pose3) -> (f32, f32, f32) {
+    let others = BodySpec::all_except(&scene.objects, o.id);
+    let r = check_placement(
+        &scene.table,
+        &others,
+        &BodySpec::at(o, pose),
+        &RealismThresholds::default(),
+        &mut (),
+    )
+    .unwrap();
+    let end = r
+        .settle
+        .final_states
+        .iter()
+        .find(|s| s.id == o.id)
+        .map(|s| s.pose)
+        .unwrap_or(pose);
+    let collision = sport_viz::physics::collision_mesh(o.id, &o.shape).unwrap();
+    let lowest = collision
+        .vertices
+        .iter()
+        .map(|v| (end * *v).z)
+        .fold(f32::INFINITY, f32::min);
+    (r.movable_drift_m, r.movable_turn_rad, lowest)
+}
+
+/// Eight free spots of the table for `o` (clear of every other object by 2 cm), on a grid.
+fn free_spots(scene: &Scene, o: &sport_viz::scene::SceneObject) -> Vec<Pose3> {
+    let [hx, hy] = scene.table.size_m.map(|s| s / 2.0);
+    let radius = o.mesh.footprint_radius(&Pose3::IDENTITY);
+    let mut spots = Vec::new();
+    for j in 1..8 {
+        for i in 1..10 {
+            let at = Vec3::new(
+                -hx + (i as f32 / 10.0) * 2.0 * hx,
+                -hy + (j as f32 / 8.0) * 2.0 * hy,
+                0.0,
+            );
+            let inside = at.x.abs() + radius < hx - 0.02 && at.y.abs() + radius < hy - 0.02;
+            let clear = scene.objects.iter().filter(|p| p.id != o.id).all(|p| {
+                (p.world_from_object.translation - at).truncate().length()
+                    > p.mesh.footprint_radius(&p.world_from_object) + radius + 0.02
+            });
+            if inside && clear {
+                spots.push(Pose3::from_translation(at));
+            }
+        }
+    }
+    // Spread over the table: every k-th of the free grid points.
+    let k = (spots.len() / 8).max(1);
+    spots.into_iter().step_by(k).take(8).collect()
+}
+
+#[test]
+fn captured_objects_rest_where_put_at_any_yaw_and_anywhere_free() {
+    let mut scenes: Vec<(String, Scene)> = Vec::new();
+    for seed in [1u64, 2, 3, 4] {
+        let (_, got, _) = cluttered(seed, 640, 480, Artefacts::ALL);
+        scenes.push((format!("cluttered frame {seed}"), got));
+    }
+    // Re-rendered simulated scenes (truth known), imported as captures.
+    for seed in [11u64, 12, 13, 14] {
+        let truth = sport_viz::sim::generate(
+            &SceneConfig::default()
+                .seed(seed)
+                .object_count(5)
+                .image_size(640, 480),
+        )
+        .unwrap();
+        let images = truth.images.clone().unwrap();
+        let (got, _) = scene_from_frame(
+            "rerendered",
+            truth.camera.intrinsics,
+            images.color_rgb,
+            images.depth_m,
+            0,
+        )
+        .unwrap();
+        scenes.push((format!("simulated scene {seed}"), got));
+    }
+    let (mut worst_drift, mut worst_turn, mut worst_sink) = (0.0f32, 0.0f32, 0.0f32);
+    let (mut placements, mut failures) = (0, Vec::new());
+    for (name, scene) in &scenes {
+        for o in scene.objects.iter().filter(|o| !o.fixed) {
+            let own = o.world_from_object;
+            let mut poses: Vec<Pose3> = (0..8)
+                .map(|i| {
+                    let yaw = i as f32 * std::f32::consts::TAU / 8.0;
+                    Pose3::from_parts(own.translation, glamx::Quat::from_rotation_z(yaw))
+                })
+                .collect();
+            let spots = free_spots(scene, o);
+            assert!(
+                spots.len() >= 4,
+                "{name}: {} has no free spots",
+                o.display_name()
+            );
+            poses.extend(spots);
+            for pose in poses {
+                let (drift, turn, lowest) = settle_at(scene, o, pose);
+                placements += 1;
+                worst_drift = worst_drift.max(drift);
+                worst_turn = worst_turn.max(turn);
+                worst_sink = worst_sink.max(-lowest);
+                if !(drift <= 0.002 && turn <= 2f32.to_radians() && lowest >= -0.001) {
+                    failures.push(format!(
+                        "{name}: {} ({:?}) at {:?}: drift {:.1} mm, turn {:.1}°, lowest {:.1} mm",
+                        o.display_name(),
+                        fitted_size(o),
+                        pose.translation,
+                        drift * 1e3,
+                        turn.to_degrees(),
+                        lowest * 1e3
+                    ));
+                }
+            }
+        }
+    }
+    eprintln!(
+        "{placements} placements of captured objects: worst drift {:.2} mm, turn {:.2}°, sinking {:.2} mm",
+        worst_drift * 1e3,
+        worst_turn.to_degrees(),
+        worst_sink * 1e3
+    );
+    assert!(placements >= 300, "only {placements} placements");
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// A frame of one object as an RGB-D sensor 0.6-1.0 m away gives it: the noise of
+/// `segmentation::depth_noise_m`, flying pixels at its edges, 1% dropouts and holes, and a dark
+/// or glossy patch on the object itself (no depth there).
+fn sensor_frame(
+    object: &sport_viz::scene::SceneObject,
+    distance_m: f32,
+    near_border: bool,
+    seed: u64,
+) -> (Scene, Vec<u8>, Vec<f32>) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let fov = 69f32.to_radians(); // a RealSense D435's colour camera
+    let k = sport_viz::scene::Intrinsics::from_fov(640, 480, fov);
+    let elevation = rng.random_range(40f32..60.0).to_radians();
+    let azimuth = rng.random_range(-0.6f32..0.6);
+    // Near the border: the camera looks past the object, which is seen at the image's side.
+    let right = Vec3::new(azimuth.cos(), azimuth.sin(), 0.0);
+    let radius = object.mesh.footprint_radius(&Pose3::IDENTITY);
+    let look_offset = if near_border {
+        right * (0.87 * distance_m * (fov / 2.0).tan() - radius)
+    } else {
+        Vec3::ZERO
+    };
+    let target = object.world_from_object.translation + look_offset;
+    let eye = target
+        + distance_m
+            * Vec3::new(
+                azimuth.sin() * elevation.cos(),
+                -azimuth.cos() * elevation.cos(),
+                elevation.sin(),
+            );
+    let camera = sport_viz::scene::Camera::looking_at(k, eye, target);
+    let table = sport_viz::scene::Table {
+        size_m: [1.6, 1.2],
+        color_rgb: [180, 150, 110],
+    };
+    let img = sport_viz::render::Renderer::new(&table, std::slice::from_ref(object))
+        .unwrap()
+        .render(&camera);
+    let mut depth = img.depth_m.clone();
+    sport_viz::sim::degrade(&k, &mut depth, Artefacts::ALL, &mut rng);
+    // A dark or glossy patch on the object: a disc of its pixels with no depth.
+    let mask = img.instance_mask.as_ref().unwrap();
+    let on_object: Vec<usize> = (0..mask.len()).filter(|&i| mask[i] == object.id).collect();
+    let columns = on_object.iter().map(|&p| p % 640);
+    let gap_px = columns
+        .clone()
+        .min()
+        .unwrap_or(0)
+        .min(639 - columns.max().unwrap_or(639));
+    if near_border {
+        // In view (the import keeps objects touching the border as obstacles), near its edge.
+        assert!((3..60).contains(&gap_px), "{gap_px} px from the border");
+    }
+    if let Some(&c) = on_object.get(rng.random_range(0..on_object.len().max(1))) {
+        let (cu, cv) = ((c % 640) as i64, (c / 640) as i64);
+        let r = rng.random_range(3i64..7);
+        for &p in &on_object {
+            let (u, v) = ((p % 640) as i64, (p / 640) as i64);
+            if (u - cu).pow(2) + (v - cv).pow(2) <= r * r {
+                depth[p] = f32::NAN;
+            }
+        }
+    }
+    let scene = Scene {
+        name: "sensor".into(),
+        seed: None,
+        table,
+        camera,
+        objects: vec![object.clone()],
+        instructions: vec![],
+        images: None,
+    };
+    (scene, img.color_rgb, depth)
+}
+
+#[test]
+fn captured_box_and_cylinder_sizes_are_within_5_mm_at_kinect_noise() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2026);
+    let (mut worst, mut worst_hull) = (0.0f32, 0.0f32);
+    let mut cases = 0;
+    let mut failures = Vec::new();
+    let colours = ["red", "blue", "green", "yellow", "orange", "purple"];
+    for case in 0..36u64 {
+        let round = case % 2 == 1;
+        let side = rng.random_range(0.04f32..0.10);
+        let (shape, want) = if round {
+            let h = rng.random_range(0.04f32..0.10);
+            (
+                Shape::Cylinder {
+                    radius_m: side / 2.0,
+                    height_m: h,
+                },
+                [side, side, h],
+            )
+        } else {
+            (Shape::Box { size_m: [side; 3] }, [side, side, side])
+        };
+        let mut o = common::object(
+            1,
+            if round { "can" } else { "cube" },
+            &[],
+            colours[case as usize % colours.len()],
+            shape,
+            rng.random_range(-0.2f32..0.2),
+            rng.random_range(-0.1f32..0.1),
+        );
+        let yaw = rng.random_range(0f32..std::f32::consts::FRAC_PI_2);
+        o.world_from_object = sport_viz::geometry::yaw_pose(o.world_from_object.translation, yaw);
+        let distance = [0.6f32, 0.8, 1.0][(case / 2 % 3) as usize];
+        // A third of the frames see the object near the image border.
+        let (truth, rgb, depth) = sensor_frame(&o, distance, case % 3 == 2, case);
+        let (got, report) = match scene_from_frame("sensor", truth.camera.intrinsics, rgb, depth, 0)
+        {
+            Ok(x) => x,
+            Err(e) => {
+                failures.push(format!("case {case}: import failed: {e}"));
+                continue;
+            }
+        };
+        let Some(g) = got.objects.iter().find(|g| !g.fixed) else {
+            failures.push(format!("case {case}: no object; {}", reasons(&report)));
+            continue;
+        };
+        let have = fitted_size(g);
+        let err = (0..3)
+            .map(|i| (have[i] - want[i]).abs())
+            .fold(0.0f32, f32::max);
+        let kind_right = matches!(g.shape, Shape::Cylinder { .. }) == round;
+        worst = worst.max(err);
+        // The previous rule (the cloud's hull on a base inside its shadow), for comparison.
+        if let Some(points) = report.clusters.iter().find(|c| c.kept && !c.fixed) {
+            let frame = Pose3::from_translation(g.world_from_object.translation);
+            if let Some(old) =
+                sport_viz::scene::observed::hull_from_cloud(&frame, &points.points_world_m, true)
+            {
+                let mut o = g.clone();
+                o.mesh = old.to_mesh().unwrap();
+                o.shape = old;
+                let h = fitted_size(&o);
+                worst_hull =
+                    worst_hull.max((0..3).map(|i| (h[i] - want[i]).abs()).fold(0.0, f32::max));
+            }
+        }
+        cases += 1;
+        if err > 0.005 || !kind_right {
+            failures.push(format!(
+                "case {case}: {} {} at {distance} m, yaw {:.0}°: fitted {have:?} vs {want:?} ({})",
+                if round { "cylinder" } else { "cube" },
+                side,
+                yaw.to_degrees(),
+                reasons(&report)
+            ));
+        }
+    }
+    eprintln!(
+        "{cases} captured boxes and cylinders: worst size error {:.1} mm (the cloud's hull: {:.1} mm)",
+        worst * 1e3,
+        worst_hull * 1e3
+    );
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }

@@ -7,6 +7,7 @@
 //! Object frames have their origin at the centre of the object's base, so an upright object
 //! resting on the table has translation z = 0.
 
+pub mod fit;
 mod mesh;
 mod pose;
 pub mod support;

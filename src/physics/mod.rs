@@ -9,7 +9,9 @@ mod realism;
 mod world;
 
 pub use realism::{check_placement, Obstacles, RealismReport, RealismThresholds};
-pub use world::{collision_shape, BodySpec, PhysicsError, SettleConfig, SettleOutcome, World};
+pub use world::{
+    collision_mesh, collision_shape, BodySpec, PhysicsError, SettleConfig, SettleOutcome, World,
+};
 
 use crate::geometry::{Pose3, Vec3};
 

@@ -53,6 +53,8 @@ pub struct RealismReport {
     pub realistic: bool,
     /// The movable object's id (to tell its fall from the others').
     pub movable_id: u16,
+    /// The limits it was judged by (so every failure names the one it broke).
+    pub thresholds: RealismThresholds,
 }
 
 impl RealismReport {
@@ -79,11 +81,23 @@ impl RealismReport {
                 self.settle.duration_secs
             ));
         } else if !self.stable {
-            out.push(format!(
-                "unstable: drifted {:.1} mm and turned {:.1}° while settling",
-                self.movable_drift_m * 1e3,
-                self.movable_turn_rad.to_degrees()
-            ));
+            let t = &self.thresholds;
+            let mut broke = Vec::new();
+            if !(self.movable_drift_m <= t.max_movable_drift_m) {
+                broke.push(format!(
+                    "drifted {:.1} mm (limit {:.0} mm)",
+                    self.movable_drift_m * 1e3,
+                    t.max_movable_drift_m * 1e3
+                ));
+            }
+            if !(self.movable_turn_rad <= t.max_movable_turn_rad) {
+                broke.push(format!(
+                    "turned {:.1}° (limit {:.1}°)",
+                    self.movable_turn_rad.to_degrees(),
+                    t.max_movable_turn_rad.to_degrees()
+                ));
+            }
+            out.push(format!("unstable: {} while settling", broke.join(" and ")));
         }
         let others_fell: Vec<String> = (self.settle.fell_off.iter())
             .filter(|id| **id != self.movable_id)
@@ -273,6 +287,7 @@ pub fn check_placement(
         others_undisturbed,
         realistic: collision_free && stable && others_undisturbed,
         movable_id: movable.id,
+        thresholds: *thresholds,
     })
 }
 

@@ -154,6 +154,45 @@ pub fn collision_shape(id: u16, shape: &Shape) -> Result<SharedShape, PhysicsErr
     })
 }
 
+/// The triangles of [`collision_shape`] (object frame): what the settle really collides, for
+/// drawing it beside the object's own mesh (a wrong collision shape is why a placement that
+/// looks fine fails the realism check).
+pub fn collision_mesh(id: u16, shape: &Shape) -> Result<crate::geometry::Mesh, PhysicsError> {
+    fn add(
+        s: &SharedShape,
+        at: &Pose3,
+        out: &mut crate::geometry::Mesh,
+    ) -> Result<(), &'static str> {
+        let (v, t) = if let Some(c) = s.as_compound() {
+            for (pose, part) in c.shapes() {
+                add(part, &(*at * *pose), out)?;
+            }
+            return Ok(());
+        } else if let Some(c) = s.as_cuboid() {
+            c.to_trimesh()
+        } else if let Some(c) = s.as_cylinder() {
+            c.to_trimesh(32)
+        } else if let Some(c) = s.as_convex_polyhedron() {
+            c.to_trimesh()
+        } else {
+            return Err("a collider kind the drawing does not know");
+        };
+        let base = out.vertices.len() as u32;
+        out.vertices
+            .extend(v.iter().map(|p| at.transform_point(*p)));
+        out.triangles
+            .extend(t.iter().map(|tri| tri.map(|i| i + base)));
+        Ok(())
+    }
+    let mut mesh = crate::geometry::Mesh {
+        vertices: vec![],
+        triangles: vec![],
+    };
+    add(&collision_shape(id, shape)?, &Pose3::IDENTITY, &mut mesh)
+        .map_err(|e| PhysicsError::Shape(id, e.to_string()))?;
+    Ok(mesh)
+}
+
 /// The table's collider shape and pose.
 pub fn table_shape(table: &Table) -> (SharedShape, Pose3) {
     (

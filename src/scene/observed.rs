@@ -4,8 +4,8 @@
 //! physics-verified selection, the relation check of `--select full`, the region baseline) runs
 //! on this; the judge keeps the simulator's true shapes.
 //!
-//! Captured frames are already observed scenes (their objects are these hulls, built by
-//! [`crate::capture`] with [`hull_from_cloud`]), so they pass through unchanged.
+//! Captured frames are already observed scenes (their objects' shapes were fitted to their
+//! clouds by [`crate::capture`] with [`crate::geometry::fit`]), so they pass through unchanged.
 //!
 //! Object frames ([`ObjectFrames`]): by default as a robot has them, from the clouds: the
 //! middle of the cloud's seen footprint on the table, no rotation (a captured object's frame is
