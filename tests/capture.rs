@@ -403,6 +403,9 @@ fn ros2_bags_written_by_python_are_read_and_recorded_end_to_end() {
             "/world/capture/plane",
             "/world/capture/clusters/0",
             "/world/objects/1/cloud",
+            // A captured object is judged by its fitted shape: drawn for the researcher.
+            "/world/objects/1/collision",
+            "/physics/objects/1/collision",
         ] {
             assert!(
                 entities.iter().any(|x| x == e),

@@ -64,6 +64,9 @@ fn demo_recording_verifies_and_holds_every_part() {
             "/world/objects/{id}/observed",
             "/physics/objects/{id}",
             "/physics/objects/{id}/mesh",
+            // What the settle collides: its own entity beside the mesh.
+            "/world/objects/{id}/collision",
+            "/physics/objects/{id}/collision",
         ] {
             expected.push(part.replace("{id}", &id.to_string()));
         }

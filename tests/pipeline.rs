@@ -312,3 +312,43 @@ fn samplers_see_the_observed_scene_not_the_true_shapes() {
         assert!(g.translation.is_finite());
     }
 }
+
+/// Regression: the summary said "realistic NO" with penetration, drift and others-moved all
+/// fine; the reason (the turn) was only in the recording. Every failing check is on the line.
+#[test]
+fn the_summary_line_names_every_failing_realism_check() {
+    use sport_viz::pipeline::{summary, SamplerKind};
+    let mut seen = 0;
+    for seed in 0..40u64 {
+        let scene = generate(
+            &SceneConfig::default()
+                .seed(seed)
+                .object_count(4)
+                .image_size(160, 120),
+        )
+        .unwrap();
+        let Some(ins) = scene.instructions.first() else {
+            continue;
+        };
+        let opts = RunOptions {
+            sampler: SamplerKind::Random,
+            ..RunOptions::default().seeded(seed)
+        };
+        let Ok(report) = run(&scene, &ins.text, &opts, &mut ()) else {
+            continue;
+        };
+        let text = summary(&scene, &report);
+        let line = text.lines().find(|l| l.starts_with("physics:")).unwrap();
+        if report.realism.realistic {
+            assert!(line.starts_with("physics:   realistic yes ("), "{line}");
+            continue;
+        }
+        seen += 1;
+        for f in report.realism.failures() {
+            assert!(line.contains(&f), "{f:?} missing from {line:?}");
+        }
+        assert!(line.starts_with("physics:   realistic NO: "), "{line}");
+        assert!(line.contains("turn "), "{line}");
+    }
+    assert!(seen >= 3, "only {seen} unrealistic random placements");
+}

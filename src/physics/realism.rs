@@ -400,6 +400,33 @@ mod tests {
         assert!(r.collision_free && !r.stable && !r.realistic);
     }
 
+    /// Regression: the verdict said "drifted 1.2 mm and turned 14.6°" whichever limit broke,
+    /// and the CLI summary only "realistic NO".
+    #[test]
+    fn a_turn_alone_is_named_as_the_failing_check() {
+        // A cube tilted 25° on one edge falls flat: it turns, and drifts within a loose limit.
+        let b = Shape::Box { size_m: [0.05; 3] };
+        let tilt = 25f32.to_radians();
+        let pose = Pose3::from_parts(
+            // The low edge just above the table.
+            Vec3::new(0.0, 0.0, 0.025 * tilt.sin() + 0.0005),
+            crate::geometry::Quat::from_rotation_y(tilt),
+        );
+        let mov = BodySpec::dynamic(2, &b, pose);
+        let loose = RealismThresholds {
+            max_movable_drift_m: 0.2,
+            ..Default::default()
+        };
+        let r = check_placement(&table(), &[], &mov, &loose, &mut ()).unwrap();
+        let f = r.failures();
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert!(
+            f[0].contains("turned") && f[0].contains("limit 14.3°"),
+            "{f:?}"
+        );
+        assert!(!f[0].contains("drifted"), "{f:?}");
+    }
+
     #[test]
     fn tall_thin_object_on_its_edge_topples() {
         // A 2x2x20 cm stick tilted 30° about y, corner on the table: it falls over.
