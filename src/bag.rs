@@ -17,6 +17,7 @@ use std::collections::BTreeMap;
 #[derive(Debug, Clone, Deserialize)]
 pub struct CompressedImage {
     pub header: Header,
+    #[serde(deserialize_with = "crate::scene::ros::cdr_string")]
     pub format: String,
     #[serde(with = "crate::scene::ros::serde_bytes_vec")]
     pub data: Vec<u8>,
@@ -150,7 +151,7 @@ pub fn scene_from_bag(
         detail: e.to_string(),
     };
     let mut by_topic: BTreeMap<String, Vec<Msg>> = BTreeMap::new();
-    for m in mcap::MessageStream::new(bytes).map_err(mcap_err)? {
+    for m in crate::scene::mcap_messages(bytes) {
         let m = m.map_err(mcap_err)?;
         let schema = m
             .channel

@@ -125,8 +125,18 @@ fn read_err(path: &Path, detail: impl std::fmt::Display) -> CaptureError {
 /// Reads a colour image: PNG (8-bit grey, RGB or RGBA) or JPEG. Returns (width, height, rgb8).
 pub fn read_color(path: &Path) -> Result<(u32, u32, Vec<u8>), CaptureError> {
     let bytes = std::fs::read(path).map_err(|e| read_err(path, e))?;
+    decode_color(path, &bytes)
+}
+
+/// [`read_color`] of bytes already read (`path` only names them in errors).
+pub fn decode_color(path: &Path, bytes: &[u8]) -> Result<(u32, u32, Vec<u8>), CaptureError> {
     if bytes.starts_with(&[0xFF, 0xD8]) {
         let mut dec = zune_jpeg::JpegDecoder::new(zune_core::bytestream::ZCursor::new(&bytes));
+        dec.decode_headers()
+            .map_err(|e| read_err(path, format!("not a readable JPEG: {e:?}")))?;
+        if let Some(info) = dec.info() {
+            check_image_size(path, info.width as u64, info.height as u64)?;
+        }
         let pixels = dec
             .decode()
             .map_err(|e| read_err(path, format!("not a readable JPEG: {e:?}")))?;
@@ -171,12 +181,29 @@ fn to_rgb(data: &[u8], channels: usize) -> Option<Vec<u8>> {
 }
 
 /// (width, height, channels, 16-bit?, samples as bytes: big-endian pairs when 16-bit).
+/// The largest image the importer decodes (8192 x 8192): its size is read from the header and
+/// checked before any pixel buffer is allocated, so a header claiming terabytes is an error
+/// (found by the `rgbd` fuzz target), and a frame stays within about 1.5 GiB of buffers.
+pub const MAX_IMAGE_PIXELS: u64 = 8192 * 8192;
+
+fn check_image_size(path: &Path, width: u64, height: u64) -> Result<(), CaptureError> {
+    if width.saturating_mul(height) > MAX_IMAGE_PIXELS {
+        return Err(read_err(
+            path,
+            format!("the image is {width}x{height} pixels; the importer reads at most 8192x8192 (downscale it first)"),
+        ));
+    }
+    Ok(())
+}
+
 fn decode_png(path: &Path, bytes: &[u8]) -> Result<(u32, u32, usize, bool, Vec<u8>), CaptureError> {
     let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
     dec.set_transformations(png::Transformations::EXPAND);
     let mut reader = dec
         .read_info()
         .map_err(|e| read_err(path, format!("not a readable PNG: {e}")))?;
+    let (w, h) = (reader.info().width, reader.info().height);
+    check_image_size(path, w as u64, h as u64)?;
     let mut buf = vec![0; reader.output_buffer_size().unwrap_or(0)];
     let info = reader
         .next_frame(&mut buf)
@@ -196,6 +223,15 @@ fn decode_png(path: &Path, bytes: &[u8]) -> Result<(u32, u32, usize, bool, Vec<u
 /// of float32/float64 metres (NaN or 0 = invalid) or uint16 (× `depth_scale`).
 pub fn read_depth(path: &Path, depth_scale: f32) -> Result<(u32, u32, Vec<f32>), CaptureError> {
     let bytes = std::fs::read(path).map_err(|e| read_err(path, e))?;
+    decode_depth(path, &bytes, depth_scale)
+}
+
+/// [`read_depth`] of bytes already read (`path` only names them in errors).
+pub fn decode_depth(
+    path: &Path,
+    bytes: &[u8],
+    depth_scale: f32,
+) -> Result<(u32, u32, Vec<f32>), CaptureError> {
     let valid = |m: f32| {
         if m.is_finite() && m > 0.0 {
             m
@@ -266,6 +302,7 @@ fn read_npy(
         return Err(bad(&format!("shape {shape:?}, expected (height, width)")));
     };
     let data = &bytes[start + header_len..];
+    check_image_size(path, w as u64, h as u64)?;
     let n = w * h;
     let vals: Vec<f32> = match descr {
         "<f4" if data.len() >= n * 4 => data
@@ -299,6 +336,11 @@ fn read_npy(
 /// `distortion_model`, `distortion_coefficients.data`). Coefficients are in OpenCV order.
 pub fn read_intrinsics(path: &Path) -> Result<CameraModel, CaptureError> {
     let text = std::fs::read_to_string(path).map_err(|e| read_err(path, e))?;
+    parse_intrinsics(path, &text)
+}
+
+/// [`read_intrinsics`] of text already read (`path` only names it in errors).
+pub fn parse_intrinsics(path: &Path, text: &str) -> Result<CameraModel, CaptureError> {
     let bad = |d: String| CaptureError::Intrinsics {
         path: path.display().to_string(),
         detail: d,
@@ -1014,7 +1056,20 @@ pub fn read_masks(
     labels: Option<&Path>,
 ) -> Result<(u32, u32, ExternalMasks), CaptureError> {
     let bytes = std::fs::read(mask).map_err(|e| read_err(mask, e))?;
-    let (w, h, channels, sixteen, data) = decode_png(mask, &bytes)?;
+    let labels = match labels {
+        Some(l) => Some((l, std::fs::read_to_string(l).map_err(|e| read_err(l, e))?)),
+        None => None,
+    };
+    decode_masks(mask, &bytes, labels.as_ref().map(|(l, t)| (*l, t.as_str())))
+}
+
+/// [`read_masks`] of bytes and labels text already read (the paths only name them in errors).
+pub fn decode_masks(
+    mask: &Path,
+    bytes: &[u8],
+    labels: Option<(&Path, &str)>,
+) -> Result<(u32, u32, ExternalMasks), CaptureError> {
+    let (w, h, channels, sixteen, data) = decode_png(mask, bytes)?;
     if channels != 1 {
         return Err(read_err(
             mask,
@@ -1032,10 +1087,9 @@ pub fn read_masks(
         ids,
         labels: Default::default(),
     };
-    if let Some(l) = labels {
-        let text = std::fs::read_to_string(l).map_err(|e| read_err(l, e))?;
+    if let Some((l, text)) = labels {
         let map: std::collections::BTreeMap<String, String> =
-            serde_json::from_str(&text).map_err(|e| {
+            serde_json::from_str(text).map_err(|e| {
                 read_err(
                     l,
                     format!("labels must be a JSON object of id -> label: {e}"),

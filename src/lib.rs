@@ -21,6 +21,7 @@
 //!
 //! Simulated scenes come from [`sim`] (procedural objects from [`assets`], settled in rapier,
 //! rendered by [`render`]). Frames, units and pose conventions are in [`geometry`].
+//! [`fuzzing`] holds the entry points of the fuzz targets of every reader of outside input.
 
 pub mod assets;
 pub mod bag;
@@ -29,6 +30,7 @@ pub mod capture;
 pub mod cloud;
 pub mod datagen;
 pub mod eval;
+pub mod fuzzing;
 pub mod geometry;
 pub mod interactive;
 pub mod language;

@@ -87,3 +87,91 @@ mod date_tests {
         assert_eq!(super::civil_date(11_016), "2000-02-29");
     }
 }
+
+/// An exclusive claim on an output folder by one process: `.lock` in it holds the owner's
+/// pid, and is removed when the claim is dropped. A lock whose process is gone (a killed run)
+/// is taken over; one whose process runs is refused, so two runs never interleave their files.
+#[derive(Debug)]
+pub struct FolderLock {
+    path: std::path::PathBuf,
+}
+
+/// Why a folder could not be claimed.
+#[derive(Debug, thiserror::Error)]
+pub enum LockError {
+    #[error("{dir} is being written by another sport-viz (pid {pid}): wait for it to finish or stop it, then run again")]
+    Held { dir: String, pid: u32 },
+    #[error("cannot lock {dir}: {source}")]
+    Io { dir: String, source: std::io::Error },
+}
+
+impl FolderLock {
+    pub fn acquire(dir: &Path) -> Result<FolderLock, LockError> {
+        let path = dir.join(".lock");
+        let io = |source| LockError::Io {
+            dir: dir.display().to_string(),
+            source,
+        };
+        for _ in 0..2 {
+            match std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&path)
+            {
+                Ok(mut f) => {
+                    f.write_all(std::process::id().to_string().as_bytes())
+                        .map_err(io)?;
+                    return Ok(FolderLock { path });
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let pid = std::fs::read_to_string(&path)
+                        .ok()
+                        .and_then(|s| s.trim().parse::<u32>().ok());
+                    match pid {
+                        Some(pid) if pid != std::process::id() && process_alive(pid) => {
+                            return Err(LockError::Held {
+                                dir: dir.display().to_string(),
+                                pid,
+                            })
+                        }
+                        // Left by a run that is gone (or half-written): take it over.
+                        _ => std::fs::remove_file(&path).map_err(io)?,
+                    }
+                }
+                Err(e) => return Err(io(e)),
+            }
+        }
+        Err(io(std::io::Error::other("the lock file keeps reappearing")))
+    }
+}
+
+impl Drop for FolderLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// Whether process `pid` runs (Linux: `/proc/<pid>` exists; elsewhere assume it does).
+fn process_alive(pid: u32) -> bool {
+    if cfg!(target_os = "linux") {
+        Path::new(&format!("/proc/{pid}")).exists()
+    } else {
+        true
+    }
+}
+
+/// Removes the temporary files [`write_atomic`] leaves when killed mid-write (`.name.tmp-<pid>`)
+/// from `dir`; call it only while holding the folder's [`FolderLock`]. Returns how many.
+pub fn remove_stale_temps(dir: &Path) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    entries
+        .filter_map(Result::ok)
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.starts_with('.') && name.contains(".tmp-")
+        })
+        .filter(|e| std::fs::remove_file(e.path()).is_ok())
+        .count()
+}

@@ -276,3 +276,101 @@ fn committed_sample_matches_the_generator() {
         "scenes/dataset-sample is stale: regenerate it (see this test's doc)"
     );
 }
+
+/// `gen` killed (SIGKILL) at 20 random moments, resumed each time, ends with exactly the shards
+/// an uninterrupted run writes, and leaves no temporary file; a second `gen` on a folder another
+/// one is writing is refused.
+#[test]
+fn gen_killed_at_random_moments_resumes_to_the_same_bytes() {
+    use rand::{Rng, SeedableRng};
+    let args = |dir: &Path| -> Vec<String> {
+        [
+            "gen",
+            "--split",
+            "test",
+            "--instances",
+            "16",
+            "--per-shard",
+            "2",
+            "--points",
+            "32",
+            "--threads",
+            "1",
+            "--seed",
+            "21",
+            "--out",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([dir.display().to_string()])
+        .collect()
+    };
+    let (whole, killed) = (common::tempdir().unwrap(), common::tempdir().unwrap());
+    let started = std::time::Instant::now();
+    let out = common::sport_viz()
+        .args(args(whole.path()))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", common::text(&out));
+    let full_secs = started.elapsed().as_secs_f64();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2026);
+    let mut kills = 0;
+    while kills < 20 {
+        let mut child = common::sport_viz()
+            .args(args(killed.path()))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_secs_f64(
+            rng.random_range(0.0..full_secs * 0.8),
+        ));
+        if child.try_wait().unwrap().is_none() {
+            child.kill().unwrap();
+            kills += 1;
+        }
+        child.wait().unwrap();
+    }
+    // A second writer while one runs is refused.
+    let mut running = common::sport_viz()
+        .args(args(killed.path()))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Once it holds the folder (after loading the object library).
+    let lock = killed.path().join(".lock");
+    let waited = std::time::Instant::now();
+    while !lock.exists() && waited.elapsed().as_secs() < 20 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let second = common::sport_viz()
+        .args(args(killed.path()))
+        .output()
+        .unwrap();
+    if running.try_wait().unwrap().is_none() {
+        assert!(
+            !second.status.success(),
+            "a second gen on a locked folder ran"
+        );
+        assert!(
+            common::text(&second).contains("being written by another sport-viz"),
+            "{}",
+            common::text(&second)
+        );
+    }
+    assert!(running.wait().unwrap().success());
+    // Resume to the end.
+    let out = common::sport_viz()
+        .args(args(killed.path()))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", common::text(&out));
+    assert_eq!(bytes(killed.path()), bytes(whole.path()));
+    let leftovers: Vec<String> = std::fs::read_dir(killed.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(leftovers.is_empty(), "left behind: {leftovers:?}");
+}

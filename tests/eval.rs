@@ -298,3 +298,46 @@ fn segmented_masks_cover_the_objects_and_use_their_ids() {
         "{covered_total}/{objects_total} objects covered"
     );
 }
+
+/// The same evaluation with 1 and 2 threads gives the same JSON, timings aside (the learned
+/// sampler: each instance's seed is its own, whatever thread runs it).
+#[test]
+fn eval_gives_the_same_json_with_one_and_two_threads() {
+    fn without_timings(v: &mut Value) {
+        match v {
+            Value::Object(m) => {
+                // Timings, and the command line itself (it names the thread count).
+                m.retain(|k, _| {
+                    !(k.contains("secs")
+                        || k.contains("seconds")
+                        || k.ends_with("_ms")
+                        || k == "command")
+                });
+                m.values_mut().for_each(without_timings);
+            }
+            Value::Array(a) => a.iter_mut().for_each(without_timings),
+            _ => {}
+        }
+    }
+    let run = |threads: &str| {
+        let out = common::sport_viz()
+            .args([
+                "eval",
+                "--json",
+                "--instances",
+                "6",
+                "--steps",
+                "10",
+                "--threads",
+                threads,
+            ])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", common::text(&out));
+        let mut v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        without_timings(&mut v);
+        v
+    };
+    let (one, two) = (run("1"), run("2"));
+    assert_eq!(one, two);
+}

@@ -512,12 +512,17 @@ pub struct ShardContents {
 }
 
 pub fn read_shard(path: &Path) -> Result<ShardContents, GenError> {
-    let p = || path.display().to_string();
     let bytes = std::fs::read(path).map_err(|e| GenError::Io {
-        path: p(),
+        path: path.display().to_string(),
         detail: e.to_string(),
     })?;
-    let (tensors, metadata) = shard::decode(&bytes).map_err(|e| GenError::BadShard {
+    decode_shard(&bytes, path)
+}
+
+/// [`read_shard`] of bytes already read (`path` only names them in errors).
+pub fn decode_shard(bytes: &[u8], path: &Path) -> Result<ShardContents, GenError> {
+    let p = || path.display().to_string();
+    let (tensors, metadata) = shard::decode(bytes).map_err(|e| GenError::BadShard {
         path: p(),
         detail: e.to_string(),
     })?;
@@ -590,6 +595,13 @@ pub fn run(
         path: out.display().to_string(),
         detail: format!("cannot create the output folder: {e}"),
     })?;
+    // One writer per folder; what a killed writer left half-written goes (shards are written
+    // through temporary files and renamed, so a shard under its own name is always whole).
+    let _lock = crate::util::FolderLock::acquire(out).map_err(|e| GenError::Io {
+        path: out.display().to_string(),
+        detail: e.to_string(),
+    })?;
+    crate::util::remove_stale_temps(out);
     let per = cfg.per_shard.max(1) as u64;
     let shard_count = instances.div_ceil(per) as usize;
     let mine: Vec<usize> = (0..shard_count).filter(|i| i % part.1 == part.0).collect();

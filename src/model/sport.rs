@@ -150,11 +150,39 @@ pub fn default_model_dir() -> PathBuf {
 }
 
 fn meta_of(session: &Session, path: &Path) -> Result<ModelMeta, ModelError> {
+    let md = session.metadata().map_err(|e| ModelError::BadModel {
+        path: path.display().to_string(),
+        detail: e.to_string(),
+    })?;
+    ModelMeta::from_metadata(&|key| md.custom(key), path)
+}
+
+impl ModelMeta {
+    /// The model's settings from its graph's metadata (`custom` looks a key up), checked: every
+    /// missing or malformed key is a [`ModelError::BadModel`] naming it.
+    pub fn from_metadata(
+        custom: &dyn Fn(&str) -> Option<String>,
+        path: &Path,
+    ) -> Result<ModelMeta, ModelError> {
+        meta_from(custom, path)
+    }
+}
+
+fn meta_from(
+    custom: &dyn Fn(&str) -> Option<String>,
+    path: &Path,
+) -> Result<ModelMeta, ModelError> {
     let bad = |detail: String| ModelError::BadModel {
         path: path.display().to_string(),
         detail,
     };
-    let md = session.metadata().map_err(|e| bad(e.to_string()))?;
+    struct Md<'a>(&'a dyn Fn(&str) -> Option<String>);
+    impl Md<'_> {
+        fn custom(&self, key: &str) -> Option<String> {
+            (self.0)(key)
+        }
+    }
+    let md = Md(custom);
     let get = |key: &str| {
         md.custom(key).ok_or_else(|| {
             bad(format!(

@@ -257,13 +257,31 @@ pub fn read_scene(path: &Path) -> Result<Scene, SceneFileError> {
     read_scene_bytes(&bytes, &path.display().to_string())
 }
 
+/// The messages of an MCAP file, in file order, read with a bound on any one record: a length
+/// field that claims more than [`max_record_bytes`] is an error, not an allocation (the
+/// `mcap` crate's own readers reserve what a record inside a compressed chunk claims; found
+/// by the `scene_file` fuzz target).
+pub fn mcap_messages(bytes: &[u8]) -> mcap::io::MessageReader<Cursor<&[u8]>> {
+    mcap::io::MessageReader::new_with_options(
+        Cursor::new(bytes),
+        mcap::sans_io::LinearReaderOptions::default()
+            .with_record_length_limit(max_record_bytes(bytes.len())),
+    )
+}
+
+/// The largest record [`mcap_messages`] accepts from a file of `file_len` bytes: 64 times the
+/// file (chunks compress images a few times, not more), at least 64 MiB, at most 1 GiB.
+pub fn max_record_bytes(file_len: usize) -> usize {
+    file_len.saturating_mul(64).clamp(64 << 20, 1 << 30)
+}
+
 /// Reads a scene from MCAP bytes; `path` only names the source in errors.
 pub fn read_scene_bytes(bytes: &[u8], path: &str) -> Result<Scene, SceneFileError> {
     let p = || path.to_string();
     let mcap_err = |source| SceneFileError::Mcap { path: p(), source };
     // Last message per topic wins (a scene has one of each; a bag may have many).
     let mut latest: BTreeMap<String, Vec<u8>> = BTreeMap::new();
-    for msg in mcap::MessageStream::new(bytes).map_err(mcap_err)? {
+    for msg in mcap_messages(bytes) {
         let msg = msg.map_err(mcap_err)?;
         latest.insert(msg.channel.topic.clone(), msg.data.into_owned());
     }

@@ -11,7 +11,8 @@ pub mod observed;
 pub mod ros;
 
 pub use io::{
-    read_scene, read_scene_bytes, topics, write_scene, write_scene_bytes, SceneFileError,
+    max_record_bytes, mcap_messages, read_scene, read_scene_bytes, topics, write_scene,
+    write_scene_bytes, SceneFileError,
 };
 
 use crate::geometry::{pose_from_xyzw, pose_to_xyzw, Mesh, Pose3, PoseJson, Shape, Vec3};

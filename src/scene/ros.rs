@@ -12,6 +12,7 @@ pub struct Time {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Header {
     pub stamp: Time,
+    #[serde(deserialize_with = "cdr_string")]
     pub frame_id: String,
 }
 
@@ -21,6 +22,7 @@ pub struct Image {
     pub header: Header,
     pub height: u32,
     pub width: u32,
+    #[serde(deserialize_with = "cdr_string")]
     pub encoding: String,
     pub is_bigendian: u8,
     pub step: u32,
@@ -44,6 +46,7 @@ pub struct CameraInfo {
     pub header: Header,
     pub height: u32,
     pub width: u32,
+    #[serde(deserialize_with = "cdr_string")]
     pub distortion_model: String,
     pub d: Vec<f64>,
     pub k: [f64; 9],
@@ -93,6 +96,7 @@ pub struct Transform {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TransformStamped {
     pub header: Header,
+    #[serde(deserialize_with = "cdr_string")]
     pub child_frame_id: String,
     pub transform: Transform,
 }
@@ -103,8 +107,10 @@ pub struct TfMessage {
     pub transforms: Vec<TransformStamped>,
 }
 
-/// CDR: a `uint8[]` is a u32 length then the bytes. serde's default for `Vec<u8>` goes element
-/// by element, which is correct but slow for images; this writes and reads it as one block.
+/// CDR: a `uint8[]` is a u32 length then the bytes; written as one block, read as a sequence.
+/// (`cdr` reads a block by allocating and zeroing its claimed length, up to 4 GiB, before
+/// checking it against the message: found by the `bag` fuzz target. A sequence grows only as
+/// its bytes are really there.)
 pub mod serde_bytes_vec {
     use serde::de::{Deserializer, SeqAccess, Visitor};
     use serde::ser::Serializer;
@@ -127,15 +133,26 @@ pub mod serde_bytes_vec {
                 Ok(v)
             }
             fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<u8>, A::Error> {
-                let mut out = Vec::with_capacity(seq.size_hint().unwrap_or(0));
+                // The claimed length is only a hint: at most 1 MiB up front.
+                let mut out = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(1 << 20));
                 while let Some(b) = seq.next_element()? {
                     out.push(b);
                 }
                 Ok(out)
             }
         }
-        d.deserialize_bytes(V)
+        d.deserialize_seq(V)
     }
+}
+
+/// A CDR `string` read as its byte sequence (the same layout: a u32 length counting the NUL,
+/// then the bytes and the NUL), for the reason in [`serde_bytes_vec`].
+pub fn cdr_string<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+    let mut bytes = serde_bytes_vec::deserialize(d)?;
+    if bytes.last() == Some(&0) {
+        bytes.pop();
+    }
+    String::from_utf8(bytes).map_err(serde::de::Error::custom)
 }
 
 const SEP: &str =
