@@ -336,6 +336,37 @@ mod tests {
         assert!(err.is_err());
     }
 
+    /// Found by `bag`: a channel record whose topic string claimed 2.6 GB; `mcap::parse_record`
+    /// reserved it before reading.
+    #[test]
+    fn mcap_string_claiming_gigabytes_is_an_error_not_an_allocation() {
+        let data = regression("bag", "mcap-string-claiming-gigabytes");
+        bag(&data);
+        // By hand: a channel record whose topic claims 3 GB, in a valid container.
+        let mut out = std::io::Cursor::new(Vec::new());
+        {
+            let mut w = mcap::WriteOptions::new()
+                .compression(None)
+                .create(&mut out)
+                .unwrap();
+            w.finish().unwrap();
+        }
+        let mut bytes = out.into_inner();
+        let mut record = vec![mcap::records::op::CHANNEL];
+        let body: Vec<u8> = [1u8, 0, 0, 0]
+            .into_iter()
+            .chain(3_000_000_000u32.to_le_bytes())
+            .chain(*b"/topic")
+            .collect();
+        record.extend((body.len() as u64).to_le_bytes());
+        record.extend(body);
+        // After the 8 magic bytes and the header record.
+        let header_len = 9 + u64::from_le_bytes(bytes[9..17].try_into().unwrap()) as usize;
+        bytes.splice(8 + header_len..8 + header_len, record);
+        let err = read_scene_bytes(&bytes, "x.mcap").unwrap_err().to_string();
+        assert!(err.contains("length exceeds limit"), "{err}");
+    }
+
     /// Found by `rgbd`: a PNG header claiming 23,400 x 134,219,784 pixels made the decoder's
     /// buffer (476 GB) before any pixel was read.
     #[test]

@@ -257,16 +257,152 @@ pub fn read_scene(path: &Path) -> Result<Scene, SceneFileError> {
     read_scene_bytes(&bytes, &path.display().to_string())
 }
 
-/// The messages of an MCAP file, in file order, read with a bound on any one record: a length
-/// field that claims more than [`max_record_bytes`] is an error, not an allocation (the
-/// `mcap` crate's own readers reserve what a record inside a compressed chunk claims; found
-/// by the `scene_file` fuzz target).
-pub fn mcap_messages(bytes: &[u8]) -> mcap::io::MessageReader<Cursor<&[u8]>> {
-    mcap::io::MessageReader::new_with_options(
-        Cursor::new(bytes),
-        mcap::sans_io::LinearReaderOptions::default()
-            .with_record_length_limit(max_record_bytes(bytes.len())),
-    )
+/// The messages of an MCAP file, in file order. Bounded on hostile input: a record may claim at
+/// most [`max_record_bytes`], and only schema, channel and message records are parsed, each
+/// string checked to fit its record first. (The `mcap` crate's own readers reserve what a
+/// length field claims: 4e17 bytes for a record inside a compressed chunk, found by the
+/// `scene_file` fuzz target, and 2.6 GB for a channel's topic string, found by `bag`; and they
+/// parse index, summary and attachment records a scene never needs.)
+pub fn mcap_messages(bytes: &[u8]) -> McapMessages<'_> {
+    McapMessages {
+        bytes,
+        read: 0,
+        reader: mcap::sans_io::LinearReader::new_with_options(
+            mcap::sans_io::LinearReaderOptions::default()
+                .with_record_length_limit(max_record_bytes(bytes.len())),
+        ),
+        channels: Default::default(),
+        done: false,
+    }
+}
+
+/// See [`mcap_messages`].
+pub struct McapMessages<'b> {
+    bytes: &'b [u8],
+    read: usize,
+    reader: mcap::sans_io::LinearReader,
+    channels: mcap::read::ChannelAccumulator<'static>,
+    done: bool,
+}
+
+/// Whether every length-prefixed string and byte field of a schema or channel record fits in
+/// the record (what `mcap::parse_record` would otherwise allocate before finding out).
+fn strings_fit(opcode: u8, data: &[u8]) -> bool {
+    let field = |at: &mut usize| -> Option<usize> {
+        let len = u32::from_le_bytes(data.get(*at..*at + 4)?.try_into().ok()?) as usize;
+        *at = at.checked_add(4 + len).filter(|end| *end <= data.len())?;
+        Some(len)
+    };
+    match opcode {
+        mcap::records::op::SCHEMA => {
+            let mut at = 2;
+            field(&mut at)
+                .and(field(&mut at))
+                .and(field(&mut at))
+                .is_some()
+        }
+        mcap::records::op::CHANNEL => {
+            let mut at = 4;
+            (|| {
+                field(&mut at)?;
+                field(&mut at)?;
+                let map_start = at + 4;
+                let map_end = map_start.checked_add(field(&mut at)?)?;
+                let mut entry = map_start;
+                while entry < map_end {
+                    field(&mut entry)?;
+                    field(&mut entry)?;
+                }
+                (entry == map_end).then_some(())
+            })()
+            .is_some()
+        }
+        _ => true,
+    }
+}
+
+impl Iterator for McapMessages<'_> {
+    type Item = Result<mcap::Message<'static>, mcap::McapError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        use mcap::records::{op, Record};
+        use mcap::sans_io::LinearReadEvent;
+        if self.done {
+            return None;
+        }
+        let fail = |e| Some(Err(e));
+        loop {
+            let event = match self.reader.next_event() {
+                None => {
+                    self.done = true;
+                    return None;
+                }
+                Some(Err(e)) => {
+                    self.done = true;
+                    return fail(e);
+                }
+                Some(Ok(event)) => event,
+            };
+            match event {
+                LinearReadEvent::ReadRequest(need) => {
+                    let n = need.min(self.bytes.len() - self.read);
+                    self.reader
+                        .insert(n)
+                        .copy_from_slice(&self.bytes[self.read..self.read + n]);
+                    self.reader.notify_read(n);
+                    self.read += n;
+                }
+                LinearReadEvent::Record { opcode, data } => {
+                    if !matches!(opcode, op::SCHEMA | op::CHANNEL | op::MESSAGE) {
+                        continue; // indexes, summary, metadata, attachments: not a scene's
+                    }
+                    if !strings_fit(opcode, data) {
+                        self.done = true;
+                        return fail(mcap::McapError::RecordTooLarge {
+                            opcode,
+                            len: data.len() as u64,
+                        });
+                    }
+                    let record = match mcap::parse_record(opcode, data) {
+                        Ok(r) => r,
+                        Err(e) => {
+                            self.done = true;
+                            return fail(e);
+                        }
+                    };
+                    let result = match record {
+                        Record::Schema { header, data } => self
+                            .channels
+                            .add_schema(header, std::borrow::Cow::Owned(data.into_owned())),
+                        Record::Channel(c) => self.channels.add_channel(c),
+                        Record::Message { header, data } => {
+                            return Some(match self.channels.get(header.channel_id) {
+                                Some(channel) => Ok(mcap::Message {
+                                    channel,
+                                    sequence: header.sequence,
+                                    log_time: header.log_time,
+                                    publish_time: header.publish_time,
+                                    data: std::borrow::Cow::Owned(data.into_owned()),
+                                }),
+                                None => {
+                                    self.done = true;
+                                    Err(mcap::McapError::UnknownChannel(
+                                        header.sequence,
+                                        header.channel_id,
+                                    ))
+                                }
+                            });
+                        }
+                        _ => Ok(()),
+                    };
+                    if let Err(e) = result {
+                        self.done = true;
+                        return fail(e);
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// The largest record [`mcap_messages`] accepts from a file of `file_len` bytes: 64 times the

@@ -12,7 +12,7 @@ pub mod ros;
 
 pub use io::{
     max_record_bytes, mcap_messages, read_scene, read_scene_bytes, topics, write_scene,
-    write_scene_bytes, SceneFileError,
+    write_scene_bytes, McapMessages, SceneFileError,
 };
 
 use crate::geometry::{pose_from_xyzw, pose_to_xyzw, Mesh, Pose3, PoseJson, Shape, Vec3};
