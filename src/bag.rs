@@ -296,31 +296,24 @@ fn image_payload(m: &Msg) -> Result<Result<Image, Vec<u8>>, String> {
         .map_err(|e| e.to_string())
 }
 
-fn with_temp<T>(
-    bytes: &[u8],
-    f: impl FnOnce(&std::path::Path) -> Result<T, CaptureError>,
-) -> Result<T, String> {
-    let dir = std::env::temp_dir().join(format!("sport-viz-bag-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
-    let p = dir.join(format!("frame-{}", bytes.len()));
-    std::fs::write(&p, bytes).map_err(|e| e.to_string())?;
-    let r = f(&p).map_err(|e| e.to_string());
-    let _ = std::fs::remove_file(&p);
-    r
-}
-
 /// A raw image's pixels in row-major order, `bytes_per_pixel` bytes each, honouring the row
 /// stride (rows may be padded); an error when the buffer is shorter than the header says.
 fn pixels(img: &Image, bytes_per_pixel: usize) -> Result<impl Iterator<Item = &[u8]>, String> {
     let (w, h) = (img.width as usize, img.height as usize);
-    let step = (img.step as usize).max(w * bytes_per_pixel);
-    if img.data.len() < step * h {
+    let row = w.checked_mul(bytes_per_pixel);
+    let step = row.map(|r| (img.step as usize).max(r));
+    // Checked: a header's width, height and step are anyone's numbers.
+    if step
+        .and_then(|s| s.checked_mul(h))
+        .is_none_or(|need| img.data.len() < need)
+    {
         return Err(format!(
             "{} bytes for a {w}x{h} {} image",
             img.data.len(),
             img.encoding
         ));
     }
+    let step = step.unwrap_or(0);
     Ok((0..h).flat_map(move |row| {
         let line = &img.data[row * step..row * step + w * bytes_per_pixel];
         line.chunks_exact(bytes_per_pixel)
@@ -329,9 +322,11 @@ fn pixels(img: &Image, bytes_per_pixel: usize) -> Result<impl Iterator<Item = &[
 
 fn decode_color(m: &Msg) -> Result<(u32, u32, Vec<u8>), String> {
     match image_payload(m)? {
-        Err(compressed) => with_temp(&compressed, capture::read_color),
+        Err(compressed) => {
+            capture::decode_color(std::path::Path::new("compressed image"), &compressed)
+                .map_err(|e| e.to_string())
+        }
         Ok(img) => {
-            let (w, h) = (img.width as usize, img.height as usize);
             let ch = match img.encoding.as_str() {
                 "rgb8" | "bgr8" => 3,
                 "rgba8" | "bgra8" => 4,
@@ -343,8 +338,10 @@ fn decode_color(m: &Msg) -> Result<(u32, u32, Vec<u8>), String> {
                 }
             };
             let bgr = img.encoding.starts_with("bgr");
-            let mut out = Vec::with_capacity(w * h * 3);
-            for px in pixels(&img, ch)? {
+            // After `pixels` checked that the buffer holds that many (the header is anyone's).
+            let pixels = pixels(&img, ch)?;
+            let mut out = Vec::with_capacity(img.width as usize * img.height as usize * 3);
+            for px in pixels {
                 let (r, g, b) = match ch {
                     1 => (px[0], px[0], px[0]),
                     _ if bgr => (px[2], px[1], px[0]),
@@ -359,9 +356,11 @@ fn decode_color(m: &Msg) -> Result<(u32, u32, Vec<u8>), String> {
 
 fn decode_depth(m: &Msg) -> Result<(u32, u32, Vec<f32>), String> {
     match image_payload(m)? {
-        Err(compressed) => with_temp(&compressed, |p| capture::read_depth(p, 0.001)),
+        Err(compressed) => {
+            capture::decode_depth(std::path::Path::new("compressed depth"), &compressed, 0.001)
+                .map_err(|e| e.to_string())
+        }
         Ok(img) => {
-            let (w, h) = (img.width as usize, img.height as usize);
             let (bytes_per, metres): (usize, fn(&[u8], bool) -> f32) = match img.encoding.as_str() {
                 "16UC1" | "mono16" => (2, |b, be| {
                     let v = if be {
@@ -386,8 +385,9 @@ fn decode_depth(m: &Msg) -> Result<(u32, u32, Vec<f32>), String> {
                 }
             };
             let be = img.is_bigendian != 0;
-            let mut out = Vec::with_capacity(w * h);
-            for px in pixels(&img, bytes_per)? {
+            let pixels = pixels(&img, bytes_per)?;
+            let mut out = Vec::with_capacity(img.width as usize * img.height as usize);
+            for px in pixels {
                 let v = metres(px, be);
                 out.push(if v.is_finite() && v > 0.0 {
                     v

@@ -367,6 +367,29 @@ mod tests {
         assert!(err.contains("length exceeds limit"), "{err}");
     }
 
+    /// Found by `bag`: garbage intrinsics spread the table plane's inliers over kilometres, and
+    /// the workspace grid (4096 x 4096 cells of 2 cm) took over 2 s to flood-fill.
+    #[test]
+    fn workspace_grid_of_16_million_cells_is_capped() {
+        let data = regression("bag", "workspace-grid-of-16-million-cells");
+        let started = std::time::Instant::now();
+        bag(&data);
+        assert!(started.elapsed().as_secs_f64() < 1.0);
+        let far: Vec<[f32; 2]> = (0..2000)
+            .map(|i| [(i % 40) as f32 * 2.0, (i / 40) as f32 * 2.0])
+            .collect();
+        if let Some(w) = crate::segmentation::Workspace::from_inliers(&far) {
+            assert!(w.cols <= crate::segmentation::MAX_WORKSPACE_CELLS);
+        }
+    }
+
+    /// Found by `bag`: a raw Image message whose header claimed 51 GB of pixels; the colour
+    /// buffer was reserved before the data length was checked.
+    #[test]
+    fn image_header_claiming_gigabytes_of_pixels_is_an_error_not_an_allocation() {
+        bag(&regression("bag", "image-header-claiming-gigabytes"));
+    }
+
     /// Found by `rgbd`: a PNG header claiming 23,400 x 134,219,784 pixels made the decoder's
     /// buffer (476 GB) before any pixel was read.
     #[test]

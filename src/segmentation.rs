@@ -221,6 +221,9 @@ pub fn statistical_inliers(points: &[Vec3], k: usize, std_ratio: f32) -> Vec<usi
     (0..points.len()).filter(|&i| scores[i] <= limit).collect()
 }
 
+/// Most cells per side of a [`Workspace`] grid.
+pub const MAX_WORKSPACE_CELLS: usize = 1024;
+
 /// The supporting surface as actually seen: the cells of a grid over the table plane (table
 /// frame x, y) that hold plane inliers, as one connected region (the largest), with its holes
 /// (where objects stand or hide the table) filled. Objects rest on it; the rest of the infinite
@@ -238,7 +241,8 @@ pub struct Workspace {
 impl Workspace {
     pub const CELL_M: f32 = 0.02;
 
-    /// From plane inliers' table-frame x, y (z ignored).
+    /// From plane inliers' table-frame x, y (z ignored); the part within 20 m of their lowest
+    /// corner (cells beyond [`MAX_WORKSPACE_CELLS`] are dropped).
     pub fn from_inliers(points_xy: &[[f32; 2]]) -> Option<Workspace> {
         let cell = Self::CELL_M;
         let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
@@ -253,8 +257,11 @@ impl Workspace {
         }
         // One empty cell of margin all round, so the border flood fill can go round the region.
         let origin = [lo[0] - cell, lo[1] - cell];
-        let cols = (((hi[0] - origin[0]) / cell).ceil() as usize + 2).min(4096);
-        let rows = (((hi[1] - origin[1]) / cell).ceil() as usize + 2).min(4096);
+        // At most 1024 cells a side (20 m): a table is smaller, and a plane spanning more (a
+        // floor, or garbage intrinsics) must not cost seconds (found by the `bag` fuzz target:
+        // 4096 x 4096 cells flood-filled in 2+ s).
+        let cols = (((hi[0] - origin[0]) / cell).ceil() as usize + 2).min(MAX_WORKSPACE_CELLS);
+        let rows = (((hi[1] - origin[1]) / cell).ceil() as usize + 2).min(MAX_WORKSPACE_CELLS);
         let mut counts = vec![0u32; cols * rows];
         for p in points_xy {
             let c = ((p[0] - origin[0]) / cell) as usize;

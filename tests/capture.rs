@@ -1300,3 +1300,81 @@ fn captured_box_and_cylinder_sizes_are_within_5_mm_at_kinect_noise() {
     );
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+
+/// Which completion of the unseen back fits better, measured: boxes of random proportions and
+/// cylinders at random yaws, seen by the sensor of `sensor_frame`; the depth along the view of
+/// each completion's hull against the truth's. The default (`Completion::Auto`) must be the
+/// better one on these frames.
+#[test]
+fn completing_the_unseen_back_mirror_against_extrusion() {
+    use sport_viz::geometry::fit::{completed_hull, Completion};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(77);
+    let rules = [Completion::Mirror, Completion::Extrude, Completion::Auto];
+    let mut errors = [0.0f32; 3];
+    let mut n = 0;
+    for case in 0..24u64 {
+        let (a, b, h) = (
+            rng.random_range(0.04f32..0.12),
+            rng.random_range(0.04f32..0.12),
+            rng.random_range(0.04f32..0.10),
+        );
+        let shape = if case % 3 == 0 {
+            Shape::Cylinder {
+                radius_m: a / 2.0,
+                height_m: h,
+            }
+        } else {
+            Shape::Box { size_m: [a, b, h] }
+        };
+        let mut o = common::object(1, "thing", &[], "red", shape, 0.0, 0.0);
+        o.world_from_object =
+            sport_viz::geometry::yaw_pose(Vec3::ZERO, rng.random_range(0f32..std::f32::consts::PI));
+        let distance = [0.6f32, 0.8, 1.0][(case % 3) as usize];
+        let (truth, rgb, depth) = sensor_frame(&o, distance, false, 500 + case);
+        let Ok((got, report)) = scene_from_frame("s", truth.camera.intrinsics, rgb, depth, 0)
+        else {
+            continue;
+        };
+        let Some(cluster) = report.clusters.iter().find(|c| c.kept && !c.fixed) else {
+            continue;
+        };
+        let along = |points: &[Vec3], eye: Vec3, centre: Vec3| {
+            let v = (centre - eye).with_z(0.0).normalize();
+            let s: Vec<f32> = points.iter().map(|p| p.dot(v)).collect();
+            s.iter().copied().fold(f32::MIN, f32::max) - s.iter().copied().fold(f32::MAX, f32::min)
+        };
+        let truth_points: Vec<Vec3> = o
+            .mesh
+            .vertices
+            .iter()
+            .map(|v| o.world_from_object * *v)
+            .collect();
+        let want = along(
+            &truth_points,
+            truth.camera.world_from_camera.translation,
+            o.world_from_object.translation,
+        );
+        let eye = got.camera.world_from_camera.translation;
+        for (k, rule) in rules.iter().enumerate() {
+            let f = completed_hull(&cluster.points_world_m, eye, *rule).unwrap();
+            let mesh = f.shape.to_mesh().unwrap();
+            let pts: Vec<Vec3> = mesh
+                .vertices
+                .iter()
+                .map(|v| f.world_from_object * *v)
+                .collect();
+            errors[k] += (along(&pts, eye, f.world_from_object.translation) - want).abs();
+        }
+        n += 1;
+    }
+    let mean_mm = errors.map(|e| e / n as f32 * 1e3);
+    eprintln!(
+        "depth along the view, mean error over {n} objects: mirror {:.1} mm, extrusion {:.1} mm, default {:.1} mm",
+        mean_mm[0], mean_mm[1], mean_mm[2]
+    );
+    assert!(n >= 20, "only {n} objects imported");
+    assert!(
+        mean_mm[2] <= mean_mm[0].min(mean_mm[1]) + 0.5,
+        "the default is not the better completion: {mean_mm:?}"
+    );
+}

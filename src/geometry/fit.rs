@@ -284,7 +284,40 @@ pub fn fit_resting(points_world: &[Vec3], camera_world: Vec3) -> Option<Fitted> 
             yaw_rad: 0.0,
         });
     }
-    // The completed hull: the unseen back mirrored from the front across the view.
+    completed_hull(points_world, camera_world, Completion::Auto)
+}
+
+/// How [`completed_hull`] fills in the unseen back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Completion {
+    /// The seen points mirrored about the vertical plane across the view through the middle of
+    /// their depth along it.
+    Mirror,
+    /// The seen points extended from their near side as deep as they are wide.
+    Extrude,
+    /// [`Completion::Mirror`] when the points are seen at least half as deep as wide (the top
+    /// shows the depth), else [`Completion::Extrude`] (only a front was seen).
+    Auto,
+}
+
+/// The convex hull of an object's seen points completed behind by `rule`, on a four-cornered
+/// base at z = 0 enclosing the completed footprint (frame at the base's centre). `None` without
+/// volume.
+pub fn completed_hull(
+    points_world: &[Vec3],
+    camera_world: Vec3,
+    rule: Completion,
+) -> Option<Fitted> {
+    if points_world.len() < 8 || points_world.iter().any(|p| !p.is_finite()) {
+        return None;
+    }
+    let pts: Vec<Vec3> = points_world
+        .iter()
+        .map(|p| Vec3::new(p.x, p.y, p.z.max(0.0)))
+        .collect();
+    let height = top_height(&pts);
+    let bb = crate::geometry::Aabb::from_points(pts.iter().copied())?;
+    let origin = Vec3::new(bb.center().x, bb.center().y, 0.0);
     let view = Vec3::new(origin.x - camera_world.x, origin.y - camera_world.y, 0.0);
     let v = view.try_normalize().unwrap_or(Vec3::Y);
     let across = Vec3::new(-v.y, v.x, 0.0);
@@ -298,7 +331,12 @@ pub fn fit_resting(points_world: &[Vec3], camera_world: Vec3) -> Option<Fitted> 
         (quantile(&mut a, TRIM), quantile(&mut a, 1.0 - TRIM))
     };
     // Seen less deep than half its width: only the front; assume it is as deep as it is wide.
-    let mirror = if far - near < 0.5 * width {
+    let extrude = match rule {
+        Completion::Mirror => false,
+        Completion::Extrude => true,
+        Completion::Auto => far - near < 0.5 * width,
+    };
+    let mirror = if extrude {
         near + width / 2.0
     } else {
         (near + far) / 2.0
