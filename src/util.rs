@@ -88,19 +88,20 @@ mod date_tests {
     }
 }
 
-/// An exclusive claim on an output folder by one process: `.lock` in it holds the owner's
-/// pid, and is removed when the claim is dropped. A lock whose process is gone (a killed run)
-/// is taken over; one whose process runs is refused, so two runs never interleave their files.
+/// An exclusive claim on an output folder by one process: an OS lock (`flock`) on `.lock` in
+/// it, which also holds the owner's pid for the message. The kernel releases it when the
+/// process ends, however it ends, so a killed run never leaves a stale claim, and two runs
+/// racing for a folder cannot both get it.
 #[derive(Debug)]
 pub struct FolderLock {
-    path: std::path::PathBuf,
+    _file: std::fs::File,
 }
 
 /// Why a folder could not be claimed.
 #[derive(Debug, thiserror::Error)]
 pub enum LockError {
     #[error("{dir} is being written by another sport-viz (pid {pid}): wait for it to finish or stop it, then run again")]
-    Held { dir: String, pid: u32 },
+    Held { dir: String, pid: String },
     #[error("cannot lock {dir}: {source}")]
     Io { dir: String, source: std::io::Error },
 }
@@ -112,51 +113,28 @@ impl FolderLock {
             dir: dir.display().to_string(),
             source,
         };
-        for _ in 0..2 {
-            match std::fs::OpenOptions::new()
-                .write(true)
-                .create_new(true)
-                .open(&path)
-            {
-                Ok(mut f) => {
-                    f.write_all(std::process::id().to_string().as_bytes())
-                        .map_err(io)?;
-                    return Ok(FolderLock { path });
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    let pid = std::fs::read_to_string(&path)
-                        .ok()
-                        .and_then(|s| s.trim().parse::<u32>().ok());
-                    match pid {
-                        Some(pid) if pid != std::process::id() && process_alive(pid) => {
-                            return Err(LockError::Held {
-                                dir: dir.display().to_string(),
-                                pid,
-                            })
-                        }
-                        // Left by a run that is gone (or half-written): take it over.
-                        _ => std::fs::remove_file(&path).map_err(io)?,
-                    }
-                }
-                Err(e) => return Err(io(e)),
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(io)?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let pid = std::fs::read_to_string(&path).unwrap_or_default();
+                return Err(LockError::Held {
+                    dir: dir.display().to_string(),
+                    pid: pid.trim().to_string(),
+                });
             }
+            Err(std::fs::TryLockError::Error(e)) => return Err(io(e)),
         }
-        Err(io(std::io::Error::other("the lock file keeps reappearing")))
-    }
-}
-
-impl Drop for FolderLock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
-    }
-}
-
-/// Whether process `pid` runs (Linux: `/proc/<pid>` exists; elsewhere assume it does).
-fn process_alive(pid: u32) -> bool {
-    if cfg!(target_os = "linux") {
-        Path::new(&format!("/proc/{pid}")).exists()
-    } else {
-        true
+        file.set_len(0).map_err(io)?;
+        file.write_all(std::process::id().to_string().as_bytes())
+            .map_err(io)?;
+        Ok(FolderLock { _file: file })
     }
 }
 

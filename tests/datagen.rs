@@ -341,7 +341,9 @@ fn gen_killed_at_random_moments_resumes_to_the_same_bytes() {
     // Once it holds the folder (after loading the object library).
     let lock = killed.path().join(".lock");
     let waited = std::time::Instant::now();
-    while !lock.exists() && waited.elapsed().as_secs() < 20 {
+    let holds =
+        |pid: u32| std::fs::read_to_string(&lock).is_ok_and(|s| s.trim() == pid.to_string());
+    while !holds(running.id()) && waited.elapsed().as_secs() < 20 {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     let second = common::sport_viz()
@@ -370,7 +372,7 @@ fn gen_killed_at_random_moments_resumes_to_the_same_bytes() {
     let leftovers: Vec<String> = std::fs::read_dir(killed.path())
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with('.'))
+        .filter(|n| n.starts_with('.') && n != ".lock")
         .collect();
     assert!(leftovers.is_empty(), "left behind: {leftovers:?}");
 }
