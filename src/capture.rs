@@ -964,11 +964,7 @@ fn mean(points: &[Vec3]) -> Vec3 {
 
 /// The `q` quantile (0..1) of `values` (0 when empty).
 fn percentile(mut values: Vec<f32>, q: f32) -> f32 {
-    if values.is_empty() {
-        return 0.0;
-    }
-    let i = ((values.len() - 1) as f32 * q).round() as usize;
-    *values.select_nth_unstable_by(i, f32::total_cmp).1
+    crate::geometry::fit::quantile(&mut values, q)
 }
 
 fn mean_rgb(rgb: &[u8], pixels: &[usize]) -> [u8; 3] {

@@ -10,8 +10,11 @@ use crate::scene::{read_scene_bytes, write_scene_bytes, Scene};
 use std::path::Path;
 use std::sync::OnceLock;
 
+/// A fuzz target's entry point.
+pub type Target = fn(&[u8]);
+
 /// Every target by name (the fuzz crate's targets and the corpus folders are named so).
-pub const TARGETS: &[(&str, fn(&[u8]))] = &[
+pub const TARGETS: &[(&str, Target)] = &[
     ("scene_file", scene_file),
     ("bag", bag),
     ("rgbd", rgbd),
@@ -71,8 +74,7 @@ fn seed_messages() -> &'static [SeedMessage] {
     static MESSAGES: OnceLock<Vec<SeedMessage>> = OnceLock::new();
     MESSAGES.get_or_init(|| {
         let bytes = write_scene_bytes(seed_scene()).expect("the seed scene writes");
-        mcap::MessageStream::new(&bytes)
-            .expect("the seed scene reads")
+        crate::scene::mcap_messages(&bytes)
             .filter_map(Result::ok)
             .map(|m| {
                 let schema = m

@@ -331,20 +331,10 @@ fn run_stages(
 
     let settled_pose = realism
         .settle
-        .final_states
-        .iter()
-        .find(|s| s.id == movable.id)
-        .map(|s| s.pose)
+        .final_pose(movable.id)
         .unwrap_or(world_from_goal);
     // References as they are after the settle (they may have been pushed).
-    let settled_of = |id: u16| {
-        realism
-            .settle
-            .final_states
-            .iter()
-            .find(|s| s.id == id)
-            .map(|s| s.pose)
-    };
+    let settled_of = |id: u16| realism.settle.final_pose(id);
     let references: Vec<Body> = grounded
         .reference_ids
         .iter()

@@ -279,7 +279,15 @@ impl Renderer {
         SCRATCH.with_borrow_mut(|scratch| {
             for t in &self.targets {
                 let stamp = scratch.next_stamp(rays.len());
-                self.draw(t, stamp, k, &camera_from_world, &rays, &mut hits, scratch);
+                if !self.rasterise(t, stamp, k, &camera_from_world, &rays, &mut hits, scratch) {
+                    // Part of the object is behind the camera plane: no projection, cast instead.
+                    for (ray, hit) in rays.iter().zip(hits.iter_mut()) {
+                        let limit = hit.map_or(MAX_RANGE_M, |b| b.toi);
+                        if let Some(h) = Self::target_hit(t, ray, limit) {
+                            *hit = Some(h);
+                        }
+                    }
+                }
             }
             // A big frame's scratch (68 bytes a pixel: 140 MB at 1920x1080) is not kept.
             if rays.len() > KEEP_SCRATCH_PIXELS {
@@ -287,28 +295,6 @@ impl Renderer {
             }
         });
         self.images(k, &rays, &hits)
-    }
-
-    /// Draws one object into `hits`: rasterised, or ray cast where it cannot be projected.
-    #[allow(clippy::too_many_arguments)]
-    fn draw(
-        &self,
-        t: &Target,
-        stamp: u32,
-        k: &crate::scene::Intrinsics,
-        camera_from_world: &Pose3,
-        rays: &[Ray],
-        hits: &mut [Option<Hit>],
-        scratch: &mut Scratch,
-    ) {
-        if !self.rasterise(t, stamp, k, camera_from_world, rays, hits, scratch) {
-            // Part of the object is behind the camera plane: no projection, cast instead.
-            for (ray, hit) in rays.iter().zip(hits.iter_mut()) {
-                if let Some(h) = Self::target_hit(t, ray, hit.map_or(MAX_RANGE_M, |b| b.toi)) {
-                    *hit = Some(h);
-                }
-            }
-        }
     }
 
     /// The reference renderer: one parry ray cast per pixel against the table and every mesh.

@@ -1021,13 +1021,7 @@ fn settle_at(scene: &Scene, o: &sport_viz::scene::SceneObject, pose: Pose3) -> (
         &mut (),
     )
     .unwrap();
-    let end = r
-        .settle
-        .final_states
-        .iter()
-        .find(|s| s.id == o.id)
-        .map(|s| s.pose)
-        .unwrap_or(pose);
+    let end = r.settle.final_pose(o.id).unwrap_or(pose);
     let collision = sport_viz::physics::collision_mesh(o.id, &o.shape).unwrap();
     let lowest = collision
         .vertices

@@ -313,15 +313,18 @@ fn gen_killed_at_random_moments_resumes_to_the_same_bytes() {
         .unwrap();
     assert!(out.status.success(), "{}", common::text(&out));
     let full_secs = started.elapsed().as_secs_f64();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2026);
-    let mut kills = 0;
-    while kills < 20 {
-        let mut child = common::sport_viz()
+    let spawn = || {
+        common::sport_viz()
             .args(args(killed.path()))
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
             .spawn()
-            .unwrap();
+            .unwrap()
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2026);
+    let mut kills = 0;
+    while kills < 20 {
+        let mut child = spawn();
         std::thread::sleep(std::time::Duration::from_secs_f64(
             rng.random_range(0.0..full_secs * 0.8),
         ));
@@ -332,12 +335,7 @@ fn gen_killed_at_random_moments_resumes_to_the_same_bytes() {
         child.wait().unwrap();
     }
     // A second writer while one runs is refused.
-    let mut running = common::sport_viz()
-        .args(args(killed.path()))
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut running = spawn();
     // Once it holds the folder (after loading the object library).
     let lock = killed.path().join(".lock");
     let waited = std::time::Instant::now();

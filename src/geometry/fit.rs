@@ -19,7 +19,7 @@
 //! - **Static obstacles** are the volume from their seen surface straight down to the table (the
 //!   hull of the points and their shadows), never a cone to a point.
 
-use crate::geometry::{Mesh, Pose3, Shape, Vec3};
+use crate::geometry::{Pose3, Shape, Vec3};
 
 /// How a shape was fitted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -51,8 +51,6 @@ pub struct Fitted {
     pub shape: Shape,
     /// Width, depth (along the box's own sides; the diameter twice for a cylinder) and height.
     pub size_m: [f32; 3],
-    /// The box's yaw about the table normal (radians; 0 for the others).
-    pub yaw_rad: f32,
 }
 
 /// Share of points a robust extent may leave outside on each side.
@@ -69,8 +67,8 @@ const DISC_ASPECT: f32 = 0.85;
 /// vertices on it (the base stays a four-cornered face).
 const LIFT_M: f32 = 0.002;
 
-/// The `q` quantile (0..1) of `values` (0 when empty).
-fn quantile(values: &mut [f32], q: f32) -> f32 {
+/// The `q` quantile (0..1) of `values` (0 when empty; reorders them).
+pub(crate) fn quantile(values: &mut [f32], q: f32) -> f32 {
     if values.is_empty() {
         return 0.0;
     }
@@ -177,45 +175,27 @@ fn inside_rect(xy: &[[f32; 2]], yaw: f32, centre: [f32; 2], size: [f32; 2]) -> V
 }
 
 /// A box of `size` (x along `yaw`) with its base centred on the frame's origin, as a mesh in a
-/// frame without rotation.
-fn yawed_box(size: [f32; 3], yaw: f32) -> Shape {
+/// frame without rotation: the procedural box's mesh, turned.
+fn yawed_box(size: [f32; 3], yaw: f32) -> Option<Shape> {
+    let mesh = Shape::Box { size_m: size }.to_mesh().ok()?;
     let rotation = glamx::Quat::from_rotation_z(yaw);
-    let corners: Vec<[f32; 3]> = (0..8)
-        .map(|i| {
-            let local = Vec3::new(
-                if i & 1 == 0 { -0.5 } else { 0.5 } * size[0],
-                if i & 2 == 0 { -0.5 } else { 0.5 } * size[1],
-                if i & 4 == 0 { 0.0 } else { size[2] },
-            );
-            (rotation * local).to_array()
-        })
-        .collect();
-    // Outward-facing triangles of the eight corners (bit 0: x, bit 1: y, bit 2: z).
-    let triangles = vec![
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],
-    ];
-    Shape::Mesh {
-        vertices_m: corners,
-        triangles,
-    }
+    Some(Shape::Mesh {
+        vertices_m: mesh
+            .vertices
+            .iter()
+            .map(|v| (rotation * *v).to_array())
+            .collect(),
+        triangles: mesh.triangles,
+    })
 }
 
-/// The convex hull of `points` (frame coordinates) as a shape; `None` without volume.
-fn hull(points: &[Vec3]) -> Option<Shape> {
+/// The convex hull of `points` (frame coordinates) as a shape; `None` without volume (points
+/// on a line or a plane are no solid for physics).
+pub(crate) fn hull(points: &[Vec3]) -> Option<Shape> {
     if points.len() < 4 {
         return None;
     }
+    // `try_`: degenerate clouds are an answer, not a panic.
     let (v, t) = parry3d::transformation::try_convex_hull(points).ok()?;
     let extent = crate::geometry::Aabb::from_points(v.iter().copied())?.size();
     if t.is_empty() || extent.min_element() < crate::scene::observed::MIN_EXTENT_M {
@@ -231,13 +211,7 @@ fn hull(points: &[Vec3]) -> Option<Shape> {
 /// The collision shape of an object resting on the table, from its seen points (world frame,
 /// the table at z = 0) and the camera's position: see the module's rules.
 pub fn fit_resting(points_world: &[Vec3], camera_world: Vec3) -> Option<Fitted> {
-    if points_world.len() < 8 || points_world.iter().any(|p| !p.is_finite()) {
-        return None;
-    }
-    let pts: Vec<Vec3> = points_world
-        .iter()
-        .map(|p| Vec3::new(p.x, p.y, p.z.max(0.0)))
-        .collect();
+    let pts = resting_points(points_world)?;
     let height = top_height(&pts);
     let xy: Vec<[f32; 2]> = pts.iter().map(|p| [p.x, p.y]).collect();
     let (yaw, centre, size) = robust_rectangle(&xy);
@@ -264,9 +238,8 @@ pub fn fit_resting(points_world: &[Vec3], camera_world: Vec3) -> Option<Fitted> 
         return Some(Fitted {
             kind: FitKind::Box,
             world_from_object: at,
-            shape: yawed_box([size[0], size[1], height], yaw),
+            shape: yawed_box([size[0], size[1], height], yaw)?,
             size_m: [size[0], size[1], height],
-            yaw_rad: yaw,
         });
     }
     if DISC_FILL.contains(&fill) && aspect >= DISC_ASPECT {
@@ -281,10 +254,9 @@ pub fn fit_resting(points_world: &[Vec3], camera_world: Vec3) -> Option<Fitted> 
                 height_m: height,
             },
             size_m: [2.0 * radius, 2.0 * radius, height],
-            yaw_rad: 0.0,
         });
     }
-    completed_hull(points_world, camera_world, Completion::Auto)
+    complete(&pts, height, camera_world, Completion::Auto)
 }
 
 /// How [`completed_hull`] fills in the unseen back.
@@ -308,14 +280,26 @@ pub fn completed_hull(
     camera_world: Vec3,
     rule: Completion,
 ) -> Option<Fitted> {
+    let pts = resting_points(points_world)?;
+    complete(&pts, top_height(&pts), camera_world, rule)
+}
+
+/// The seen points with those below the table lifted onto it (its noise); `None` for too few
+/// or non-finite points.
+fn resting_points(points_world: &[Vec3]) -> Option<Vec<Vec3>> {
     if points_world.len() < 8 || points_world.iter().any(|p| !p.is_finite()) {
         return None;
     }
-    let pts: Vec<Vec3> = points_world
-        .iter()
-        .map(|p| Vec3::new(p.x, p.y, p.z.max(0.0)))
-        .collect();
-    let height = top_height(&pts);
+    Some(
+        points_world
+            .iter()
+            .map(|p| Vec3::new(p.x, p.y, p.z.max(0.0)))
+            .collect(),
+    )
+}
+
+/// [`completed_hull`] of points already lifted onto the table, their top height known.
+fn complete(pts: &[Vec3], height: f32, camera_world: Vec3, rule: Completion) -> Option<Fitted> {
     let bb = crate::geometry::Aabb::from_points(pts.iter().copied())?;
     let origin = Vec3::new(bb.center().x, bb.center().y, 0.0);
     let view = Vec3::new(origin.x - camera_world.x, origin.y - camera_world.y, 0.0);
@@ -373,7 +357,6 @@ pub fn completed_hull(
         world_from_object: Pose3::from_translation(base_origin),
         shape,
         size_m: [bsize[0], bsize[1], height],
-        yaw_rad: 0.0,
     })
 }
 
@@ -417,13 +400,7 @@ pub fn fit_obstacle(points_world: &[Vec3], camera_world: Vec3) -> Option<Fitted>
         world_from_object: Pose3::from_translation(origin),
         shape,
         size_m: [size.x, size.y, bb.max.z],
-        yaw_rad: 0.0,
     })
-}
-
-/// The fitted shape's mesh (for drawing and sizes).
-pub fn mesh_of(f: &Fitted) -> Option<Mesh> {
-    f.shape.to_mesh().ok()
 }
 
 #[cfg(test)]
@@ -478,7 +455,7 @@ mod tests {
                 "{s:?}"
             );
             assert!((f.size_m[2] - 0.058).abs() < 0.001);
-            let mesh = mesh_of(&f).unwrap();
+            let mesh = f.shape.to_mesh().unwrap();
             let bb = mesh.world_aabb(&f.world_from_object);
             assert!(bb.min.z.abs() < 1e-6, "base on the table: {bb:?}");
             assert!((f.world_from_object.translation - at).length() < 0.002);
@@ -525,7 +502,7 @@ mod tests {
         }
         let f = fit_resting(&pts, eye).unwrap();
         assert_eq!(f.kind, FitKind::Hull);
-        let mesh = mesh_of(&f).unwrap();
+        let mesh = f.shape.to_mesh().unwrap();
         let bb = mesh.world_aabb(&f.world_from_object);
         assert!(bb.min.z.abs() < 1e-6 && bb.size().y > 0.06, "{bb:?}");
         // Four vertices on the table: a four-cornered base.
@@ -540,7 +517,7 @@ mod tests {
             .map(|i| Vec3::new((i % 20) as f32 * 0.025, 0.3, 0.1 + (i / 20) as f32 * 0.015))
             .collect();
         let f = fit_obstacle(&pts, Vec3::new(0.2, -0.5, 0.6)).unwrap();
-        let mesh = mesh_of(&f).unwrap();
+        let mesh = f.shape.to_mesh().unwrap();
         let bb = mesh.world_aabb(&f.world_from_object);
         assert!(bb.min.z.abs() < 1e-6, "{bb:?}");
         // Its footprint on the table is as wide as the monitor (no apex).

@@ -164,115 +164,97 @@ impl ModelMeta {
         custom: &dyn Fn(&str) -> Option<String>,
         path: &Path,
     ) -> Result<ModelMeta, ModelError> {
-        meta_from(custom, path)
-    }
-}
-
-fn meta_from(
-    custom: &dyn Fn(&str) -> Option<String>,
-    path: &Path,
-) -> Result<ModelMeta, ModelError> {
-    let bad = |detail: String| ModelError::BadModel {
-        path: path.display().to_string(),
-        detail,
-    };
-    struct Md<'a>(&'a dyn Fn(&str) -> Option<String>);
-    impl Md<'_> {
-        fn custom(&self, key: &str) -> Option<String> {
-            (self.0)(key)
-        }
-    }
-    let md = Md(custom);
-    let get = |key: &str| {
-        md.custom(key).ok_or_else(|| {
-            bad(format!(
+        let bad = |detail: String| ModelError::BadModel {
+            path: path.display().to_string(),
+            detail,
+        };
+        let get = |key: &str| {
+            custom(key).ok_or_else(|| {
+                bad(format!(
                 "metadata '{key}' is missing: not a graph written by training/sport_train/export.py"
             ))
+            })
+        };
+        let format = get("sport.format")?;
+        if format != MODEL_FORMAT {
+            return Err(bad(format!(
+                "metadata sport.format is '{format}', expected '{MODEL_FORMAT}'"
+            )));
+        }
+        let version = get("sport.format_version")?;
+        if version != MODEL_FORMAT_VERSION {
+            return Err(bad(format!("model format version {version}; this sport-viz reads version {MODEL_FORMAT_VERSION}: re-export it with this checkout's training/")));
+        }
+        let betas: Vec<f64> = serde_json::from_str(&get("sport.betas")?)
+            .map_err(|e| bad(format!("sport.betas: {e}")))?;
+        let schedule = Schedule::from_betas(betas).map_err(|e| bad(format!("sport.betas: {e}")))?;
+        let scale: Vec<f32> = serde_json::from_str(&get("sport.translation_scale_m")?)
+            .map_err(|e| bad(format!("sport.translation_scale_m: {e}")))?;
+        let translation_scale_m: [f32; 3] = scale
+            .as_slice()
+            .try_into()
+            .ok()
+            .filter(|s: &[f32; 3]| s.iter().all(|v| v.is_finite() && *v > 0.0))
+            .ok_or_else(|| {
+                bad(format!(
+                    "sport.translation_scale_m is {scale:?}, expected 3 positive numbers"
+                ))
+            })?;
+        let int = |key: &str| -> Result<u64, ModelError> {
+            get(key)?
+                .parse::<u64>()
+                .map_err(|e| bad(format!("{key}: {e}")))
+        };
+        Ok(ModelMeta {
+            schedule,
+            translation_scale_m,
+            points_per_object: int("sport.points_per_object")? as usize,
+            d_model: int("sport.d_model")? as usize,
+            shape_dim: int("sport.shape_dim")? as usize,
+            train_step: int("sport.train_step")?,
+            text_encoder: get("sport.text_encoder")?,
+            point_encoder: custom("sport.point_encoder").unwrap_or_else(|| "pointnet".to_owned()),
+            frame: match custom("sport.frame").as_deref() {
+                None | Some("world") => PoseFrame::World,
+                Some("canonical") => PoseFrame::Canonical,
+                Some(other) => {
+                    return Err(bad(format!(
+                        "sport.frame is '{other}', expected 'world' or 'canonical'"
+                    )))
+                }
+            },
+            prediction: custom("sport.prediction").unwrap_or_else(|| "eps".to_owned()),
+            guidance: match custom("sport.guidance") {
+                None => None,
+                Some(v) => Some(
+                    v.parse::<f32>()
+                        .ok()
+                        .filter(|g| g.is_finite() && *g >= 0.0)
+                        .ok_or_else(|| {
+                            bad(format!("sport.guidance is '{v}', expected a number >= 0"))
+                        })?,
+                ),
+            },
+            height: match custom("sport.height").as_deref() {
+                None | Some("absolute") => HeightTarget::Absolute,
+                Some("above-support") => HeightTarget::AboveSupport,
+                Some(other) => {
+                    return Err(bad(format!(
+                        "sport.height is '{other}', expected 'absolute' or 'above-support'"
+                    )))
+                }
+            },
+            free_references: match get("sport.noised")?.as_str() {
+                "movable" => false,
+                "free-references" => true,
+                other => {
+                    return Err(bad(format!(
+                        "sport.noised is '{other}', expected 'movable' or 'free-references'"
+                    )))
+                }
+            },
         })
-    };
-    let format = get("sport.format")?;
-    if format != MODEL_FORMAT {
-        return Err(bad(format!(
-            "metadata sport.format is '{format}', expected '{MODEL_FORMAT}'"
-        )));
     }
-    let version = get("sport.format_version")?;
-    if version != MODEL_FORMAT_VERSION {
-        return Err(bad(format!("model format version {version}; this sport-viz reads version {MODEL_FORMAT_VERSION}: re-export it with this checkout's training/")));
-    }
-    let betas: Vec<f64> =
-        serde_json::from_str(&get("sport.betas")?).map_err(|e| bad(format!("sport.betas: {e}")))?;
-    let schedule = Schedule::from_betas(betas).map_err(|e| bad(format!("sport.betas: {e}")))?;
-    let scale: Vec<f32> = serde_json::from_str(&get("sport.translation_scale_m")?)
-        .map_err(|e| bad(format!("sport.translation_scale_m: {e}")))?;
-    let translation_scale_m: [f32; 3] = scale
-        .as_slice()
-        .try_into()
-        .ok()
-        .filter(|s: &[f32; 3]| s.iter().all(|v| v.is_finite() && *v > 0.0))
-        .ok_or_else(|| {
-            bad(format!(
-                "sport.translation_scale_m is {scale:?}, expected 3 positive numbers"
-            ))
-        })?;
-    let int = |key: &str| -> Result<u64, ModelError> {
-        get(key)?
-            .parse::<u64>()
-            .map_err(|e| bad(format!("{key}: {e}")))
-    };
-    Ok(ModelMeta {
-        schedule,
-        translation_scale_m,
-        points_per_object: int("sport.points_per_object")? as usize,
-        d_model: int("sport.d_model")? as usize,
-        shape_dim: int("sport.shape_dim")? as usize,
-        train_step: int("sport.train_step")?,
-        text_encoder: get("sport.text_encoder")?,
-        point_encoder: md
-            .custom("sport.point_encoder")
-            .unwrap_or_else(|| "pointnet".to_owned()),
-        frame: match md.custom("sport.frame").as_deref() {
-            None | Some("world") => PoseFrame::World,
-            Some("canonical") => PoseFrame::Canonical,
-            Some(other) => {
-                return Err(bad(format!(
-                    "sport.frame is '{other}', expected 'world' or 'canonical'"
-                )))
-            }
-        },
-        prediction: md
-            .custom("sport.prediction")
-            .unwrap_or_else(|| "eps".to_owned()),
-        guidance: match md.custom("sport.guidance") {
-            None => None,
-            Some(v) => Some(
-                v.parse::<f32>()
-                    .ok()
-                    .filter(|g| g.is_finite() && *g >= 0.0)
-                    .ok_or_else(|| {
-                        bad(format!("sport.guidance is '{v}', expected a number >= 0"))
-                    })?,
-            ),
-        },
-        height: match md.custom("sport.height").as_deref() {
-            None | Some("absolute") => HeightTarget::Absolute,
-            Some("above-support") => HeightTarget::AboveSupport,
-            Some(other) => {
-                return Err(bad(format!(
-                    "sport.height is '{other}', expected 'absolute' or 'above-support'"
-                )))
-            }
-        },
-        free_references: match get("sport.noised")?.as_str() {
-            "movable" => false,
-            "free-references" => true,
-            other => {
-                return Err(bad(format!(
-                    "sport.noised is '{other}', expected 'movable' or 'free-references'"
-                )))
-            }
-        },
-    })
 }
 
 impl ModelMeta {

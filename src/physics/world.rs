@@ -107,6 +107,16 @@ pub struct SettleOutcome {
     pub fell_off: Vec<u16>,
 }
 
+impl SettleOutcome {
+    /// Body `id`'s pose when the settle ended.
+    pub fn final_pose(&self, id: u16) -> Option<Pose3> {
+        self.final_states
+            .iter()
+            .find(|s| s.id == id)
+            .map(|s| s.pose)
+    }
+}
+
 /// A rapier world of one table and some objects.
 pub struct World {
     physics: PhysicsWorld,

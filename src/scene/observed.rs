@@ -72,18 +72,7 @@ pub fn hull_from_cloud(
                 .map(|c| frame_from_world * Vec3::new(c[0] + origin.x, c[1] + origin.y, 0.0)),
         );
     }
-    // `try_`: degenerate clouds (all points on a line or plane) are an answer, not a panic.
-    let (v, t) = parry3d::transformation::try_convex_hull(&hull_in).ok()?;
-    // A hull without volume (points on a line or a plane) is no solid for physics.
-    let extent = crate::geometry::Aabb::from_points(v.iter().copied())?.size();
-    if t.is_empty() || extent.min_element() < MIN_EXTENT_M {
-        return None;
-    }
-    let shape = Shape::Mesh {
-        vertices_m: v.iter().map(|p| p.to_array()).collect(),
-        triangles: t,
-    };
-    shape.to_mesh().ok().map(|_| shape)
+    crate::geometry::fit::hull(&hull_in)
 }
 
 /// The eight corners of the points' bounding box, each side at least 5 mm.
