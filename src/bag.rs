@@ -61,25 +61,90 @@ pub struct TopicChoice {
 }
 
 struct Msg {
-    log_time_ns: u64,
     schema: String,
     data: Vec<u8>,
 }
 
-/// Whether MCAP bytes are a bag rather than a sport-viz scene file (no `/sport/scene` topic).
-pub fn is_bag(bytes: &[u8]) -> bool {
-    let Ok(summary) = mcap::Summary::read(bytes) else {
-        return false;
-    };
-    summary.is_some_and(|s| {
-        let topics: Vec<&str> = s.channels.values().map(|c| c.topic.as_str()).collect();
-        !topics.contains(&crate::scene::topics::SCENE)
-            && s.channels.values().any(|c| {
-                c.schema
-                    .as_ref()
-                    .is_some_and(|sc| sc.name.starts_with("sensor_msgs/msg/"))
+/// Where a bag's messages are: pass one of the import, which keeps each topic's schema and log
+/// times but no payload (a few bytes per message), so a bag of many GiB is indexed in a bounded
+/// footprint and only the few messages the import needs are read in pass two.
+#[derive(Debug, Clone, Default)]
+pub struct BagIndex {
+    /// Per topic (sorted by name): its schema name and every message's log time, in file order.
+    topics: BTreeMap<String, (String, Vec<u64>)>,
+}
+
+impl BagIndex {
+    /// Indexes MCAP messages streamed from `source` (a file of `file_len` bytes).
+    pub fn read<R: std::io::Read>(
+        source: R,
+        file_len: u64,
+        path: &str,
+    ) -> Result<BagIndex, BagError> {
+        let mut index = BagIndex::default();
+        for m in crate::scene::mcap_messages_from(source, file_len) {
+            let m = m.map_err(|e| mcap_error(path, e))?;
+            let entry = index
+                .topics
+                .entry(m.channel.topic.clone())
+                .or_insert_with(|| {
+                    let schema = m.channel.schema.as_ref().map(|s| s.name.clone());
+                    (schema.unwrap_or_default(), Vec::new())
+                });
+            entry.1.push(m.log_time);
+        }
+        Ok(index)
+    }
+
+    /// Indexes a file (see [`Self::read`]).
+    pub fn of_file(path: &std::path::Path) -> Result<BagIndex, BagError> {
+        let (file, len) = open(path)?;
+        BagIndex::read(file, len, &path.display().to_string())
+    }
+
+    /// Whether the file is a bag rather than a sport-viz scene file: no `/sport/scene` topic,
+    /// and some `sensor_msgs/msg/*` message.
+    pub fn is_bag(&self) -> bool {
+        !self.topics.contains_key(crate::scene::topics::SCENE)
+            && self
+                .topics
+                .values()
+                .any(|(schema, _)| schema.starts_with("sensor_msgs/msg/"))
+    }
+
+    /// Every topic with its message type and count.
+    pub fn topics(&self) -> Vec<TopicInfo> {
+        self.topics
+            .iter()
+            .map(|(t, (schema, times))| TopicInfo {
+                topic: t.clone(),
+                schema: schema.clone(),
+                messages: times.len(),
             })
-    })
+            .collect()
+    }
+}
+
+fn mcap_error(path: &str, e: mcap::McapError) -> BagError {
+    BagError::Mcap {
+        path: path.into(),
+        detail: e.to_string(),
+    }
+}
+
+fn open(path: &std::path::Path) -> Result<(std::io::BufReader<std::fs::File>, u64), BagError> {
+    let io = |e: std::io::Error| BagError::Mcap {
+        path: path.display().to_string(),
+        detail: e.to_string(),
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    Ok((std::io::BufReader::new(file), len))
+}
+
+/// Whether MCAP bytes are a bag rather than a sport-viz scene file (see [`BagIndex::is_bag`]).
+pub fn is_bag(bytes: &[u8]) -> bool {
+    BagIndex::read(bytes, bytes.len() as u64, "").is_ok_and(|i| i.is_bag())
 }
 
 fn listing(topics: &[TopicInfo]) -> String {
@@ -138,7 +203,8 @@ const IMAGE: &str = "sensor_msgs/msg/Image";
 const COMPRESSED: &str = "sensor_msgs/msg/CompressedImage";
 const INFO: &str = "sensor_msgs/msg/CameraInfo";
 
-/// Reads the frame nearest to `at_secs` after the start (default: the first colour frame).
+/// Reads the frame nearest to `at_secs` after the start (default: the first colour frame)
+/// from a bag in memory (see [`scene_from_bag_file`]).
 pub fn scene_from_bag(
     bytes: &[u8],
     path: &str,
@@ -146,36 +212,40 @@ pub fn scene_from_bag(
     at_secs: Option<f64>,
     depth_frames: usize,
 ) -> Result<(Scene, CaptureReport, [String; 3]), BagError> {
-    let mcap_err = |e: mcap::McapError| BagError::Mcap {
-        path: path.into(),
-        detail: e.to_string(),
-    };
-    let mut by_topic: BTreeMap<String, Vec<Msg>> = BTreeMap::new();
-    for m in crate::scene::mcap_messages(bytes) {
-        let m = m.map_err(mcap_err)?;
-        let schema = m
-            .channel
-            .schema
-            .as_ref()
-            .map(|s| s.name.clone())
-            .unwrap_or_default();
-        by_topic
-            .entry(m.channel.topic.clone())
-            .or_default()
-            .push(Msg {
-                log_time_ns: m.log_time,
-                schema,
-                data: m.data.into_owned(),
-            });
-    }
-    let topics: Vec<TopicInfo> = by_topic
-        .iter()
-        .map(|(t, ms)| TopicInfo {
-            topic: t.clone(),
-            schema: ms.first().map(|m| m.schema.clone()).unwrap_or_default(),
-            messages: ms.len(),
-        })
-        .collect();
+    let len = bytes.len() as u64;
+    let index = BagIndex::read(bytes, len, path)?;
+    scene_from_indexed_bag(
+        &index,
+        || Ok((bytes, len)),
+        path,
+        choice,
+        at_secs,
+        depth_frames,
+    )
+}
+
+/// [`scene_from_bag`] streamed from a file indexed by [`BagIndex::of_file`]: the file is read
+/// twice (index, then the chosen messages) and never held whole.
+pub fn scene_from_bag_file(
+    index: &BagIndex,
+    file: &std::path::Path,
+    choice: &TopicChoice,
+    at_secs: Option<f64>,
+    depth_frames: usize,
+) -> Result<(Scene, CaptureReport, [String; 3]), BagError> {
+    let path = file.display().to_string();
+    scene_from_indexed_bag(index, || open(file), &path, choice, at_secs, depth_frames)
+}
+
+fn scene_from_indexed_bag<R: std::io::Read>(
+    index: &BagIndex,
+    reopen: impl FnOnce() -> Result<(R, u64), BagError>,
+    path: &str,
+    choice: &TopicChoice,
+    at_secs: Option<f64>,
+    depth_frames: usize,
+) -> Result<(Scene, CaptureReport, [String; 3]), BagError> {
+    let topics = index.topics();
     let color = pick(
         path,
         &topics,
@@ -216,20 +286,66 @@ pub fn scene_from_bag(
         "colour camera_info",
         "--info-topic",
     )?;
-    let start = by_topic
+    let times = |t: &str| -> &[u64] { index.topics.get(t).map_or(&[], |(_, v)| v.as_slice()) };
+    let start = index
+        .topics
         .values()
-        .flat_map(|v| v.iter().map(|m| m.log_time_ns))
+        .flat_map(|(_, v)| v.iter().copied())
         .min()
         .unwrap_or(0);
     let target = match at_secs {
         Some(s) => start + (s.max(0.0) * 1e9) as u64,
-        None => by_topic[&color][0].log_time_ns,
+        None => times(&color).first().copied().unwrap_or(0),
     };
-    let nearest = |t: &str| -> &Msg {
-        by_topic[t]
-            .iter()
-            .min_by_key(|m| m.log_time_ns.abs_diff(target))
-            .expect("detected topics have messages")
+    // The messages the import reads, by topic and index in the topic: the nearest colour and
+    // camera_info, and the `depth_frames` nearest depth messages (nearest first; ties: the
+    // earlier message).
+    let nearest = |t: &str, n: usize| -> Vec<usize> {
+        let mut order: Vec<usize> = (0..times(t).len()).collect();
+        order.sort_by_key(|&i| times(t)[i].abs_diff(target));
+        order.truncate(n);
+        order
+    };
+    let wanted: BTreeMap<&str, Vec<usize>> = [
+        (info.as_str(), nearest(&info, 1)),
+        (color.as_str(), nearest(&color, 1)),
+        (depth.as_str(), nearest(&depth, depth_frames.max(1))),
+    ]
+    .into_iter()
+    .collect();
+    let mut read: BTreeMap<(String, usize), Msg> = BTreeMap::new();
+    let mut seen: BTreeMap<String, usize> = BTreeMap::new();
+    let (source, len) = reopen()?;
+    for m in crate::scene::mcap_messages_from(source, len) {
+        let m = m.map_err(|e| mcap_error(path, e))?;
+        let k = seen.entry(m.channel.topic.clone()).or_default();
+        let i = *k;
+        *k += 1;
+        if wanted
+            .get(m.channel.topic.as_str())
+            .is_some_and(|w| w.contains(&i))
+        {
+            read.insert(
+                (m.channel.topic.clone(), i),
+                Msg {
+                    schema: index
+                        .topics
+                        .get(&m.channel.topic)
+                        .map(|t| t.0.clone())
+                        .unwrap_or_default(),
+                    data: m.data.into_owned(),
+                },
+            );
+        }
+    }
+    let changed = || BagError::Mcap {
+        path: path.into(),
+        detail: "the file changed while it was read (its messages differ from the first pass)"
+            .into(),
+    };
+    let take = |t: &str, i: Option<&usize>| {
+        i.and_then(|&i| read.get(&(t.to_string(), i)))
+            .ok_or_else(changed)
     };
     let bad = |topic: &str, detail: String| BagError::BadMessage {
         path: path.into(),
@@ -237,17 +353,15 @@ pub fn scene_from_bag(
         detail,
     };
 
-    let info_msg: CameraInfo =
-        ros::decode(&nearest(&info).data).map_err(|e| bad(&info, e.to_string()))?;
+    let info_msg: CameraInfo = ros::decode(&take(&info, wanted[info.as_str()].first())?.data)
+        .map_err(|e| bad(&info, e.to_string()))?;
     let cam = camera_model(&info_msg).map_err(|d| bad(&info, d))?;
-    let (cw, ch, rgb) = decode_color(nearest(&color)).map_err(|d| bad(&color, d))?;
-    // The `depth_frames` depth messages nearest the target time, fused by a per-pixel median.
-    let mut near_depth: Vec<&Msg> = by_topic[&depth].iter().collect();
-    near_depth.sort_by_key(|m| m.log_time_ns.abs_diff(target));
-    near_depth.truncate(depth_frames.max(1));
-    let mut decoded = Vec::with_capacity(near_depth.len());
-    for m in &near_depth {
-        decoded.push(decode_depth(m).map_err(|d| bad(&depth, d))?);
+    let (cw, ch, rgb) =
+        decode_color(take(&color, wanted[color.as_str()].first())?).map_err(|d| bad(&color, d))?;
+    // The depth messages nearest the target time, fused by a per-pixel median.
+    let mut decoded = Vec::new();
+    for &i in &wanted[depth.as_str()] {
+        decoded.push(decode_depth(take(&depth, Some(&i))?).map_err(|d| bad(&depth, d))?);
     }
     let (dw, dh) = (decoded[0].0, decoded[0].1);
     if let Some((w, h, _)) = decoded.iter().find(|(w, h, _)| (*w, *h) != (dw, dh)) {

@@ -309,6 +309,8 @@ pub enum EvalError {
     Library(String),
     #[error("triage recording {path}: {detail}")]
     Triage { path: String, detail: String },
+    #[error("interrupted after {done} of {total} instances: no report or triage recording was written (they are written whole, at the end)")]
+    Interrupted { done: usize, total: u64 },
 }
 
 fn gen_config(cfg: &EvalConfig) -> GenConfig {
@@ -503,7 +505,7 @@ pub fn evaluate(
                     let mut sampler = make_sampler(cfg, cfg.seed)?;
                     loop {
                         let i = next.fetch_add(1, Ordering::Relaxed) as u64;
-                        if i >= cfg.instances {
+                        if i >= cfg.instances || crate::util::interrupt::interrupted() {
                             break;
                         }
                         let (inst, _) = datagen::generate_instance(&gen, i);
@@ -567,6 +569,12 @@ pub fn evaluate(
             .map(|h| h.join().unwrap_or_else(|_| Ok(Vec::new())))
             .collect()
     });
+    if crate::util::interrupt::interrupted() {
+        return Err(EvalError::Interrupted {
+            done: done.load(Ordering::Relaxed),
+            total: cfg.instances,
+        });
+    }
     let mut all = Vec::new();
     for r in results {
         all.extend(r?);

@@ -431,10 +431,21 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = Cli::parse();
+    // Long runs stop at a safe point on Ctrl-C and say how to resume.
+    if matches!(
+        cli.command,
+        Some(Command::Gen { .. } | Command::Eval { .. })
+    ) {
+        sport_viz::util::interrupt::install_ctrl_c();
+    }
     match real_main(cli) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
+            // 128 + SIGINT, as a shell reports a run stopped by Ctrl-C.
+            if sport_viz::util::interrupt::interrupted() {
+                return ExitCode::from(130);
+            }
             ExitCode::from(1)
         }
     }
@@ -875,19 +886,20 @@ fn slug(text: &str) -> String {
 
 fn run(args: RunArgs) -> Result<ExitCode> {
     let path = args.scene.context("give a scene file (.mcap)")?;
-    let bytes = std::fs::read(&path)
-        .with_context(|| format!("cannot read scene file {}", path.display()))?;
     let mut capture_report = None;
-    let s = if sport_viz::bag::is_bag(&bytes) {
+    // Streamed, never read whole: a bag may be many GiB. A file that is not a readable bag is
+    // read as a scene file (whose reader names what is wrong with it).
+    let bag_index = sport_viz::bag::BagIndex::of_file(&path).ok();
+    let s = if let Some(index) = bag_index.filter(|i| i.is_bag()) {
         // A ROS 2 bag: import the frame (table plane, clusters) instead of a scene description.
         let choice = sport_viz::bag::TopicChoice {
             color: args.color_topic.clone(),
             depth: args.depth_topic.clone(),
             info: args.info_topic.clone(),
         };
-        let (s, report, topics) = sport_viz::bag::scene_from_bag(
-            &bytes,
-            &path.display().to_string(),
+        let (s, report, topics) = sport_viz::bag::scene_from_bag_file(
+            &index,
+            &path,
             &choice,
             args.at,
             args.frames as usize,
@@ -905,7 +917,7 @@ fn run(args: RunArgs) -> Result<ExitCode> {
         capture_report = Some(report);
         s
     } else {
-        scene::read_scene_bytes(&bytes, &path.display().to_string())?
+        scene::read_scene(&path)?
     };
     let command = match args.cmd {
         Some(c) => c,

@@ -231,8 +231,14 @@ pub const MAX_WORKSPACE_CELLS: usize = 1024;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Workspace {
     pub cell_m: f32,
-    /// Table-frame x, y of cell (0, 0)'s corner.
+    /// Table-frame x, y of the corner of the grid's cell (0, 0).
     pub origin_m: [f32; 2],
+    /// The stored window's first column and row in that grid: only the window around the
+    /// occupied cells is kept (a few stray inliers metres away must not make the grid, and its
+    /// flood fills, a million cells), and cell indices stay those of the full grid so every
+    /// coordinate is computed exactly as without the window.
+    pub col0: usize,
+    pub row0: usize,
     pub cols: usize,
     pub rows: usize,
     pub cells: Vec<bool>,
@@ -271,13 +277,31 @@ impl Workspace {
             }
         }
         // A cell needs a few inliers (one stray inlier is noise, not table).
-        let occupied: Vec<bool> = counts.iter().map(|&n| n >= 2).collect();
+        let (mut first, mut last) = ([usize::MAX; 2], [0usize; 2]);
+        for (i, _) in counts.iter().enumerate().filter(|(_, &n)| n >= 2) {
+            let (r, c) = (i / cols, i % cols);
+            first = [first[0].min(c), first[1].min(r)];
+            last = [last[0].max(c), last[1].max(r)];
+        }
+        if first[0] == usize::MAX {
+            return None;
+        }
+        // The window: the occupied cells and one empty cell all round (so the border flood fill
+        // can go round the region); everything outside it is outside the workspace.
+        let (col0, row0) = (first[0].saturating_sub(1), first[1].saturating_sub(1));
+        let full_cols = cols;
+        let cols = (last[0] + 2).min(full_cols) - col0;
+        let rows = (last[1] + 2).min(rows) - row0;
+        let occupied: Vec<bool> = (0..cols * rows)
+            .map(|i| counts[(row0 + i / cols) * full_cols + col0 + i % cols] >= 2)
+            .collect();
+        drop(counts);
         // Largest 8-connected component.
-        let mut label = vec![usize::MAX; cols * rows];
-        let mut best = (0usize, usize::MAX);
-        let mut next = 0;
+        let mut label = vec![u32::MAX; cols * rows];
+        let mut best = (0usize, u32::MAX);
+        let mut next = 0u32;
         for start in 0..cols * rows {
-            if !occupied[start] || label[start] != usize::MAX {
+            if !occupied[start] || label[start] != u32::MAX {
                 continue;
             }
             let mut size = 0;
@@ -293,7 +317,7 @@ impl Workspace {
                             continue;
                         }
                         let j = nr as usize * cols + nc as usize;
-                        if occupied[j] && label[j] == usize::MAX {
+                        if occupied[j] && label[j] == u32::MAX {
                             label[j] = next;
                             queue.push_back(j);
                         }
@@ -305,7 +329,7 @@ impl Workspace {
             }
             next += 1;
         }
-        if best.1 == usize::MAX {
+        if best.1 == u32::MAX {
             return None;
         }
         let region: Vec<bool> = label.iter().map(|&l| l == best.1).collect();
@@ -344,6 +368,8 @@ impl Workspace {
         Some(Workspace {
             cell_m: cell,
             origin_m: origin,
+            col0,
+            row0,
             cols,
             rows,
             cells: outside.iter().map(|o| !o).collect(),
@@ -353,8 +379,8 @@ impl Workspace {
     /// Whether table-frame (x, y) is over the workspace, allowing `margin_cells` cells beyond it
     /// (an object at the very edge rests partly beyond the last seen inliers).
     pub fn contains(&self, x: f32, y: f32, margin_cells: i64) -> bool {
-        let c = ((x - self.origin_m[0]) / self.cell_m).floor() as i64;
-        let r = ((y - self.origin_m[1]) / self.cell_m).floor() as i64;
+        let c = ((x - self.origin_m[0]) / self.cell_m).floor() as i64 - self.col0 as i64;
+        let r = ((y - self.origin_m[1]) / self.cell_m).floor() as i64 - self.row0 as i64;
         for dr in -margin_cells..=margin_cells {
             for dc in -margin_cells..=margin_cells {
                 let (rr, cc) = (r + dr, c + dc);
@@ -377,8 +403,8 @@ impl Workspace {
         for r in 0..self.rows {
             for c in 0..self.cols {
                 if self.cells[r * self.cols + c] {
-                    let x = self.origin_m[0] + c as f32 * self.cell_m;
-                    let y = self.origin_m[1] + r as f32 * self.cell_m;
+                    let x = self.origin_m[0] + (self.col0 + c) as f32 * self.cell_m;
+                    let y = self.origin_m[1] + (self.row0 + r) as f32 * self.cell_m;
                     lo = [lo[0].min(x), lo[1].min(y)];
                     hi = [hi[0].max(x + self.cell_m), hi[1].max(y + self.cell_m)];
                 }
@@ -1051,6 +1077,55 @@ mod tests {
         );
         let (lo, hi) = ws.bounds_m();
         assert!(hi[0] < 0.65 && lo[0] > -0.05, "{lo:?} {hi:?}");
+    }
+
+    /// Found by the `bag` fuzz target (`fuzz/regressions/bag/stray-inliers-spread-the-workspace-grid`):
+    /// single stray inliers metres from the table made the grid, and its two flood fills, a
+    /// million cells (over 2 s under the fuzzer's instrumentation). Only the window around the
+    /// occupied cells is kept, and the table seen is the same.
+    #[test]
+    fn stray_inliers_far_away_do_not_spread_the_workspace_grid() {
+        let mut table = Vec::new();
+        for i in 0..60 {
+            for j in 0..40 {
+                table.push([i as f32 * 0.01, j as f32 * 0.01]);
+            }
+        }
+        let alone = Workspace::from_inliers(&table).unwrap();
+        let mut with_strays = table.clone();
+        // One inlier per cell (noise, not table) up to 15 m away, either side.
+        with_strays.extend((0..40).map(|i| [-15.0 + i as f32 * 0.77, 8.0 - i as f32 * 0.4]));
+        let ws = Workspace::from_inliers(&with_strays).unwrap();
+        assert!(
+            ws.cols * ws.rows < 40 * 30,
+            "{} x {} cells",
+            ws.cols,
+            ws.rows
+        );
+        // The same table, up to where the grid's cell corners fall (they follow the lowest
+        // inlier): within one cell.
+        assert!((ws.area_m2() - alone.area_m2()).abs() < 0.01);
+        let ((lo, hi), (lo0, hi0)) = (ws.bounds_m(), alone.bounds_m());
+        for a in 0..2 {
+            assert!(
+                (lo[a] - lo0[a]).abs() <= Workspace::CELL_M,
+                "{lo:?} {lo0:?}"
+            );
+            assert!(
+                (hi[a] - hi0[a]).abs() <= Workspace::CELL_M,
+                "{hi:?} {hi0:?}"
+            );
+        }
+        for (x, y) in [
+            (0.3, 0.2),
+            (0.05, 0.05),
+            (0.55, 0.35),
+            (0.7, 0.2),
+            (-0.1, 0.2),
+        ] {
+            assert_eq!(ws.contains(x, y, 0), alone.contains(x, y, 0), "({x}, {y})");
+        }
+        assert!(!ws.contains(-15.0, 8.0, 1), "a stray inlier is not table");
     }
 
     #[test]

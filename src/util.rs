@@ -153,3 +153,38 @@ pub fn remove_stale_temps(dir: &Path) -> usize {
         .filter(|e| std::fs::remove_file(e.path()).is_ok())
         .count()
 }
+
+/// Ctrl-C as a request to stop at the next safe point: long runs (`gen`, `eval`) poll
+/// [`interrupted`] between units of work, write nothing half-done, and say how to resume; a
+/// second Ctrl-C quits at once (exit status 130). Without [`install_ctrl_c`] (the library, the
+/// tests) SIGINT keeps its default.
+pub mod interrupt {
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    static REQUESTED: AtomicBool = AtomicBool::new(false);
+
+    extern "C" fn on_sigint(_: libc::c_int) {
+        // Only async-signal-safe calls here: an atomic swap, write(2), _exit(2).
+        if REQUESTED.swap(true, Ordering::SeqCst) {
+            unsafe { libc::_exit(130) };
+        }
+        let msg = b"\nCtrl-C: stopping at the next safe point (press Ctrl-C again to quit now)\n";
+        unsafe {
+            libc::write(libc::STDERR_FILENO, msg.as_ptr().cast(), msg.len());
+        }
+    }
+
+    /// Makes SIGINT a stop request (see the module docs). Call once, from the binary.
+    pub fn install_ctrl_c() {
+        let handler = on_sigint as extern "C" fn(libc::c_int);
+        // SAFETY: the handler only touches an atomic and async-signal-safe libc calls.
+        unsafe {
+            libc::signal(libc::SIGINT, handler as libc::sighandler_t);
+        }
+    }
+
+    /// Whether Ctrl-C was pressed since the start.
+    pub fn interrupted() -> bool {
+        REQUESTED.load(Ordering::Relaxed)
+    }
+}

@@ -180,6 +180,12 @@ pub enum GenError {
     ShardSpec(String),
     #[error("instance {0} is not in this dataset (it has {1} instances)")]
     NoSuchInstance(u64, u64),
+    #[error("interrupted: {done} of {total} shards in {path} are complete (nothing half-written); run the same command again to resume")]
+    Interrupted {
+        path: String,
+        done: usize,
+        total: usize,
+    },
 }
 
 /// SplitMix64: decorrelates (seed, index, attempt) into independent scene seeds.
@@ -612,7 +618,16 @@ pub fn run(
         .map(|&i| (instances - i as u64 * per).min(per))
         .sum();
     progress.set_length(total);
+    let shards_mine = mine.len();
+    let interrupted = |summary: &GenSummary| GenError::Interrupted {
+        path: out.display().to_string(),
+        done: summary.shards_written + summary.shards_skipped,
+        total: shards_mine,
+    };
     for shard_index in mine {
+        if crate::util::interrupt::interrupted() {
+            return Err(interrupted(&summary));
+        }
         let range = shard_index as u64 * per..((shard_index as u64 + 1) * per).min(instances);
         let path = shard_path(out, shard_index);
         if let Ok(existing) = read_shard(&path) {
@@ -633,7 +648,7 @@ pub fn run(
             for _ in 0..threads.max(1) {
                 s.spawn(|_| loop {
                     let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    if i >= slots.len() {
+                    if i >= slots.len() || crate::util::interrupt::interrupted() {
                         break;
                     }
                     let result = generate_instance(cfg, range.start + i as u64);
@@ -648,6 +663,10 @@ pub fn run(
             path: path.display().to_string(),
             detail: "a generation thread panicked".into(),
         })?;
+        // Stopped mid-shard: the shard is dropped whole (it is regenerated on resume).
+        if crate::util::interrupt::interrupted() {
+            return Err(interrupted(&summary));
+        }
         let mut shard_stats = Stats::new();
         let mut made = Vec::with_capacity(slots.len());
         for slot in slots {

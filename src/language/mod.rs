@@ -76,6 +76,8 @@ pub struct ParsedCommand {
 pub enum LanguageError {
     #[error("the command is empty")]
     Empty,
+    #[error("the command is {bytes} bytes long; an instruction is a sentence of at most {max} bytes (\"put the mug left of the bowl\")")]
+    TooLong { bytes: usize, max: usize },
     #[error("no spatial relation found in \"{0}\"; say e.g. \"to the left of\", \"right of\", \"in front of\", \"behind\", \"on top of\" or \"between ... and ...\"")]
     NoRelation(String),
     #[error("no object to move found before \"{1}\" in \"{0}\"")]
@@ -95,6 +97,11 @@ pub enum LanguageError {
     #[error("\"{phrase}\" is {object}, a static obstacle in this scene (too large, not resting on the table, or only partly in view): it cannot be moved; pick another object to move")]
     FixedMovable { phrase: String, object: String },
 }
+
+/// The longest command read, in bytes: a placement instruction is one sentence (the longest
+/// generated paraphrase is under 200 bytes), and a longer text is a mistake (a file passed as
+/// `--cmd`), not something to parse for seconds and quote back in an error.
+pub const MAX_COMMAND_BYTES: usize = 2048;
 
 fn words(s: &str) -> Vec<String> {
     s.to_lowercase()

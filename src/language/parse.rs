@@ -974,6 +974,12 @@ fn inverted_reading(w: &[String]) -> Option<Reading> {
 /// Every reading of a command, best first (an empty list: no relation found).
 pub fn readings(command: &str) -> Result<Vec<Reading>, super::LanguageError> {
     use super::LanguageError;
+    if command.len() > super::MAX_COMMAND_BYTES {
+        return Err(LanguageError::TooLong {
+            bytes: command.len(),
+            max: super::MAX_COMMAND_BYTES,
+        });
+    }
     let raw = tokens(command);
     if raw.iter().all(|t| is_punct(t)) {
         return Err(LanguageError::Empty);

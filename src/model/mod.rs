@@ -20,6 +20,13 @@ pub enum ModelError {
     FileMissing { path: String },
     #[error("{path} is not a usable model: {detail}")]
     BadModel { path: String, detail: String },
+    #[error("{path} produced NaN or infinity in its output '{output}'{at}: the model is broken (diverged training or a bad export); re-export it, or pass another --model")]
+    NonFinite {
+        path: String,
+        output: &'static str,
+        /// Where in the sampler ("" or " at diffusion step 200").
+        at: String,
+    },
     #[error("model inputs: {0}")]
     Inputs(String),
     #[error("model inference failed: {0}")]

@@ -451,13 +451,20 @@ impl SportModel {
                 "camera_pose" => TensorRef::from_array_view(([1, POSE_DIM], &inputs.camera[..])).map_err(inf)?,
             ])
             .map_err(inf)?;
-        let take = |name: &str, want: &[usize]| -> Result<Vec<f32>, ModelError> {
+        let take = |name: &'static str, want: &[usize]| -> Result<Vec<f32>, ModelError> {
             let (shape, data) = outputs[name].try_extract_tensor::<f32>().map_err(inf)?;
             let got: Vec<usize> = shape.iter().map(|&d| d as usize).collect();
             if got != want {
                 return Err(ModelError::Inference(format!(
                     "encoder output '{name}' has shape {got:?}, expected {want:?}"
                 )));
+            }
+            if data.iter().any(|v| !v.is_finite()) {
+                return Err(ModelError::NonFinite {
+                    path: self.dir.join("encoder.onnx").display().to_string(),
+                    output: name,
+                    at: String::new(),
+                });
             }
             Ok(data.to_vec())
         };
@@ -555,6 +562,13 @@ impl SportModel {
                 "denoiser output 'eps' has shape {got:?}, expected {:?}",
                 [b, o, POSE_DIM]
             )));
+        }
+        if data.iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::NonFinite {
+                path: self.dir.join("denoiser.onnx").display().to_string(),
+                output: "eps",
+                at: format!(" at diffusion step {t}"),
+            });
         }
         let mut out = Vec::with_capacity(scenes.len());
         let mut row = 0;

@@ -250,11 +250,16 @@ fn tf_message(world_from_camera: &Pose3) -> TfMessage {
 
 /// Reads a scene file.
 pub fn read_scene(path: &Path) -> Result<Scene, SceneFileError> {
-    let bytes = std::fs::read(path).map_err(|source| SceneFileError::Io {
+    let io = |source| SceneFileError::Io {
         path: path.display().to_string(),
         source,
-    })?;
-    read_scene_bytes(&bytes, &path.display().to_string())
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    read_scene_from(
+        mcap_messages_from(std::io::BufReader::new(file), len),
+        &path.display().to_string(),
+    )
 }
 
 /// The messages of an MCAP file, in file order. Bounded on hostile input: a record may claim at
@@ -263,13 +268,20 @@ pub fn read_scene(path: &Path) -> Result<Scene, SceneFileError> {
 /// length field claims: 4e17 bytes for a record inside a compressed chunk, found by the
 /// `scene_file` fuzz target, and 2.6 GB for a channel's topic string, found by `bag`; and they
 /// parse index, summary and attachment records a scene never needs.)
-pub fn mcap_messages(bytes: &[u8]) -> McapMessages<'_> {
+pub fn mcap_messages(bytes: &[u8]) -> McapMessages<&[u8]> {
+    mcap_messages_from(bytes, bytes.len() as u64)
+}
+
+/// [`mcap_messages`] streamed from a reader of a `file_len`-byte file: memory holds one record
+/// (or one decompressed chunk) at a time, however large the file, so a bag of many GiB is read
+/// in a bounded footprint.
+pub fn mcap_messages_from<R: std::io::Read>(source: R, file_len: u64) -> McapMessages<R> {
     McapMessages {
-        bytes,
-        read: 0,
+        source,
         reader: mcap::sans_io::LinearReader::new_with_options(
-            mcap::sans_io::LinearReaderOptions::default()
-                .with_record_length_limit(max_record_bytes(bytes.len())),
+            mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(
+                max_record_bytes(usize::try_from(file_len).unwrap_or(usize::MAX)),
+            ),
         ),
         channels: Default::default(),
         done: false,
@@ -277,9 +289,8 @@ pub fn mcap_messages(bytes: &[u8]) -> McapMessages<'_> {
 }
 
 /// See [`mcap_messages`].
-pub struct McapMessages<'b> {
-    bytes: &'b [u8],
-    read: usize,
+pub struct McapMessages<R> {
+    source: R,
     reader: mcap::sans_io::LinearReader,
     channels: mcap::read::ChannelAccumulator<'static>,
     done: bool,
@@ -321,7 +332,7 @@ fn strings_fit(opcode: u8, data: &[u8]) -> bool {
     }
 }
 
-impl Iterator for McapMessages<'_> {
+impl<R: std::io::Read> Iterator for McapMessages<R> {
     type Item = Result<mcap::Message<'static>, mcap::McapError>;
 
     fn next(&mut self) -> Option<Self::Item> {
@@ -345,12 +356,19 @@ impl Iterator for McapMessages<'_> {
             };
             match event {
                 LinearReadEvent::ReadRequest(need) => {
-                    let n = need.min(self.bytes.len() - self.read);
-                    self.reader
-                        .insert(n)
-                        .copy_from_slice(&self.bytes[self.read..self.read + n]);
+                    // At most 1 MiB per read: the request is what the next record claims.
+                    let buf = self.reader.insert(need.min(1 << 20));
+                    let n = loop {
+                        match self.source.read(buf) {
+                            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                            Err(e) => {
+                                self.done = true;
+                                return fail(mcap::McapError::Io(e));
+                            }
+                            Ok(n) => break n,
+                        }
+                    };
                     self.reader.notify_read(n);
-                    self.read += n;
                 }
                 LinearReadEvent::Record { opcode, data } => {
                     if !matches!(opcode, op::SCHEMA | op::CHANNEL | op::MESSAGE) {
@@ -413,11 +431,19 @@ pub fn max_record_bytes(file_len: usize) -> usize {
 
 /// Reads a scene from MCAP bytes; `path` only names the source in errors.
 pub fn read_scene_bytes(bytes: &[u8], path: &str) -> Result<Scene, SceneFileError> {
+    read_scene_from(mcap_messages(bytes), path)
+}
+
+/// Reads a scene from a file's messages, holding the last message of each topic only.
+fn read_scene_from<R: std::io::Read>(
+    messages: McapMessages<R>,
+    path: &str,
+) -> Result<Scene, SceneFileError> {
     let p = || path.to_string();
     let mcap_err = |source| SceneFileError::Mcap { path: p(), source };
     // Last message per topic wins (a scene has one of each; a bag may have many).
     let mut latest: BTreeMap<String, Vec<u8>> = BTreeMap::new();
-    for msg in mcap_messages(bytes) {
+    for msg in messages {
         let msg = msg.map_err(mcap_err)?;
         latest.insert(msg.channel.topic.clone(), msg.data.into_owned());
     }

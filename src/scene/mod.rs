@@ -11,8 +11,8 @@ pub mod observed;
 pub mod ros;
 
 pub use io::{
-    max_record_bytes, mcap_messages, read_scene, read_scene_bytes, topics, write_scene,
-    write_scene_bytes, McapMessages, SceneFileError,
+    max_record_bytes, mcap_messages, mcap_messages_from, read_scene, read_scene_bytes, topics,
+    write_scene, write_scene_bytes, McapMessages, SceneFileError,
 };
 
 use crate::geometry::{pose_from_xyzw, pose_to_xyzw, Mesh, Pose3, PoseJson, Shape, Vec3};

@@ -1,0 +1,287 @@
+//! Hard stops and numerical faults (the reliability issue): runs killed or interrupted at random
+//! moments leave nothing half-written under a final name, Ctrl-C stops a long run with a
+//! message, and a model that produces NaN is a clear error naming its graph, never a NaN in a
+//! recording. (`gen` killed and resumed is in tests/datagen.rs; the fuzz corpora replay in
+//! `fuzzing::tests`.)
+mod common;
+
+use common::{sport_viz, text};
+use rand::{Rng, SeedableRng};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+const DEMO: &str = "scenes/demo.mcap";
+const DEMO_CMD: &str = "put the orange can on the blue plate";
+
+/// Every file under `dir` (recursively) under a final name: not a `.name.tmp-<pid>` temporary.
+fn final_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return out;
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(final_files(&p));
+        } else if !e.file_name().to_string_lossy().contains(".tmp-") {
+            out.push(p);
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Checks that every final-name file a killed run left is whole: PNGs decode, JSON parses, HTML
+/// and Markdown are complete; recordings are copied to `rrds` for the stock verifier.
+fn check_whole(files: &[PathBuf], rrds: &Path, tag: &str) {
+    for (k, f) in files.iter().enumerate() {
+        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+        let bytes = std::fs::read(f).unwrap();
+        match f.extension().and_then(|e| e.to_str()) {
+            Some("rrd") => {
+                std::fs::copy(f, rrds.join(format!("{tag}-{k}-{name}"))).unwrap();
+            }
+            Some("png") => {
+                let mut r = png::Decoder::new(std::io::Cursor::new(&bytes))
+                    .read_info()
+                    .unwrap_or_else(|e| panic!("{name} is not a whole PNG: {e}"));
+                let mut buf = vec![0; r.output_buffer_size().unwrap()];
+                r.next_frame(&mut buf)
+                    .unwrap_or_else(|e| panic!("{name} is not a whole PNG: {e}"));
+            }
+            Some("json") => {
+                serde_json::from_slice::<serde_json::Value>(&bytes)
+                    .unwrap_or_else(|e| panic!("{name} is not whole JSON: {e}"));
+            }
+            Some("html") => assert!(
+                String::from_utf8_lossy(&bytes)
+                    .trim_end()
+                    .ends_with("</html>"),
+                "{name} is cut short"
+            ),
+            _ => assert!(!bytes.is_empty(), "{name} is empty"),
+        }
+    }
+}
+
+/// Runs `args` to the end once (for its duration), then `kills` more times, each SIGKILLed at a
+/// random moment of that duration, checking after each that whatever is under a final name in
+/// `dir` is whole (the recordings with `rerun rrd verify`).
+fn kill_at_random_moments(args: &[String], dir: &Path, kills: usize, seed: u64) {
+    let started = Instant::now();
+    let out = sport_viz().args(args).output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let full_secs = started.elapsed().as_secs_f64();
+    let whole = final_files(dir);
+    assert!(!whole.is_empty(), "the run wrote nothing to check");
+    let rrds = common::tempdir().unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut killed = 0;
+    let mut attempts = 0;
+    while killed < kills && attempts < 4 * kills {
+        attempts += 1;
+        // Each run starts from an empty folder: what is there afterwards is this run's.
+        let _ = std::fs::remove_dir_all(dir);
+        std::fs::create_dir_all(dir).unwrap();
+        let mut child = sport_viz()
+            .args(args)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_secs_f64(
+            rng.random_range(0.05..full_secs * 0.95),
+        ));
+        if child.try_wait().unwrap().is_none() {
+            child.kill().unwrap();
+            killed += 1;
+        }
+        child.wait().unwrap();
+        check_whole(&final_files(dir), rrds.path(), &format!("kill{attempts}"));
+    }
+    assert_eq!(killed, kills, "the runs ended before they could be killed");
+    let out = common::run_python("verify_rrds.py", &[rrds.path()]);
+    eprintln!("{}", String::from_utf8_lossy(&out.stdout));
+}
+
+/// A recording killed at any moment is never left truncated under its name (it is written to a
+/// temporary file and renamed when complete).
+#[test]
+fn a_recording_killed_at_random_moments_is_whole_or_absent() {
+    let dir = common::tempdir().unwrap();
+    let out_dir = dir.path().join("out");
+    std::fs::create_dir_all(&out_dir).unwrap();
+    let args: Vec<String> = [DEMO, "--cmd", DEMO_CMD, "--steps", "20", "--save"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([out_dir.join("run.rrd").display().to_string()])
+        .collect();
+    kill_at_random_moments(&args, &out_dir, 6, 7);
+}
+
+/// `eval --triage DIR --report FILE` killed at any moment: every recording, thumbnail, page and
+/// report under its final name is whole.
+#[test]
+fn eval_triage_killed_at_random_moments_leaves_only_whole_files() {
+    let dir = common::tempdir().unwrap();
+    let out_dir = dir.path().join("out");
+    std::fs::create_dir_all(&out_dir).unwrap();
+    let args: Vec<String> = [
+        "eval",
+        "--instances",
+        "8",
+        "--sampler",
+        "random",
+        "--threads",
+        "1",
+        "--triage",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([
+        out_dir.join("triage").display().to_string(),
+        "--report".into(),
+        out_dir.join("report.json").display().to_string(),
+    ])
+    .collect();
+    kill_at_random_moments(&args, &out_dir, 8, 11);
+}
+
+fn sigint(child: &std::process::Child) {
+    // SAFETY: sending a signal to our own child process.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGINT);
+    }
+}
+
+/// Ctrl-C in `gen` stops at a safe point with a message saying how to resume (exit status 130,
+/// nothing half-written), and the same command then completes the dataset.
+#[test]
+fn ctrl_c_stops_gen_cleanly_and_the_same_command_resumes() {
+    let dir = common::tempdir().unwrap();
+    let args: Vec<String> = [
+        "gen",
+        "--split",
+        "test",
+        "--instances",
+        "400",
+        "--per-shard",
+        "4",
+        "--points",
+        "32",
+        "--threads",
+        "1",
+        "--seed",
+        "5",
+        "--out",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([dir.path().display().to_string()])
+    .collect();
+    let child = sport_viz()
+        .args(&args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Once it is writing shards.
+    let waited = Instant::now();
+    while !final_files(dir.path())
+        .iter()
+        .any(|p| p.extension().is_some_and(|e| e == "safetensors"))
+        && waited.elapsed().as_secs() < 60
+    {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    sigint(&child);
+    let out = child.wait_with_output().unwrap();
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(130), "{log}");
+    assert!(
+        log.contains("Ctrl-C: stopping") && log.contains("run the same command again to resume"),
+        "{log}"
+    );
+    assert!(!log.contains("panicked"), "{log}");
+    let shards = final_files(dir.path()).len();
+    assert!(shards < 100, "it stopped early: {shards} shards");
+    // The rest, by the same command.
+    let out = sport_viz().args(&args).output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let contents = sport_viz_dataset(dir.path());
+    assert_eq!(contents, 400);
+}
+
+fn sport_viz_dataset(dir: &Path) -> usize {
+    sport_viz::datagen::read_dataset(dir)
+        .unwrap()
+        .iter()
+        .map(|(_, c)| c.instances.len())
+        .sum()
+}
+
+/// Ctrl-C in `eval` stops with a message and writes no report under its name.
+#[test]
+fn ctrl_c_stops_eval_cleanly_without_a_partial_report() {
+    let dir = common::tempdir().unwrap();
+    let report = dir.path().join("report.json");
+    let child = sport_viz()
+        .args(["eval", "--instances", "400", "--sampler", "random"])
+        .args(["--threads", "1", "--report"])
+        .arg(&report)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    sigint(&child);
+    let out = child.wait_with_output().unwrap();
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(130), "{log}");
+    assert!(
+        log.contains("Ctrl-C: stopping") && log.contains("interrupted after"),
+        "{log}"
+    );
+    assert!(!report.exists());
+}
+
+/// A model folder whose graphs produce NaN or infinity: a clear error naming the graph and the
+/// output; the run fails (exit status 2) and its recording, kept to show where it stopped, holds
+/// no NaN or infinity anywhere (read with the stock Rerun reader).
+#[test]
+fn a_model_that_produces_nan_or_inf_is_a_clear_error_naming_the_graph() {
+    for (graph, value, output) in [("encoder", "nan", "context"), ("denoiser", "inf", "eps")] {
+        let dir = common::tempdir().unwrap();
+        let model = dir.path().join("model");
+        common::run_python(
+            "poison_model.py",
+            &[
+                &common::repo().join("models/sport-minilm"),
+                &model,
+                Path::new(graph),
+                Path::new(value),
+            ],
+        );
+        let rrd = dir.path().join("run.rrd");
+        let out = sport_viz()
+            .args([DEMO, "--cmd", DEMO_CMD, "--steps", "10", "--model"])
+            .arg(&model)
+            .arg("--save")
+            .arg(&rrd)
+            .output()
+            .unwrap();
+        let log = text(&out);
+        assert_eq!(out.status.code(), Some(2), "{graph}: {log}");
+        assert!(
+            log.contains(&format!("{graph}.onnx"))
+                && log.contains("NaN or infinity")
+                && log.contains(&format!("'{output}'")),
+            "{graph}: {log}"
+        );
+        assert!(!log.contains("panicked"), "{log}");
+        let check = common::run_python("rrd_nonfinite.py", &[&rrd]);
+        let v: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+        assert!(v["columns"].as_u64().unwrap() > 20, "{graph}: {v}");
+        assert_eq!(v["nonfinite"], serde_json::json!([]), "{graph}: {v}");
+    }
+}
