@@ -423,14 +423,18 @@ enum SceneCommand {
 }
 
 fn main() -> ExitCode {
-    // Die quietly on a closed pipe (`sport-viz ... | head`) like other Unix tools, instead of
-    // panicking in println!.
-    #[cfg(unix)]
-    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
-    unsafe {
-        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
-    }
     let cli = Cli::parse();
+    // Die quietly on a closed pipe (`sport-viz ... | head`) like other Unix tools, instead of
+    // panicking in println!; but not when streaming to a viewer: a viewer closed mid-stream
+    // would kill the run by SIGPIPE on its socket before the saved recording is complete.
+    let streams = cli.command.is_none() && (cli.run.connect.is_some() || cli.run.interactive);
+    #[cfg(unix)]
+    if !streams {
+        // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
     // Long runs stop at a safe point on Ctrl-C and say how to resume.
     if matches!(
         cli.command,
@@ -985,7 +989,7 @@ fn run(args: RunArgs) -> Result<ExitCode> {
             stdin.lock(),
             std::io::stdout(),
         );
-        let saved = recording.finish()?;
+        let saved = finish_recording(recording)?;
         if let Some(p) = saved {
             println!("recording: {}", p.display());
         }
@@ -997,7 +1001,7 @@ fn run(args: RunArgs) -> Result<ExitCode> {
         pipeline::run_with(&s, &command, &opts, sampler.as_mut(), &mut recording)
     };
     // The recording is kept on failure too: it shows the scene and where the run stopped.
-    let saved = recording.finish()?;
+    let saved = finish_recording(recording)?;
     let where_ = saved
         .map(|p| format!("recording: {}", p.display()))
         .unwrap_or_else(|| "recording streamed to the viewer".into());
@@ -1012,6 +1016,20 @@ fn run(args: RunArgs) -> Result<ExitCode> {
             eprintln!("{where_}");
             Ok(ExitCode::from(2))
         }
+    }
+}
+
+/// Completes the recording; a viewer that went away mid-stream is a warning when the file was
+/// saved anyway (the run's result still stands).
+fn finish_recording(recording: viz::Recording) -> Result<Option<PathBuf>> {
+    match recording.finish() {
+        Err(viz::VizError::StreamLost { saved, detail }) => {
+            eprintln!(
+                "warning: the viewer stream was cut ({detail}); the recording is saved whole"
+            );
+            Ok(Some(saved))
+        }
+        other => Ok(other?),
     }
 }
 

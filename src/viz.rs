@@ -82,6 +82,9 @@ pub enum VizError {
     Start(String),
     #[error("cannot finish the recording {path}: {detail}")]
     Finish { path: String, detail: String },
+    /// The viewer went away mid-stream; the file sink still got everything.
+    #[error("the viewer stream was cut ({detail}); the recording is saved whole in {}", saved.display())]
+    StreamLost { saved: PathBuf, detail: String },
 }
 
 /// Where a recording goes.
@@ -419,16 +422,26 @@ impl Recording {
             path: path.display().to_string(),
             detail,
         };
-        rec.flush_blocking().map_err(|e| {
-            fail(Path::new("(viewer stream)"), format!("{e}; is a viewer running? start one with `rerun` (pip install rerun-sdk==0.36.3)"))
-        })?;
+        let flushed = rec.flush_blocking();
         // The footer is written when the file sink drops: the stream must be gone first.
         drop(rec);
-        match tmp_and_final {
-            None => Ok(None),
-            Some((tmp, path)) => {
+        match (tmp_and_final, flushed) {
+            (None, Ok(())) => Ok(None),
+            (None, Err(e)) => Err(fail(
+                Path::new("(viewer stream)"),
+                format!("{e}; is a viewer running? start one with `rerun` (pip install rerun-sdk==0.36.3)"),
+            )),
+            (Some((tmp, path)), flushed) => {
+                // A viewer gone mid-stream (`--connect` with `--save`) fails the flush of the
+                // gRPC sink only: the file sink has every message, so the file is kept.
                 move_into_place(&tmp, &path)?;
-                Ok(Some(path))
+                match flushed {
+                    Ok(()) => Ok(Some(path)),
+                    Err(e) => Err(VizError::StreamLost {
+                        saved: path,
+                        detail: e.to_string(),
+                    }),
+                }
             }
         }
     }

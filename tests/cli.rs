@@ -383,9 +383,13 @@ fn interactive_without_a_viewer_saves_instead_of_streaming_nowhere() {
 /// Regression: `--samples 0` and `eval --instances 0` used to be accepted.
 #[test]
 fn zero_samples_zero_instances_and_out_of_range_steps_are_clear_errors() {
-    let cases: [(&[&str], &str); 6] = [
+    let cases: [(&[&str], &str); 7] = [
         (&[DEMO, "--guidance", "-1"], "--guidance"),
         (&[DEMO, "--samples", "0"], "--samples"),
+        (
+            &[DEMO, "--samples", "1000000"],
+            "at most 1024 per placement",
+        ),
         (&[DEMO, "--steps", "0"], "--steps"),
         (
             &[DEMO, "--steps", "201"],

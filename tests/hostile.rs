@@ -285,3 +285,136 @@ fn a_model_that_produces_nan_or_inf_is_a_clear_error_naming_the_graph() {
         assert_eq!(v["nonfinite"], serde_json::json!([]), "{graph}: {v}");
     }
 }
+
+/// Runs `sport-viz ARGS` on a copy of the demo scene made hostile by scripts/hostile_scene.py.
+fn on_hostile_scene(what: &str, n: &str, args: &[&str]) -> (std::process::Output, f64) {
+    let dir = common::tempdir().unwrap();
+    let scene = dir.path().join("hostile.mcap");
+    let out = std::process::Command::new(common::python())
+        .arg(common::repo().join("scripts/hostile_scene.py"))
+        .arg(common::repo().join(DEMO))
+        .arg(&scene)
+        .args([what, n])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let started = Instant::now();
+    let out = sport_viz()
+        .arg(&scene)
+        .args(args)
+        .arg("--save")
+        .arg(dir.path().join("run.rrd"))
+        .output()
+        .unwrap();
+    (out, started.elapsed().as_secs_f64())
+}
+
+/// A scene of 5,000 objects is a clear error at once (one placement among them would take
+/// minutes and gigabytes: README, Reliability).
+#[test]
+fn a_scene_of_5000_objects_is_a_clear_error() {
+    let (out, secs) = on_hostile_scene("objects", "5000", &["--cmd", DEMO_CMD]);
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(
+        log.contains("holds 5000 objects") && log.contains("at most 1000"),
+        "{log}"
+    );
+    assert!(secs < 10.0, "{secs:.1} s");
+}
+
+/// A megabyte-long instruction (stored in a scene: a command line cannot carry one) is a clear
+/// error, not seconds of parsing or a megabyte quoted back.
+#[test]
+fn a_megabyte_instruction_is_a_clear_error() {
+    let (out, secs) = on_hostile_scene("instruction", "1000000", &["--instruction", "0"]);
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert!(
+        log.contains("1000000 bytes long") && log.contains("at most 2048 bytes"),
+        "{log}"
+    );
+    assert!(log.len() < 20_000, "the error quotes {} bytes", log.len());
+    assert!(secs < 10.0, "{secs:.1} s");
+}
+
+/// `--connect` with `--save` to a viewer that goes away mid-stream: the run still ends, soon,
+/// with the recording saved whole (checked with `rerun rrd verify`) and a message, not a hang.
+#[test]
+fn a_viewer_closed_mid_stream_still_leaves_the_saved_recording() {
+    let rerun = common::repo().join(".venv/lib/python3.11/site-packages/rerun_sdk/rerun_cli/rerun");
+    let rerun = if rerun.exists() {
+        rerun
+    } else {
+        // Another Python minor version: ask the venv where the package is.
+        let out = std::process::Command::new(common::python())
+            .args(["-c", "import rerun, pathlib; print(pathlib.Path(rerun.__file__).resolve().parent.parent / 'rerun_cli' / 'rerun')"])
+            .output()
+            .unwrap();
+        PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+    };
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut viewer = std::process::Command::new(&rerun)
+        .args(["--serve-grpc", "--port", &port.to_string()])
+        .env("RERUN_ANALYTICS", "0")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let waited = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            waited.elapsed().as_secs() < 30,
+            "the gRPC server did not start"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let dir = common::tempdir().unwrap();
+    let rrd = dir.path().join("run.rrd");
+    // 24 samples: several seconds of streaming, so the viewer goes away mid-run.
+    let mut run = sport_viz()
+        .args([DEMO, "--cmd", DEMO_CMD, "--samples", "24", "--connect"])
+        .arg(format!("rerun+http://127.0.0.1:{port}/proxy"))
+        .arg("--save")
+        .arg(&rrd)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        run.try_wait().unwrap().is_none(),
+        "the run ended before the viewer closed"
+    );
+    viewer.kill().unwrap();
+    viewer.wait().unwrap();
+    let closed = Instant::now();
+    let out = run.wait_with_output().unwrap();
+    let after_secs = closed.elapsed().as_secs_f64();
+    let log = text(&out);
+    // The run alone takes about 6 s on the 2-core machine.
+    assert!(
+        after_secs < 60.0,
+        "it ran {after_secs:.0} s after the viewer closed: {log}"
+    );
+    assert!(!log.contains("panicked"), "{log}");
+    assert!(rrd.exists(), "no recording saved: {log}");
+    let check = common::run_python("check_rrd.py", &[&rrd]);
+    let v: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+    assert_eq!(v["verify_rc"], 0, "{v}");
+    // Everything up to the end of the run: every denoising step and the settle.
+    assert_eq!(v["rows"]["denoise_step"], 201, "{v}");
+    assert!(v["rows"]["sim_time"].as_u64().unwrap() > 10, "{v}");
+    assert!(
+        log.contains("viewer stream was cut") && log.contains("saved whole"),
+        "{log}"
+    );
+    eprintln!(
+        "exit {:?} {after_secs:.1} s after the viewer closed:\n{log}",
+        out.status.code()
+    );
+}

@@ -87,6 +87,11 @@ impl TextInput {
     }
 }
 
+/// The most samples one placement draws ([`DiffusionOptions::samples`]): they run as one batch
+/// and all are kept (every step of each for the recording, each a candidate for the selection),
+/// so memory grows with them; README's Reliability section has the measured bound.
+pub const MAX_SAMPLES: usize = 1024;
+
 /// How the diffusion sampler samples: K, the solver's steps and the selection.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct DiffusionOptions {
@@ -165,7 +170,7 @@ impl DiffusionSampler {
         self
     }
     pub fn samples(mut self, samples: usize) -> Self {
-        self.options.samples = samples.max(1);
+        self.options.samples = samples.clamp(1, MAX_SAMPLES);
         self
     }
     /// Sets every option, checking them against the model: K >= 1 and 1 <= steps <= T.
@@ -175,6 +180,12 @@ impl DiffusionSampler {
             return Err(ModelError::Inputs(
                 "--samples 0: draw at least one sample".into(),
             ));
+        }
+        if options.samples > MAX_SAMPLES {
+            return Err(ModelError::Inputs(format!(
+                "--samples {}: at most {MAX_SAMPLES} per placement (memory grows about 1.3 MB per recorded sample: 1,024 take about 1.4 GB); for more draws, run again with other --seed values",
+                options.samples
+            )));
         }
         if let Some(n) = options.steps {
             if n == 0 || n > t {

@@ -190,6 +190,11 @@ impl Scene {
 
 // ---- The JSON scene description (the `/sport/scene` channel). ----
 
+/// The most objects a scene may hold. Cost grows faster than linearly with the objects (every
+/// object is a collision body in each settle and a mesh in the recording): 1,000 objects take
+/// about 20 s and 320 MB for one placement, 5,000 about 4 min and 1.6 GB (README, Reliability).
+pub const MAX_OBJECTS: usize = 1000;
+
 /// The scene description as stored in the file (everything but the images and camera, which
 /// travel as ROS messages).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -257,6 +262,12 @@ impl SceneDescription {
 
     /// Objects with their meshes built; every problem names the object it is in.
     pub fn objects(&self) -> Result<Vec<SceneObject>, String> {
+        if self.objects.len() > MAX_OBJECTS {
+            return Err(format!(
+                "the scene holds {} objects; sport-viz reads at most {MAX_OBJECTS} (a tabletop scene has tens: split the scene, or drop what is far from the table)",
+                self.objects.len()
+            ));
+        }
         let mut out: Vec<SceneObject> = Vec::with_capacity(self.objects.len());
         for o in &self.objects {
             if o.id == 0 {
