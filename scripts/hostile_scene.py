@@ -1,9 +1,11 @@
 """Copies a scene file, made hostile: `objects N` adds small cubes in a grid beyond the table's
 objects until it holds N (the table grows to hold them); `instruction N` makes instruction 0 a
-sentence padded to N bytes. Inputs of the memory measurements in README's Reliability section
-(scripts/memory_bounds.sh); the camera images are kept as they are.
+sentence padded to N bytes; `nan-pose N`, `zero-size N` and `point-mesh N` give object N a NaN
+position, a zero-height box or a mesh whose vertices are all one point. Inputs of the memory
+measurements in README's Reliability section (scripts/memory_bounds.sh) and of tests/hostile.rs;
+the camera images are kept as they are.
 
-usage: hostile_scene.py SCENE.mcap OUT.mcap objects|instruction N
+usage: hostile_scene.py SCENE.mcap OUT.mcap objects|instruction|nan-pose|zero-size|point-mesh N
 """
 import json
 import math
@@ -28,6 +30,18 @@ with open(out, "wb") as f:
             d = json.loads(data)
             text = d["instructions"][0]["text"]
             d["instructions"][0]["text"] = (text + " " + "very " * n)[:n]
+            data = json.dumps(d).encode()
+        elif ch.topic == "/sport/scene" and what in ("nan-pose", "zero-size", "point-mesh"):
+            d = json.loads(data)
+            o = next(o for o in d["objects"] if o["id"] == n)
+            if what == "nan-pose":
+                o["world_from_object"]["translation_m"][0] = float("nan")
+            elif what == "zero-size":
+                o["shape"] = {"kind": "box", "size_m": [0.05, 0.05, 0.0]}
+            else:
+                o["shape"] = {"kind": "mesh", "vertices_m": [[0.01, 0.02, 0.0]] * 4,
+                              "triangles": [[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]]}
+            # Python writes NaN as the token NaN, which is not JSON: what another tool might do.
             data = json.dumps(d).encode()
         elif ch.topic == "/sport/scene":
             d = json.loads(data)

@@ -40,7 +40,7 @@ measure() {
   local log="$work/$name.log"
   /usr/bin/time -o "$work/$name.time" -f "%M %e" "$@" > "$log" 2>&1
   local rc=$?
-  read -r rss_kb secs < "$work/$name.time"
+  read -r rss_kb secs < <(tail -1 "$work/$name.time")
   local what
   what=$(grep -m1 '^error:' "$log" | cut -c1-110)
   [ -z "$what" ] && what=$(grep -m1 '^verdict:' "$log" | cut -c1-110)
@@ -57,5 +57,5 @@ measure "1 MB instruction (stored in the scene)" $bin "$work/instruction1mb.mcap
 measure "bag of 5 frames ($(du -h "$work/bag5.mcap" | cut -f1))" $bin "$work/bag5.mcap" --cmd "$cmd" --sampler region --save "$work/out.rrd"
 measure "bag of 6,000 frames ($(du -h "$work/bag6000.mcap" | cut -f1)), --at 150" $bin "$work/bag6000.mcap" --cmd "$cmd" --sampler region --at 150 --save "$work/out.rrd"
 measure "--samples 1000000" $bin scenes/demo.mcap --cmd "$cmd" --samples 1000000 --save "$work/out.rrd"
-measure "--samples 1024 --steps 10" $bin scenes/demo.mcap --cmd "$cmd" --samples 1024 --steps 10 --save "$work/out.rrd"
-measure "--samples 1 --steps 10" $bin scenes/demo.mcap --cmd "$cmd" --samples 1 --steps 10 --save "$work/out.rrd"
+measure "--samples 512 (200 steps)" $bin scenes/demo.mcap --cmd "$cmd" --samples 512 --save "$work/out.rrd"
+measure "--samples 1 (200 steps)" $bin scenes/demo.mcap --cmd "$cmd" --save "$work/out.rrd"

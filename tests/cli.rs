@@ -386,10 +386,7 @@ fn zero_samples_zero_instances_and_out_of_range_steps_are_clear_errors() {
     let cases: [(&[&str], &str); 7] = [
         (&[DEMO, "--guidance", "-1"], "--guidance"),
         (&[DEMO, "--samples", "0"], "--samples"),
-        (
-            &[DEMO, "--samples", "1000000"],
-            "at most 1024 per placement",
-        ),
+        (&[DEMO, "--samples", "1000000"], "at most 512 per placement"),
         (&[DEMO, "--steps", "0"], "--steps"),
         (
             &[DEMO, "--steps", "201"],

@@ -283,6 +283,35 @@ fn a_model_that_produces_nan_or_inf_is_a_clear_error_naming_the_graph() {
         let v: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
         assert!(v["columns"].as_u64().unwrap() > 20, "{graph}: {v}");
         assert_eq!(v["nonfinite"], serde_json::json!([]), "{graph}: {v}");
+        // An evaluation scores such a model 0 and says why, with no NaN in its report.
+        let out = sport_viz()
+            .args([
+                "eval",
+                "--instances",
+                "2",
+                "--steps",
+                "10",
+                "--json",
+                "--model",
+            ])
+            .arg(&model)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", text(&out));
+        let report = String::from_utf8_lossy(&out.stdout);
+        let v: serde_json::Value = serde_json::from_str(&report).unwrap();
+        assert_eq!(v["overall"]["overall"]["hits"], 0);
+        for r in v["results"].as_array().unwrap() {
+            assert_eq!(r["outcome"], "sampler_failed", "{r}");
+            assert!(r["detail"]
+                .as_str()
+                .unwrap()
+                .contains(&format!("{graph}.onnx")));
+        }
+        // (It parsed as JSON, so it holds no NaN token; every rate is a number.)
+        for rate in ["pose_accuracy", "physical_realism", "overall"] {
+            assert!(v["overall"][rate]["rate"].is_f64(), "{rate}: {v}");
+        }
     }
 }
 
@@ -417,4 +446,69 @@ fn a_viewer_closed_mid_stream_still_leaves_the_saved_recording() {
         "exit {:?} {after_secs:.1} s after the viewer closed:\n{log}",
         out.status.code()
     );
+}
+
+/// Numerical faults in a scene file (a NaN position, a zero-height box, a mesh collapsed to a
+/// point) and an all-zero depth image: clear errors naming the part, never a panic or a settle
+/// that runs on.
+#[test]
+fn numerical_faults_in_a_scene_are_clear_errors_naming_the_part() {
+    // Exit 1: the file is refused; 2: the run stops at the part (its recording kept).
+    for (what, want, code) in [
+        ("nan-pose", "NaN", 1),
+        ("zero-size", "object 3", 1),
+        ("point-mesh", "object 3: cannot build a collision shape", 2),
+    ] {
+        let (out, secs) = on_hostile_scene(what, "3", &["--cmd", DEMO_CMD]);
+        let log = text(&out);
+        assert_eq!(out.status.code(), Some(code), "{what}: {log}");
+        assert!(log.contains(want), "{what}: {log}");
+        assert!(!log.contains("panicked"), "{what}: {log}");
+        assert!(secs < 10.0, "{what}: {secs:.1} s");
+    }
+    // An all-zero depth image (nothing measured).
+    let dir = common::tempdir().unwrap();
+    let (w, h) = (64u32, 48u32);
+    let png = |path: &Path, color: png::ColorType, depth: png::BitDepth, data: &[u8]| {
+        let file = std::fs::File::create(path).unwrap();
+        let mut enc = png::Encoder::new(file, w, h);
+        enc.set_color(color);
+        enc.set_depth(depth);
+        enc.write_header().unwrap().write_image_data(data).unwrap();
+    };
+    let (color, depth) = (dir.path().join("c.png"), dir.path().join("d.png"));
+    png(
+        &color,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+        &vec![90; (w * h * 3) as usize],
+    );
+    png(
+        &depth,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &vec![0; (w * h * 2) as usize],
+    );
+    let k = dir.path().join("k.json");
+    std::fs::write(
+        &k,
+        r#"{"fx": 50, "fy": 50, "cx": 32, "cy": 24, "width": 64, "height": 48}"#,
+    )
+    .unwrap();
+    let out = sport_viz()
+        .args(["scene", "import", "--color"])
+        .arg(&color)
+        .arg("--depth")
+        .arg(&depth)
+        .arg("--intrinsics")
+        .arg(&k)
+        .arg("--out")
+        .arg(dir.path().join("s.mcap"))
+        .output()
+        .unwrap();
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(log.contains("d.png") || log.contains("depth"), "{log}");
+    assert!(!log.contains("panicked"), "{log}");
+    assert!(!dir.path().join("s.mcap").exists());
 }

@@ -90,7 +90,7 @@ impl TextInput {
 /// The most samples one placement draws ([`DiffusionOptions::samples`]): they run as one batch
 /// and all are kept (every step of each for the recording, each a candidate for the selection),
 /// so memory grows with them; README's Reliability section has the measured bound.
-pub const MAX_SAMPLES: usize = 1024;
+pub const MAX_SAMPLES: usize = 512;
 
 /// How the diffusion sampler samples: K, the solver's steps and the selection.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -183,7 +183,7 @@ impl DiffusionSampler {
         }
         if options.samples > MAX_SAMPLES {
             return Err(ModelError::Inputs(format!(
-                "--samples {}: at most {MAX_SAMPLES} per placement (memory grows about 1.3 MB per recorded sample: 1,024 take about 1.4 GB); for more draws, run again with other --seed values",
+                "--samples {}: at most {MAX_SAMPLES} per placement (memory grows about 2 MB per recorded sample of 200 steps: 512 take about 1.3 GB); for more draws, run again with other --seed values",
                 options.samples
             )));
         }

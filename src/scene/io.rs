@@ -429,6 +429,34 @@ pub fn max_record_bytes(file_len: usize) -> usize {
     file_len.saturating_mul(64).clamp(64 << 20, 1 << 30)
 }
 
+/// A JSON error with the text around it, and what a bare `NaN` or `Infinity` there means (other
+/// writers, Python's `json` among them, emit them for non-finite numbers; JSON has none).
+fn json_error(bytes: &[u8], e: &serde_json::Error) -> String {
+    let text = String::from_utf8_lossy(bytes);
+    let Some(line) = text.lines().nth(e.line().saturating_sub(1)) else {
+        return e.to_string();
+    };
+    let at = line
+        .char_indices()
+        .nth(e.column().saturating_sub(1))
+        .map_or(line.len(), |(i, _)| i);
+    let start = line.floor_char_boundary(at.saturating_sub(60));
+    let end = line.ceil_char_boundary((at + 20).min(line.len()));
+    let near = &line[start..end];
+    let tail = &line[at.min(line.len())..];
+    let non_finite = ["NaN", "Infinity", "-Infinity"]
+        .iter()
+        .any(|t| tail.starts_with(t));
+    format!(
+        "{e}, near `{near}`{}",
+        if non_finite {
+            ": a number there is NaN or infinite (not JSON, and not a usable pose or size)"
+        } else {
+            ""
+        }
+    )
+}
+
 /// Reads a scene from MCAP bytes; `path` only names the source in errors.
 pub fn read_scene_bytes(bytes: &[u8], path: &str) -> Result<Scene, SceneFileError> {
     read_scene_from(mcap_messages(bytes), path)
@@ -472,8 +500,8 @@ fn read_scene_from<R: std::io::Read>(
     let inconsistent = |detail: String| SceneFileError::Inconsistent { path: p(), detail };
 
     let desc_bytes = need(topics::SCENE, "the JSON scene description")?;
-    let desc: SceneDescription =
-        serde_json::from_slice(desc_bytes).map_err(|e| bad(topics::SCENE, e.to_string()))?;
+    let desc: SceneDescription = serde_json::from_slice(desc_bytes)
+        .map_err(|e| bad(topics::SCENE, json_error(desc_bytes, &e)))?;
     if desc.format_version != SCENE_FORMAT_VERSION {
         return Err(bad(
             topics::SCENE,
