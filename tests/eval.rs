@@ -299,7 +299,7 @@ fn segmented_masks_cover_the_objects_and_use_their_ids() {
     );
 }
 
-/// The same evaluation with 1 and 2 threads gives the same JSON, timings aside (the learned
+/// The same evaluation with 1 and 2 threads, and a second time, gives the same JSON, timings aside (the learned
 /// sampler: each instance's seed is its own, whatever thread runs it).
 #[test]
 fn eval_gives_the_same_json_with_one_and_two_threads() {
@@ -338,6 +338,11 @@ fn eval_gives_the_same_json_with_one_and_two_threads() {
         without_timings(&mut v);
         v
     };
-    let (one, two) = (run("1"), run("2"));
+    let (one, two, again) = (run("1"), run("2"), run("2"));
     assert_eq!(one, two);
+    // And a second run: the same bytes.
+    assert_eq!(
+        serde_json::to_string(&two).unwrap(),
+        serde_json::to_string(&again).unwrap()
+    );
 }

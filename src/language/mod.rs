@@ -98,8 +98,8 @@ pub enum LanguageError {
     FixedMovable { phrase: String, object: String },
 }
 
-/// The longest command read, in bytes: a placement instruction is one sentence (the longest
-/// generated paraphrase is under 200 bytes), and a longer text is a mistake (a file passed as
+/// The longest command read, in bytes: a placement instruction is one sentence (those of
+/// tests/data, blind paraphrase sets included, are under 100 bytes), and a longer text is a mistake (a file passed as
 /// `--cmd`), not something to parse for seconds and quote back in an error.
 pub const MAX_COMMAND_BYTES: usize = 2048;
 
