@@ -288,6 +288,9 @@ enum Command {
     /// The object library.
     #[command(subcommand)]
     Objects(ObjectsCommand),
+    /// Model folders (encoder.onnx, denoiser.onnx): check one against the interface.
+    #[command(subcommand)]
+    Model(ModelCommand),
     /// Print render time and settle-check throughput.
     Bench {
         /// Scenes to prepare.
@@ -363,6 +366,17 @@ enum DatasetCommand {
     },
     /// Summarise a dataset folder: instances, relations, rejection rates.
     Stats { dir: PathBuf },
+}
+
+#[derive(Subcommand)]
+enum ModelCommand {
+    /// Check a model folder against the interface (docs/model-interface.md): every port,
+    /// dimension and metadata key, then a placement with it on a generated scene. Lists every
+    /// problem with what to do; exit status 1 if there is one.
+    Check {
+        /// The model folder.
+        dir: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -802,6 +816,7 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             print_stats(&stats);
             Ok(ExitCode::SUCCESS)
         }
+        Some(Command::Model(ModelCommand::Check { dir })) => model_check(&dir),
         Some(Command::Objects(ObjectsCommand::List { split })) => {
             let splits: Vec<assets::Split> = match split {
                 Some(s) => vec![s.into()],
@@ -1017,6 +1032,69 @@ fn run(args: RunArgs) -> Result<ExitCode> {
             Ok(ExitCode::from(2))
         }
     }
+}
+
+/// `sport-viz model check DIR`: the static checks, then (when they pass) one placement with the
+/// model on a generated scene through the same sampler and pipeline as a run (two DDIM steps).
+fn model_check(dir: &Path) -> Result<ExitCode> {
+    let check = sport_viz::model::check::check_folder(dir)?;
+    println!("model folder {}", dir.display());
+    for p in &check.ports {
+        println!("  {p}");
+    }
+    for (k, v) in &check.metadata {
+        let v: String = v.chars().take(70).collect();
+        println!("  {k} = {v}");
+    }
+    let mut problems: Vec<String> = check.problems.iter().map(|p| p.to_string()).collect();
+    if problems.is_empty() {
+        let scene = sim::generate(&sim::SceneConfig::default().seed(0).object_count(4))?;
+        let command = scene
+            .instructions
+            .first()
+            .map(|i| i.text.clone())
+            .context("the generated check scene has no instruction")?;
+        let diffusion = sport_viz::sampler::diffusion::DiffusionOptions {
+            steps: Some(2),
+            ..Default::default()
+        };
+        let placed = pipeline::SamplerKind::Diffusion
+            .build(dir, diffusion, 0)
+            .map_err(anyhow::Error::from)
+            .and_then(|mut sampler| {
+                let opts = pipeline::RunOptions {
+                    sampler: pipeline::SamplerKind::Diffusion,
+                    ..Default::default()
+                };
+                Ok(pipeline::run_with(
+                    &scene,
+                    &command,
+                    &opts,
+                    sampler.as_mut(),
+                    &mut (),
+                )?)
+            });
+        match placed {
+            Ok(report) => println!(
+                "  a placement on a generated scene (\"{command}\", 2 DDIM steps): goal at ({:.3}, {:.3}, {:.3}) m",
+                report.goal_pose.translation.x,
+                report.goal_pose.translation.y,
+                report.goal_pose.translation.z
+            ),
+            Err(e) => problems.push(format!(
+                "a placement on a generated scene (\"{command}\"): {e:#}\n    fix: see docs/model-interface.md"
+            )),
+        }
+    }
+    if problems.is_empty() {
+        println!("ok: the folder matches the interface");
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!("{} problem(s):", problems.len());
+    for p in &problems {
+        println!("- {p}");
+    }
+    Ok(ExitCode::from(1))
 }
 
 /// Completes the recording; a viewer that went away mid-stream is a warning when the file was

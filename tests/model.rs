@@ -375,6 +375,68 @@ fn a_freshly_trained_export_loads_and_samples_from_rust() {
     let report = pipeline::run_with(&demo(), DEMO_CMD, &RunOptions::default(), &mut s, &mut ())
         .expect("an untrained model still yields a pose");
     assert!(report.goal_pose.translation.is_finite());
+    // Another width and depth than the committed model (d_model 32, one layer): the folder
+    // matches the interface, and `model check` places with it.
+    let out = common::sport_viz()
+        .args(["model", "check"])
+        .arg(&model)
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(
+        log.contains("sport.d_model = 32") && log.contains("a placement on a generated scene"),
+        "{log}"
+    );
+    assert!(
+        log.contains("ok: the folder matches the interface"),
+        "{log}"
+    );
+}
+
+/// `sport-viz model check` on the committed model passes; on a folder broken three ways
+/// (tests/py/break_model.py) it names each piece and what to do, and exits 1.
+#[test]
+fn model_check_passes_the_committed_model_and_names_each_broken_piece() {
+    let out = common::sport_viz()
+        .args(["model", "check"])
+        .arg(default_model_dir())
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("denoiser.onnx input 'poses'"), "{log}");
+    let dir = common::tempdir().unwrap();
+    let broken = dir.path().join("broken");
+    common::run_python("break_model.py", &[&default_model_dir(), &broken]);
+    let out = common::sport_viz()
+        .args(["model", "check"])
+        .arg(&broken)
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    for want in [
+        "denoiser.onnx metadata 'sport.betas': missing",
+        "denoiser.onnx input 'poses': dimension 0 (batch) is fixed at 2",
+        "encoder.onnx output 'shape': dimension 2 is 64, expected 65 (sport.shape_dim)",
+        "fix:",
+    ] {
+        assert!(log.contains(want), "{want} not in:\n{log}");
+    }
+    assert!(!log.contains("panicked"), "{log}");
+    // A folder with nothing in it.
+    let out = common::sport_viz()
+        .args(["model", "check"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(
+        log.contains("encoder.onnx") && log.contains("does not exist"),
+        "{log}"
+    );
 }
 
 /// The Point Cloud Transformer encoder (kNN + offset-attention) exports to ONNX ops that the

@@ -1,8 +1,11 @@
 //! The learned goal-pose model's Rust side: the DDPM sampler ([`ddpm`], the paper's
 //! Algorithm 1 over any [`ddpm::NoisePredictor`]), ONNX Runtime loading ([`runtime`]), the frozen
-//! text encoder ([`text`]) and the trained SPORT graphs ([`sport`]).
+//! text encoder ([`text`]) and the trained SPORT graphs ([`sport`]), whose folder interface is
+//! written once in [`interface`] and checked whole by [`check`] (`sport-viz model check`).
 
+pub mod check;
 pub mod ddpm;
+pub mod interface;
 pub mod runtime;
 pub mod sport;
 pub mod text;

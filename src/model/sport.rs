@@ -17,7 +17,7 @@ use crate::geometry::{pose9_from_pose, pose_from_pose9, Pose3, Vec2, Vec3};
 use crate::pipeline::Role;
 use crate::relation::ViewFrame;
 use ort::session::Session;
-use ort::value::{TensorElementType, TensorRef};
+use ort::value::TensorRef;
 use std::path::{Path, PathBuf};
 
 pub const MODEL_FORMAT: &str = "sport-viz-model";
@@ -277,40 +277,32 @@ impl ModelMeta {
 impl SportModel {
     /// Opens `dir/encoder.onnx` and `dir/denoiser.onnx` and checks their ports and metadata.
     pub fn load(dir: &Path) -> Result<SportModel, ModelError> {
-        let f32t = TensorElementType::Float32;
-        let i64t = TensorElementType::Int64;
+        // Names, element types and ranks from the one interface table (`model check` reads
+        // the same table for every dimension too).
+        let ports = |specs: &[super::interface::PortSpec]| -> Vec<runtime::Port> {
+            specs
+                .iter()
+                .map(|p| port(p.name, p.elem, p.dims.len()))
+                .collect()
+        };
+        use super::interface::{
+            DENOISER_INPUTS, DENOISER_OUTPUTS, ENCODER_INPUTS, ENCODER_OUTPUTS,
+        };
         let enc_path = dir.join(ENCODER_FILE);
         let den_path = dir.join(DENOISER_FILE);
         let encoder = runtime::open_session(&enc_path, 1)?;
         runtime::check_ports(
             &encoder,
             &enc_path,
-            &[
-                port("text_hidden", f32t, 3),
-                port("text_mask", f32t, 2),
-                port("clouds", f32t, 4),
-                port("object_type", i64t, 2),
-                port("camera_pose", f32t, 2),
-            ],
-            &[
-                port("context", f32t, 3),
-                port("context_mask", f32t, 2),
-                port("shape", f32t, 3),
-            ],
+            &ports(ENCODER_INPUTS),
+            &ports(ENCODER_OUTPUTS),
         )?;
         let denoiser = runtime::open_session(&den_path, 1)?;
         runtime::check_ports(
             &denoiser,
             &den_path,
-            &[
-                port("context", f32t, 3),
-                port("context_mask", f32t, 2),
-                port("shape", f32t, 3),
-                port("object_type", i64t, 2),
-                port("poses", f32t, 3),
-                port("t", i64t, 1),
-            ],
-            &[port("eps", f32t, 3)],
+            &ports(DENOISER_INPUTS),
+            &ports(DENOISER_OUTPUTS),
         )?;
         let meta = meta_of(&encoder, &enc_path)?;
         let den_meta = meta_of(&denoiser, &den_path)?;
