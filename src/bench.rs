@@ -416,6 +416,126 @@ pub const FAST_SOLVERS: [(crate::sampler::diffusion::Solver, usize); 3] = [
     (crate::sampler::diffusion::Solver::DpmSolver, 4),
 ];
 
+/// A served model's cost per denoising step against an ONNX folder's, measured in one run on
+/// the demo scene (batch 1, every step of T, `repeats` samples each; medians).
+#[derive(Debug, Clone)]
+pub struct ServedBenchReport {
+    pub url: String,
+    pub steps: usize,
+    pub repeats: usize,
+    /// Per step, ms: the ONNX denoiser; the served call (wall); the server's own compute.
+    pub onnx_step_ms: f64,
+    pub served_step_ms: f64,
+    pub server_compute_ms: f64,
+}
+
+impl ServedBenchReport {
+    /// What the transport adds per step (served wall minus the server's compute), ms.
+    pub fn transport_ms(&self) -> f64 {
+        self.served_step_ms - self.server_compute_ms
+    }
+}
+
+impl std::fmt::Display for ServedBenchReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "served model {} vs ONNX, demo scene, batch 1, {} steps x {} samples (medians):",
+            self.url, self.steps, self.repeats
+        )?;
+        writeln!(
+            f,
+            "  ONNX denoiser step        {:8.3} ms",
+            self.onnx_step_ms
+        )?;
+        writeln!(
+            f,
+            "  served step (wall)        {:8.3} ms",
+            self.served_step_ms
+        )?;
+        writeln!(
+            f,
+            "  server's own compute      {:8.3} ms",
+            self.server_compute_ms
+        )?;
+        writeln!(
+            f,
+            "  transport per step        {:8.3} ms (target < 0.5 ms)",
+            self.transport_ms()
+        )
+    }
+}
+
+/// Times [`ServedBenchReport`]'s figures.
+pub fn served_overhead(
+    onnx_dir: &std::path::Path,
+    url: &str,
+    repeats: usize,
+) -> Result<ServedBenchReport, String> {
+    use crate::model::ddpm::{sample_with_noise, RngNoise};
+    use crate::model::sport::ScenePredictor;
+    use crate::sampler::diffusion::DiffusionSampler;
+    use rand::SeedableRng;
+    let repeats = repeats.max(1);
+    let scene = crate::scene::read_scene(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/demo.mcap"),
+    )
+    .map_err(|e| e.to_string())?;
+    let command = "put the orange can on the blue plate";
+    let grounded = language::ground(&scene, command).map_err(|e| e.to_string())?;
+    let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
+    let clouds: Vec<_> = crate::cloud::object_clouds(
+        &scene.camera,
+        scene.images.as_ref(),
+        &ids,
+        crate::cloud::DEFAULT_POINTS_PER_OBJECT,
+    )
+    .map_err(|e| e.to_string())?
+    .into_iter()
+    .map(|(id, p)| (id, crate::pipeline::Role::of(id, &grounded), p))
+    .collect();
+    let per_step = |model: &std::path::Path| -> Result<(f64, f64, usize), String> {
+        let mut s = DiffusionSampler::load(model).map_err(|e| e.to_string())?;
+        let inputs = s
+            .inputs(&scene, command, &clouds)
+            .map_err(|e| e.to_string())?;
+        let schedule = s.model.meta.schedule.clone();
+        let encoded = s.model.encode(&inputs).map_err(|e| e.to_string())?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let (mut wall, mut compute) = (vec![], vec![]);
+        // One sample first, untimed: a PyTorch server's first calls are its slowest.
+        for k in 0..=repeats {
+            let before = s.model.served_compute().unwrap_or((0.0, 0));
+            let t0 = Instant::now();
+            let mut p = ScenePredictor {
+                model: &mut s.model,
+                inputs: &inputs,
+                encoded: &encoded,
+            };
+            sample_with_noise(&schedule, &mut p, 1, &mut RngNoise(&mut rng), &mut ())
+                .map_err(|e| e.to_string())?;
+            let secs = t0.elapsed().as_secs_f64();
+            let after = s.model.served_compute().unwrap_or((0.0, 0));
+            if k > 0 {
+                let steps = schedule.steps() as f64;
+                wall.push(secs * 1e3 / steps);
+                compute.push((after.0 - before.0) * 1e3 / steps);
+            }
+        }
+        Ok((median(wall), median(compute), schedule.steps()))
+    };
+    let (onnx_step_ms, _, steps) = per_step(onnx_dir)?;
+    let (served_step_ms, server_compute_ms, _) = per_step(std::path::Path::new(url))?;
+    Ok(ServedBenchReport {
+        url: url.to_string(),
+        steps,
+        repeats,
+        onnx_step_ms,
+        served_step_ms,
+        server_compute_ms,
+    })
+}
+
 /// Latency of the learned sampler on the bundled demo scene, single-threaded ONNX Runtime.
 #[derive(Debug, Clone)]
 pub struct DiffusionBenchReport {

@@ -316,6 +316,11 @@ enum Command {
         /// Repeats per figure of --diffusion (the median is printed).
         #[arg(long, default_value_t = 5)]
         repeats: usize,
+        /// Only time a served model (`tcp://HOST:PORT`, e.g. training/sport_train/serve.py)
+        /// against the ONNX folder of --model in the same run: per denoising step, the
+        /// server's own compute and what the transport adds.
+        #[arg(long)]
+        served: Option<String>,
     },
 }
 
@@ -563,7 +568,15 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             diffusion,
             model: model_dir,
             repeats,
+            served,
         }) => {
+            if let Some(url) = served {
+                let dir = model_dir.unwrap_or_else(model::sport::default_model_dir);
+                let report =
+                    bench::served_overhead(&dir, &url, repeats).map_err(anyhow::Error::msg)?;
+                print!("{report}");
+                return Ok(ExitCode::SUCCESS);
+            }
             if diffusion {
                 let dir = model_dir.unwrap_or_else(model::sport::default_model_dir);
                 let report = bench::diffusion_latency(&dir, repeats, &[8, 32, 128])

@@ -963,3 +963,163 @@ fn a_repeated_command_is_answered_from_the_text_cache() {
     }
     assert_eq!(s.text.cache_hits(), hits + 1);
 }
+
+/// A model server (training/sport_train/serve.py) on an ephemeral loopback port, stopped when
+/// dropped.
+struct ModelServer {
+    child: std::process::Child,
+    url: String,
+}
+
+impl ModelServer {
+    fn start(extra: &[&str]) -> ModelServer {
+        use std::io::BufRead;
+        let mut child = std::process::Command::new(common::python())
+            .current_dir(common::repo().join("training"))
+            .args(["-m", "sport_train.serve", "--checkpoint"])
+            .arg(common::repo().join("models/sport-minilm/model.pt"))
+            .args(["--port", "0", "--guidance", "1.0"])
+            .args(extra)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let url = line
+            .trim()
+            .rsplit(' ')
+            .next()
+            .filter(|u| u.starts_with("tcp://"))
+            .unwrap_or_else(|| panic!("the server did not start: {line:?}"))
+            .to_string();
+        ModelServer { child, url }
+    }
+}
+
+impl Drop for ModelServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn goal_of(log: &str) -> [f64; 3] {
+    let line = log
+        .lines()
+        .find(|l| l.starts_with("goal pose:"))
+        .unwrap_or_else(|| panic!("no goal pose in:\n{log}"));
+    let inside = line.split('(').nth(1).unwrap().split(')').next().unwrap();
+    let v: Vec<f64> = inside
+        .split(',')
+        .map(|x| x.trim().parse().unwrap())
+        .collect();
+    [v[0], v[1], v[2]]
+}
+
+/// The committed model's PyTorch checkpoint served live (no export) samples the demo like its
+/// ONNX export with the same seed and noise, and the recording says it came from the server.
+#[test]
+fn a_pytorch_checkpoint_served_live_samples_like_its_onnx_export() {
+    let server = ModelServer::start(&[]);
+    let dir = common::tempdir().unwrap();
+    let run = |model: &str, rrd: &Path| {
+        let out = common::sport_viz()
+            .args([
+                "scenes/demo.mcap",
+                "--cmd",
+                DEMO_CMD,
+                "--steps",
+                "10",
+                "--model",
+                model,
+            ])
+            .arg("--save")
+            .arg(rrd)
+            .output()
+            .unwrap();
+        let log = common::text(&out);
+        assert!(out.status.success(), "{model}: {log}");
+        log
+    };
+    let served_rrd = dir.path().join("served.rrd");
+    let served = run(&server.url, &served_rrd);
+    let onnx = run(
+        default_model_dir().to_str().unwrap(),
+        &dir.path().join("onnx.rrd"),
+    );
+    let (a, b) = (goal_of(&served), goal_of(&onnx));
+    for k in 0..3 {
+        assert!((a[k] - b[k]).abs() <= 0.002, "served {a:?} vs ONNX {b:?}");
+    }
+    let check = common::run_python("check_rrd.py", &[&served_rrd]);
+    let v: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+    assert_eq!(v["verify_rc"], 0);
+    assert!(
+        v.to_string().contains(&server.url),
+        "the recording does not name the server: {v}"
+    );
+}
+
+/// Servers that misbehave (wrong shapes, NaN, a crash mid-sample, no answer) or are not there:
+/// clear errors naming the server and what went wrong; the run's recording is still written.
+#[test]
+fn a_misbehaving_or_absent_model_server_is_a_clear_error() {
+    for (fault, want) in [
+        ("wrong-shape", "expected [1, 4, 9]"),
+        ("nan", "NaN or infinity"),
+        ("disconnect", "closed the connection"),
+        ("slow", "no answer to 'denoise' within 2 s"),
+    ] {
+        let server = ModelServer::start(&["--fault", fault]);
+        let dir = common::tempdir().unwrap();
+        let rrd = dir.path().join("run.rrd");
+        let started = std::time::Instant::now();
+        let out = common::sport_viz()
+            .args([
+                "scenes/demo.mcap",
+                "--cmd",
+                DEMO_CMD,
+                "--steps",
+                "10",
+                "--model",
+            ])
+            .arg(&server.url)
+            .arg("--save")
+            .arg(&rrd)
+            .env("SPORT_VIZ_SERVER_TIMEOUT_SECS", "2")
+            .output()
+            .unwrap();
+        let log = common::text(&out);
+        assert_eq!(out.status.code(), Some(2), "{fault}: {log}");
+        assert!(
+            log.contains(&server.url) && log.contains(want),
+            "{fault}: {log}"
+        );
+        assert!(!log.contains("panicked"), "{fault}: {log}");
+        assert!(rrd.exists(), "{fault}: no recording");
+        assert!(
+            started.elapsed().as_secs() < 30,
+            "{fault}: {:?}",
+            started.elapsed()
+        );
+    }
+    let out = common::sport_viz()
+        .args([
+            "scenes/demo.mcap",
+            "--cmd",
+            DEMO_CMD,
+            "--model",
+            "tcp://127.0.0.1:9",
+        ])
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(
+        log.contains("nothing is listening there") && log.contains("sport_train.serve"),
+        "{log}"
+    );
+}

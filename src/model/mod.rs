@@ -7,6 +7,7 @@ pub mod check;
 pub mod ddpm;
 pub mod interface;
 pub mod runtime;
+pub mod served;
 pub mod sport;
 pub mod text;
 
@@ -30,6 +31,8 @@ pub enum ModelError {
         /// Where in the sampler ("" or " at diffusion step 200").
         at: String,
     },
+    #[error("model server {url}: {detail}")]
+    Served { url: String, detail: String },
     #[error("model inputs: {0}")]
     Inputs(String),
     #[error("model inference failed: {0}")]

@@ -131,13 +131,23 @@ pub struct Encoded {
     pub context_mask: Vec<f32>,
     pub context_len: usize,
     pub shape: Vec<f32>,
+    /// For a served model: the scene's id on the server (which keeps its encoding; the
+    /// vectors above are then empty).
+    pub served_scene: Option<u64>,
 }
 
 pub struct SportModel {
-    encoder: Session,
-    denoiser: Session,
+    graphs: Graphs,
     pub meta: ModelMeta,
+    /// The model folder, or the served model's `tcp://` URL.
     pub dir: PathBuf,
+}
+
+/// Where the two networks run: the folder's ONNX graphs, or a model server
+/// ([`super::served`]) answering the same calls.
+enum Graphs {
+    Onnx { encoder: Session, denoiser: Session },
+    Served(Box<super::served::ServedModel>),
 }
 
 /// The committed model: `models/sport-minilm` in the repository (or the current directory).
@@ -277,6 +287,16 @@ impl ModelMeta {
 impl SportModel {
     /// Opens `dir/encoder.onnx` and `dir/denoiser.onnx` and checks their ports and metadata.
     pub fn load(dir: &Path) -> Result<SportModel, ModelError> {
+        let url = dir.to_string_lossy();
+        if super::served::is_url(&url) {
+            let served = super::served::ServedModel::connect(&url)?;
+            let meta = ModelMeta::from_metadata(&|k| served.metadata.get(k).cloned(), dir)?;
+            return Ok(SportModel {
+                graphs: Graphs::Served(Box::new(served)),
+                meta,
+                dir: dir.to_path_buf(),
+            });
+        }
         // Names, element types and ranks from the one interface table (`model check` reads
         // the same table for every dimension too).
         let ports = |specs: &[super::interface::PortSpec]| -> Vec<runtime::Port> {
@@ -316,8 +336,7 @@ impl SportModel {
             });
         }
         Ok(SportModel {
-            encoder,
-            denoiser,
+            graphs: Graphs::Onnx { encoder, denoiser },
             meta,
             dir: dir.to_path_buf(),
         })
@@ -428,13 +447,57 @@ impl SportModel {
         })
     }
 
+    /// For a served model: the server's own compute time over its denoiser calls, and the
+    /// calls (`bench --served` tells the transport's share from them).
+    pub fn served_compute(&self) -> Option<(f64, u64)> {
+        match &self.graphs {
+            Graphs::Served(s) => Some((s.compute_secs, s.denoise_calls)),
+            Graphs::Onnx { .. } => None,
+        }
+    }
+
     /// Runs the scene encoder (once per scene).
     pub fn encode(&mut self, inputs: &SceneInputs) -> Result<Encoded, ModelError> {
         let inf = |e: ort::Error| ModelError::Inference(format!("encoder: {e}"));
         let (l, o, p) = (inputs.text.tokens, inputs.objects(), inputs.points);
         let mask = vec![1f32; l];
-        let outputs = self
-            .encoder
+        let encoder = match &mut self.graphs {
+            Graphs::Onnx { encoder, .. } => encoder,
+            Graphs::Served(served) => {
+                use super::served::Array;
+                let (id, n) = served.encode(&[
+                    (
+                        "text_hidden",
+                        vec![1, l, TEXT_DIM],
+                        Array::F32(inputs.text.hidden.clone()),
+                    ),
+                    ("text_mask", vec![1, l], Array::F32(mask)),
+                    (
+                        "clouds",
+                        vec![1, o, p, 3],
+                        Array::F32(inputs.clouds.clone()),
+                    ),
+                    (
+                        "object_type",
+                        vec![1, o],
+                        Array::I64(inputs.object_type.clone()),
+                    ),
+                    (
+                        "camera_pose",
+                        vec![1, POSE_DIM],
+                        Array::F32(inputs.camera.to_vec()),
+                    ),
+                ])?;
+                return Ok(Encoded {
+                    context: Vec::new(),
+                    context_mask: Vec::new(),
+                    context_len: n,
+                    shape: Vec::new(),
+                    served_scene: Some(id),
+                });
+            }
+        };
+        let outputs = encoder
             .run(ort::inputs![
                 "text_hidden" => TensorRef::from_array_view(([1, l, TEXT_DIM], &inputs.text.hidden[..])).map_err(inf)?,
                 "text_mask" => TensorRef::from_array_view(([1, l], &mask[..])).map_err(inf)?,
@@ -466,6 +529,7 @@ impl SportModel {
             context_mask: take("context_mask", &[1, n])?,
             context_len: n,
             shape: take("shape", &[1, o, self.meta.shape_dim])?,
+            served_scene: None,
         })
     }
 
@@ -493,6 +557,9 @@ impl SportModel {
         scenes: &[(&SceneInputs, &Encoded, &[PoseVec])],
         t: usize,
     ) -> Result<Vec<Vec<PoseVec>>, ModelError> {
+        if let Graphs::Served(served) = &mut self.graphs {
+            return denoise_served(served, scenes, t);
+        }
         let inf = |e: ort::Error| ModelError::Inference(format!("denoiser: {e}"));
         let (d, sd) = (self.meta.d_model, self.meta.shape_dim);
         let n = scenes.iter().map(|s| s.1.context_len).max().unwrap_or(0);
@@ -536,8 +603,10 @@ impl SportModel {
             row += x_t.len() / per;
         }
         let ts = vec![t as i64; b];
-        let outputs = self
-            .denoiser
+        let Graphs::Onnx { denoiser, .. } = &mut self.graphs else {
+            return Err(ModelError::Inference("no denoiser graph".into()));
+        };
+        let outputs = denoiser
             .run(ort::inputs![
                 "context" => TensorRef::from_array_view(([b, n, d], &context[..])).map_err(inf)?,
                 "context_mask" => TensorRef::from_array_view(([b, n], &cmask[..])).map_err(inf)?,
@@ -578,6 +647,57 @@ impl SportModel {
         }
         Ok(out)
     }
+}
+
+/// [`SportModel::denoise_scenes`] on a model server: one `denoise` call per scene (the server
+/// keeps each scene's encoding), the same pose layout and checks as the ONNX path.
+fn denoise_served(
+    served: &mut super::served::ServedModel,
+    scenes: &[(&SceneInputs, &Encoded, &[PoseVec])],
+    t: usize,
+) -> Result<Vec<Vec<PoseVec>>, ModelError> {
+    let mut out = Vec::with_capacity(scenes.len());
+    for (inputs, enc, x_t) in scenes {
+        let per = inputs.noised_slots.len();
+        if per == 0 || x_t.len() % per != 0 {
+            return Err(ModelError::Inputs(format!(
+                "{} poses do not split into samples of {per}",
+                x_t.len()
+            )));
+        }
+        let id = enc.served_scene.ok_or_else(|| {
+            ModelError::Inference("a scene encoded elsewhere sent to a model server".into())
+        })?;
+        let (b, o) = (x_t.len() / per, inputs.objects());
+        let mut poses = Vec::with_capacity(b * o * POSE_DIM);
+        let mut types = Vec::with_capacity(b * o);
+        for i in 0..b {
+            let start = poses.len();
+            poses.extend_from_slice(&inputs.poses);
+            types.extend_from_slice(&inputs.object_type);
+            for j in 0..per {
+                let at = start + inputs.noised_slots[j] * POSE_DIM;
+                poses[at..at + POSE_DIM].copy_from_slice(&x_t[i * per + j]);
+            }
+        }
+        let eps = served.denoise(id, &types, &poses, &vec![t as i64; b], (b, o))?;
+        if eps.iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::NonFinite {
+                path: served.url().to_string(),
+                output: "eps",
+                at: format!(" at diffusion step {t}"),
+            });
+        }
+        out.push(
+            (0..x_t.len())
+                .map(|j| {
+                    let at = ((j / per) * o + inputs.noised_slots[j % per]) * POSE_DIM;
+                    std::array::from_fn(|k| eps[at + k])
+                })
+                .collect(),
+        );
+    }
+    Ok(out)
 }
 
 /// The denoiser of one encoded scene as a [`NoisePredictor`] for [`super::ddpm::sample`].

@@ -1,0 +1,163 @@
+"""Serve a PyTorch checkpoint to sport-viz live, with no export: the reference model server.
+
+    python -m sport_train.serve --checkpoint ../models/sport-minilm/model.pt --port 7070
+    sport-viz scenes/demo.mcap --cmd "..." --model tcp://127.0.0.1:7070
+
+The protocol (docs/model-server.md, version 1) is plain TCP on loopback, stdlib only: each
+message is a little-endian u32 header length, a JSON header, then the raw little-endian bytes of
+the arrays the header lists (name, dtype float32/int64, shape), in order. sport-viz says
+`hello`; the server answers with its kind (`diffusion`) and the `sport.*` metadata an exported
+graph would carry; then per scene one `encode` (the encoder graph's inputs) and per diffusion
+step one `denoise` (poses and t), answered with `eps`, so every step is still in the recording.
+Each connection is served by its own thread (`sport-viz eval --threads N` opens N).
+
+`--fault` makes it misbehave on purpose, for the tests: wrong-shape, nan, slow, disconnect.
+"""
+import argparse
+import json
+import socket
+import socketserver
+import struct
+import sys
+import threading
+import time
+
+import numpy as np
+import torch
+
+from .export import load_checkpoint, metadata
+
+PROTOCOL = "sport-viz-model"
+VERSION = 1
+DTYPES = {"float32": np.float32, "int64": np.int64}
+
+
+def read_exact(sock, n):
+    buf = bytearray()
+    while len(buf) < n:
+        chunk = sock.recv(n - len(buf))
+        if not chunk:
+            raise ConnectionError("peer closed the connection")
+        buf += chunk
+    return bytes(buf)
+
+
+def read_message(sock):
+    (n,) = struct.unpack("<I", read_exact(sock, 4))
+    header = json.loads(read_exact(sock, n))
+    arrays = {}
+    for a in header.get("arrays", []):
+        dtype = np.dtype(DTYPES[a["dtype"]]).newbyteorder("<")
+        count = int(np.prod(a["shape"])) if a["shape"] else 1
+        data = read_exact(sock, count * dtype.itemsize)
+        arrays[a["name"]] = np.frombuffer(data, dtype=dtype).reshape(a["shape"])
+    return header, arrays
+
+
+def write_message(sock, header, arrays=()):
+    header = dict(header)
+    blobs = []
+    header["arrays"] = []
+    for name, a in arrays:
+        a = np.ascontiguousarray(a)
+        dtype = "float32" if a.dtype == np.float32 else "int64"
+        a = a.astype("<f4" if dtype == "float32" else "<i8", copy=False)
+        header["arrays"].append({"name": name, "dtype": dtype, "shape": list(a.shape)})
+        blobs.append(a.tobytes())
+    h = json.dumps(header).encode()
+    sock.sendall(struct.pack("<I", len(h)) + h + b"".join(blobs))
+
+
+class Handler(socketserver.BaseRequestHandler):
+    def handle(self):
+        model, meta, fault = self.server.model, self.server.meta, self.server.fault
+        sock = self.request
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        scenes = {}
+        denoised = 0
+        try:
+            while True:
+                header, arrays = read_message(sock)
+                kind = header.get("type")
+                if kind == "hello":
+                    if header.get("version") != VERSION:
+                        write_message(sock, {"type": "error", "message": f"this server speaks version {VERSION}"})
+                        return
+                    write_message(sock, {"type": "hello", "protocol": PROTOCOL, "version": VERSION,
+                                         "kind": "diffusion", "name": self.server.name, "metadata": meta})
+                elif kind == "encode":
+                    t = {k: torch.from_numpy(arrays[k].copy()) for k in
+                         ["text_hidden", "text_mask", "clouds", "object_type", "camera_pose"]}
+                    with torch.no_grad():
+                        context, cmask, shape = model.encoder(t["text_hidden"], t["text_mask"], t["clouds"],
+                                                              t["object_type"], t["camera_pose"])
+                    scenes[header["scene"]] = (context, cmask, shape)
+                    while len(scenes) > 64:  # bounded: the oldest scenes go
+                        scenes.pop(next(iter(scenes)))
+                    write_message(sock, {"type": "encoded", "scene": header["scene"],
+                                         "context_len": int(context.shape[1])})
+                elif kind == "denoise":
+                    context, cmask, shape = scenes[header["scene"]]
+                    types = torch.from_numpy(arrays["object_type"].copy())
+                    poses = torch.from_numpy(arrays["poses"].copy())
+                    t = torch.from_numpy(arrays["t"].copy())
+                    b = poses.shape[0]
+                    started = time.perf_counter()
+                    with torch.no_grad():
+                        eps = model.predict_eps(context.expand(b, -1, -1), cmask.expand(b, -1), shape.expand(b, -1, -1),
+                                                types, poses, t).numpy()
+                    denoised += 1
+                    if fault == "wrong-shape":
+                        eps = eps[:, :, :7]
+                    elif fault == "nan":
+                        eps = eps * np.float32("nan")
+                    elif fault == "slow":
+                        time.sleep(3600)
+                    elif fault == "disconnect" and denoised == 3:
+                        return
+                    # compute_secs: the network's own time, so the client can tell the transport's.
+                    write_message(sock, {"type": "eps", "compute_secs": time.perf_counter() - started},
+                                  [("eps", eps.astype(np.float32))])
+                else:
+                    write_message(sock, {"type": "error", "message": f"unknown message type {kind!r}"})
+        except (ConnectionError, OSError):
+            return
+        except Exception as e:  # answer with the error, then close: the client reports it
+            try:
+                write_message(sock, {"type": "error", "message": f"{type(e).__name__}: {e}"})
+            except OSError:
+                pass
+
+
+class Server(socketserver.ThreadingTCPServer):
+    daemon_threads = True
+    allow_reuse_address = True
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--checkpoint", required=True, help="model.pt of an exported folder, or a training checkpoint.pt")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=7070, help="0: any free port (printed)")
+    p.add_argument("--guidance", type=float, default=None,
+                   help="default physics-guidance scale to announce (metadata sport.guidance), as export.py --guidance")
+    p.add_argument("--threads", type=int, default=1, help="torch threads per request")
+    p.add_argument("--fault", choices=["wrong-shape", "nan", "slow", "disconnect"], default=None,
+                   help="misbehave on purpose (tests)")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    model, ckpt = load_checkpoint(args.checkpoint)
+    extra = {"sport.guidance": repr(float(args.guidance))} if args.guidance is not None else {}
+    server = Server((args.host, args.port), Handler)
+    server.model, server.meta, server.fault = model, metadata(model, ckpt, extra), args.fault
+    server.name = args.checkpoint
+    host, port = server.server_address[:2]
+    print(f"sport-viz model server: listening on tcp://{host}:{port}", flush=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+
+
+if __name__ == "__main__":
+    sys.exit(main())
