@@ -927,6 +927,12 @@ impl SamplerObserver for Recording {
             "/plots/candidates/penetration_m",
             &rerun::Scalars::single(c.penetration_m as f64),
         );
+        if let Some(score) = c.score {
+            self.log(
+                "/plots/candidates/score",
+                &rerun::Scalars::single(score as f64),
+            );
+        }
     }
 }
 

@@ -1061,6 +1061,27 @@ fn a_pytorch_checkpoint_served_live_samples_like_its_onnx_export() {
         v.to_string().contains(&server.url),
         "the recording does not name the server: {v}"
     );
+    // Evaluation on two threads (two connections), compared with the ONNX export on the same
+    // instances and seeds.
+    let out = common::sport_viz()
+        .args([
+            "eval",
+            "--instances",
+            "3",
+            "--steps",
+            "10",
+            "--threads",
+            "2",
+            "--model",
+        ])
+        .arg(&server.url)
+        .arg("--compare-model")
+        .arg(common::repo().join("models/sport-minilm"))
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("0 instance(s) where A and B differ"), "{log}");
 }
 
 /// Servers that misbehave (wrong shapes, NaN, a crash mid-sample, no answer) or are not there:
@@ -1122,4 +1143,75 @@ fn a_misbehaving_or_absent_model_server_is_a_clear_error() {
         log.contains("nothing is listening there") && log.contains("sport_train.serve"),
         "{log}"
     );
+}
+
+/// A served sampler (kind "sampler": whole samples with a score each, as a one-shot regressor
+/// or a sample-and-score method would serve them): the run records every candidate with its
+/// score and no denoising steps; a server whose scores are the wrong length is refused.
+#[test]
+fn a_served_sampler_returns_scored_candidates() {
+    let server = ModelServer::start(&["--kind", "sampler"]);
+    let dir = common::tempdir().unwrap();
+    let rrd = dir.path().join("sampler.rrd");
+    let out = common::sport_viz()
+        .args([
+            "scenes/demo.mcap",
+            "--cmd",
+            DEMO_CMD,
+            "--samples",
+            "4",
+            "--model",
+        ])
+        .arg(&server.url)
+        .arg("--save")
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("after 4 candidate(s)"), "{log}");
+    let check = common::run_python("check_rrd.py", &[&rrd]);
+    let v: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+    assert_eq!(v["verify_rc"], 0);
+    let entities: Vec<String> = serde_json::from_value(v["entities"].clone()).unwrap();
+    assert!(
+        entities.iter().any(|e| e == "/plots/candidates/score"),
+        "{entities:?}"
+    );
+    assert_eq!(v["rows"]["candidate"], 4, "{v}");
+    // --steps means nothing to it.
+    let out = common::sport_viz()
+        .args([
+            "scenes/demo.mcap",
+            "--cmd",
+            DEMO_CMD,
+            "--steps",
+            "10",
+            "--model",
+        ])
+        .arg(&server.url)
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(log.contains("it takes no denoising steps"), "{log}");
+    drop(server);
+    let bad = ModelServer::start(&["--kind", "sampler", "--fault", "wrong-shape"]);
+    let out = common::sport_viz()
+        .args([
+            "scenes/demo.mcap",
+            "--cmd",
+            DEMO_CMD,
+            "--samples",
+            "4",
+            "--model",
+        ])
+        .arg(&bad.url)
+        .arg("--save")
+        .arg(dir.path().join("bad.rrd"))
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert_eq!(out.status.code(), Some(2), "{log}");
+    assert!(log.contains("its 'scores' is [3]"), "{log}");
 }

@@ -42,6 +42,8 @@ pub struct ServedModel {
     pub metadata: BTreeMap<String, String>,
     /// The server's name for its model (shown in the recording).
     pub name: String,
+    /// `diffusion` (answers each denoising step) or `sampler` (whole scored samples).
+    pub kind: String,
     next_scene: u64,
     /// The network's own time over every `denoise` answer, as the server reports it
     /// (`compute_secs`), and the calls: what the transport adds is the rest of the wall time.
@@ -92,6 +94,7 @@ impl ServedModel {
             stream,
             metadata: BTreeMap::new(),
             name: String::new(),
+            kind: String::new(),
             next_scene: 1,
             compute_secs: 0.0,
             denoise_calls: 0,
@@ -107,10 +110,11 @@ impl ServedModel {
                 header["version"]
             )));
         }
-        if header["kind"].as_str() != Some("diffusion") {
+        served.kind = header["kind"].as_str().unwrap_or("?").to_string();
+        if !matches!(served.kind.as_str(), "diffusion" | "sampler") {
             return Err(served.bad(format!(
-                "it serves a '{}' model; this sport-viz runs served diffusion models (kind \"diffusion\")",
-                header["kind"].as_str().unwrap_or("?")
+                "it serves a '{}' model; this sport-viz runs kinds \"diffusion\" and \"sampler\"",
+                served.kind
             )));
         }
         served.metadata = header["metadata"]
@@ -182,6 +186,46 @@ impl ServedModel {
             ))),
             None => Err(self.bad("its answer to 'denoise' has no 'eps' array".into())),
         }
+    }
+
+    /// A sampler server's `samples` whole samples for scene `id`: `poses` [1, o, 9] holds every
+    /// slot's fixed pose, `noised` the slots it samples. Returns the samples [samples, k, 9]
+    /// (k = noised slots) and their scores, both checked.
+    pub fn sample(
+        &mut self,
+        id: u64,
+        (object_type, poses, noised): (&[i64], &[f32], &[i64]),
+        o: usize,
+        samples: usize,
+        seed: u64,
+    ) -> Result<(Vec<f32>, Vec<f32>), ModelError> {
+        let k = noised.len();
+        let (_, mut arrays) = self.call(
+            serde_json::json!({"type": "sample", "scene": id, "samples": samples, "seed": seed}),
+            &[
+                ("object_type", vec![1, o], Array::I64(object_type.to_vec())),
+                ("poses", vec![1, o, 9], Array::F32(poses.to_vec())),
+                ("noised", vec![k], Array::I64(noised.to_vec())),
+            ],
+            "samples",
+        )?;
+        let out = match arrays.remove("poses") {
+            Some((shape, Array::F32(p))) if shape == [samples, k, 9] => p,
+            Some((shape, _)) => return Err(self.bad(format!(
+                "its 'poses' is {shape:?} (or not float32), expected [{samples}, {k}, 9] float32"
+            ))),
+            None => return Err(self.bad("its answer to 'sample' has no 'poses' array".into())),
+        };
+        let scores = match arrays.remove("scores") {
+            Some((shape, Array::F32(s))) if shape == [samples] => s,
+            Some((shape, _)) => {
+                return Err(self.bad(format!(
+                    "its 'scores' is {shape:?} (or not float32), expected [{samples}] float32"
+                )))
+            }
+            None => vec![f32::NAN; samples],
+        };
+        Ok((out, scores))
     }
 
     /// Sends one message and reads the answer, which must be of type `want`.

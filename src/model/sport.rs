@@ -290,7 +290,31 @@ impl SportModel {
         let url = dir.to_string_lossy();
         if super::served::is_url(&url) {
             let served = super::served::ServedModel::connect(&url)?;
-            let meta = ModelMeta::from_metadata(&|k| served.metadata.get(k).cloned(), dir)?;
+            // A sampler server has no schedule or widths of its own: what only a denoiser
+            // needs may be left out.
+            let defaults: &[(&str, &str)] = if served.kind == "sampler" {
+                &[
+                    ("sport.format", MODEL_FORMAT),
+                    ("sport.format_version", MODEL_FORMAT_VERSION),
+                    ("sport.betas", "[0.5]"),
+                    ("sport.d_model", "0"),
+                    ("sport.shape_dim", "0"),
+                    ("sport.train_step", "0"),
+                    ("sport.text_encoder", "all-MiniLM-L6-v2 (shared)"),
+                    ("sport.noised", "movable"),
+                ]
+            } else {
+                &[]
+            };
+            let get = |k: &str| {
+                served.metadata.get(k).cloned().or_else(|| {
+                    defaults
+                        .iter()
+                        .find(|(d, _)| *d == k)
+                        .map(|(_, v)| v.to_string())
+                })
+            };
+            let meta = ModelMeta::from_metadata(&get, dir)?;
             return Ok(SportModel {
                 graphs: Graphs::Served(Box::new(served)),
                 meta,
@@ -445,6 +469,48 @@ impl SportModel {
                 (map, movable_cloud)
             }),
         })
+    }
+
+    /// Whether this is a served sampler (whole scored samples, no denoising steps).
+    pub fn is_served_sampler(&self) -> bool {
+        matches!(&self.graphs, Graphs::Served(s) if s.kind == "sampler")
+    }
+
+    /// A served sampler's `samples` samples of the noised slots (`noised_slots.len()` poses
+    /// each, normalised model frame, as the denoiser's x_0) and their scores.
+    pub fn sample_served(
+        &mut self,
+        inputs: &SceneInputs,
+        encoded: &Encoded,
+        samples: usize,
+        seed: u64,
+    ) -> Result<(Vec<PoseVec>, Vec<f32>), ModelError> {
+        let Graphs::Served(served) = &mut self.graphs else {
+            return Err(ModelError::Inference("not a served sampler".into()));
+        };
+        let id = encoded.served_scene.ok_or_else(|| {
+            ModelError::Inference("a scene encoded elsewhere sent to a model server".into())
+        })?;
+        let noised: Vec<i64> = inputs.noised_slots.iter().map(|&s| s as i64).collect();
+        let (poses, scores) = served.sample(
+            id,
+            (&inputs.object_type, &inputs.poses, &noised),
+            inputs.objects(),
+            samples,
+            seed,
+        )?;
+        if poses.iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::NonFinite {
+                path: served.url().to_string(),
+                output: "poses",
+                at: String::new(),
+            });
+        }
+        let out = poses
+            .chunks_exact(POSE_DIM)
+            .map(|c| std::array::from_fn(|k| c[k]))
+            .collect();
+        Ok((out, scores))
     }
 
     /// For a served model: the server's own compute time over its denoiser calls, and the

@@ -153,6 +153,8 @@ pub struct DiffusionSampler {
     pub options: DiffusionOptions,
     /// The parts of the last placement's time.
     pub last_timings: SampleTimings,
+    /// A served sampler's scores of the last samples (empty for a diffusion model).
+    pub last_scores: Vec<f32>,
 }
 
 impl DiffusionSampler {
@@ -163,6 +165,7 @@ impl DiffusionSampler {
             seed: 0,
             options: DiffusionOptions::default(),
             last_timings: SampleTimings::default(),
+            last_scores: Vec::new(),
         })
     }
     pub fn seed(mut self, seed: u64) -> Self {
@@ -176,6 +179,12 @@ impl DiffusionSampler {
     /// Sets every option, checking them against the model: K >= 1 and 1 <= steps <= T.
     pub fn options(mut self, options: DiffusionOptions) -> Result<Self, ModelError> {
         let t = self.model.meta.schedule.steps();
+        if self.model.is_served_sampler() && options.steps.is_some() {
+            return Err(ModelError::Inputs(format!(
+                "--steps: {} serves whole samples (kind \"sampler\"), it takes no denoising steps",
+                self.model.dir.display()
+            )));
+        }
         if options.samples == 0 {
             return Err(ModelError::Inputs(
                 "--samples 0: draw at least one sample".into(),
@@ -259,6 +268,17 @@ impl DiffusionSampler {
         let t0 = std::time::Instant::now();
         let encoded = self.model.encode(inputs)?;
         self.last_timings.scene_encoder_secs = t0.elapsed().as_secs_f64();
+        self.last_scores.clear();
+        if self.model.is_served_sampler() {
+            // Whole samples from the server: no steps to report or guide.
+            let t0 = std::time::Instant::now();
+            let (poses, scores) =
+                self.model
+                    .sample_served(inputs, &encoded, self.options.samples, self.seed)?;
+            self.last_scores = scores;
+            self.last_timings.denoise_secs = t0.elapsed().as_secs_f64();
+            return Ok(poses);
+        }
         let t0 = std::time::Instant::now();
         let steps = self.steps();
         let schedule = self.model.meta.schedule.clone();
@@ -472,7 +492,9 @@ impl GoalSampler for DiffusionSampler {
             train_step: self.model.meta.train_step,
             steps: steps_run,
             trained_steps,
-            solver: if steps_run == trained_steps {
+            solver: if self.model.is_served_sampler() {
+                "served sampler"
+            } else if steps_run == trained_steps {
                 "ddpm"
             } else {
                 self.options.solver.as_str()
@@ -568,6 +590,11 @@ impl GoalSampler for DiffusionSampler {
                 verdict: verdict.clone(),
                 penetration_m: *penetration_m,
                 accepted: Some(i) == chosen,
+                score: self
+                    .last_scores
+                    .get(*index)
+                    .copied()
+                    .filter(|s| s.is_finite()),
             });
         }
         self.last_timings.select_secs = t_select.elapsed().as_secs_f64();

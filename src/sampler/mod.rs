@@ -31,6 +31,8 @@ pub struct Candidate {
     pub verdict: Verdict,
     pub penetration_m: f32,
     pub accepted: bool,
+    /// The model's own score of this sample (a served sample-and-score model); None otherwise.
+    pub score: Option<f32>,
 }
 
 /// One denoising step of the diffusion sampler, for every sample in the batch.
@@ -241,6 +243,7 @@ impl RegionSampler {
                 verdict: verdict.clone(),
                 penetration_m,
                 accepted,
+                score: None,
             };
             observer.on_candidate(&candidate);
             if accepted {

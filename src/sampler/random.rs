@@ -68,6 +68,7 @@ impl GoalSampler for RandomSampler {
             verdict: verdict.clone(),
             penetration_m,
             accepted: true,
+            score: None,
         });
         Ok(Placement {
             world_from_object: pose,

@@ -11,6 +11,12 @@ graph would carry; then per scene one `encode` (the encoder graph's inputs) and 
 step one `denoise` (poses and t), answered with `eps`, so every step is still in the recording.
 Each connection is served by its own thread (`sport-viz eval --threads N` opens N).
 
+`--kind sampler` serves the same checkpoint as a sampler instead (what a one-shot regressor or
+a sample-and-score method would be): one `sample` call returns K whole samples, each with a
+score, and sport-viz records the candidates with their scores but no denoising steps. Here the
+sampler is the PyTorch DDPM loop and a sample's score is how clean the model finds it (minus the
+norm of its noise prediction at t = 1).
+
 `--fault` makes it misbehave on purpose, for the tests: wrong-shape, nan, slow, disconnect.
 """
 import argparse
@@ -84,7 +90,7 @@ class Handler(socketserver.BaseRequestHandler):
                         write_message(sock, {"type": "error", "message": f"this server speaks version {VERSION}"})
                         return
                     write_message(sock, {"type": "hello", "protocol": PROTOCOL, "version": VERSION,
-                                         "kind": "diffusion", "name": self.server.name, "metadata": meta})
+                                         "kind": self.server.kind, "name": self.server.name, "metadata": meta})
                 elif kind == "encode":
                     t = {k: torch.from_numpy(arrays[k].copy()) for k in
                          ["text_hidden", "text_mask", "clouds", "object_type", "camera_pose"]}
@@ -118,6 +124,12 @@ class Handler(socketserver.BaseRequestHandler):
                     # compute_secs: the network's own time, so the client can tell the transport's.
                     write_message(sock, {"type": "eps", "compute_secs": time.perf_counter() - started},
                                   [("eps", eps.astype(np.float32))])
+                elif kind == "sample" and self.server.kind == "sampler":
+                    poses, scores = sample_scene(model, scenes[header["scene"]], arrays, int(header["samples"]),
+                                                 int(header.get("seed", 0)))
+                    if fault == "wrong-shape":
+                        scores = scores[:-1]
+                    write_message(sock, {"type": "samples"}, [("poses", poses), ("scores", scores)])
                 else:
                     write_message(sock, {"type": "error", "message": f"unknown message type {kind!r}"})
         except (ConnectionError, OSError):
@@ -127,6 +139,31 @@ class Handler(socketserver.BaseRequestHandler):
                 write_message(sock, {"type": "error", "message": f"{type(e).__name__}: {e}"})
             except OSError:
                 pass
+
+
+@torch.no_grad()
+def sample_scene(model, encoded, arrays, k, seed):
+    """K DDPM samples of the noised slots (Algorithm 1 in the normalised model frame the
+    client sends), each scored by how clean the model finds it."""
+    context, cmask, shape = encoded
+    types = torch.from_numpy(arrays["object_type"].copy()).expand(k, -1)
+    fixed = torch.from_numpy(arrays["poses"].copy()).expand(k, -1, -1)
+    noised_slots = torch.from_numpy(arrays["noised"].copy())
+    noised = torch.zeros(types.shape, dtype=torch.bool)
+    noised[:, noised_slots] = True
+    g = torch.Generator().manual_seed(seed)
+    x = torch.where(noised[..., None], torch.randn(fixed.shape, generator=g), fixed)
+    ctx, cm, sh = context.expand(k, -1, -1), cmask.expand(k, -1), shape.expand(k, -1, -1)
+    for t in range(model.cfg.steps, 0, -1):
+        eps = model.predict_eps(ctx, cm, sh, types, x, torch.full((k,), t, dtype=torch.int64)).to(torch.float64)
+        a, ab = 1.0 - model.betas[t - 1], model.alpha_bars[t - 1]
+        x_new = (x.to(torch.float64) - (1.0 - a) / (1.0 - ab).sqrt() * eps) / a.sqrt()
+        if t > 1:
+            x_new = x_new + model.betas[t - 1].sqrt() * torch.randn(fixed.shape, generator=g, dtype=torch.float64)
+        x = torch.where(noised[..., None], x_new.to(torch.float32), fixed)
+    eps = model.predict_eps(ctx, cm, sh, types, x, torch.ones(k, dtype=torch.int64))
+    scores = -eps[:, noised_slots].flatten(1).norm(dim=1)
+    return x[:, noised_slots].numpy().astype(np.float32), scores.numpy().astype(np.float32)
 
 
 class Server(socketserver.ThreadingTCPServer):
@@ -142,6 +179,8 @@ def main(argv=None):
     p.add_argument("--guidance", type=float, default=None,
                    help="default physics-guidance scale to announce (metadata sport.guidance), as export.py --guidance")
     p.add_argument("--threads", type=int, default=1, help="torch threads per request")
+    p.add_argument("--kind", choices=["diffusion", "sampler"], default="diffusion",
+                   help="answer each denoising step (diffusion) or whole scored samples (sampler)")
     p.add_argument("--fault", choices=["wrong-shape", "nan", "slow", "disconnect"], default=None,
                    help="misbehave on purpose (tests)")
     args = p.parse_args(argv)
@@ -150,7 +189,7 @@ def main(argv=None):
     extra = {"sport.guidance": repr(float(args.guidance))} if args.guidance is not None else {}
     server = Server((args.host, args.port), Handler)
     server.model, server.meta, server.fault = model, metadata(model, ckpt, extra), args.fault
-    server.name = args.checkpoint
+    server.name, server.kind = args.checkpoint, args.kind
     host, port = server.server_address[:2]
     print(f"sport-viz model server: listening on tcp://{host}:{port}", flush=True)
     try:
