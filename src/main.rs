@@ -377,9 +377,10 @@ enum DatasetCommand {
 enum ModelCommand {
     /// Check a model folder against the interface (docs/model-interface.md): every port,
     /// dimension and metadata key, then a placement with it on a generated scene. Lists every
-    /// problem with what to do; exit status 1 if there is one.
+    /// problem with what to do; exit status 1 if there is one. A served model (tcp://HOST:PORT)
+    /// is checked by its greeting and the placement.
     Check {
-        /// The model folder.
+        /// The model folder, or a model server's tcp:// URL.
         dir: PathBuf,
     },
 }
@@ -1050,7 +1051,15 @@ fn run(args: RunArgs) -> Result<ExitCode> {
 /// `sport-viz model check DIR`: the static checks, then (when they pass) one placement with the
 /// model on a generated scene through the same sampler and pipeline as a run (two DDIM steps).
 fn model_check(dir: &Path) -> Result<ExitCode> {
-    let check = sport_viz::model::check::check_folder(dir)?;
+    // A served model has no files to check: its hello (kind, metadata) is checked on connect,
+    // and the placement below exercises every call.
+    let mut served_sampler = false;
+    let check = if model::served::is_url(&dir.to_string_lossy()) {
+        served_sampler = model::sport::SportModel::load(dir)?.is_served_sampler();
+        model::check::FolderCheck::default()
+    } else {
+        model::check::check_folder(dir)?
+    };
     println!("model folder {}", dir.display());
     for p in &check.ports {
         println!("  {p}");
@@ -1068,7 +1077,8 @@ fn model_check(dir: &Path) -> Result<ExitCode> {
             .map(|i| i.text.clone())
             .context("the generated check scene has no instruction")?;
         let diffusion = sport_viz::sampler::diffusion::DiffusionOptions {
-            steps: Some(2),
+            // A served sampler takes no steps.
+            steps: (!served_sampler).then_some(2),
             ..Default::default()
         };
         let placed = pipeline::SamplerKind::Diffusion
@@ -1089,7 +1099,8 @@ fn model_check(dir: &Path) -> Result<ExitCode> {
             });
         match placed {
             Ok(report) => println!(
-                "  a placement on a generated scene (\"{command}\", 2 DDIM steps): goal at ({:.3}, {:.3}, {:.3}) m",
+                "  a placement on a generated scene (\"{command}\"{}): goal at ({:.3}, {:.3}, {:.3}) m",
+                if served_sampler { "" } else { ", 2 DDIM steps" },
                 report.goal_pose.translation.x,
                 report.goal_pose.translation.y,
                 report.goal_pose.translation.z
@@ -1100,7 +1111,7 @@ fn model_check(dir: &Path) -> Result<ExitCode> {
         }
     }
     if problems.is_empty() {
-        println!("ok: the folder matches the interface");
+        println!("ok: the model matches the interface");
         return Ok(ExitCode::SUCCESS);
     }
     println!("{} problem(s):", problems.len());

@@ -388,10 +388,7 @@ fn a_freshly_trained_export_loads_and_samples_from_rust() {
         log.contains("sport.d_model = 32") && log.contains("a placement on a generated scene"),
         "{log}"
     );
-    assert!(
-        log.contains("ok: the folder matches the interface"),
-        "{log}"
-    );
+    assert!(log.contains("ok: the model matches the interface"), "{log}");
 }
 
 /// `sport-viz model check` on the committed model passes; on a folder broken three ways
@@ -1082,6 +1079,64 @@ fn a_pytorch_checkpoint_served_live_samples_like_its_onnx_export() {
     let log = common::text(&out);
     assert!(out.status.success(), "{log}");
     assert!(log.contains("0 instance(s) where A and B differ"), "{log}");
+    // Triage of every instance with the served model.
+    let triage = dir.path().join("triage");
+    let out = common::sport_viz()
+        .args([
+            "eval",
+            "--instances",
+            "2",
+            "--steps",
+            "10",
+            "--triage-all",
+            "--model",
+        ])
+        .arg(&server.url)
+        .arg("--triage")
+        .arg(&triage)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", common::text(&out));
+    assert!(triage.join("triage.rrd").is_file() && triage.join("index.html").is_file());
+    // The interactive stepper on the served model: step, resample, quit.
+    let mut child = common::sport_viz()
+        .args([
+            "scenes/demo.mcap",
+            "--cmd",
+            DEMO_CMD,
+            "--steps",
+            "10",
+            "--interactive",
+            "--model",
+        ])
+        .arg(&server.url)
+        .arg("--save")
+        .arg(dir.path().join("interactive.rrd"))
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::Write;
+        let mut stdin = child.stdin.take().unwrap();
+        stdin.write_all(b"n\ns 9\nq\n").unwrap();
+    }
+    let out = child.wait_with_output().unwrap();
+    let log = common::text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("resampling with seed 9"), "{log}");
+    // `model check` on the URL: the greeting and a placement.
+    let out = common::sport_viz()
+        .args(["model", "check"])
+        .arg(&server.url)
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    assert!(
+        out.status.success() && log.contains("ok: the model matches"),
+        "{log}"
+    );
 }
 
 /// Servers that misbehave (wrong shapes, NaN, a crash mid-sample, no answer) or are not there:

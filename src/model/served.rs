@@ -211,9 +211,11 @@ impl ServedModel {
         )?;
         let out = match arrays.remove("poses") {
             Some((shape, Array::F32(p))) if shape == [samples, k, 9] => p,
-            Some((shape, _)) => return Err(self.bad(format!(
+            Some((shape, _)) => {
+                return Err(self.bad(format!(
                 "its 'poses' is {shape:?} (or not float32), expected [{samples}, {k}, 9] float32"
-            ))),
+            )))
+            }
             None => return Err(self.bad("its answer to 'sample' has no 'poses' array".into())),
         };
         let scores = match arrays.remove("scores") {
