@@ -416,6 +416,41 @@ pub const FAST_SOLVERS: [(crate::sampler::diffusion::Solver, usize); 3] = [
     (crate::sampler::diffusion::Solver::DpmSolver, 4),
 ];
 
+/// The bundled demo scene, its command grounded, and every object's cloud with its role: what
+/// the diffusion benchmarks feed a sampler.
+struct DemoInputs {
+    scene: crate::scene::Scene,
+    command: &'static str,
+    grounded: crate::language::GroundedCommand,
+    clouds: Vec<(u16, crate::pipeline::Role, Vec<crate::geometry::Vec3>)>,
+}
+
+fn demo_inputs() -> Result<DemoInputs, String> {
+    let scene = crate::scene::read_scene(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/demo.mcap"),
+    )
+    .map_err(|e| e.to_string())?;
+    let command = "put the orange can on the blue plate";
+    let grounded = language::ground(&scene, command).map_err(|e| e.to_string())?;
+    let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
+    let clouds = crate::cloud::object_clouds(
+        &scene.camera,
+        scene.images.as_ref(),
+        &ids,
+        crate::cloud::DEFAULT_POINTS_PER_OBJECT,
+    )
+    .map_err(|e| e.to_string())?
+    .into_iter()
+    .map(|(id, p)| (id, crate::pipeline::Role::of(id, &grounded), p))
+    .collect();
+    Ok(DemoInputs {
+        scene,
+        command,
+        grounded,
+        clouds,
+    })
+}
+
 /// A served model's cost per denoising step against an ONNX folder's, measured in one run on
 /// the demo scene (batch 1, every step of T, `repeats` samples each; medians).
 #[derive(Debug, Clone)]
@@ -477,23 +512,12 @@ pub fn served_overhead(
     use crate::sampler::diffusion::DiffusionSampler;
     use rand::SeedableRng;
     let repeats = repeats.max(1);
-    let scene = crate::scene::read_scene(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/demo.mcap"),
-    )
-    .map_err(|e| e.to_string())?;
-    let command = "put the orange can on the blue plate";
-    let grounded = language::ground(&scene, command).map_err(|e| e.to_string())?;
-    let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
-    let clouds: Vec<_> = crate::cloud::object_clouds(
-        &scene.camera,
-        scene.images.as_ref(),
-        &ids,
-        crate::cloud::DEFAULT_POINTS_PER_OBJECT,
-    )
-    .map_err(|e| e.to_string())?
-    .into_iter()
-    .map(|(id, p)| (id, crate::pipeline::Role::of(id, &grounded), p))
-    .collect();
+    let DemoInputs {
+        scene,
+        command,
+        clouds,
+        ..
+    } = demo_inputs()?;
     let per_step = |model: &std::path::Path| -> Result<(f64, f64, usize), String> {
         let mut s = DiffusionSampler::load(model).map_err(|e| e.to_string())?;
         let inputs = s
@@ -721,23 +745,12 @@ pub fn diffusion_latency(
     use crate::sampler::diffusion::DiffusionSampler;
     use rand::SeedableRng;
     let repeats = repeats.max(1);
-    let scene = crate::scene::read_scene(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/demo.mcap"),
-    )
-    .map_err(|e| e.to_string())?;
-    let command = "put the orange can on the blue plate";
-    let grounded = language::ground(&scene, command).map_err(|e| e.to_string())?;
-    let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
-    let clouds: Vec<_> = crate::cloud::object_clouds(
-        &scene.camera,
-        scene.images.as_ref(),
-        &ids,
-        crate::cloud::DEFAULT_POINTS_PER_OBJECT,
-    )
-    .map_err(|e| e.to_string())?
-    .into_iter()
-    .map(|(id, p)| (id, crate::pipeline::Role::of(id, &grounded), p))
-    .collect();
+    let DemoInputs {
+        scene,
+        command,
+        grounded,
+        clouds,
+    } = demo_inputs()?;
     let mut s = DiffusionSampler::load(model_dir).map_err(|e| e.to_string())?;
     let inputs = s
         .inputs(&scene, command, &clouds)

@@ -363,6 +363,17 @@ fn train_and_export(extra: &[&str]) -> (common::TempDir, std::path::PathBuf) {
     (dir, model)
 }
 
+/// `sport-viz model check MODEL`: its output and its log.
+fn model_check(model: impl AsRef<std::ffi::OsStr>) -> (std::process::Output, String) {
+    let out = common::sport_viz()
+        .args(["model", "check"])
+        .arg(model)
+        .output()
+        .unwrap();
+    let log = common::text(&out);
+    (out, log)
+}
+
 /// The CI smoke test of the whole model path: train a few steps on the committed 12-instance
 /// sample, export, and sample with the export from Rust.
 #[test]
@@ -377,12 +388,7 @@ fn a_freshly_trained_export_loads_and_samples_from_rust() {
     assert!(report.goal_pose.translation.is_finite());
     // Another width and depth than the committed model (d_model 32, one layer): the folder
     // matches the interface, and `model check` places with it.
-    let out = common::sport_viz()
-        .args(["model", "check"])
-        .arg(&model)
-        .output()
-        .unwrap();
-    let log = common::text(&out);
+    let (out, log) = model_check(&model);
     assert!(out.status.success(), "{log}");
     assert!(
         log.contains("sport.d_model = 32") && log.contains("a placement on a generated scene"),
@@ -395,23 +401,13 @@ fn a_freshly_trained_export_loads_and_samples_from_rust() {
 /// (tests/py/break_model.py) it names each piece and what to do, and exits 1.
 #[test]
 fn model_check_passes_the_committed_model_and_names_each_broken_piece() {
-    let out = common::sport_viz()
-        .args(["model", "check"])
-        .arg(default_model_dir())
-        .output()
-        .unwrap();
-    let log = common::text(&out);
+    let (out, log) = model_check(default_model_dir());
     assert!(out.status.success(), "{log}");
     assert!(log.contains("denoiser.onnx input 'poses'"), "{log}");
     let dir = common::tempdir().unwrap();
     let broken = dir.path().join("broken");
     common::run_python("break_model.py", &[&default_model_dir(), &broken]);
-    let out = common::sport_viz()
-        .args(["model", "check"])
-        .arg(&broken)
-        .output()
-        .unwrap();
-    let log = common::text(&out);
+    let (out, log) = model_check(&broken);
     assert_eq!(out.status.code(), Some(1), "{log}");
     for want in [
         "denoiser.onnx metadata 'sport.betas': missing",
@@ -423,12 +419,7 @@ fn model_check_passes_the_committed_model_and_names_each_broken_piece() {
     }
     assert!(!log.contains("panicked"), "{log}");
     // A folder with nothing in it.
-    let out = common::sport_viz()
-        .args(["model", "check"])
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    let log = common::text(&out);
+    let (out, log) = model_check(dir.path());
     assert_eq!(out.status.code(), Some(1), "{log}");
     assert!(
         log.contains("encoder.onnx") && log.contains("does not exist"),
@@ -1127,12 +1118,7 @@ fn a_pytorch_checkpoint_served_live_samples_like_its_onnx_export() {
     assert!(out.status.success(), "{log}");
     assert!(log.contains("resampling with seed 9"), "{log}");
     // `model check` on the URL: the greeting and a placement.
-    let out = common::sport_viz()
-        .args(["model", "check"])
-        .arg(&server.url)
-        .output()
-        .unwrap();
-    let log = common::text(&out);
+    let (out, log) = model_check(&server.url);
     assert!(
         out.status.success() && log.contains("ok: the model matches"),
         "{log}"
