@@ -1,7 +1,7 @@
 //! The object library: registry meshes at metric size, disjoint train/test splits by source,
 //! and a clear error when the mesh packages are missing.
 
-mod common;
+use crate::common;
 
 use sport_viz::assets::{self, registry, Split};
 

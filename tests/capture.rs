@@ -2,7 +2,7 @@
 //! invalid pixels), written as PNGs + a ROS camera_info YAML, imported with no ground truth, and
 //! checked against the simulation; bad input is a clear error.
 
-mod common;
+use crate::common;
 
 use rand::{Rng, SeedableRng};
 use sport_viz::capture::{CameraModel, Distortion};

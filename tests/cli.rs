@@ -1,7 +1,7 @@
 //! The `sport-viz` command line, end to end: the demo writes a recording that the stock Rerun
 //! tools verify and read back with every documented part; bad input is a clear error.
 
-mod common;
+use crate::common;
 
 use common::{run_python, sport_viz, text};
 

@@ -1,7 +1,7 @@
 //! Dataset generation: determinism, resume, sharding across machines, the shard format as a
 //! trainer reads it, and that every stored goal is valid.
 
-mod common;
+use crate::common;
 
 use sport_viz::datagen::{self, grammar::Phrasing, GenConfig};
 use sport_viz::physics::{check_placement, BodySpec, RealismThresholds};

@@ -1,6 +1,6 @@
 //! `sport-viz eval`: Table 1 on the test split, with triage recordings.
 
-mod common;
+use crate::common;
 
 use serde_json::Value;
 

@@ -3,7 +3,7 @@
 //! message, and a model that produces NaN is a clear error naming its graph, never a NaN in a
 //! recording. (`gen` killed and resumed is in tests/datagen.rs; the fuzz corpora replay in
 //! `fuzzing::tests`.)
-mod common;
+use crate::common;
 
 use common::{sport_viz, text};
 use rand::{Rng, SeedableRng};

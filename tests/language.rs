@@ -1,6 +1,6 @@
 //! Grounding commands on a scene: labels, synonyms, colours, sizes, and the errors.
 
-mod common;
+use crate::common;
 
 use sport_viz::language::{ground, LanguageError};
 use sport_viz::relation::Relation;

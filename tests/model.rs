@@ -1,7 +1,7 @@
 //! The learned sampler end to end: the committed ONNX model, Rust/PyTorch parity, bad model
 //! files, a freshly trained export loaded from Rust, and the recording of every step.
 
-mod common;
+use crate::common;
 
 use sport_viz::geometry::{pose9_from_pose, Vec3};
 use sport_viz::model::ddpm::{DenoiseObserver, NoiseSource, PoseVec, Schedule};

@@ -3,7 +3,7 @@
 //! get at least 95% exactly right and never be confidently wrong (an uncertain parse, which the
 //! CLI turns into exit 2 with the readings listed, is not wrong).
 
-mod common;
+use crate::common;
 
 use sport_viz::geometry::Shape;
 use sport_viz::language::{ground, LanguageError};

@@ -1,6 +1,6 @@
 //! Scene files: round trip, interoperability with the Python MCAP/ROS 2 packages, bad files.
 
-mod common;
+use crate::common;
 
 use sport_viz::scene::{
     read_scene, read_scene_bytes, write_scene, write_scene_bytes, SceneFileError,

@@ -1,7 +1,7 @@
 //! Runs the Python tests of `training/` (pose twin of geometry/pose.rs, shard reader) with the
 //! project venv's pytest, so one `cargo test` runs everything.
 
-mod common;
+use crate::common;
 
 #[test]
 fn python_training_tests_pass() {
