@@ -422,7 +422,7 @@ struct DemoInputs {
     scene: crate::scene::Scene,
     command: &'static str,
     grounded: crate::language::GroundedCommand,
-    clouds: Vec<(u16, crate::pipeline::Role, Vec<crate::geometry::Vec3>)>,
+    clouds: Vec<(u16, crate::language::Role, Vec<crate::geometry::Vec3>)>,
 }
 
 fn demo_inputs() -> Result<DemoInputs, String> {
@@ -441,7 +441,7 @@ fn demo_inputs() -> Result<DemoInputs, String> {
     )
     .map_err(|e| e.to_string())?
     .into_iter()
-    .map(|(id, p)| (id, crate::pipeline::Role::of(id, &grounded), p))
+    .map(|(id, p)| (id, crate::language::Role::of(id, &grounded), p))
     .collect();
     Ok(DemoInputs {
         scene,

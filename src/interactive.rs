@@ -180,7 +180,7 @@ impl<R: BufRead, W: Write> RunObserver for Stepper<'_, R, W> {
     fn on_grounded(&mut self, scene: &Scene, command: &str, g: &crate::language::GroundedCommand) {
         self.recording.on_grounded(scene, command, g)
     }
-    fn on_clouds(&mut self, clouds: &[(u16, crate::pipeline::Role, Vec<crate::geometry::Vec3>)]) {
+    fn on_clouds(&mut self, clouds: &[(u16, crate::language::Role, Vec<crate::geometry::Vec3>)]) {
         self.recording.on_clouds(clouds)
     }
     fn on_observed_scene(&mut self, observed: &Scene) {

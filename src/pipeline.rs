@@ -10,7 +10,7 @@
 
 use crate::cloud::{self, CloudError};
 use crate::geometry::{Pose3, Vec3};
-use crate::language::{self, GroundedCommand, LanguageError};
+use crate::language::{self, GroundedCommand, LanguageError, Role};
 use crate::physics::{
     self, BodySpec, PhysicsError, RealismReport, RealismThresholds, SettleObserver,
 };
@@ -20,33 +20,6 @@ use crate::sampler::{
     Candidate, DenoiseStep, GoalSampler, RegionSampler, SamplerError, SamplerObserver,
 };
 use crate::scene::Scene;
-
-/// An object's part in a command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Role {
-    Movable,
-    Reference,
-    Irrelevant,
-}
-
-impl Role {
-    pub fn of(id: u16, cmd: &GroundedCommand) -> Role {
-        if id == cmd.movable_id {
-            Role::Movable
-        } else if cmd.reference_ids.contains(&id) {
-            Role::Reference
-        } else {
-            Role::Irrelevant
-        }
-    }
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Role::Movable => "movable",
-            Role::Reference => "reference",
-            Role::Irrelevant => "irrelevant",
-        }
-    }
-}
 
 /// Which goal-pose sampler a run uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -31,8 +31,9 @@
 
 use crate::geometry::{Mesh, Pose3, Vec3};
 use crate::language::GroundedCommand;
+use crate::language::Role;
 use crate::physics::{BodyState, SettleObserver};
-use crate::pipeline::{Role, RunError, RunObserver, RunReport};
+use crate::pipeline::{RunError, RunObserver, RunReport};
 use crate::relation::Region;
 use crate::sampler::{Candidate, DenoiseStep, SamplerObserver};
 use crate::scene::Scene;

@@ -149,9 +149,9 @@ fn shard_read_back_matches_the_generated_instances() {
             let base = ((index as usize * o + slot) * 64) * 3;
             assert_eq!(&clouds[base..base + 3], &pts[0].to_array());
             let expected = match role {
-                sport_viz::pipeline::Role::Movable => 1,
-                sport_viz::pipeline::Role::Reference => 2,
-                sport_viz::pipeline::Role::Irrelevant => 3,
+                sport_viz::language::Role::Movable => 1,
+                sport_viz::language::Role::Reference => 2,
+                sport_viz::language::Role::Irrelevant => 3,
             };
             assert_eq!(types[index as usize * o + slot], expected);
         }

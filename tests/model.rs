@@ -66,7 +66,7 @@ fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
     .unwrap();
     let clouds: Vec<_> = clouds
         .into_iter()
-        .map(|(id, pts)| (id, pipeline::Role::of(id, &grounded), pts))
+        .map(|(id, pts)| (id, sport_viz::language::Role::of(id, &grounded), pts))
         .collect();
     let inputs = sampler.inputs(&scene, DEMO_CMD, &clouds).unwrap();
     let steps = sampler.model.meta.schedule.steps();
@@ -575,7 +575,7 @@ fn scene_inputs(
         sport_viz::cloud::object_clouds(&scene.camera, scene.images.as_ref(), &ids, 512)
             .unwrap()
             .into_iter()
-            .map(|(id, p)| (id, pipeline::Role::of(id, &grounded), p))
+            .map(|(id, p)| (id, sport_viz::language::Role::of(id, &grounded), p))
             .collect();
     sampler.inputs(&scene, cmd, &clouds).unwrap()
 }

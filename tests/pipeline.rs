@@ -1,7 +1,8 @@
 //! The whole run (ground, segment, sample, check) on simulated scenes, without a viewer.
 
+use sport_viz::language::Role;
 use sport_viz::physics::{BodyState, SettleObserver};
-use sport_viz::pipeline::{run, Role, RunObserver, RunOptions};
+use sport_viz::pipeline::{run, RunObserver, RunOptions};
 use sport_viz::relation::Region;
 use sport_viz::sampler::{Candidate, SamplerObserver};
 use sport_viz::sim::{generate, SceneConfig};

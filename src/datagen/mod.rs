@@ -34,7 +34,8 @@ pub mod shard;
 
 use crate::assets::{self, Split};
 use crate::geometry::{pose9_from_pose, Pose3};
-use crate::pipeline::{self, Role, RunError, RunOptions, SamplingGeometry};
+use crate::language::Role;
+use crate::pipeline::{self, RunError, RunOptions, SamplingGeometry};
 use crate::relation::Relation;
 use crate::sampler::SamplerError;
 use crate::scene::{Instruction, Scene};

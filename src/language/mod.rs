@@ -351,6 +351,34 @@ pub struct GroundedCommand {
     pub readings: Vec<String>,
 }
 
+/// An object's part in a command: defined by the grounded command (its movable object, its
+/// references, everything else irrelevant).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    Movable,
+    Reference,
+    Irrelevant,
+}
+
+impl Role {
+    pub fn of(id: u16, cmd: &GroundedCommand) -> Role {
+        if id == cmd.movable_id {
+            Role::Movable
+        } else if cmd.reference_ids.contains(&id) {
+            Role::Reference
+        } else {
+            Role::Irrelevant
+        }
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Role::Movable => "movable",
+            Role::Reference => "reference",
+            Role::Irrelevant => "irrelevant",
+        }
+    }
+}
+
 impl GroundedCommand {
     /// A grounding known without parsing (an instance's truth): the data generator, which
     /// made the sentence from these objects, and the judge's own region in triage.

@@ -14,7 +14,7 @@ use super::text::{TextStates, TEXT_DIM};
 use super::ModelError;
 use crate::geometry::support::SupportMap;
 use crate::geometry::{pose9_from_pose, pose_from_pose9, Pose3, Vec2, Vec3};
-use crate::pipeline::Role;
+use crate::language::Role;
 use crate::relation::ViewFrame;
 use ort::session::Session;
 use ort::value::TensorRef;

@@ -6,12 +6,12 @@
 use super::{Candidate, DenoiseStep, GoalSampler, Placement, SamplerError, SamplerObserver};
 use crate::geometry::{Pose3, Vec3};
 use crate::language::GroundedCommand;
+use crate::language::Role;
 use crate::model::ddpm::{self, DenoiseObserver, NoiseSource, PoseVec};
 use crate::model::sport::{SceneInputs, ScenePredictor, SportModel};
 use crate::model::text::TextEncoder;
 use crate::model::ModelError;
 use crate::physics::{collision_shape, BodySpec, Obstacles, RealismThresholds};
-use crate::pipeline::Role;
 use crate::relation::{self, Body, Verdict, ViewFrame};
 use crate::scene::Scene;
 use rand::SeedableRng;

@@ -18,7 +18,7 @@ pub mod diffusion;
 pub mod random;
 
 use crate::geometry::Vec3 as Point3;
-use crate::pipeline::Role;
+use crate::language::Role;
 
 /// Clearance above the support a candidate is placed at, so "resting" never starts as contact.
 pub const PLACEMENT_CLEARANCE_M: f32 = 0.001;

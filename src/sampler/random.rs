@@ -7,8 +7,8 @@ use super::{
 };
 use crate::geometry::{Pose3, Quat, Vec3};
 use crate::language::GroundedCommand;
+use crate::language::Role;
 use crate::physics::{collision_shape, BodySpec, Obstacles};
-use crate::pipeline::Role;
 use crate::relation::{self, Body, ViewFrame};
 use crate::scene::Scene;
 use rand::{Rng, SeedableRng};

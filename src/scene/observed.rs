@@ -14,7 +14,7 @@
 //! applies to the real object as the same rigid motion. The scene's own poses (a simulator's truth) are a diagnostic oracle.
 
 use crate::geometry::{Pose3, Shape, Vec3};
-use crate::pipeline::Role;
+use crate::language::Role;
 use crate::scene::{Scene, SceneObject};
 
 /// Where each observed object's frame comes from.
