@@ -773,7 +773,7 @@ fn triage_case(
         .and_then(|i| {
             let cmd = GroundedCommand::known(i.movable_id, &i.reference_ids, i.relation);
             let (movable, refs) = crate::sampler::movable_and_references(scene, &cmd).ok()?;
-            let view = crate::relation::ViewFrame::from_camera(&scene.camera);
+            let view = scene.camera.view_frame();
             crate::relation::region(
                 i.relation,
                 &view,

@@ -14,7 +14,7 @@ use crate::language::{self, GroundedCommand, LanguageError, Role};
 use crate::physics::{
     self, BodySpec, PhysicsError, RealismReport, RealismThresholds, SettleObserver,
 };
-use crate::relation::{self, Body, Region, RelationError, Verdict, ViewFrame};
+use crate::relation::{self, Body, Region, RelationError, Verdict};
 use crate::sampler::random::RandomSampler;
 use crate::sampler::{
     Candidate, DenoiseStep, GoalSampler, RegionSampler, SamplerError, SamplerObserver,
@@ -314,26 +314,26 @@ fn run_stages(
         .filter_map(|&id| {
             scene
                 .object(id)
-                .map(|o| Body::at(o, settled_of(id).unwrap_or(o.world_from_object)))
+                .map(|o| o.body_at(settled_of(id).unwrap_or(o.world_from_object)))
         })
         .collect();
-    let view = ViewFrame::from_camera(&scene.camera);
+    let view = scene.camera.view_frame();
     // The judge: the true shapes, at the sampled pose and once settled.
     let initial_references: Vec<Body> = grounded
         .reference_ids
         .iter()
-        .filter_map(|&id| scene.object(id).map(Body::of))
+        .filter_map(|&id| scene.object(id).map(crate::scene::SceneObject::body))
         .collect();
     let verdict = relation::evaluate(
         grounded.parsed.relation,
         &view,
-        &Body::at(movable, world_from_goal),
+        &movable.body_at(world_from_goal),
         &initial_references,
     )?;
     let settled_verdict = relation::evaluate(
         grounded.parsed.relation,
         &view,
-        &Body::at(movable, settled_pose),
+        &movable.body_at(settled_pose),
         &references,
     )?;
 

@@ -129,11 +129,9 @@ impl ViewFrame {
             forward: f,
         }
     }
-    pub fn from_camera(camera: &crate::scene::Camera) -> Self {
-        Self::from_forward(camera.forward_on_table())
-    }
+    /// The view of a camera at `world_from_camera` (a scene camera: `scene::Camera::view_frame`).
     pub fn from_world_from_camera(world_from_camera: &Pose3) -> Self {
-        Self::from_forward(crate::scene::forward_on_table(world_from_camera))
+        Self::from_forward(forward_on_table(world_from_camera))
     }
     /// The canonical scene frame the learned model works in (`world_from_canonical`): origin
     /// at the mean of the references' positions on the table (the reference, or the midpoint
@@ -160,6 +158,20 @@ impl ViewFrame {
     }
 }
 
+/// The forward direction on the table of a camera at `world_from_camera` (optical frame): its
+/// optical axis projected on the table, unit; looking straight down, image "up" (-y).
+pub fn forward_on_table(world_from_camera: &Pose3) -> Vec2 {
+    let f = world_from_camera.rotation * Vec3::Z;
+    let f2 = f.truncate();
+    if f2.length() < 1e-6 {
+        (world_from_camera.rotation * Vec3::NEG_Y)
+            .truncate()
+            .normalize()
+    } else {
+        f2.normalize()
+    }
+}
+
 /// An object at a pose, as the predicates see it.
 #[derive(Debug, Clone, Copy)]
 pub struct Body<'a> {
@@ -168,21 +180,6 @@ pub struct Body<'a> {
 }
 
 impl<'a> Body<'a> {
-    /// A scene object at its scene pose.
-    pub fn of(o: &'a crate::scene::SceneObject) -> Self {
-        Body {
-            mesh: &o.mesh,
-            world_from_object: o.world_from_object,
-        }
-    }
-    /// A scene object at another pose.
-    pub fn at(o: &'a crate::scene::SceneObject, world_from_object: Pose3) -> Self {
-        Body {
-            mesh: &o.mesh,
-            world_from_object,
-        }
-    }
-
     fn xy(&self) -> Vec2 {
         self.world_from_object.translation.truncate()
     }
@@ -578,7 +575,6 @@ mod tests {
             Vec3::ZERO,
         );
         let view = ViewFrame::from_world_from_camera(&camera.world_from_camera);
-        assert_eq!(view, ViewFrame::from_camera(&camera));
         let refs = [Vec2::new(0.1, 0.2), Vec2::new(0.3, -0.1)];
         let world_from_canonical = view.canonical_frame(&refs);
         let canonical_from_world = world_from_canonical.inverse();

@@ -5,7 +5,7 @@ use crate::common;
 
 use sport_viz::datagen::{self, grammar::Phrasing, GenConfig};
 use sport_viz::physics::{check_placement, BodySpec, RealismThresholds};
-use sport_viz::relation::{evaluate, Body, Relation, ViewFrame};
+use sport_viz::relation::{evaluate, Body, Relation};
 use std::path::Path;
 
 fn cfg(seed: u64) -> GenConfig {
@@ -99,10 +99,10 @@ fn every_stored_goal_satisfies_its_relation_and_passes_physics() {
             let refs: Vec<Body> = meta
                 .reference_ids
                 .iter()
-                .map(|&id| Body::of(scene.object(id).unwrap()))
+                .map(|&id| scene.object(id).unwrap().body())
                 .collect();
-            let view = ViewFrame::from_camera(&scene.camera);
-            let verdict = evaluate(meta.relation, &view, &Body::at(movable, goal), &refs).unwrap();
+            let view = scene.camera.view_frame();
+            let verdict = evaluate(meta.relation, &view, &movable.body_at(goal), &refs).unwrap();
             assert!(
                 verdict.holds,
                 "instance {} '{}': margin {}",

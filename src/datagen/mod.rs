@@ -390,7 +390,7 @@ pub fn generate_instance(cfg: &GenConfig, index: u64) -> (Result<Instance, GenEr
 /// Re-checks the goal as a trainer will read it: through the 9-D pose vector.
 fn stored_goal_is_valid(scene: &Scene, report: &pipeline::RunReport, relation: Relation) -> bool {
     use crate::physics::{check_placement, BodySpec, RealismThresholds};
-    use crate::relation::{evaluate, Body, ViewFrame};
+    use crate::relation::{evaluate, Body};
     let Ok(goal) = crate::geometry::pose_from_pose9(&pose9_from_pose(&report.goal_pose)) else {
         return false;
     };
@@ -404,12 +404,12 @@ fn stored_goal_is_valid(scene: &Scene, report: &pipeline::RunReport, relation: R
         .grounded
         .reference_ids
         .iter()
-        .filter_map(|&id| scene.object(id).map(Body::of))
+        .filter_map(|&id| scene.object(id).map(crate::scene::SceneObject::body))
         .collect();
     let holds = evaluate(
         relation,
-        &ViewFrame::from_camera(&scene.camera),
-        &Body::at(movable, goal),
+        &scene.camera.view_frame(),
+        &movable.body_at(goal),
         &refs,
     )
     .is_ok_and(|v| v.holds);

@@ -311,7 +311,7 @@ fn head_candidates<'s>(
         return Err(unknown());
     }
     if let (Some(pick), true) = (pick, candidates.len() > 1) {
-        let view = crate::relation::ViewFrame::from_camera(&scene.camera);
+        let view = scene.camera.view_frame();
         let key = |o: &&SceneObject| -> f32 {
             let xy = o.world_from_object.translation.truncate();
             match pick {

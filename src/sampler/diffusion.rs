@@ -12,7 +12,7 @@ use crate::model::sport::{SceneInputs, ScenePredictor, SportModel};
 use crate::model::text::TextEncoder;
 use crate::model::ModelError;
 use crate::physics::{collision_shape, BodySpec, Obstacles, RealismThresholds};
-use crate::relation::{self, Body, Verdict, ViewFrame};
+use crate::relation::{self, Verdict};
 use crate::scene::Scene;
 use rand::SeedableRng;
 use std::path::Path;
@@ -471,7 +471,7 @@ impl GoalSampler for DiffusionSampler {
         observer: &mut dyn SamplerObserver,
     ) -> Result<Placement, SamplerError> {
         let (movable, references) = super::movable_and_references(scene, cmd)?;
-        let view = ViewFrame::from_camera(&scene.camera);
+        let view = scene.camera.view_frame();
         let relation = cmd.parsed.relation;
         // The region is drawn for the researcher; the model never sees it.
         observer.on_region(&relation::region(
@@ -507,9 +507,8 @@ impl GoalSampler for DiffusionSampler {
         });
         observer.on_model_text(&text);
         let inputs = self.inputs(scene, &text, clouds)?;
-        let judge = |p: &Pose3| {
-            relation::evaluate(relation, &view, &Body::at(movable, *p), &references).ok()
-        };
+        let judge =
+            |p: &Pose3| relation::evaluate(relation, &view, &movable.body_at(*p), &references).ok();
         let steps = self.model.meta.schedule.steps();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
         let meta = self.model.meta.clone();
@@ -557,8 +556,7 @@ impl GoalSampler for DiffusionSampler {
             let Ok(pose) = inputs.world_from_object(&meta, v) else {
                 continue;
             };
-            let verdict =
-                relation::evaluate(relation, &view, &Body::at(movable, pose), &references)?;
+            let verdict = relation::evaluate(relation, &view, &movable.body_at(pose), &references)?;
             let (penetration_m, _) = obstacles.penetration_m(shape.as_ref(), &pose);
             drawn.push((index, pose, verdict, penetration_m));
         }

@@ -10,7 +10,7 @@
 use crate::geometry::{Pose3, Quat, Vec3};
 use crate::language::GroundedCommand;
 use crate::physics::{collision_shape, BodySpec, Obstacles, PhysicsError, RealismThresholds};
-use crate::relation::{self, Body, Region, RelationError, Verdict, ViewFrame};
+use crate::relation::{self, Body, Region, RelationError, Verdict};
 use crate::scene::Scene;
 use rand::{Rng, SeedableRng};
 
@@ -155,7 +155,7 @@ pub fn movable_and_references<'s>(
         .map(|&id| {
             scene
                 .object(id)
-                .map(Body::of)
+                .map(crate::scene::SceneObject::body)
                 .ok_or(SamplerError::MissingObject(id))
         })
         .collect::<Result<Vec<_>, _>>()?;
@@ -202,7 +202,7 @@ impl RegionSampler {
             &BodySpec::all_except(&scene.objects, movable.id),
         )?;
         let shape = collision_shape(movable.id, &movable.shape)?;
-        let view = ViewFrame::from_camera(&scene.camera);
+        let view = scene.camera.view_frame();
         let relation = cmd.parsed.relation;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
         observer.on_region(&relation::region(
@@ -224,8 +224,7 @@ impl RegionSampler {
                 Vec3::new(xy.x, xy.y, region.base_z_m() + PLACEMENT_CLEARANCE_M),
                 rotation,
             );
-            let verdict =
-                relation::evaluate(relation, &view, &Body::at(movable, pose), &references)?;
+            let verdict = relation::evaluate(relation, &view, &movable.body_at(pose), &references)?;
             let (penetration_m, _) = obstacles.penetration_m(shape.as_ref(), &pose);
             let on_table = {
                 let bb = movable.mesh.world_aabb(&pose);

@@ -9,7 +9,7 @@ use crate::geometry::{Pose3, Quat, Vec3};
 use crate::language::GroundedCommand;
 use crate::language::Role;
 use crate::physics::{collision_shape, BodySpec, Obstacles};
-use crate::relation::{self, Body, ViewFrame};
+use crate::relation;
 use crate::scene::Scene;
 use rand::{Rng, SeedableRng};
 
@@ -49,11 +49,11 @@ impl GoalSampler for RandomSampler {
             ),
             Quat::from_rotation_z(rng.random_range(-std::f32::consts::PI..std::f32::consts::PI)),
         );
-        let view = ViewFrame::from_camera(&scene.camera);
+        let view = scene.camera.view_frame();
         let verdict = relation::evaluate(
             cmd.parsed.relation,
             &view,
-            &Body::at(movable, pose),
+            &movable.body_at(pose),
             &references,
         )?;
         let obstacles = Obstacles::new(

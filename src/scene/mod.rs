@@ -82,21 +82,12 @@ impl Camera {
 
     /// The viewer's forward direction projected on the table (unit, xy): "behind" points along it.
     pub fn forward_on_table(&self) -> glamx::Vec2 {
-        forward_on_table(&self.world_from_camera)
+        crate::relation::forward_on_table(&self.world_from_camera)
     }
-}
 
-/// The forward direction on the table of a camera at `world_from_camera` (optical frame): its
-/// optical axis projected on the table, unit; looking straight down, image "up" (-y).
-pub fn forward_on_table(world_from_camera: &Pose3) -> glamx::Vec2 {
-    let f = world_from_camera.rotation * Vec3::Z;
-    let f2 = f.truncate();
-    if f2.length() < 1e-6 {
-        (world_from_camera.rotation * Vec3::NEG_Y)
-            .truncate()
-            .normalize()
-    } else {
-        f2.normalize()
+    /// The viewer's frame on the table the relations are read in.
+    pub fn view_frame(&self) -> crate::relation::ViewFrame {
+        crate::relation::ViewFrame::from_world_from_camera(&self.world_from_camera)
     }
 }
 
@@ -140,6 +131,19 @@ pub struct SceneObject {
 }
 
 impl SceneObject {
+    /// This object at its scene pose, as the relation predicates see it.
+    pub fn body(&self) -> crate::relation::Body<'_> {
+        self.body_at(self.world_from_object)
+    }
+
+    /// This object at another pose.
+    pub fn body_at(&self, world_from_object: Pose3) -> crate::relation::Body<'_> {
+        crate::relation::Body {
+            mesh: &self.mesh,
+            world_from_object,
+        }
+    }
+
     /// Extents of the object's own (unrotated) bounding box, metres.
     pub fn size_m(&self) -> Vec3 {
         self.mesh.aabb().size()
