@@ -23,27 +23,57 @@
 //! rendered by [`render`]). Frames, units and pose conventions are in [`geometry`].
 //! [`fuzzing`] holds the entry points of the fuzz targets of every reader of outside input.
 
-pub mod assets;
-pub mod bag;
-pub mod bench;
-pub mod capture;
-pub mod cloud;
-pub mod datagen;
-pub mod eval;
-pub mod fuzzing;
-pub mod geometry;
-pub mod interactive;
-pub mod language;
-pub mod model;
-pub mod physics;
-pub mod pipeline;
-pub mod relation;
-pub mod render;
-pub mod sampler;
-pub mod scene;
-pub mod segmentation;
-pub mod sim;
-pub mod table1;
-pub mod triage;
+// The parts in data-flow order, ground floor first: a module uses only those above it in this
+// list, except these upward ties (to remove; ../shared/notes/layout.md has the plan):
+// `geometry::mesh` asks `assets::registry` for asset meshes, `geometry::fit` reads
+// `scene::observed::MIN_EXTENT_M`, `scene::observed` (what a sampler sees) uses `capture` and
+// `language`, and `physics` reads the table thickness from `render`.
+
+/// Small shared helpers: atomic writes, folder locks, Ctrl-C.
 pub mod util;
+/// Frames, poses, meshes and procedural shapes.
+pub mod geometry;
+/// The object library (procedural and registry meshes, categories, splits).
+pub mod assets;
+/// The spatial relations: regions and predicates on geometry alone.
+pub mod relation;
+/// Scenes, their files (MCAP + ROS 2 + JSON) and what a robot observes of them.
+pub mod scene;
+/// Parsing and grounding instructions; an object's role in a command.
+pub mod language;
+/// Rapier worlds: settling a placement and judging its realism.
+pub mod physics;
+/// Partial point clouds of the objects, back-projected from depth.
+pub mod cloud;
+/// The RGB-D renderer of simulated scenes.
+pub mod render;
+/// Table plane, workspace and clusters of a captured frame.
+pub mod segmentation;
+/// Simulated scenes: procedural tabletops, settled and rendered.
+pub mod sim;
+/// Captured RGB-D frames to scenes.
+pub mod capture;
+/// ROS 2 bags to scenes.
+pub mod bag;
+/// The learned model: DDPM, ONNX Runtime, the text encoder, the graphs, served models.
+pub mod model;
+/// Goal-pose samplers: the diffusion model, region and random baselines.
+pub mod sampler;
+/// One placement end to end, reporting every stage to an observer.
+pub mod pipeline;
+/// Training data: physically valid placements with instructions, as shards.
+pub mod datagen;
+/// Failure triage: cases, thumbnails, the report page.
+pub mod triage;
+/// The Rerun recording: the one observer that knows Rerun.
 pub mod viz;
+/// Stepping the sampler from a terminal.
+pub mod interactive;
+/// The paper's Table 1 measured with the same pipeline.
+pub mod eval;
+/// Table 1 in the documents, from the committed reports.
+pub mod table1;
+/// The benchmarks behind README's figures.
+pub mod bench;
+/// The fuzz targets' entry points (replayed by the unit tests).
+pub mod fuzzing;
