@@ -26,54 +26,54 @@
 // The parts in data-flow order, ground floor first: a module uses only those above it in this
 // list, except these upward ties (to remove; ../shared/notes/layout.md has the plan):
 // `geometry::mesh` asks `assets::registry` for asset meshes, `geometry::fit` reads
-// `scene::observed::MIN_EXTENT_M`, `scene::observed` (what a sampler sees) uses `capture` and
-// `language`, and `physics` reads the table thickness from `render`.
+// `scene::observed::MIN_EXTENT_M`, and `scene::observed` (what a sampler sees) uses `capture`
+// and `language`.
 
-/// Small shared helpers: atomic writes, folder locks, Ctrl-C.
-pub mod util;
-/// Frames, poses, meshes and procedural shapes.
-pub mod geometry;
 /// The object library (procedural and registry meshes, categories, splits).
 pub mod assets;
-/// The spatial relations: regions and predicates on geometry alone.
-pub mod relation;
-/// Scenes, their files (MCAP + ROS 2 + JSON) and what a robot observes of them.
-pub mod scene;
-/// Parsing and grounding instructions; an object's role in a command.
-pub mod language;
-/// Rapier worlds: settling a placement and judging its realism.
-pub mod physics;
+/// ROS 2 bags to scenes.
+pub mod bag;
+/// The benchmarks behind README's figures.
+pub mod bench;
+/// Captured RGB-D frames to scenes.
+pub mod capture;
 /// Partial point clouds of the objects, back-projected from depth.
 pub mod cloud;
+/// Training data: physically valid placements with instructions, as shards.
+pub mod datagen;
+/// The paper's Table 1 measured with the same pipeline.
+pub mod eval;
+/// The fuzz targets' entry points (replayed by the unit tests).
+pub mod fuzzing;
+/// Frames, poses, meshes and procedural shapes.
+pub mod geometry;
+/// Stepping the sampler from a terminal.
+pub mod interactive;
+/// Parsing and grounding instructions; an object's role in a command.
+pub mod language;
+/// The learned model: DDPM, ONNX Runtime, the text encoder, the graphs, served models.
+pub mod model;
+/// Rapier worlds: settling a placement and judging its realism.
+pub mod physics;
+/// One placement end to end, reporting every stage to an observer.
+pub mod pipeline;
+/// The spatial relations: regions and predicates on geometry alone.
+pub mod relation;
 /// The RGB-D renderer of simulated scenes.
 pub mod render;
+/// Goal-pose samplers: the diffusion model, region and random baselines.
+pub mod sampler;
+/// Scenes, their files (MCAP + ROS 2 + JSON) and what a robot observes of them.
+pub mod scene;
 /// Table plane, workspace and clusters of a captured frame.
 pub mod segmentation;
 /// Simulated scenes: procedural tabletops, settled and rendered.
 pub mod sim;
-/// Captured RGB-D frames to scenes.
-pub mod capture;
-/// ROS 2 bags to scenes.
-pub mod bag;
-/// The learned model: DDPM, ONNX Runtime, the text encoder, the graphs, served models.
-pub mod model;
-/// Goal-pose samplers: the diffusion model, region and random baselines.
-pub mod sampler;
-/// One placement end to end, reporting every stage to an observer.
-pub mod pipeline;
-/// Training data: physically valid placements with instructions, as shards.
-pub mod datagen;
-/// Failure triage: cases, thumbnails, the report page.
-pub mod triage;
-/// The Rerun recording: the one observer that knows Rerun.
-pub mod viz;
-/// Stepping the sampler from a terminal.
-pub mod interactive;
-/// The paper's Table 1 measured with the same pipeline.
-pub mod eval;
 /// Table 1 in the documents, from the committed reports.
 pub mod table1;
-/// The benchmarks behind README's figures.
-pub mod bench;
-/// The fuzz targets' entry points (replayed by the unit tests).
-pub mod fuzzing;
+/// Failure triage: cases, thumbnails, the report page.
+pub mod triage;
+/// Small shared helpers: atomic writes, folder locks, Ctrl-C.
+pub mod util;
+/// The Rerun recording: the one observer that knows Rerun.
+pub mod viz;

@@ -4,13 +4,12 @@
 //! the convention `cloud` back-projects with.
 
 use crate::geometry::{Pose3, Vec3};
+use crate::scene::TABLE_THICKNESS_M;
 use crate::scene::{Camera, Images, SceneObject, Table};
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::{Cuboid, TriMesh};
 use std::sync::Arc;
 
-/// Table top thickness used for rendering and physics.
-pub const TABLE_THICKNESS_M: f32 = 0.04;
 const BACKGROUND_RGB: [f32; 3] = [92.0, 96.0, 104.0];
 const AMBIENT: f32 = 0.35;
 const MAX_RANGE_M: f32 = 20.0;

@@ -553,7 +553,7 @@ impl RunObserver for Recording {
             }
         }
         let [sx, sy] = scene.table.size_m;
-        let t = crate::render::TABLE_THICKNESS_M;
+        let t = crate::scene::TABLE_THICKNESS_M;
         self.log_static(
             "/world/table",
             &rerun::Boxes3D::from_centers_and_half_sizes(

@@ -2,7 +2,7 @@
 
 use super::{BodyState, SettleObserver};
 use crate::geometry::{Pose3, Shape, Vec3};
-use crate::render::TABLE_THICKNESS_M;
+use crate::scene::TABLE_THICKNESS_M;
 use crate::scene::{SceneObject, Table};
 use rapier3d::prelude::*;
 

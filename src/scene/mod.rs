@@ -110,6 +110,9 @@ pub struct Table {
     pub color_rgb: [u8; 3],
 }
 
+/// The table top's thickness (below its surface at z = 0), for rendering and physics alike.
+pub const TABLE_THICKNESS_M: f32 = 0.04;
+
 /// One object of the scene.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SceneObject {
