@@ -82,7 +82,8 @@ impl BagIndex {
         path: &str,
     ) -> Result<BagIndex, BagError> {
         let mut index = BagIndex::default();
-        for m in crate::scene::mcap_messages_from(source, file_len) {
+        // Log times only: no message's payload is copied in this pass.
+        for m in crate::scene::mcap_messages_from(source, file_len).without_payloads() {
             let m = m.map_err(|e| mcap_error(path, e))?;
             let entry = index
                 .topics
@@ -140,11 +141,6 @@ fn open(path: &std::path::Path) -> Result<(std::io::BufReader<std::fs::File>, u6
     let file = std::fs::File::open(path).map_err(io)?;
     let len = file.metadata().map_err(io)?.len();
     Ok((std::io::BufReader::new(file), len))
-}
-
-/// Whether MCAP bytes are a bag rather than a sport-viz scene file (see [`BagIndex::is_bag`]).
-pub fn is_bag(bytes: &[u8]) -> bool {
-    BagIndex::read(bytes, bytes.len() as u64, "").is_ok_and(|i| i.is_bag())
 }
 
 fn listing(topics: &[TopicInfo]) -> String {

@@ -27,6 +27,14 @@ pub fn is_url(model: &str) -> bool {
     model.starts_with("tcp://")
 }
 
+/// What a server answers: each denoising step (`diffusion`) or whole scored samples
+/// (`sampler`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServedKind {
+    Diffusion,
+    Sampler,
+}
+
 /// An array of a message: name, shape and little-endian contents.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Array {
@@ -42,8 +50,7 @@ pub struct ServedModel {
     pub metadata: BTreeMap<String, String>,
     /// The server's name for its model (shown in the recording).
     pub name: String,
-    /// `diffusion` (answers each denoising step) or `sampler` (whole scored samples).
-    pub kind: String,
+    pub kind: ServedKind,
     next_scene: u64,
     /// The network's own time over every `denoise` answer, as the server reports it
     /// (`compute_secs`), and the calls: what the transport adds is the rest of the wall time.
@@ -94,7 +101,7 @@ impl ServedModel {
             stream,
             metadata: BTreeMap::new(),
             name: String::new(),
-            kind: String::new(),
+            kind: ServedKind::Diffusion,
             next_scene: 1,
             compute_secs: 0.0,
             denoise_calls: 0,
@@ -110,13 +117,14 @@ impl ServedModel {
                 header["version"]
             )));
         }
-        served.kind = header["kind"].as_str().unwrap_or("?").to_string();
-        if !matches!(served.kind.as_str(), "diffusion" | "sampler") {
-            return Err(served.bad(format!(
+        served.kind = match header["kind"].as_str() {
+            Some("diffusion") => ServedKind::Diffusion,
+            Some("sampler") => ServedKind::Sampler,
+            other => return Err(served.bad(format!(
                 "it serves a '{}' model; this sport-viz runs kinds \"diffusion\" and \"sampler\"",
-                served.kind
-            )));
-        }
+                other.unwrap_or("?")
+            ))),
+        };
         served.metadata = header["metadata"]
             .as_object()
             .map(|m| {

@@ -292,7 +292,7 @@ impl SportModel {
             let served = super::served::ServedModel::connect(&url)?;
             // A sampler server has no schedule or widths of its own: what only a denoiser
             // needs may be left out.
-            let defaults: &[(&str, &str)] = if served.kind == "sampler" {
+            let defaults: &[(&str, &str)] = if served.kind == super::served::ServedKind::Sampler {
                 &[
                     ("sport.format", MODEL_FORMAT),
                     ("sport.format_version", MODEL_FORMAT_VERSION),
@@ -473,7 +473,7 @@ impl SportModel {
 
     /// Whether this is a served sampler (whole scored samples, no denoising steps).
     pub fn is_served_sampler(&self) -> bool {
-        matches!(&self.graphs, Graphs::Served(s) if s.kind == "sampler")
+        matches!(&self.graphs, Graphs::Served(s) if s.kind == super::served::ServedKind::Sampler)
     }
 
     /// A served sampler's `samples` samples of the noised slots (`noised_slots.len()` poses
@@ -632,14 +632,7 @@ impl SportModel {
         let o = scenes.iter().map(|s| s.0.objects()).max().unwrap_or(0);
         let mut rows = 0;
         for (inputs, _, x_t) in scenes {
-            let per = inputs.noised_slots.len();
-            if per == 0 || x_t.len() % per != 0 {
-                return Err(ModelError::Inputs(format!(
-                    "{} poses do not split into samples of {per}",
-                    x_t.len()
-                )));
-            }
-            rows += x_t.len() / per;
+            rows += samples_in(inputs, x_t)?;
         }
         if rows == 0 {
             return Ok(scenes.iter().map(|_| Vec::new()).collect());
@@ -660,11 +653,7 @@ impl SportModel {
                 cmask[r * n..r * n + ns].copy_from_slice(&enc.context_mask);
                 shape[r * o * sd..r * o * sd + os * sd].copy_from_slice(&enc.shape);
                 types[r * o..r * o + os].copy_from_slice(&inputs.object_type);
-                poses[r * o * POSE_DIM..(r * o + os) * POSE_DIM].copy_from_slice(&inputs.poses);
-                for j in 0..per {
-                    let at = (r * o + inputs.noised_slots[j]) * POSE_DIM;
-                    poses[at..at + POSE_DIM].copy_from_slice(&x_t[i * per + j]);
-                }
+                fill_pose_row(inputs, x_t, i, &mut poses[r * o * POSE_DIM..]);
             }
             row += x_t.len() / per;
         }
@@ -700,19 +689,51 @@ impl SportModel {
         let mut out = Vec::with_capacity(scenes.len());
         let mut row = 0;
         for (inputs, _, x_t) in scenes {
-            let per = inputs.noised_slots.len();
-            out.push(
-                (0..x_t.len())
-                    .map(|j| {
-                        let at = ((row + j / per) * o + inputs.noised_slots[j % per]) * POSE_DIM;
-                        std::array::from_fn(|k| data[at + k])
-                    })
-                    .collect(),
-            );
-            row += x_t.len() / per;
+            out.push(noised_eps(
+                inputs,
+                x_t.len(),
+                &data[row * o * POSE_DIM..],
+                o,
+            ));
+            row += x_t.len() / inputs.noised_slots.len();
         }
         Ok(out)
     }
+}
+
+/// How many samples `x_t` holds for one scene (`noised_slots.len()` poses each).
+fn samples_in(inputs: &SceneInputs, x_t: &[PoseVec]) -> Result<usize, ModelError> {
+    let per = inputs.noised_slots.len();
+    if per == 0 || x_t.len() % per != 0 {
+        return Err(ModelError::Inputs(format!(
+            "{} poses do not split into samples of {per}",
+            x_t.len()
+        )));
+    }
+    Ok(x_t.len() / per)
+}
+
+/// Sample `i`'s denoiser input row (from the start of `row`): every slot's fixed pose, the
+/// noised slots at that sample's x_t.
+fn fill_pose_row(inputs: &SceneInputs, x_t: &[PoseVec], i: usize, row: &mut [f32]) {
+    let per = inputs.noised_slots.len();
+    row[..inputs.poses.len()].copy_from_slice(&inputs.poses);
+    for j in 0..per {
+        let at = inputs.noised_slots[j] * POSE_DIM;
+        row[at..at + POSE_DIM].copy_from_slice(&x_t[i * per + j]);
+    }
+}
+
+/// The noised slots' predicted noise of one scene's `count` poses, from denoiser output rows of
+/// `o` slots starting at the start of `data` (the inverse of [`fill_pose_row`]).
+fn noised_eps(inputs: &SceneInputs, count: usize, data: &[f32], o: usize) -> Vec<PoseVec> {
+    let per = inputs.noised_slots.len();
+    (0..count)
+        .map(|j| {
+            let at = ((j / per) * o + inputs.noised_slots[j % per]) * POSE_DIM;
+            std::array::from_fn(|k| data[at + k])
+        })
+        .collect()
 }
 
 /// [`SportModel::denoise_scenes`] on a model server: one `denoise` call per scene (the server
@@ -724,28 +745,16 @@ fn denoise_served(
 ) -> Result<Vec<Vec<PoseVec>>, ModelError> {
     let mut out = Vec::with_capacity(scenes.len());
     for (inputs, enc, x_t) in scenes {
-        let per = inputs.noised_slots.len();
-        if per == 0 || x_t.len() % per != 0 {
-            return Err(ModelError::Inputs(format!(
-                "{} poses do not split into samples of {per}",
-                x_t.len()
-            )));
-        }
+        let b = samples_in(inputs, x_t)?;
         let id = enc.served_scene.ok_or_else(|| {
             ModelError::Inference("a scene encoded elsewhere sent to a model server".into())
         })?;
-        let (b, o) = (x_t.len() / per, inputs.objects());
-        let mut poses = Vec::with_capacity(b * o * POSE_DIM);
-        let mut types = Vec::with_capacity(b * o);
+        let o = inputs.objects();
+        let mut poses = vec![0f32; b * o * POSE_DIM];
         for i in 0..b {
-            let start = poses.len();
-            poses.extend_from_slice(&inputs.poses);
-            types.extend_from_slice(&inputs.object_type);
-            for j in 0..per {
-                let at = start + inputs.noised_slots[j] * POSE_DIM;
-                poses[at..at + POSE_DIM].copy_from_slice(&x_t[i * per + j]);
-            }
+            fill_pose_row(inputs, x_t, i, &mut poses[i * o * POSE_DIM..]);
         }
+        let types = inputs.object_type.repeat(b);
         let eps = served.denoise(id, &types, &poses, &vec![t as i64; b], (b, o))?;
         if eps.iter().any(|v| !v.is_finite()) {
             return Err(ModelError::NonFinite {
@@ -754,14 +763,7 @@ fn denoise_served(
                 at: format!(" at diffusion step {t}"),
             });
         }
-        out.push(
-            (0..x_t.len())
-                .map(|j| {
-                    let at = ((j / per) * o + inputs.noised_slots[j % per]) * POSE_DIM;
-                    std::array::from_fn(|k| eps[at + k])
-                })
-                .collect(),
-        );
+        out.push(noised_eps(inputs, x_t.len(), &eps, o));
     }
     Ok(out)
 }

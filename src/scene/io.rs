@@ -284,6 +284,7 @@ pub fn mcap_messages_from<R: std::io::Read>(source: R, file_len: u64) -> McapMes
             ),
         ),
         channels: Default::default(),
+        payloads: true,
         done: false,
     }
 }
@@ -293,7 +294,19 @@ pub struct McapMessages<R> {
     source: R,
     reader: mcap::sans_io::LinearReader,
     channels: mcap::read::ChannelAccumulator<'static>,
+    /// Whether messages carry their data (a pass that needs only topics and times skips the
+    /// copy of every payload).
+    payloads: bool,
     done: bool,
+}
+
+impl<R> McapMessages<R> {
+    /// The same messages with empty `data`: for a pass over a large file that needs only each
+    /// message's channel and times.
+    pub fn without_payloads(mut self) -> Self {
+        self.payloads = false;
+        self
+    }
 }
 
 /// Whether every length-prefixed string and byte field of a schema or channel record fits in
@@ -400,7 +413,11 @@ impl<R: std::io::Read> Iterator for McapMessages<R> {
                                     sequence: header.sequence,
                                     log_time: header.log_time,
                                     publish_time: header.publish_time,
-                                    data: std::borrow::Cow::Owned(data.into_owned()),
+                                    data: if self.payloads {
+                                        std::borrow::Cow::Owned(data.into_owned())
+                                    } else {
+                                        std::borrow::Cow::Borrowed(&[])
+                                    },
                                 }),
                                 None => {
                                     self.done = true;

@@ -14,7 +14,7 @@ Each connection is served by its own thread (`sport-viz eval --threads N` opens 
 `--kind sampler` serves the same checkpoint as a sampler instead (what a one-shot regressor or
 a sample-and-score method would be): one `sample` call returns K whole samples, each with a
 score, and sport-viz records the candidates with their scores but no denoising steps. Here the
-sampler is the PyTorch DDPM loop and a sample's score is how clean the model finds it (minus the
+sampler is the training package's DDPM (`model.sample`) and a sample's score is how clean the model finds it (minus the
 norm of its noise prediction at t = 1).
 
 `--fault` makes it misbehave on purpose, for the tests: wrong-shape, nan, slow, disconnect.
@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from .export import load_checkpoint, metadata
+from .model import denormalise_poses, normalise_poses, sample
 
 PROTOCOL = "sport-viz-model"
 VERSION = 1
@@ -97,13 +98,13 @@ class Handler(socketserver.BaseRequestHandler):
                     with torch.no_grad():
                         context, cmask, shape = model.encoder(t["text_hidden"], t["text_mask"], t["clouds"],
                                                               t["object_type"], t["camera_pose"])
-                    scenes[header["scene"]] = (context, cmask, shape)
+                    scenes[header["scene"]] = (context, cmask, shape, t)
                     while len(scenes) > 64:  # bounded: the oldest scenes go
                         scenes.pop(next(iter(scenes)))
                     write_message(sock, {"type": "encoded", "scene": header["scene"],
                                          "context_len": int(context.shape[1])})
                 elif kind == "denoise":
-                    context, cmask, shape = scenes[header["scene"]]
+                    context, cmask, shape, _ = scenes[header["scene"]]
                     types = torch.from_numpy(arrays["object_type"].copy())
                     poses = torch.from_numpy(arrays["poses"].copy())
                     t = torch.from_numpy(arrays["t"].copy())
@@ -142,25 +143,24 @@ class Handler(socketserver.BaseRequestHandler):
 
 
 @torch.no_grad()
-def sample_scene(model, encoded, arrays, k, seed):
-    """K DDPM samples of the noised slots (Algorithm 1 in the normalised model frame the
-    client sends), each scored by how clean the model finds it."""
-    context, cmask, shape = encoded
+def sample_scene(model, scene, arrays, k, seed):
+    """K samples of the noised slots by the training package's own Algorithm 1
+    (`model.sample`, the sampler the Rust one is pinned to), returned in the normalised model
+    frame the client sent, each scored by how clean the model finds it."""
+    context, cmask, shape, encoder_inputs = scene
+    scale = model.cfg.translation_scale_m
     types = torch.from_numpy(arrays["object_type"].copy()).expand(k, -1)
-    fixed = torch.from_numpy(arrays["poses"].copy()).expand(k, -1, -1)
+    fixed = denormalise_poses(torch.from_numpy(arrays["poses"].copy()), scale).expand(k, -1, -1)
     noised_slots = torch.from_numpy(arrays["noised"].copy())
     noised = torch.zeros(types.shape, dtype=torch.bool)
     noised[:, noised_slots] = True
+    inputs = {name: v.expand(k, *v.shape[1:]) for name, v in encoder_inputs.items()}
+    inputs["object_type"], inputs["poses"] = types, fixed
     g = torch.Generator().manual_seed(seed)
-    x = torch.where(noised[..., None], torch.randn(fixed.shape, generator=g), fixed)
+    noise_init = torch.randn(fixed.shape, generator=g)
+    noise_steps = torch.randn((model.cfg.steps, *fixed.shape), generator=g)
+    x = normalise_poses(sample(model, inputs, noise_init, noise_steps, noised)[-1], scale)
     ctx, cm, sh = context.expand(k, -1, -1), cmask.expand(k, -1), shape.expand(k, -1, -1)
-    for t in range(model.cfg.steps, 0, -1):
-        eps = model.predict_eps(ctx, cm, sh, types, x, torch.full((k,), t, dtype=torch.int64)).to(torch.float64)
-        a, ab = 1.0 - model.betas[t - 1], model.alpha_bars[t - 1]
-        x_new = (x.to(torch.float64) - (1.0 - a) / (1.0 - ab).sqrt() * eps) / a.sqrt()
-        if t > 1:
-            x_new = x_new + model.betas[t - 1].sqrt() * torch.randn(fixed.shape, generator=g, dtype=torch.float64)
-        x = torch.where(noised[..., None], x_new.to(torch.float32), fixed)
     eps = model.predict_eps(ctx, cm, sh, types, x, torch.ones(k, dtype=torch.int64))
     scores = -eps[:, noised_slots].flatten(1).norm(dim=1)
     return x[:, noised_slots].numpy().astype(np.float32), scores.numpy().astype(np.float32)
