@@ -25,7 +25,7 @@ impl Dim {
             Dim::Batch => "batch".into(),
             Dim::Dynamic(name) => (*name).into(),
             Dim::Fixed(n) => n.to_string(),
-            Dim::Meta(key) => format!("{key}"),
+            Dim::Meta(key) => (*key).into(),
         }
     }
 }
