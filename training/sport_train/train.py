@@ -260,7 +260,7 @@ def main(argv=None):
         bar = tqdm(total=args.steps, initial=step, desc="training", unit="step")
     running, running_relation, running_physics = [], [], []
     while step < args.steps:
-        if args.minutes is not None and time.time() - started > args.minutes * 60:
+        if args.minutes is not None and out_of_time(time.time() - started > args.minutes * 60, world, device):
             break
         idx = rng.choice(train_idx, size=min(args.batch, len(train_idx)), replace=False)
         batch = with_text(data.batch(idx, device), text_encoder)
@@ -312,8 +312,21 @@ def main(argv=None):
     if log:
         log.close()
     if world > 1:
+        # Rank 0 validates and saves after the last step while the others are already done: a rank
+        # that tore gloo down first aborted ("terminate called without an active exception").
+        torch.distributed.barrier()
         torch.distributed.destroy_process_group()
     return step
+
+
+def out_of_time(mine, world, device):
+    """Whether any rank ran out of --minutes: all ranks stop at the same step, or the one still
+    training would wait forever in its next all_reduce."""
+    if world == 1:
+        return mine
+    flag = torch.tensor([1.0 if mine else 0.0], device=device)
+    torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)
+    return bool(flag.item() > 0)
 
 
 if __name__ == "__main__":
