@@ -4,11 +4,11 @@
 use crate::geometry::Pose3;
 use crate::language;
 use crate::physics::{check_placement, BodySpec, RealismThresholds};
-use crate::render::Renderer;
 use crate::sampler::RegionSampler;
 use crate::scene::Scene;
+use crate::sim::render::Renderer;
 use crate::sim::{self, SceneConfig};
-use indicatif::{ProgressBar, ProgressStyle};
+use crate::util::Progress;
 use std::time::Instant;
 
 /// One prepared realism check: a scene and a placement that passed the region sampler.
@@ -16,16 +16,6 @@ struct Job {
     scene: Scene,
     movable_id: u16,
     pose: Pose3,
-}
-
-fn bar(len: u64, what: &str) -> ProgressBar {
-    let pb = ProgressBar::new(len);
-    pb.set_style(
-        ProgressStyle::with_template("{msg:>18} [{bar:30}] {pos}/{len} {elapsed}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    pb.set_message(what.to_string());
-    pb
 }
 
 fn run_job(job: &Job, thresholds: &RealismThresholds) -> bool {
@@ -82,9 +72,14 @@ impl std::fmt::Display for BenchReport {
 }
 
 /// Runs the benchmark on `scenes` generated scenes, `checks` realism checks per pass.
-pub fn run(scenes: usize, checks: usize, threads: usize) -> Result<BenchReport, String> {
+pub fn run(
+    scenes: usize,
+    checks: usize,
+    threads: usize,
+    progress: &dyn Progress,
+) -> Result<BenchReport, String> {
     let thresholds = RealismThresholds::default();
-    let pb = bar(scenes as u64, "preparing scenes");
+    progress.start("preparing scenes", scenes as u64);
     let mut jobs = Vec::new();
     let mut render_secs = 0.0;
     let mut size = (0, 0);
@@ -113,25 +108,25 @@ pub fn run(scenes: usize, checks: usize, threads: usize) -> Result<BenchReport, 
                 }
             }
         }
-        pb.inc(1);
+        progress.advance(1);
     }
-    pb.finish_and_clear();
+    progress.finish();
     if jobs.is_empty() {
         return Err("no placements to check: the region sampler found none".into());
     }
     let pick = |i: usize| &jobs[i % jobs.len()];
 
-    let pb = bar(checks as u64, "1 thread");
+    progress.start("1 thread", checks as u64);
     let t = Instant::now();
     let mut realistic = 0usize;
     for i in 0..checks {
         realistic += run_job(pick(i), &thresholds) as usize;
-        pb.inc(1);
+        progress.advance(1);
     }
     let single = checks as f64 / t.elapsed().as_secs_f64();
-    pb.finish_and_clear();
+    progress.finish();
 
-    let pb = bar(checks as u64, &format!("{threads} threads"));
+    progress.start(&format!("{threads} threads"), checks as u64);
     let next = std::sync::atomic::AtomicUsize::new(0);
     let t = Instant::now();
     crossbeam::scope(|s| {
@@ -142,13 +137,13 @@ pub fn run(scenes: usize, checks: usize, threads: usize) -> Result<BenchReport, 
                     break;
                 }
                 run_job(pick(i), &thresholds);
-                pb.inc(1);
+                progress.advance(1);
             });
         }
     })
     .map_err(|_| "a benchmark thread panicked".to_string())?;
     let parallel = checks as f64 / t.elapsed().as_secs_f64();
-    pb.finish_and_clear();
+    progress.finish();
 
     Ok(BenchReport {
         render_width: size.0,
@@ -175,7 +170,7 @@ struct WorkloadJob {
 #[derive(serde::Serialize)]
 struct WorkloadObject {
     id: u16,
-    shape: crate::geometry::Shape,
+    shape: crate::assets::Shape,
     start: crate::geometry::PoseJson,
 }
 
@@ -250,6 +245,7 @@ impl std::fmt::Display for GenBenchReport {
 pub fn run_generation(
     n: usize,
     python: Option<(&std::path::Path, &std::path::Path)>,
+    progress: &dyn Progress,
 ) -> Result<GenBenchReport, String> {
     use crate::datagen::{self, GenConfig};
     use crate::geometry::{pose_to_xyzw, Vec3};
@@ -257,7 +253,7 @@ pub fn run_generation(
         seed: 4242,
         ..Default::default()
     };
-    let pb = bar(n as u64, "generating");
+    progress.start("generating", n as u64);
     let t = Instant::now();
     let mut instances = Vec::with_capacity(n);
     for i in 0..n as u64 {
@@ -266,10 +262,10 @@ pub fn run_generation(
                 .0
                 .map_err(|e| e.to_string())?,
         );
-        pb.inc(1);
+        progress.advance(1);
     }
     let full = n as f64 / t.elapsed().as_secs_f64();
-    pb.finish_and_clear();
+    progress.finish();
 
     // The workload: from the settled poses lifted 5 mm (as objects are dropped), settle,
     // render depth and mask, then the settle check of the goal placement.
@@ -332,7 +328,7 @@ pub fn run_generation(
                         id: o.id,
                         // Both engines simulate the same collision shapes (library meshes' proxies).
                         shape: match &o.shape {
-                            crate::geometry::Shape::Asset { asset_id } => {
+                            crate::assets::Shape::Asset { asset_id } => {
                                 crate::assets::registry::find(asset_id)
                                     .map(|a| a.proxy.clone())
                                     .unwrap_or_else(|| o.shape.clone())
@@ -739,6 +735,7 @@ pub fn diffusion_latency(
     model_dir: &std::path::Path,
     repeats: usize,
     batches: &[usize],
+    progress: &dyn Progress,
 ) -> Result<DiffusionBenchReport, String> {
     use crate::model::ddpm::{sample_with_noise, RngNoise};
     use crate::model::sport::ScenePredictor;
@@ -759,7 +756,7 @@ pub fn diffusion_latency(
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
     let (mut text, mut enc, mut full) = (vec![], vec![], vec![]);
-    let pb = bar((repeats * (1 + batches.len())) as u64, "diffusion");
+    progress.start("diffusion", (repeats * (1 + batches.len())) as u64);
     for _ in 0..repeats {
         let t0 = Instant::now();
         let _ = s.text.encode_uncached(command).map_err(|e| e.to_string())?;
@@ -775,7 +772,7 @@ pub fn diffusion_latency(
         sample_with_noise(&schedule, &mut p, 1, &mut RngNoise(&mut rng), &mut ())
             .map_err(|e| e.to_string())?;
         full.push(ms(t0));
-        pb.inc(1);
+        progress.advance(1);
     }
     // The text encoder back to back (its weights stay in the CPU caches), to show what a
     // figure measured that way leaves out: inside a placement it runs after other work.
@@ -804,7 +801,7 @@ pub fn diffusion_latency(
         let mut times = vec![];
         for _ in 0..repeats {
             times.push(timed_sample(&mut s, &inputs, command, b, None, &mut rng)?);
-            pb.inc(1);
+            progress.advance(1);
         }
         let m = median(times);
         rows.push((b, m, b as f64 / (m / 1e3)));
@@ -892,10 +889,10 @@ pub fn diffusion_latency(
                 s.set_seed(r as u64);
                 let t0 = Instant::now();
                 // As the pipeline does: the sampler works on the observed scene.
-                let observed = crate::scene::observed::observed_scene(
+                let observed = crate::cloud::observed::observed_scene(
                     &scene,
                     &clouds,
-                    crate::scene::observed::ObjectFrames::Observed,
+                    crate::cloud::observed::ObjectFrames::Observed,
                 );
                 s.sample(&observed, command, &grounded, &clouds, &mut ())
                     .map_err(|e| e.to_string())?;
@@ -945,7 +942,7 @@ pub fn diffusion_latency(
             }
         })
         .collect();
-    pb.finish_and_clear();
+    progress.finish();
     Ok(DiffusionBenchReport {
         placements,
         fast,

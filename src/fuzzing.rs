@@ -179,20 +179,20 @@ pub fn bag(data: &[u8]) {
     let at_secs = (mode & 2 != 0).then(|| c.byte() as f64 / 16.0);
     let frames = 1 + (c.byte() % 4) as usize;
     let choice = if mode & 4 != 0 {
-        crate::bag::TopicChoice {
+        crate::capture::bag::TopicChoice {
             color: Some(String::from_utf8_lossy(c.slice(40)).into_owned()),
             depth: None,
             info: None,
         }
     } else {
-        crate::bag::TopicChoice::default()
+        crate::capture::bag::TopicChoice::default()
     };
     let bytes = if mode % 2 == 1 {
         c.rest().to_vec()
     } else {
         structured_mcap(&mut c)
     };
-    let _ = crate::bag::scene_from_bag(&bytes, "fuzz.mcap", &choice, at_secs, frames);
+    let _ = crate::capture::bag::scene_from_bag(&bytes, "fuzz.mcap", &choice, at_secs, frames);
 }
 
 /// The RGB-D readers (PNG/JPEG colour, PNG/npy depth, JSON/YAML intrinsics, masks and labels),
@@ -380,8 +380,8 @@ mod tests {
         let far: Vec<[f32; 2]> = (0..2000)
             .map(|i| [(i % 40) as f32 * 2.0, (i / 40) as f32 * 2.0])
             .collect();
-        if let Some(w) = crate::segmentation::Workspace::from_inliers(&far) {
-            assert!(w.cols <= crate::segmentation::MAX_WORKSPACE_CELLS);
+        if let Some(w) = crate::capture::segmentation::Workspace::from_inliers(&far) {
+            assert!(w.cols <= crate::capture::segmentation::MAX_WORKSPACE_CELLS);
         }
     }
 

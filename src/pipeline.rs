@@ -41,21 +41,47 @@ impl SamplerKind {
             SamplerKind::Random => "random",
         }
     }
+}
 
-    /// The one place a sampler is made from its kind (the CLI and evaluation both call this):
-    /// `model_dir` and `diffusion` matter only to the diffusion sampler (checked against the
-    /// model: a bad `--samples` or `--steps` is an error here).
-    pub fn build(
-        self,
-        model_dir: &std::path::Path,
-        diffusion: crate::sampler::diffusion::DiffusionOptions,
-        seed: u64,
-    ) -> Result<Box<dyn GoalSampler>, crate::model::ModelError> {
-        Ok(match self {
+/// What makes a goal-pose sampler, all but its seed: the one sampler factory ([`Self::build`]),
+/// used by the CLI, the pipeline, evaluation, data generation and the model check.
+#[derive(Debug, Clone)]
+pub struct SamplerSpec {
+    pub kind: SamplerKind,
+    /// The model folder or `tcp://` URL (the diffusion sampler only).
+    pub model_dir: std::path::PathBuf,
+    /// The diffusion sampler's options (the diffusion sampler only).
+    pub diffusion: crate::sampler::diffusion::DiffusionOptions,
+}
+
+impl SamplerSpec {
+    /// A sampler of `kind` with the committed model and default options.
+    pub fn new(kind: SamplerKind) -> Self {
+        SamplerSpec {
+            kind,
+            model_dir: crate::model::sport::default_model_dir(),
+            diffusion: Default::default(),
+        }
+    }
+
+    pub fn model_dir(mut self, dir: impl Into<std::path::PathBuf>) -> Self {
+        self.model_dir = dir.into();
+        self
+    }
+
+    pub fn diffusion(mut self, options: crate::sampler::diffusion::DiffusionOptions) -> Self {
+        self.diffusion = options;
+        self
+    }
+
+    /// The sampler, seeded. The diffusion sampler loads its model here and checks the options
+    /// against it (a bad `--samples` or `--steps` is an error here, not mid-run).
+    pub fn build(&self, seed: u64) -> Result<Box<dyn GoalSampler>, crate::model::ModelError> {
+        Ok(match self.kind {
             SamplerKind::Diffusion => Box::new(
-                crate::sampler::diffusion::DiffusionSampler::load(model_dir)?
+                crate::sampler::diffusion::DiffusionSampler::load(&self.model_dir)?
                     .seed(seed)
-                    .options(diffusion)?,
+                    .options(self.diffusion)?,
             ),
             SamplerKind::Region => Box::new(RegionSampler::default().seed(seed)),
             SamplerKind::Random => Box::new(RandomSampler { seed }),
@@ -66,7 +92,7 @@ impl SamplerKind {
 /// Which scene a sampler works on (its physics guidance, selection and region).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum SamplingGeometry {
-    /// The observed scene ([`crate::scene::observed`]): hulls of the segmented clouds. What a
+    /// The observed scene ([`crate::cloud::observed`]): hulls of the segmented clouds. What a
     /// robot has; the default everywhere a placement is predicted.
     #[default]
     Observed,
@@ -92,7 +118,7 @@ pub struct RunOptions {
     pub thresholds: RealismThresholds,
     pub geometry: SamplingGeometry,
     /// With [`SamplingGeometry::Observed`]: where the observed objects' frames come from.
-    pub frames: crate::scene::observed::ObjectFrames,
+    pub frames: crate::cloud::observed::ObjectFrames,
 }
 
 impl Default for RunOptions {
@@ -103,7 +129,7 @@ impl Default for RunOptions {
             points_per_object: cloud::DEFAULT_POINTS_PER_OBJECT,
             thresholds: RealismThresholds::default(),
             geometry: SamplingGeometry::Observed,
-            frames: crate::scene::observed::ObjectFrames::Observed,
+            frames: crate::cloud::observed::ObjectFrames::Observed,
         }
     }
 }
@@ -183,26 +209,15 @@ pub fn run(
     opts: &RunOptions,
     observer: &mut dyn RunObserver,
 ) -> Result<RunReport, RunError> {
-    match opts.sampler {
-        SamplerKind::Region => run_with(
-            scene,
-            command,
-            opts,
-            &mut RegionSampler::default().seed(opts.seed),
-            observer,
-        ),
-        SamplerKind::Random => run_with(
-            scene,
-            command,
-            opts,
-            &mut RandomSampler { seed: opts.seed },
-            observer,
-        ),
-        SamplerKind::Diffusion => {
-            observer.on_scene(scene);
-            observer.on_error(&RunError::NeedsModel);
-            Err(RunError::NeedsModel)
-        }
+    if opts.sampler == SamplerKind::Diffusion {
+        observer.on_scene(scene);
+        observer.on_error(&RunError::NeedsModel);
+        return Err(RunError::NeedsModel);
+    }
+    // A baseline needs no model, so building it cannot fail.
+    match SamplerSpec::new(opts.sampler).build(opts.seed) {
+        Ok(mut sampler) => run_with(scene, command, opts, sampler.as_mut(), observer),
+        Err(_) => Err(RunError::NeedsModel),
     }
 }
 
@@ -270,7 +285,7 @@ fn run_stages(
     let observed;
     let sampling_scene = match opts.geometry {
         SamplingGeometry::Observed => {
-            observed = crate::scene::observed::observed_scene(scene, &with_roles, opts.frames);
+            observed = crate::cloud::observed::observed_scene(scene, &with_roles, opts.frames);
             observer.on_observed_scene(&observed);
             &observed
         }

@@ -78,6 +78,13 @@ fn civil_date(days: i64) -> String {
     format!("{y:04}-{m:02}-{d:02}")
 }
 
+/// A standard normal sample (Box–Muller; `rand` alone, so seeds stay portable).
+pub fn standard_normal(rng: &mut impl rand::Rng) -> f32 {
+    let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
+    let u2: f64 = rng.random();
+    ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+}
+
 #[cfg(test)]
 mod date_tests {
     #[test]
@@ -188,3 +195,16 @@ pub mod interrupt {
         REQUESTED.load(Ordering::Relaxed)
     }
 }
+
+/// How long work reports how far it got: the binary draws a progress bar from it, tests and
+/// library callers pass `&()`. Kept here so no library module needs a terminal crate.
+pub trait Progress: Sync {
+    /// A stage of `len` units named `what` begins.
+    fn start(&self, _what: &str, _len: u64) {}
+    /// `n` more units of the stage are done.
+    fn advance(&self, _n: u64) {}
+    /// The stage is over (its bar can go).
+    fn finish(&self) {}
+}
+
+impl Progress for () {}

@@ -110,15 +110,7 @@ fn test_split_instances_use_only_unseen_objects() {
         per_shard: 6,
         ..Default::default()
     };
-    sport_viz::datagen::run(
-        &cfg,
-        6,
-        dir.path(),
-        (0, 1),
-        2,
-        &indicatif::ProgressBar::hidden(),
-    )
-    .unwrap();
+    sport_viz::datagen::run(&cfg, 6, dir.path(), (0, 1), 2, &()).unwrap();
     let test_ids: Vec<&str> = assets::library(Split::Test)
         .unwrap()
         .iter()

@@ -77,8 +77,7 @@ fn capture(dir: &Path, seed: u64) -> Scene {
             let mm = if !d.is_finite() || rng.random::<f32>() < 0.03 {
                 0 // invalid: no return, or a dropout
             } else {
-                ((d + 0.002 * sport_viz::model::ddpm::standard_normal(&mut rng)) * 1000.0).round()
-                    as u16
+                ((d + 0.002 * sport_viz::util::standard_normal(&mut rng)) * 1000.0).round() as u16
             };
             mm.to_be_bytes()
         })
@@ -672,7 +671,7 @@ fn cluttered_frame_object_extents_are_within_a_centimetre_of_the_truth() {
                 .0;
             let off_face =
                 (yaw.rem_euclid(std::f32::consts::FRAC_PI_2) - std::f32::consts::FRAC_PI_4).abs();
-            let boxy = matches!(t.shape, sport_viz::geometry::Shape::Box { .. })
+            let boxy = matches!(t.shape, sport_viz::assets::Shape::Box { .. })
                 && off_face > std::f32::consts::FRAC_PI_4 - 10f32.to_radians();
             let err = have - want;
             worst = [
@@ -817,7 +816,7 @@ fn import_rendered(objects: &[sport_viz::scene::SceneObject]) -> (Scene, Capture
             .image_size(640, 480),
     )
     .unwrap();
-    let img = sport_viz::render::Renderer::new(&base.table, objects)
+    let img = sport_viz::sim::render::Renderer::new(&base.table, objects)
         .unwrap()
         .render(&base.camera);
     scene_from_frame(
@@ -862,7 +861,7 @@ fn touching_objects_of_two_colours_are_split_and_the_split_is_reported() {
             "box",
             &[],
             color,
-            sport_viz::geometry::Shape::Box {
+            sport_viz::assets::Shape::Box {
                 size_m: [0.06, 0.06, 0.06],
             },
             x,
@@ -903,10 +902,10 @@ fn touching_objects_of_two_colours_are_split_and_the_split_is_reported() {
 #[test]
 fn touching_objects_of_one_colour_are_split_at_the_waist_of_their_footprint() {
     let obj =
-        |id: u16, label: &str, shape: sport_viz::geometry::Shape, color: &str, x: f32, y: f32| {
+        |id: u16, label: &str, shape: sport_viz::assets::Shape, color: &str, x: f32, y: f32| {
             common::object(id, label, &[], color, shape, x, y)
         };
-    let can = |r: f32| sport_viz::geometry::Shape::Cylinder {
+    let can = |r: f32| sport_viz::assets::Shape::Cylinder {
         radius_m: r,
         height_m: 0.1,
     };
@@ -916,7 +915,7 @@ fn touching_objects_of_one_colour_are_split_at_the_waist_of_their_footprint() {
         obj(
             3,
             "bowl",
-            sport_viz::geometry::Shape::Bowl {
+            sport_viz::assets::Shape::Bowl {
                 radius_m: 0.08,
                 height_m: 0.05,
             },
@@ -927,7 +926,7 @@ fn touching_objects_of_one_colour_are_split_at_the_waist_of_their_footprint() {
         obj(
             4,
             "mug",
-            sport_viz::geometry::Shape::Cup {
+            sport_viz::assets::Shape::Cup {
                 radius_m: 0.04,
                 height_m: 0.09,
             },
@@ -993,7 +992,8 @@ fn static_obstacles_round_trip_through_the_scene_file_and_cannot_be_moved() {
 // ---- Captured objects settle as the real ones would (issue: a captured cube tipped 15° and
 // sank into the table in the settle, and a 5.8 cm cube was measured 8 cm). ----
 
-use sport_viz::geometry::{Pose3, Shape};
+use sport_viz::assets::Shape;
+use sport_viz::geometry::Pose3;
 use sport_viz::physics::{check_placement, BodySpec, RealismThresholds};
 
 /// The fitted size of a captured object: footprint sides (smaller first) and height.
@@ -1002,7 +1002,7 @@ fn fitted_size(o: &sport_viz::scene::SceneObject) -> [f32; 3] {
         return [2.0 * radius_m, 2.0 * radius_m, height_m];
     }
     let xy: Vec<[f32; 2]> = o.mesh.vertices.iter().map(|v| [v.x, v.y]).collect();
-    let r = sport_viz::capture::min_area_rectangle(&xy);
+    let r = sport_viz::geometry::min_area_rectangle(&xy);
     let side = |a: [f32; 2], b: [f32; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
     let (a, b) = (side(r[0], r[1]), side(r[1], r[2]));
     let h = o.mesh.vertices.iter().map(|v| v.z).fold(0.0, f32::max);
@@ -1168,7 +1168,7 @@ fn sensor_frame(
         size_m: [1.6, 1.2],
         color_rgb: [180, 150, 110],
     };
-    let img = sport_viz::render::Renderer::new(&table, std::slice::from_ref(object))
+    let img = sport_viz::sim::render::Renderer::new(&table, std::slice::from_ref(object))
         .unwrap()
         .render(&camera);
     let mut depth = img.depth_m.clone();
@@ -1266,7 +1266,7 @@ fn captured_box_and_cylinder_sizes_are_within_5_mm_at_kinect_noise() {
         if let Some(points) = report.clusters.iter().find(|c| c.kept && !c.fixed) {
             let frame = Pose3::from_translation(g.world_from_object.translation);
             if let Some(old) =
-                sport_viz::scene::observed::hull_from_cloud(&frame, &points.points_world_m, true)
+                sport_viz::cloud::observed::hull_from_cloud(&frame, &points.points_world_m, true)
             {
                 let mut o = g.clone();
                 o.mesh = old.to_mesh().unwrap();
@@ -1301,7 +1301,7 @@ fn captured_box_and_cylinder_sizes_are_within_5_mm_at_kinect_noise() {
 /// better one on these frames.
 #[test]
 fn completing_the_unseen_back_mirror_against_extrusion() {
-    use sport_viz::geometry::fit::{completed_hull, Completion};
+    use sport_viz::cloud::fit::{completed_hull, Completion};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(77);
     let rules = [Completion::Mirror, Completion::Extrude, Completion::Auto];
     let mut errors = [0.0f32; 3];

@@ -18,7 +18,7 @@ fn cfg(seed: u64) -> GenConfig {
 }
 
 fn gen(cfg: &GenConfig, n: u64, dir: &Path, part: (usize, usize)) -> datagen::GenSummary {
-    datagen::run(cfg, n, dir, part, 2, &indicatif::ProgressBar::hidden()).unwrap()
+    datagen::run(cfg, n, dir, part, 2, &()).unwrap()
 }
 
 /// The shard files of a dataset folder (a trainer may have left its text cache beside them).

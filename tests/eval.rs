@@ -191,9 +191,9 @@ fn triage_writes_one_recording_a_report_and_a_summary() {
             .map(|c| [c[0], c[1], c[2]])
             .collect();
         let has = |rgb: [u8; 3]| px.contains(&rgb);
-        if has(sport_viz::triage::REGION_RGB)
-            && has(sport_viz::triage::GOAL_RGB)
-            && has(sport_viz::triage::TRUTH_RGB)
+        if has(sport_viz::viz::report::REGION_RGB)
+            && has(sport_viz::viz::report::GOAL_RGB)
+            && has(sport_viz::viz::report::TRUTH_RGB)
         {
             complete += 1;
         }

@@ -206,7 +206,7 @@ fn density_image_peaks_where_the_samples_are() {
         sport_viz::geometry::Vec3::new(0.1, 0.1, 0.0),
     ];
     let samples = vec![([0.05, 0.05, 0.0], true); 5];
-    let img = sport_viz::triage::density_image(&scene, 1, &region, &samples, 200, 0.02);
+    let img = sport_viz::viz::report::density_image(&scene, 1, &region, &samples, 200, 0.02);
     let redness = |p: [u8; 3]| p[0] as i32 - p[1] as i32;
     let at = |x: f32, y: f32| {
         let (mut best, mut d) = (0, f32::INFINITY);
@@ -223,7 +223,7 @@ fn density_image_peaks_where_the_samples_are() {
         img.pixels[best]
     };
     assert!(redness(at(0.07, 0.05)) > redness(at(-0.25, -0.2)) + 60);
-    assert!(img.pixels.contains(&sport_viz::triage::REGION_RGB));
+    assert!(img.pixels.contains(&sport_viz::viz::report::REGION_RGB));
 }
 
 #[test]
@@ -535,7 +535,7 @@ fn interactive_mode_steps_prints_and_resamples() {
     .unwrap();
     let script = "n\np\nt 150\nbogus\ns 9\nq\n";
     let mut out = Vec::new();
-    let results = sport_viz::interactive::run(
+    let results = sport_viz::viz::interactive::run(
         &scene,
         DEMO_CMD,
         &RunOptions::default(),
@@ -866,7 +866,7 @@ fn an_unobserved_run_places_exactly_where_an_observed_one_does() {
 /// run (the figures README quotes); fewer steps must be faster whatever else runs beside it.
 #[test]
 fn diffusion_bench_times_every_sampler_row_with_each_solver() {
-    let report = sport_viz::bench::diffusion_latency(&default_model_dir(), 1, &[]).unwrap();
+    let report = sport_viz::bench::diffusion_latency(&default_model_dir(), 1, &[], &()).unwrap();
     assert_eq!(report.placements.len(), 4, "{report}");
     assert_eq!(report.fast.len(), sport_viz::bench::FAST_SOLVERS.len());
     for p in &report.placements {

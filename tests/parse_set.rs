@@ -5,7 +5,7 @@
 
 use crate::common;
 
-use sport_viz::geometry::Shape;
+use sport_viz::assets::Shape;
 use sport_viz::language::{ground, LanguageError};
 use sport_viz::scene::Scene;
 

@@ -245,8 +245,8 @@ fn pose_accuracy_is_judged_after_the_settle_not_at_the_sampled_pose() {
 /// the simulator's objects. The goal found in an observed frame is applied to the real object.
 #[test]
 fn samplers_see_the_observed_scene_not_the_true_shapes() {
+    use sport_viz::cloud::observed::ObjectFrames;
     use sport_viz::pipeline::{run_grounded, SamplingGeometry};
-    use sport_viz::scene::observed::ObjectFrames;
     let scene = generate(
         &SceneConfig::default()
             .seed(4)
@@ -285,7 +285,7 @@ fn samplers_see_the_observed_scene_not_the_true_shapes() {
             match geometry {
                 SamplingGeometry::Observed => {
                     assert!(s.asset_id.starts_with("observed/"), "{}", s.asset_id);
-                    assert!(matches!(s.shape, sport_viz::geometry::Shape::Mesh { .. }));
+                    assert!(matches!(s.shape, sport_viz::assets::Shape::Mesh { .. }));
                     assert_ne!(s.shape, t.shape);
                     // The hull of what the camera saw is no larger than the object, give or
                     // take the base it is extended down to.

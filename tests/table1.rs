@@ -6,7 +6,7 @@ use std::path::Path;
 #[test]
 fn readme_and_model_card_tables_match_the_committed_reports() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    if let Err(e) = sport_viz::table1::update(root, true) {
+    if let Err(e) = sport_viz::eval::table1::update(root, true) {
         panic!("{e}");
     }
 }

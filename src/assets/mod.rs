@@ -6,8 +6,9 @@
 
 pub mod registry;
 
-use crate::geometry::Shape;
+mod shape;
 use rand::Rng;
+pub use shape::{Shape, ShapeError};
 use std::sync::OnceLock;
 
 /// One kind of object a scene can contain.

@@ -11,7 +11,8 @@
 //! Collision uses a conservative proxy (see [`crate::physics::collision_shape`]): a cylinder of
 //! the footprint's radius when the footprint is round, else the bounding box.
 
-use crate::geometry::{Mesh, Shape, Vec3};
+use super::Shape;
+use crate::geometry::{Mesh, Vec3};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};

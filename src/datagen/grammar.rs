@@ -432,7 +432,8 @@ mod tests {
             .all(|t| !TRAIN_TEMPLATES.contains(t)));
     }
 
-    use crate::geometry::{yaw_pose, Shape, Vec3};
+    use crate::assets::Shape;
+    use crate::geometry::{yaw_pose, Vec3};
     use crate::scene::{Camera, Intrinsics, Table};
     use rand::SeedableRng;
 

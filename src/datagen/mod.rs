@@ -139,7 +139,7 @@ pub struct ObjectMeta {
     pub asset_id: String,
     pub label: String,
     pub color_name: String,
-    pub shape: crate::geometry::Shape,
+    pub shape: crate::assets::Shape,
 }
 
 /// One instance as the shard metadata describes it.
@@ -595,7 +595,7 @@ pub fn run(
     out: &Path,
     part: (usize, usize),
     threads: usize,
-    progress: &indicatif::ProgressBar,
+    progress: &dyn crate::util::Progress,
 ) -> Result<GenSummary, GenError> {
     assets::library(cfg.split).map_err(GenError::Split)?;
     std::fs::create_dir_all(out).map_err(|e| GenError::Io {
@@ -618,7 +618,7 @@ pub fn run(
         .iter()
         .map(|&i| (instances - i as u64 * per).min(per))
         .sum();
-    progress.set_length(total);
+    progress.start("generating", total);
     let shards_mine = mine.len();
     let interrupted = |summary: &GenSummary| GenError::Interrupted {
         path: out.display().to_string(),
@@ -638,7 +638,7 @@ pub fn run(
             if same {
                 summary.shards_skipped += 1;
                 merge_stats(&mut summary.stats, &existing.stats);
-                progress.inc(range.end - range.start);
+                progress.advance(range.end - range.start);
                 continue;
             }
         }
@@ -656,7 +656,7 @@ pub fn run(
                     if let Ok(mut slot) = slots[i].lock() {
                         *slot = Some(result);
                     }
-                    progress.inc(1);
+                    progress.advance(1);
                 });
             }
         })

@@ -1,145 +1,7 @@
-//! Triangle meshes in an object's frame, and the procedural shapes the bundled scenes use.
+//! Triangle meshes in an object's frame: boxes, surfaces of revolution, bounds, decimation.
 
 use glamx::{Pose3, Vec3};
-use serde::{Deserialize, Serialize};
 use std::f32::consts::TAU;
-
-/// Segments around a surface of revolution: enough for a smooth silhouette at our image sizes,
-/// few enough that convex hulls and ray casts stay cheap.
-const REVOLVE_SEGMENTS: u32 = 24;
-
-/// A procedural shape, in metres, with its base centred on the object origin.
-///
-/// Scene files store shapes like this (a few numbers instead of a mesh), so the bundled scenes
-/// are small and carry no third-party meshes.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Shape {
-    /// An axis-aligned box of full extents `size_m`.
-    Box { size_m: [f32; 3] },
-    /// A closed cylinder.
-    Cylinder { radius_m: f32, height_m: f32 },
-    /// An open-topped cup (thin wall, thick base).
-    Cup { radius_m: f32, height_m: f32 },
-    /// A bowl: a flat foot flaring out to the rim, hollow inside.
-    Bowl { radius_m: f32, height_m: f32 },
-    /// A plate: a low dish with a raised rim.
-    Plate { radius_m: f32, height_m: f32 },
-    /// A bottle: a body, a shoulder and a neck.
-    Bottle { radius_m: f32, height_m: f32 },
-    /// A mesh of the object library, by asset id (see [`crate::assets::registry`]).
-    Asset { asset_id: String },
-    /// Any triangle mesh (object frame, metres).
-    Mesh {
-        vertices_m: Vec<[f32; 3]>,
-        triangles: Vec<[u32; 3]>,
-    },
-}
-
-/// Why a shape cannot be turned into a mesh.
-#[derive(Debug, thiserror::Error)]
-pub enum ShapeError {
-    #[error("shape has a non-positive or non-finite dimension")]
-    BadDimension,
-    #[error("mesh has no triangles")]
-    Empty,
-    #[error("mesh triangle {0} names vertex {1}, but the mesh has only {2} vertices")]
-    BadIndex(usize, u32, usize),
-    #[error("mesh vertex {0} is not finite")]
-    NonFiniteVertex(usize),
-    #[error("asset '{0}' is not in the installed object library (install the mesh packages: bash .ci/setup)")]
-    UnknownAsset(String),
-}
-
-impl Shape {
-    /// (radius, height) of a surface-of-revolution shape; `None` for boxes and meshes.
-    pub fn round_dims(&self) -> Option<(f32, f32)> {
-        match *self {
-            Shape::Cylinder { radius_m, height_m }
-            | Shape::Cup { radius_m, height_m }
-            | Shape::Bowl { radius_m, height_m }
-            | Shape::Plate { radius_m, height_m }
-            | Shape::Bottle { radius_m, height_m } => Some((radius_m, height_m)),
-            Shape::Box { .. } | Shape::Mesh { .. } | Shape::Asset { .. } => None,
-        }
-    }
-
-    /// The triangle mesh of this shape (outward-facing, counter-clockwise triangles).
-    pub fn to_mesh(&self) -> Result<Mesh, ShapeError> {
-        let dims_ok = |d: &[f32]| d.iter().all(|x| x.is_finite() && *x > 0.0);
-        if let Some((r, h)) = self.round_dims() {
-            if !dims_ok(&[r, h]) {
-                return Err(ShapeError::BadDimension);
-            }
-            // Profiles run from the axis at the bottom to the axis at the top (r, z).
-            let profile: Vec<(f32, f32)> = match self {
-                Shape::Cylinder { .. } => vec![(0.0, 0.0), (r, 0.0), (r, h), (0.0, h)],
-                Shape::Cup { .. } => vec![
-                    (0.0, 0.0),
-                    (r, 0.0),
-                    (r, h),
-                    (0.88 * r, h),
-                    (0.88 * r, 0.12 * h),
-                    (0.0, 0.12 * h),
-                ],
-                Shape::Bowl { .. } => vec![
-                    (0.0, 0.0),
-                    (0.5 * r, 0.0),
-                    (0.85 * r, 0.45 * h),
-                    (r, h),
-                    (0.92 * r, h),
-                    (0.75 * r, 0.5 * h),
-                    (0.42 * r, 0.18 * h),
-                    (0.0, 0.18 * h),
-                ],
-                Shape::Plate { .. } => vec![
-                    (0.0, 0.0),
-                    (0.65 * r, 0.0),
-                    (r, h),
-                    (0.93 * r, h),
-                    (0.62 * r, 0.35 * h),
-                    (0.0, 0.35 * h),
-                ],
-                Shape::Bottle { .. } => vec![
-                    (0.0, 0.0),
-                    (r, 0.0),
-                    (r, 0.62 * h),
-                    (0.45 * r, 0.82 * h),
-                    (0.38 * r, 0.84 * h),
-                    (0.38 * r, h),
-                    (0.0, h),
-                ],
-                Shape::Box { .. } | Shape::Mesh { .. } | Shape::Asset { .. } => {
-                    unreachable!("round_dims is None for these")
-                }
-            };
-            return Ok(Mesh::revolve(&profile, REVOLVE_SEGMENTS));
-        }
-        match self {
-            Shape::Box { size_m } => {
-                if !dims_ok(size_m) {
-                    return Err(ShapeError::BadDimension);
-                }
-                Ok(Mesh::cuboid(Vec3::from_array(*size_m)))
-            }
-            Shape::Mesh {
-                vertices_m,
-                triangles,
-            } => {
-                let mesh = Mesh {
-                    vertices: vertices_m.iter().map(|v| Vec3::from_array(*v)).collect(),
-                    triangles: triangles.clone(),
-                };
-                mesh.validate()?;
-                Ok(mesh)
-            }
-            Shape::Asset { asset_id } => crate::assets::registry::find(asset_id)
-                .map(|a| (*a.mesh).clone())
-                .ok_or_else(|| ShapeError::UnknownAsset(asset_id.clone())),
-            _ => unreachable!("round shapes returned above"),
-        }
-    }
-}
 
 /// An axis-aligned bounding box.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -170,18 +32,30 @@ pub struct Mesh {
     pub triangles: Vec<[u32; 3]>,
 }
 
+/// Why triangles and vertices do not make a mesh.
+#[derive(Debug, thiserror::Error)]
+pub enum MeshError {
+    #[error("mesh has no triangles")]
+    Empty,
+    #[error("mesh triangle {0} names vertex {1}, but the mesh has only {2} vertices")]
+    BadIndex(usize, u32, usize),
+    #[error("mesh vertex {0} is not finite")]
+    NonFiniteVertex(usize),
+}
+
 impl Mesh {
-    fn validate(&self) -> Result<(), ShapeError> {
+    /// Checks that every triangle names a vertex and every vertex is finite.
+    pub fn validate(&self) -> Result<(), MeshError> {
         if self.triangles.is_empty() {
-            return Err(ShapeError::Empty);
+            return Err(MeshError::Empty);
         }
         if let Some(i) = self.vertices.iter().position(|v| !v.is_finite()) {
-            return Err(ShapeError::NonFiniteVertex(i));
+            return Err(MeshError::NonFiniteVertex(i));
         }
         let n = self.vertices.len();
         for (t, tri) in self.triangles.iter().enumerate() {
             if let Some(&bad) = tri.iter().find(|&&i| i as usize >= n) {
-                return Err(ShapeError::BadIndex(t, bad, n));
+                return Err(MeshError::BadIndex(t, bad, n));
             }
         }
         Ok(())
@@ -348,6 +222,7 @@ impl Mesh {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::assets::Shape;
 
     /// Signed volume by the divergence theorem: positive iff the triangles face outward.
     fn signed_volume(m: &Mesh) -> f32 {
@@ -426,7 +301,12 @@ mod tests {
             vertices_m: vec![[0.0; 3]],
             triangles: vec![[0, 1, 2]],
         };
-        assert!(matches!(bad.to_mesh(), Err(ShapeError::BadIndex(0, 1, 1))));
+        assert!(matches!(
+            bad.to_mesh(),
+            Err(crate::assets::ShapeError::Mesh(MeshError::BadIndex(
+                0, 1, 1
+            )))
+        ));
     }
 
     #[test]

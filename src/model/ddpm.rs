@@ -95,13 +95,6 @@ pub trait DenoiseObserver {
 
 impl DenoiseObserver for () {}
 
-/// A standard normal sample (Box–Muller; `rand` alone, so seeds stay portable).
-pub fn standard_normal(rng: &mut impl Rng) -> f32 {
-    let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
-    let u2: f64 = rng.random();
-    ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
-}
-
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum SampleError<E> {
     #[error("noise predictor failed at step {t}: {source}")]
@@ -127,7 +120,7 @@ pub struct RngNoise<'a, R: Rng>(pub &'a mut R);
 
 impl<R: Rng> NoiseSource for RngNoise<'_, R> {
     fn normal(&mut self, _step: usize, _sample: usize, _k: usize) -> f32 {
-        standard_normal(self.0)
+        crate::util::standard_normal(self.0)
     }
 }
 

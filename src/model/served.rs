@@ -120,10 +120,12 @@ impl ServedModel {
         served.kind = match header["kind"].as_str() {
             Some("diffusion") => ServedKind::Diffusion,
             Some("sampler") => ServedKind::Sampler,
-            other => return Err(served.bad(format!(
+            other => {
+                return Err(served.bad(format!(
                 "it serves a '{}' model; this sport-viz runs kinds \"diffusion\" and \"sampler\"",
                 other.unwrap_or("?")
-            ))),
+            )))
+            }
         };
         served.metadata = header["metadata"]
             .as_object()

@@ -294,7 +294,8 @@ pub fn check_placement(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{Shape, Vec3};
+    use crate::assets::Shape;
+    use crate::geometry::Vec3;
     use crate::physics::TrajectoryRecorder;
 
     fn table() -> Table {

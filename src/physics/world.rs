@@ -1,7 +1,8 @@
 //! The rapier world and settling.
 
 use super::{BodyState, SettleObserver};
-use crate::geometry::{Pose3, Shape, Vec3};
+use crate::assets::Shape;
+use crate::geometry::{Pose3, Vec3};
 use crate::scene::TABLE_THICKNESS_M;
 use crate::scene::{SceneObject, Table};
 use rapier3d::prelude::*;

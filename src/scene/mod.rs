@@ -7,7 +7,6 @@
 //! (with its JSON schema) that describes the objects, the table and the instructions.
 
 mod io;
-pub mod observed;
 pub mod ros;
 
 pub use io::{
@@ -15,7 +14,8 @@ pub use io::{
     write_scene, write_scene_bytes, McapMessages, SceneFileError,
 };
 
-use crate::geometry::{pose_from_xyzw, pose_to_xyzw, Mesh, Pose3, PoseJson, Shape, Vec3};
+use crate::assets::Shape;
+use crate::geometry::{pose_from_xyzw, pose_to_xyzw, Mesh, Pose3, PoseJson, Vec3};
 use crate::relation::Relation;
 use serde::{Deserialize, Serialize};
 
@@ -328,4 +328,10 @@ impl SceneDescription {
         }
         Ok(out)
     }
+}
+
+/// Depth noise of a structured-light / time-of-flight camera at `z_m` (Kinect-like: about 1.5 mm
+/// at 0.5 m, 3.5 mm at 1.5 m, growing with the square of the distance).
+pub fn depth_noise_m(z_m: f32) -> f32 {
+    0.0012 + 0.0019 * (z_m - 0.4).powi(2)
 }

@@ -48,7 +48,8 @@ pub fn text(out: &Output) -> String {
     )
 }
 
-use sport_viz::geometry::{yaw_pose, Shape, Vec3};
+use sport_viz::assets::Shape;
+use sport_viz::geometry::{yaw_pose, Vec3};
 use sport_viz::scene::{Camera, Intrinsics, Scene, SceneObject, Table};
 
 /// An object of a hand-made scene.

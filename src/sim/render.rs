@@ -244,7 +244,7 @@ impl Renderer {
                     world_from_object: o.world_from_object,
                     mesh: Default::default(),
                     asset: match &o.shape {
-                        crate::geometry::Shape::Asset { asset_id } => {
+                        crate::assets::Shape::Asset { asset_id } => {
                             crate::assets::registry::find(asset_id)
                         }
                         _ => None,
@@ -494,7 +494,7 @@ impl Renderer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::Shape;
+    use crate::assets::Shape;
     use crate::scene::Intrinsics;
 
     #[test]

@@ -1,12 +1,15 @@
 //! Simulated tabletop scenes: objects dropped on a table and settled in rapier, a camera in
 //! front of the table, and the RGB, depth and mask images rendered by ray casting.
 
+/// The RGB-D renderer of simulated scenes.
+pub mod render;
+
 use crate::assets::{self, PALETTE, PROCEDURAL};
 use crate::geometry::{yaw_pose, Pose3, Vec3};
 use crate::physics::{BodySpec, PhysicsError, SettleConfig, World};
 use crate::relation::Relation;
-use crate::render::{RenderError, Renderer};
 use crate::scene::{Camera, Instruction, Intrinsics, Scene, SceneObject, Table};
+use crate::sim::render::{RenderError, Renderer};
 use rand::seq::IndexedRandom;
 use rand::{Rng, SeedableRng};
 
@@ -316,7 +319,7 @@ pub struct Artefacts {
     /// Mixed depths ("flying pixels") one or two pixels wide on the far side of every depth edge.
     pub flying_pixels: bool,
     /// Kinect-like noise, growing with the square of the distance
-    /// ([`crate::segmentation::depth_noise_m`]).
+    /// ([`crate::scene::depth_noise_m`]).
     pub noise: bool,
     /// Holes: blobs without depth (dark or shiny surfaces) and 1% single-pixel dropouts.
     pub holes: bool,
@@ -364,7 +367,7 @@ fn box_object(
     size_m: [f32; 3],
     at: Vec3,
 ) -> Result<SceneObject, SimError> {
-    let shape = crate::geometry::Shape::Box { size_m };
+    let shape = crate::assets::Shape::Box { size_m };
     let mesh = shape
         .to_mesh()
         .map_err(|e| SimError::Shape("background box", e.to_string()))?;
@@ -519,11 +522,11 @@ pub fn degrade(k: &Intrinsics, depth_m: &mut [f32], artefacts: Artefacts, rng: &
     }
 }
 
-/// Kinect-like depth noise ([`crate::segmentation::depth_noise_m`], growing with the square of
+/// Kinect-like depth noise ([`crate::scene::depth_noise_m`], growing with the square of
 /// the distance) on every measured pixel.
 pub fn add_depth_noise(depth_m: &mut [f32], rng: &mut impl Rng) {
     for d in depth_m.iter_mut().filter(|d| d.is_finite() && **d > 0.0) {
-        *d += crate::segmentation::depth_noise_m(*d) * crate::model::ddpm::standard_normal(rng);
+        *d += crate::scene::depth_noise_m(*d) * crate::util::standard_normal(rng);
     }
 }
 

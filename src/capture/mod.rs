@@ -5,17 +5,22 @@
 //! `CameraInfo` YAML: `plumb_bob` / `rational_polynomial`, i.e. OpenCV's `k1..k6, p1, p2`). The
 //! depth is assumed **registered to the colour camera** (same size, same intrinsics: what
 //! RealSense `aligned_depth_to_color` and Azure Kinect `depth_to_rgb` publish); other sizes are
-//! rejected. Both images are undistorted to the ideal pinhole, then [`crate::segmentation`]
+//! rejected. Both images are undistorted to the ideal pinhole, then [`crate::capture::segmentation`]
 //! finds the table plane (which defines the world frame) and clusters the points above it into
 //! objects. Each object gets a colour name, a size, a rough shape class, and a collision shape
-//! fitted to its partial view by [`crate::geometry::fit`] (a box or a cylinder where the
+//! fitted to its partial view by [`crate::cloud::fit`] (a box or a cylinder where the
 //! footprint says so, else the hull completed behind; always on a flat base on the table;
 //! static obstacles extruded down to the table). The result is an ordinary [`Scene`]: the pipeline, physics and recording run on it as
 //! on simulated ones, and it is written as the usual ROS 2 MCAP scene file.
 
+/// ROS 2 bags (MCAP) to scenes: topics, frames, depth fusion.
+pub mod bag;
+/// Table plane, workspace and clusters of a captured frame.
+pub mod segmentation;
+
 use crate::geometry::{Pose3, Vec3};
 use crate::scene::{Camera, Images, Intrinsics, Scene, SceneObject, Table};
-use crate::segmentation::{self, ShapeClass};
+use segmentation::ShapeClass;
 use std::path::Path;
 
 /// Lens distortion, OpenCV's Brown–Conrady model: radial `k1..k6` (rational), tangential `p1, p2`.
@@ -773,9 +778,9 @@ pub fn scene_from_frame_with_masks(
         // The collision shape the settle judges with (`geometry::fit`: base on the table, boxes
         // and cylinders fitted as such, the unseen back completed; obstacles down to the table).
         let fitted = if fixed {
-            crate::geometry::fit::fit_obstacle(&world, world_from_camera.translation)
+            crate::cloud::fit::fit_obstacle(&world, world_from_camera.translation)
         } else {
-            crate::geometry::fit::fit_resting(&world, world_from_camera.translation)
+            crate::cloud::fit::fit_resting(&world, world_from_camera.translation)
         };
         let Some((fitted, mesh)) =
             fitted.and_then(|f| f.shape.to_mesh().ok().map(|mesh| (f, mesh)))
@@ -884,87 +889,13 @@ pub fn scene_from_frame_with_masks(
     Ok((scene, report))
 }
 
-/// The smallest-area rectangle enclosing `points` (its four corners): one side lies along an
-/// edge of their convex hull, so trying each edge's direction finds it.
-pub fn min_area_rectangle(points: &[[f32; 2]]) -> [[f32; 2]; 4] {
-    let hull = crate::geometry::convex_hull_2d(points);
-    let mut best: Option<(f32, [[f32; 2]; 4])> = None;
-    for i in 0..hull.len() {
-        let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
-        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-        let len = (dx * dx + dy * dy).sqrt();
-        let (ux, uy) = if len > 1e-9 {
-            (dx / len, dy / len)
-        } else {
-            (1.0, 0.0)
-        };
-        let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
-        for p in &hull {
-            let (s, t) = (p[0] * ux + p[1] * uy, -p[0] * uy + p[1] * ux);
-            lo = [lo[0].min(s), lo[1].min(t)];
-            hi = [hi[0].max(s), hi[1].max(t)];
-        }
-        let area = (hi[0] - lo[0]) * (hi[1] - lo[1]);
-        let corner = |s: f32, t: f32| [s * ux - t * uy, s * uy + t * ux];
-        let rect = [
-            corner(lo[0], lo[1]),
-            corner(hi[0], lo[1]),
-            corner(hi[0], hi[1]),
-            corner(lo[0], hi[1]),
-        ];
-        if best.is_none_or(|(a, _)| area < a) {
-            best = Some((area, rect));
-        }
-    }
-    best.map(|(_, r)| r).unwrap_or([[0.0; 2]; 4])
-}
-
-/// A rectangle inside the convex hull of `points`: the smallest enclosing rectangle
-/// ([`min_area_rectangle`]) shrunk about its centre until its corners are inside the hull
-/// (a box keeps its whole footprint; a round one gets its inscribed square).
-pub fn base_rectangle(points: &[[f32; 2]]) -> [[f32; 2]; 4] {
-    let hull = crate::geometry::convex_hull_2d(points);
-    let rect = min_area_rectangle(points);
-    if hull.len() < 3 {
-        return rect;
-    }
-    let inside = |p: [f32; 2]| {
-        (0..hull.len()).all(|i| {
-            let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
-            let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2))
-                .sqrt()
-                .max(1e-9);
-            // Signed distance inside the edge, metres (10 µm of slack).
-            ((b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0])) / len >= -1e-5
-        })
-    };
-    let c = [
-        rect.iter().map(|p| p[0]).sum::<f32>() / 4.0,
-        rect.iter().map(|p| p[1]).sum::<f32>() / 4.0,
-    ];
-    let scaled = |s: f32| rect.map(|p| [c[0] + s * (p[0] - c[0]), c[1] + s * (p[1] - c[1])]);
-    let (mut lo, mut hi) = (0.0f32, 1.0f32);
-    if scaled(1.0).iter().all(|p| inside(*p)) {
-        return rect;
-    }
-    for _ in 0..24 {
-        let mid = 0.5 * (lo + hi);
-        if scaled(mid).iter().all(|p| inside(*p)) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    scaled(lo)
-}
-
 fn mean(points: &[Vec3]) -> Vec3 {
     points.iter().copied().sum::<Vec3>() / points.len().max(1) as f32
 }
 
 /// The `q` quantile (0..1) of `values` (0 when empty).
 fn percentile(mut values: Vec<f32>, q: f32) -> f32 {
-    crate::geometry::fit::quantile(&mut values, q)
+    crate::cloud::fit::quantile(&mut values, q)
 }
 
 fn mean_rgb(rgb: &[u8], pixels: &[usize]) -> [u8; 3] {
@@ -1162,8 +1093,7 @@ mod tests {
                     if rng.random::<f32>() < 0.05 {
                         f32::NAN
                     } else {
-                        z + crate::segmentation::depth_noise_m(z)
-                            * crate::model::ddpm::standard_normal(rng)
+                        z + crate::scene::depth_noise_m(z) * crate::util::standard_normal(rng)
                     }
                 })
                 .collect()
@@ -1190,44 +1120,5 @@ mod tests {
         );
         let bits = |d: &[f32]| d.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&fuse_depth(&frames[..1])), bits(&frames[0]));
-    }
-
-    #[test]
-    fn base_rectangle_keeps_a_box_footprint_and_stays_inside_a_disc() {
-        // A 6 x 4 cm rectangle turned by 0.3 rad: the base is that rectangle.
-        let (c, s) = (0.3f32.cos(), 0.3f32.sin());
-        let rect: Vec<[f32; 2]> = (0..200)
-            .map(|i| {
-                let (u, v) = (
-                    (i % 20) as f32 / 19.0 * 0.06 - 0.03,
-                    (i / 20) as f32 / 9.0 * 0.04 - 0.02,
-                );
-                [c * u - s * v, s * u + c * v]
-            })
-            .collect();
-        let area = |r: &[[f32; 2]; 4]| {
-            let e =
-                |a: [f32; 2], b: [f32; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
-            e(r[0], r[1]) * e(r[1], r[2])
-        };
-        let b = base_rectangle(&rect);
-        assert!((area(&b) - 0.06 * 0.04).abs() < 1e-4, "area {}", area(&b));
-        // A disc of radius 5 cm: the base is inside it (no corner beyond the radius).
-        let disc: Vec<[f32; 2]> = (0..360)
-            .map(|i| {
-                let a = (i as f32).to_radians();
-                [0.05 * a.cos(), 0.05 * a.sin()]
-            })
-            .collect();
-        // No points: an empty rectangle, not a panic.
-        assert_eq!(min_area_rectangle(&[]), [[0.0; 2]; 4]);
-        assert_eq!(base_rectangle(&[]), [[0.0; 2]; 4]);
-        let b = base_rectangle(&disc);
-        assert!(
-            b.iter()
-                .all(|p| (p[0] * p[0] + p[1] * p[1]).sqrt() <= 0.0501),
-            "{b:?}"
-        );
-        assert!(area(&b) > 0.8 * 2.0 * 0.05 * 0.05, "area {}", area(&b));
     }
 }

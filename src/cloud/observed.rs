@@ -5,7 +5,7 @@
 //! on this; the judge keeps the simulator's true shapes.
 //!
 //! Captured frames are already observed scenes (their objects' shapes were fitted to their
-//! clouds by [`crate::capture`] with [`crate::geometry::fit`]), so they pass through unchanged.
+//! clouds by [`crate::capture`] with [`crate::cloud::fit`]), so they pass through unchanged.
 //!
 //! Object frames ([`ObjectFrames`]): by default as a robot has them, from the clouds: the
 //! middle of the cloud's seen footprint on the table, no rotation (a captured object's frame is
@@ -13,7 +13,8 @@
 //! these poses and its goal is a pose of the movable object's observed frame, which the pipeline
 //! applies to the real object as the same rigid motion. The scene's own poses (a simulator's truth) are a diagnostic oracle.
 
-use crate::geometry::{Pose3, Shape, Vec3};
+use crate::assets::Shape;
+use crate::geometry::{Pose3, Vec3};
 use crate::language::Role;
 use crate::scene::{Scene, SceneObject};
 
@@ -67,12 +68,12 @@ pub fn hull_from_cloud(
             .map(|p| [p.x - origin.x, p.y - origin.y])
             .collect();
         hull_in.extend(
-            crate::capture::base_rectangle(&shadow)
+            crate::geometry::base_rectangle(&shadow)
                 .iter()
                 .map(|c| frame_from_world * Vec3::new(c[0] + origin.x, c[1] + origin.y, 0.0)),
         );
     }
-    crate::geometry::fit::hull(&hull_in)
+    crate::cloud::fit::hull(&hull_in)
 }
 
 /// The eight corners of the points' bounding box, each side at least 5 mm.

@@ -2,6 +2,11 @@
 //! table frame, then farthest-point sample to a fixed count. The same code serves simulated and
 //! captured scenes.
 
+/// Shapes fitted to observed clouds (what a robot knows of an object's geometry).
+pub mod fit;
+/// The scene a robot observes: objects as fitted to their segmented clouds.
+pub mod observed;
+
 use crate::geometry::Vec3;
 use crate::scene::{Camera, Images, Intrinsics};
 

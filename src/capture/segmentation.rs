@@ -88,12 +88,6 @@ pub struct ClusterDescription {
     pub shape: ShapeClass,
 }
 
-/// Depth noise of a structured-light / time-of-flight camera at `z_m` (Kinect-like: about 1.5 mm
-/// at 0.5 m, 3.5 mm at 1.5 m, growing with the square of the distance).
-pub fn depth_noise_m(z_m: f32) -> f32 {
-    0.0012 + 0.0019 * (z_m - 0.4).powi(2)
-}
-
 /// A pixel whose depth jumps from its neighbours on both sides along some image direction by
 /// more than this angle between the surface and the pixel's footprint is a "flying pixel".
 pub const FLYING_PIXEL_ANGLE_RAD: f32 = 80.0 * std::f32::consts::PI / 180.0;
@@ -131,7 +125,7 @@ pub fn remove_flying_pixels(k: &Intrinsics, depth_m: &mut [f32]) -> usize {
                 let mut any_neighbour = false;
                 let mut flying = false;
                 for (du, dv, step) in [(1, 0, 1.0), (0, 1, 1.0), (1, 1, 1.414), (1, -1, 1.414)] {
-                    let limit = (tan * footprint * step).max(3.0 * depth_noise_m(z));
+                    let limit = (tan * footprint * step).max(3.0 * crate::scene::depth_noise_m(z));
                     let a = at(u - du, v - dv).map(|d| (d - z).abs());
                     let b = at(u + du, v + dv).map(|d| (d - z).abs());
                     any_neighbour |= a.is_some() || b.is_some();
@@ -913,7 +907,7 @@ mod tests {
             if rng.random::<f32>() < 0.03 {
                 0.0
             } else {
-                d + 0.002 * crate::model::ddpm::standard_normal(&mut rng)
+                d + 0.002 * crate::util::standard_normal(&mut rng)
             }
         });
         let depth = depth.collect();

@@ -20,12 +20,15 @@
 //! Diagnostics that put an oracle back (`oracle_parse`, [`SamplingGeometry::Truth`]) exist only
 //! to measure what each oracle was worth; reports say when one was used.
 
+/// Table 1 in the documents, from the committed reports.
+pub mod table1;
+
 use crate::assets::Split;
 use crate::datagen::{self, grammar::Phrasing, GenConfig};
 use crate::language::GroundedCommand;
 use crate::model::ModelError;
 use crate::pipeline::{
-    self, RunError, RunObserver, RunOptions, RunReport, SamplerKind, SamplingGeometry,
+    self, RunError, RunObserver, RunOptions, RunReport, SamplerKind, SamplerSpec, SamplingGeometry,
 };
 use crate::relation::Relation;
 use crate::sampler::diffusion::DiffusionOptions;
@@ -44,12 +47,10 @@ pub struct EvalConfig {
     pub phrasing: Phrasing,
     pub instances: u64,
     pub seed: u64,
-    pub sampler: SamplerKind,
-    /// K, steps and selection of the diffusion sampler (its `verify_threads` is set to 1 here:
-    /// evaluation already runs one instance per thread).
-    pub diffusion: DiffusionOptions,
+    /// The sampler: kind, model, and K, steps and selection of the diffusion sampler (its
+    /// `verify_threads` is set to 1 here: evaluation already runs one instance per thread).
+    pub sampler: SamplerSpec,
     pub threads: usize,
-    pub model_dir: PathBuf,
     /// Write a recording of every failure here.
     pub triage: Option<PathBuf>,
     /// With `triage`: every instance is a case of the triage recording and report, not only
@@ -60,7 +61,7 @@ pub struct EvalConfig {
     /// Diagnostic oracle: the instance's truth instead of the parse.
     pub oracle_parse: bool,
     /// Object frames of the observed scene (the scene's poses, or the clouds' footprints).
-    pub frames: crate::scene::observed::ObjectFrames,
+    pub frames: crate::cloud::observed::ObjectFrames,
     pub masks: Masks,
     /// Only instances whose movable and reference objects are of categories training never saw.
     pub novel_only: bool,
@@ -97,15 +98,13 @@ impl Default for EvalConfig {
             phrasing: Phrasing::Train,
             instances: 100,
             seed: EVAL_SEED,
-            sampler: SamplerKind::Diffusion,
-            diffusion: DiffusionOptions::default(),
+            sampler: SamplerSpec::new(SamplerKind::Diffusion),
             threads: 1,
-            model_dir: crate::model::sport::default_model_dir(),
             triage: None,
             triage_all: false,
             geometry: SamplingGeometry::Observed,
             oracle_parse: false,
-            frames: crate::scene::observed::ObjectFrames::Observed,
+            frames: crate::cloud::observed::ObjectFrames::Observed,
             masks: Masks::Truth,
             novel_only: false,
             command: String::new(),
@@ -394,11 +393,11 @@ pub fn segmented_view(scene: &Scene, seed: u64) -> Result<(Scene, Vec<u16>), Str
 
 /// The sampler of one worker thread.
 fn make_sampler(cfg: &EvalConfig, seed: u64) -> Result<Box<dyn GoalSampler>, ModelError> {
-    let diffusion = DiffusionOptions {
+    let spec = cfg.sampler.clone().diffusion(DiffusionOptions {
         verify_threads: 1,
-        ..cfg.diffusion
-    };
-    cfg.sampler.build(&cfg.model_dir, diffusion, seed)
+        ..cfg.sampler.diffusion
+    });
+    spec.build(seed)
 }
 
 /// Runs one instance's scene and command with `observer` (with `cfg`'s masks, geometry and
@@ -488,8 +487,8 @@ pub fn evaluate(
     let started = std::time::Instant::now();
     let gen = gen_config(cfg);
     // Fail fast (and once) on a missing or bad model, before any thread starts.
-    if cfg.sampler == SamplerKind::Diffusion {
-        crate::model::sport::SportModel::load(&cfg.model_dir)?;
+    if cfg.sampler.kind == SamplerKind::Diffusion {
+        crate::model::sport::SportModel::load(&cfg.sampler.model_dir)?;
     }
     let training_categories = crate::assets::training_categories().map_err(EvalError::Library)?;
     let next = AtomicUsize::new(0);
@@ -611,7 +610,7 @@ pub fn evaluate(
         let successes = results.iter().filter(|r| r.2).count();
         let header = format!(
             "{} on {} instances (split {}, seed {}): {} successes ({:.1}%), {} cases shown{}",
-            cfg.sampler.as_str(),
+            cfg.sampler.kind.as_str(),
             results.len(),
             cfg.split.as_str(),
             cfg.seed,
@@ -627,7 +626,8 @@ pub fn evaluate(
         let rrd = dir.join("triage.rrd");
         crate::viz::write_triage(&rrd, &header, &cases, &results)
             .map_err(|e| triage_error(&rrd, &e))?;
-        crate::triage::write_report(dir, &cases, &header).map_err(|e| triage_error(dir, &e))?;
+        crate::viz::report::write_report(dir, &cases, &header)
+            .map_err(|e| triage_error(dir, &e))?;
     }
 
     let results: Vec<InstanceResult> = all.into_iter().map(|(r, _)| r).collect();
@@ -671,15 +671,16 @@ pub fn evaluate(
             Phrasing::Train => "train",
             Phrasing::HeldOut => "held-out",
         },
-        sampler: cfg.sampler.as_str(),
-        samples: cfg.diffusion.samples,
-        steps: cfg.diffusion.steps,
-        solver: cfg.diffusion.solver.as_str(),
-        select: cfg.diffusion.select.as_str(),
-        guidance: cfg.diffusion.guidance,
-        text: cfg.diffusion.text.as_str(),
+        sampler: cfg.sampler.kind.as_str(),
+        samples: cfg.sampler.diffusion.samples,
+        steps: cfg.sampler.diffusion.steps,
+        solver: cfg.sampler.diffusion.solver.as_str(),
+        select: cfg.sampler.diffusion.select.as_str(),
+        guidance: cfg.sampler.diffusion.guidance,
+        text: cfg.sampler.diffusion.text.as_str(),
         seed: cfg.seed,
-        model: (cfg.sampler == SamplerKind::Diffusion).then(|| cfg.model_dir.display().to_string()),
+        model: (cfg.sampler.kind == SamplerKind::Diffusion)
+            .then(|| cfg.sampler.model_dir.display().to_string()),
         masks: cfg.masks.as_str(),
         geometry: cfg.geometry.as_str(),
         parse: if cfg.oracle_parse { "oracle" } else { "parser" },
@@ -762,7 +763,7 @@ fn triage_case(
     r: &InstanceResult,
     report: Option<&RunReport>,
     recording: Option<String>,
-) -> crate::triage::Case {
+) -> crate::viz::report::Case {
     let ins = scene.instructions.first();
     let movable_id = ins.map(|i| i.movable_id).unwrap_or(0);
     let truth_goal = ins
@@ -785,7 +786,7 @@ fn triage_case(
         })
         .map(|reg| reg.outline())
         .unwrap_or_default();
-    crate::triage::Case {
+    crate::viz::report::Case {
         index: r.index,
         relation: r.relation,
         instruction: r.instruction.clone(),
@@ -953,7 +954,7 @@ pub fn compare(
         ..cfg.clone()
     };
     let cfg_b = EvalConfig {
-        model_dir: model_b.to_path_buf(),
+        sampler: cfg_a.sampler.clone().model_dir(model_b),
         ..cfg_a.clone()
     };
     let a = evaluate(&cfg_a, progress)?;
@@ -1013,7 +1014,7 @@ pub fn compare(
             rec.log_comparison(
                 &scene,
                 (
-                    &cfg.model_dir.display().to_string(),
+                    &cfg.sampler.model_dir.display().to_string(),
                     ra.outcome.as_str(),
                     rep_a.as_ref(),
                 ),

@@ -19,7 +19,8 @@
 //! - **Static obstacles** are the volume from their seen surface straight down to the table (the
 //!   hull of the points and their shadows), never a cone to a point.
 
-use crate::geometry::{Pose3, Shape, Vec3};
+use crate::assets::Shape;
+use crate::geometry::{Pose3, Vec3};
 
 /// How a shape was fitted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -198,7 +199,7 @@ pub(crate) fn hull(points: &[Vec3]) -> Option<Shape> {
     // `try_`: degenerate clouds are an answer, not a panic.
     let (v, t) = parry3d::transformation::try_convex_hull(points).ok()?;
     let extent = crate::geometry::Aabb::from_points(v.iter().copied())?.size();
-    if t.is_empty() || extent.min_element() < crate::scene::observed::MIN_EXTENT_M {
+    if t.is_empty() || extent.min_element() < crate::cloud::observed::MIN_EXTENT_M {
         return None;
     }
     let shape = Shape::Mesh {
@@ -215,8 +216,8 @@ pub fn fit_resting(points_world: &[Vec3], camera_world: Vec3) -> Option<Fitted> 
     let height = top_height(&pts);
     let xy: Vec<[f32; 2]> = pts.iter().map(|p| [p.x, p.y]).collect();
     let (yaw, centre, size) = robust_rectangle(&xy);
-    if height < crate::scene::observed::MIN_EXTENT_M
-        || size[0].max(size[1]) < crate::scene::observed::MIN_EXTENT_M
+    if height < crate::cloud::observed::MIN_EXTENT_M
+        || size[0].max(size[1]) < crate::cloud::observed::MIN_EXTENT_M
     {
         return None;
     }

@@ -29,6 +29,11 @@
 //! | `/density` | top-down density of the candidates (the K diffusion samples) over the table, region outlined | static |
 //! | `/triage/...` | the triage recording of `eval --triage` (see [`write_triage`]) | `instance` |
 
+/// Stepping the sampler from a terminal.
+pub mod interactive;
+/// Failure triage: cases, thumbnails, the report page.
+pub mod report;
+
 use crate::geometry::{Mesh, Pose3, Vec3};
 use crate::language::GroundedCommand;
 use crate::language::Role;
@@ -674,7 +679,7 @@ impl RunObserver for Recording {
         let movable_id = report.grounded.movable_id;
         // Where the samples went: the model's mode against its spread.
         if self.candidates.len() >= 2 {
-            let img = crate::triage::density_image(
+            let img = crate::viz::report::density_image(
                 scene,
                 movable_id,
                 &self.region_outline,
@@ -1022,7 +1027,7 @@ pub fn triage_blueprint() -> Blueprint {
 pub fn write_triage(
     path: &Path,
     title: &str,
-    cases: &[crate::triage::Case],
+    cases: &[crate::viz::report::Case],
     results: &[(u64, &str, bool)],
 ) -> Result<PathBuf, VizError> {
     let start = |e: &dyn std::fmt::Display| VizError::Start(e.to_string());
@@ -1067,7 +1072,7 @@ pub fn write_triage(
                     .iter()
                     .map(|p| p.to_array())
                     .collect::<Vec<_>>()])
-                .with_colors([rgba(crate::triage::REGION_RGB)])
+                .with_colors([rgba(crate::viz::report::REGION_RGB)])
                 .with_radii([0.002]),
             );
         }
@@ -1075,14 +1080,14 @@ pub fn write_triage(
         if let (Some(m), Some(g)) = (movable, &case.truth_goal) {
             let _ = rec.log(
                 "/triage/world/truth_goal",
-                &world_mesh(&m.mesh, g, crate::triage::TRUTH_RGB, 90),
+                &world_mesh(&m.mesh, g, crate::viz::report::TRUTH_RGB, 90),
             );
         }
-        let kind_rgb = crate::triage::kind_rgb(case.kind);
+        let kind_rgb = crate::viz::report::kind_rgb(case.kind);
         if let (Some(m), Some(g)) = (movable, &case.goal) {
             let _ = rec.log(
                 "/triage/world/goal",
-                &world_mesh(&m.mesh, g, crate::triage::GOAL_RGB, 230),
+                &world_mesh(&m.mesh, g, crate::viz::report::GOAL_RGB, 230),
             );
             let top = m.mesh.world_aabb(g).max.z + 0.03;
             let _ = rec.log(

@@ -1,0 +1,253 @@
+//! Arguments several commands share, each defined once with its conversion to the library's
+//! type, and the progress bar the library's [`Progress`] reports draw.
+
+use clap::Args;
+use sport_viz::pipeline::{SamplerKind, SamplerSpec};
+use sport_viz::sampler::diffusion::{DiffusionOptions, Selection, Solver, TextInput};
+use sport_viz::util::Progress;
+use sport_viz::{assets, datagen, model};
+use std::path::PathBuf;
+
+#[derive(Args, Clone)]
+pub struct SamplerArgs {
+    /// Goal-pose sampler.
+    #[arg(long, value_enum, default_value_t = SamplerArg::Diffusion)]
+    sampler: SamplerArg,
+    /// Model folder (encoder.onnx, denoiser.onnx) for the diffusion sampler (default: the
+    /// committed models/sport-minilm).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Diffusion samples drawn per placement, in one batch (see --select).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    samples: u64,
+    /// Denoising steps: the model's T (200) runs DDPM, the paper's sampler; fewer runs the fast
+    /// --solver (deterministic) on the same model, about T/N times faster per sample.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    steps: Option<u64>,
+    /// Solver for --steps below the model's T: `ddim` (evenly strided timesteps) or
+    /// `dpm-solver` (DPM-Solver++ 2M, second order, on a log-SNR grid; one network call per step
+    /// like DDIM).
+    #[arg(long, value_enum, default_value_t = SolverArg::Ddim)]
+    solver: SolverArg,
+    /// Which of the K samples is used: the least penetrating (`penetration`), the first that
+    /// passes the rapier realism check (`physics`), or the first that is realistic and whose
+    /// parsed relation holds (`full`: uses the relation's geometry, which the model should learn).
+    #[arg(long, value_enum, default_value_t = SelectArg::Penetration)]
+    select: SelectArg,
+    /// Physics guidance scale: in the late denoising steps each sample's predicted pose is
+    /// pushed out of the table and the other objects (1 = resolve each contact fully; 0 = off,
+    /// the paper). Default: the model's `sport.guidance` metadata, else 0.
+    #[arg(long, allow_negative_numbers = true)]
+    guidance: Option<f32>,
+    /// What the diffusion model reads: `parsed` (the parse in the canonical training wording, so
+    /// any wording the parser understands conditions the model alike) or `raw` (the command as
+    /// written, the paper's setting).
+    #[arg(long, value_enum, default_value_t = TextArg::Parsed)]
+    text: TextArg,
+}
+
+impl SamplerArgs {
+    /// The library's sampler description: what [`SamplerSpec::build`] makes a sampler of.
+    pub fn spec(&self) -> SamplerSpec {
+        SamplerSpec::new(self.sampler.into())
+            .model_dir(
+                self.model
+                    .clone()
+                    .unwrap_or_else(model::sport::default_model_dir),
+            )
+            .diffusion(DiffusionOptions {
+                samples: self.samples as usize,
+                steps: self.steps.map(|n| n as usize),
+                solver: self.solver.into(),
+                select: self.select.into(),
+                guidance: self.guidance,
+                text: self.text.into(),
+                ..DiffusionOptions::default()
+            })
+    }
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum SamplerArg {
+    /// The learned SPORT model: DDPM over the movable object's pose (ONNX graphs).
+    Diffusion,
+    /// Baseline: sample inside the relation's region, reject collisions.
+    Region,
+    /// Baseline: a random pose on the table.
+    Random,
+}
+
+impl From<SamplerArg> for SamplerKind {
+    fn from(s: SamplerArg) -> Self {
+        match s {
+            SamplerArg::Diffusion => SamplerKind::Diffusion,
+            SamplerArg::Region => SamplerKind::Region,
+            SamplerArg::Random => SamplerKind::Random,
+        }
+    }
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum TextArg {
+    Parsed,
+    Raw,
+}
+
+impl From<TextArg> for TextInput {
+    fn from(t: TextArg) -> Self {
+        match t {
+            TextArg::Parsed => TextInput::Parsed,
+            TextArg::Raw => TextInput::Raw,
+        }
+    }
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum SolverArg {
+    Ddim,
+    DpmSolver,
+}
+
+impl From<SolverArg> for Solver {
+    fn from(s: SolverArg) -> Self {
+        match s {
+            SolverArg::Ddim => Solver::Ddim,
+            SolverArg::DpmSolver => Solver::DpmSolver,
+        }
+    }
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum SelectArg {
+    Penetration,
+    Physics,
+    Full,
+}
+
+impl From<SelectArg> for Selection {
+    fn from(s: SelectArg) -> Self {
+        match s {
+            SelectArg::Penetration => Selection::Penetration,
+            SelectArg::Physics => Selection::Physics,
+            SelectArg::Full => Selection::Full,
+        }
+    }
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum SplitArg {
+    Train,
+    Test,
+}
+
+impl From<SplitArg> for assets::Split {
+    fn from(s: SplitArg) -> Self {
+        match s {
+            SplitArg::Train => assets::Split::Train,
+            SplitArg::Test => assets::Split::Test,
+        }
+    }
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum PhrasingArg {
+    Train,
+    HeldOut,
+}
+
+impl From<PhrasingArg> for datagen::grammar::Phrasing {
+    fn from(p: PhrasingArg) -> Self {
+        match p {
+            PhrasingArg::Train => datagen::grammar::Phrasing::Train,
+            PhrasingArg::HeldOut => datagen::grammar::Phrasing::HeldOut,
+        }
+    }
+}
+
+/// `--threads`, defaulting to every core.
+pub fn threads_or_all(threads: Option<usize>) -> usize {
+    threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    })
+}
+
+/// A terminal progress bar drawn from the library's [`Progress`] reports.
+pub struct Bar {
+    bar: std::sync::Mutex<indicatif::ProgressBar>,
+    /// Each stage the library starts gets a bar of its own, labelled with its name.
+    named_stages: bool,
+}
+
+impl Bar {
+    /// A bar for one long stage: "{label} [====] 12/300 instances, 4.1/s, eta 1m".
+    pub fn counting(label: &str, len: u64) -> Bar {
+        let bar = indicatif::ProgressBar::new(len);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(&format!(
+                "{{spinner}} {label} [{{bar:40}}] {{pos}}/{{len}} instances, {{per_sec}}, eta {{eta}}"
+            ))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        Bar {
+            bar: std::sync::Mutex::new(bar),
+            named_stages: false,
+        }
+    }
+
+    /// A bar per stage, named by the library ("preparing scenes", "2 threads", ...).
+    pub fn stages() -> Bar {
+        Bar {
+            bar: std::sync::Mutex::new(indicatif::ProgressBar::hidden()),
+            named_stages: true,
+        }
+    }
+
+    fn current(&self) -> indicatif::ProgressBar {
+        // A bar is only drawn: one a panicking thread held is still fine to draw.
+        match self.bar.lock() {
+            Ok(b) => b.clone(),
+            Err(poisoned) => poisoned.into_inner().clone(),
+        }
+    }
+
+    pub fn set_length(&self, len: u64) {
+        self.current().set_length(len);
+    }
+
+    pub fn set_position(&self, pos: u64) {
+        self.current().set_position(pos);
+    }
+
+    pub fn clear(&self) {
+        self.current().finish_and_clear();
+    }
+}
+
+impl Progress for Bar {
+    fn start(&self, what: &str, len: u64) {
+        if !self.named_stages {
+            self.set_length(len);
+            return;
+        }
+        let bar = indicatif::ProgressBar::new(len);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{msg:>18} [{bar:30}] {pos}/{len} {elapsed}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar.set_message(what.to_string());
+        match self.bar.lock() {
+            Ok(mut b) => *b = bar,
+            Err(poisoned) => *poisoned.into_inner() = bar,
+        }
+    }
+
+    fn advance(&self, n: u64) {
+        self.current().inc(n);
+    }
+
+    fn finish(&self) {
+        self.clear();
+    }
+}
