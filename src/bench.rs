@@ -418,7 +418,7 @@ struct DemoInputs {
     scene: crate::scene::Scene,
     command: &'static str,
     grounded: crate::language::GroundedCommand,
-    clouds: Vec<(u16, crate::language::Role, Vec<crate::geometry::Vec3>)>,
+    clouds: Vec<crate::cloud::ObjectCloud>,
 }
 
 fn demo_inputs() -> Result<DemoInputs, String> {
@@ -429,16 +429,16 @@ fn demo_inputs() -> Result<DemoInputs, String> {
     let command = "put the orange can on the blue plate";
     let grounded = language::ground(&scene, command).map_err(|e| e.to_string())?;
     let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
-    let clouds = crate::cloud::object_clouds(
-        &scene.camera,
-        scene.images.as_ref(),
-        &ids,
-        crate::cloud::DEFAULT_POINTS_PER_OBJECT,
-    )
-    .map_err(|e| e.to_string())?
-    .into_iter()
-    .map(|(id, p)| (id, crate::language::Role::of(id, &grounded), p))
-    .collect();
+    let clouds = crate::cloud::ObjectCloud::with_roles(
+        crate::cloud::object_clouds(
+            &scene.camera,
+            scene.images.as_ref(),
+            &ids,
+            crate::cloud::DEFAULT_POINTS_PER_OBJECT,
+        )
+        .map_err(|e| e.to_string())?,
+        &grounded,
+    );
     Ok(DemoInputs {
         scene,
         command,

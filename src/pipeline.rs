@@ -8,8 +8,8 @@
 //! ([`physics::check_placement`], [`relation::evaluate`]) and, explicitly, for the data
 //! generator ([`SamplingGeometry::Truth`]).
 
-use crate::cloud::{self, CloudError};
-use crate::geometry::{Pose3, Vec3};
+use crate::cloud::{self, CloudError, ObjectCloud};
+use crate::geometry::Pose3;
 use crate::language::{self, GroundedCommand, LanguageError, Role};
 use crate::physics::{
     self, BodySpec, PhysicsError, RealismReport, RealismThresholds, SettleObserver,
@@ -155,7 +155,7 @@ pub struct RunReport {
     pub settled_verdict: Verdict,
     pub realism: RealismReport,
     /// The segmented clouds the run used (scene order).
-    pub clouds: Vec<(u16, Role, Vec<Vec3>)>,
+    pub clouds: Vec<ObjectCloud>,
 }
 
 impl RunReport {
@@ -192,7 +192,7 @@ pub enum RunError {
 pub trait RunObserver: SamplerObserver + SettleObserver {
     fn on_scene(&mut self, _scene: &Scene) {}
     fn on_grounded(&mut self, _scene: &Scene, _command: &str, _grounded: &GroundedCommand) {}
-    fn on_clouds(&mut self, _clouds: &[(u16, Role, Vec<Vec3>)]) {}
+    fn on_clouds(&mut self, _clouds: &[ObjectCloud]) {}
     /// The scene the sampler works on (hulls of the clouds; see [`SamplingGeometry`]).
     fn on_observed_scene(&mut self, _observed: &Scene) {}
     fn on_report(&mut self, _scene: &Scene, _report: &RunReport) {}
@@ -267,15 +267,15 @@ fn run_stages(
     // The clouds the masks give. An irrelevant object no mask covers (hidden, or missed by a
     // segmenter) is simply unknown to the sampler; the command's own objects must be seen.
     let images = scene.images.as_ref().ok_or(CloudError::NoImages)?;
-    let mut with_roles: Vec<(u16, Role, Vec<Vec3>)> = Vec::with_capacity(scene.objects.len());
+    let mut with_roles: Vec<ObjectCloud> = Vec::with_capacity(scene.objects.len());
     for o in &scene.objects {
         let role = Role::of(o.id, &grounded);
         match cloud::back_project(&scene.camera, images, o.id) {
-            Ok(pts) => with_roles.push((
-                o.id,
+            Ok(pts) => with_roles.push(ObjectCloud {
+                id: o.id,
                 role,
-                cloud::farthest_point_sample(&pts, opts.points_per_object),
-            )),
+                points: cloud::farthest_point_sample(&pts, opts.points_per_object),
+            }),
             Err(CloudError::NotVisible(_)) if role == Role::Irrelevant => {}
             Err(e) => return Err(e.into()),
         }

@@ -145,7 +145,8 @@ fn shard_read_back_matches_the_generated_instances() {
         let inst = inst.unwrap();
         assert_eq!(shard.instances[index as usize], inst.meta);
         let o = datagen::MAX_OBJECTS;
-        for (slot, (_, role, pts)) in inst.clouds.iter().enumerate() {
+        for (slot, c) in inst.clouds.iter().enumerate() {
+            let (role, pts) = (&c.role, &c.points);
             let base = ((index as usize * o + slot) * 64) * 3;
             assert_eq!(&clouds[base..base + 3], &pts[0].to_array());
             let expected = match role {

@@ -64,10 +64,7 @@ fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
         sport_viz::cloud::DEFAULT_POINTS_PER_OBJECT,
     )
     .unwrap();
-    let clouds: Vec<_> = clouds
-        .into_iter()
-        .map(|(id, pts)| (id, sport_viz::language::Role::of(id, &grounded), pts))
-        .collect();
+    let clouds = sport_viz::cloud::ObjectCloud::with_roles(clouds, &grounded);
     let inputs = sampler.inputs(&scene, DEMO_CMD, &clouds).unwrap();
     let steps = sampler.model.meta.schedule.steps();
     // Deterministic "normals" (any fixed numbers do: both sides read the same table).
@@ -571,12 +568,10 @@ fn scene_inputs(
     let scene = read_scene(&common::repo().join(file)).unwrap();
     let grounded = sport_viz::language::ground(&scene, cmd).unwrap();
     let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
-    let clouds: Vec<_> =
-        sport_viz::cloud::object_clouds(&scene.camera, scene.images.as_ref(), &ids, 512)
-            .unwrap()
-            .into_iter()
-            .map(|(id, p)| (id, sport_viz::language::Role::of(id, &grounded), p))
-            .collect();
+    let clouds = sport_viz::cloud::ObjectCloud::with_roles(
+        sport_viz::cloud::object_clouds(&scene.camera, scene.images.as_ref(), &ids, 512).unwrap(),
+        &grounded,
+    );
     sampler.inputs(&scene, cmd, &clouds).unwrap()
 }
 

@@ -34,8 +34,11 @@ impl RunObserver for Counting {
     fn on_scene(&mut self, _: &sport_viz::scene::Scene) {
         self.scenes += 1;
     }
-    fn on_clouds(&mut self, clouds: &[(u16, Role, Vec<sport_viz::geometry::Vec3>)]) {
-        self.clouds = clouds.iter().map(|(id, r, p)| (*id, *r, p.len())).collect();
+    fn on_clouds(&mut self, clouds: &[sport_viz::cloud::ObjectCloud]) {
+        self.clouds = clouds
+            .iter()
+            .map(|c| (c.id, c.role, c.points.len()))
+            .collect();
     }
     fn on_report(&mut self, _: &sport_viz::scene::Scene, _: &sport_viz::pipeline::RunReport) {
         self.reports += 1;
@@ -169,7 +172,7 @@ impl sport_viz::sampler::GoalSampler for Probe {
         scene: &sport_viz::scene::Scene,
         _command: &str,
         cmd: &sport_viz::language::GroundedCommand,
-        _clouds: &[(u16, Role, Vec<sport_viz::geometry::Vec3>)],
+        _clouds: &[sport_viz::cloud::ObjectCloud],
         observer: &mut dyn SamplerObserver,
     ) -> Result<sport_viz::sampler::Placement, sport_viz::sampler::SamplerError> {
         self.seen = Some(scene.clone());

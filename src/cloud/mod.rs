@@ -10,6 +10,34 @@ pub mod observed;
 use crate::geometry::Vec3;
 use crate::scene::{Camera, Images, Intrinsics};
 
+/// One object's segmented cloud and its role in the grounded command: what a sampler (and the
+/// model) gets per object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectCloud {
+    /// The scene object's id (its instance-mask value).
+    pub id: u16,
+    pub role: crate::language::Role,
+    /// World (table) frame, metres.
+    pub points: Vec<Vec3>,
+}
+
+impl ObjectCloud {
+    /// Each `(id, points)` of [`object_clouds`] with its role in `grounded`.
+    pub fn with_roles(
+        clouds: Vec<(u16, Vec<Vec3>)>,
+        grounded: &crate::language::GroundedCommand,
+    ) -> Vec<ObjectCloud> {
+        clouds
+            .into_iter()
+            .map(|(id, points)| ObjectCloud {
+                id,
+                role: crate::language::Role::of(id, grounded),
+                points,
+            })
+            .collect()
+    }
+}
+
 /// Points per object cloud the model and the recording use.
 pub const DEFAULT_POINTS_PER_OBJECT: usize = 512;
 

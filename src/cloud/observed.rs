@@ -13,9 +13,9 @@
 //! these poses and its goal is a pose of the movable object's observed frame, which the pipeline
 //! applies to the real object as the same rigid motion. The scene's own poses (a simulator's truth) are a diagnostic oracle.
 
+use super::ObjectCloud;
 use crate::assets::Shape;
 use crate::geometry::{Pose3, Vec3};
-use crate::language::Role;
 use crate::scene::{Scene, SceneObject};
 
 /// Where each observed object's frame comes from.
@@ -104,18 +104,14 @@ fn is_captured(o: &SceneObject) -> bool {
 /// few points for a hull) are left out, as a robot would not know them. Images, camera and
 /// instructions are kept; the table is the scene's (for a captured frame the fitted one; a
 /// simulated table is flat at z = 0 and as large as the rendered table top).
-pub fn observed_scene(
-    scene: &Scene,
-    clouds: &[(u16, Role, Vec<Vec3>)],
-    frames: ObjectFrames,
-) -> Scene {
+pub fn observed_scene(scene: &Scene, clouds: &[ObjectCloud], frames: ObjectFrames) -> Scene {
     let mut objects = Vec::with_capacity(scene.objects.len());
     for o in &scene.objects {
         if is_captured(o) {
             objects.push(o.clone());
             continue;
         }
-        let Some((_, _, points)) = clouds.iter().find(|(id, _, _)| *id == o.id) else {
+        let Some(ObjectCloud { points, .. }) = clouds.iter().find(|c| c.id == o.id) else {
             continue;
         };
         let lowest = points.iter().map(|p| p.z).fold(f32::INFINITY, f32::min);

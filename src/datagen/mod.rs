@@ -33,6 +33,7 @@ pub mod grammar;
 pub mod shard;
 
 use crate::assets::{self, Split};
+use crate::cloud::ObjectCloud;
 use crate::geometry::{pose9_from_pose, Pose3};
 use crate::language::Role;
 use crate::pipeline::{self, RunError, RunOptions, SamplingGeometry};
@@ -162,7 +163,7 @@ pub struct Instance {
     pub meta: InstanceMeta,
     pub scene: Scene,
     pub goal: Pose3,
-    pub clouds: Vec<(u16, Role, Vec<crate::geometry::Vec3>)>,
+    pub clouds: Vec<ObjectCloud>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -441,7 +442,15 @@ pub fn shard_bytes(
     let mut camera = vec![0f32; n * 9];
     let mut relation = vec![0u8; n];
     for (i, inst) in instances.iter().enumerate() {
-        for (slot, (id, role, pts)) in inst.clouds.iter().take(o).enumerate() {
+        for (
+            slot,
+            ObjectCloud {
+                id,
+                role,
+                points: pts,
+            },
+        ) in inst.clouds.iter().take(o).enumerate()
+        {
             let base = (i * o + slot) * p * 3;
             for (k, q) in pts.iter().take(p).enumerate() {
                 clouds[base + k * 3..base + k * 3 + 3].copy_from_slice(&q.to_array());

@@ -361,10 +361,10 @@ pub enum Role {
 }
 
 impl Role {
-    pub fn of(id: u16, cmd: &GroundedCommand) -> Role {
-        if id == cmd.movable_id {
+    pub fn of(id: u16, grounded: &GroundedCommand) -> Role {
+        if id == grounded.movable_id {
             Role::Movable
-        } else if cmd.reference_ids.contains(&id) {
+        } else if grounded.reference_ids.contains(&id) {
             Role::Reference
         } else {
             Role::Irrelevant
@@ -403,18 +403,18 @@ impl GroundedCommand {
 /// training never used ("atop", "should end up") conditions the model like its training text.
 /// Objects are named by colour and label; which object is which reaches the model through the
 /// type embeddings, not the words.
-pub fn canonical_command(scene: &Scene, cmd: &GroundedCommand) -> String {
+pub fn canonical_command(scene: &Scene, grounded: &GroundedCommand) -> String {
     let name = |id: u16| {
         scene
             .object(id)
             .map(|o| format!("the {} {}", o.color_name, o.label))
             .unwrap_or_else(|| "the object".to_string())
     };
-    let references: Vec<String> = cmd.reference_ids.iter().map(|&id| name(id)).collect();
+    let references: Vec<String> = grounded.reference_ids.iter().map(|&id| name(id)).collect();
     format!(
         "Put {} {} {}",
-        name(cmd.movable_id),
-        cmd.parsed.relation.phrase(),
+        name(grounded.movable_id),
+        grounded.parsed.relation.phrase(),
         references.join(" and ")
     )
 }

@@ -12,6 +12,7 @@ use super::ddpm::{NoisePredictor, PoseVec, Schedule, POSE_DIM};
 use super::runtime::{self, port};
 use super::text::{TextStates, TEXT_DIM};
 use super::ModelError;
+use crate::cloud::ObjectCloud;
 use crate::geometry::support::SupportMap;
 use crate::geometry::{pose9_from_pose, pose_from_pose9, Pose3, Vec2, Vec3};
 use crate::language::Role;
@@ -372,7 +373,7 @@ impl SportModel {
     pub fn scene_inputs(
         &self,
         text: TextStates,
-        clouds: &[(u16, Role, Vec<Vec3>)],
+        clouds: &[ObjectCloud],
         world_from_objects: &[(u16, Pose3)],
         world_from_camera: &Pose3,
     ) -> Result<SceneInputs, ModelError> {
@@ -388,7 +389,7 @@ impl SportModel {
             PoseFrame::World => Pose3::IDENTITY,
             PoseFrame::Canonical => {
                 let mut refs: Vec<Vec2> = Vec::new();
-                for (id, role, _) in clouds {
+                for ObjectCloud { id, role, .. } in clouds {
                     if *role == Role::Reference {
                         refs.push(pose_of(id)?.translation.truncate());
                     }
@@ -404,7 +405,15 @@ impl SportModel {
         let mut movable_slot = None;
         let mut seen_in_model: Vec<Vec<Vec3>> = Vec::new();
         let mut movable_cloud = Vec::new();
-        for (slot, (id, role, pts)) in clouds.iter().enumerate() {
+        for (
+            slot,
+            ObjectCloud {
+                id,
+                role,
+                points: pts,
+            },
+        ) in clouds.iter().enumerate()
+        {
             if pts.is_empty() {
                 return Err(ModelError::Inputs(format!(
                     "object {id} has an empty cloud: it is not visible to the camera"

@@ -4,9 +4,9 @@
 //! only evaluated to report, at every step, whether the sample is inside it.
 
 use super::{Candidate, DenoiseStep, GoalSampler, Placement, SamplerError, SamplerObserver};
-use crate::geometry::{Pose3, Vec3};
+use crate::cloud::ObjectCloud;
+use crate::geometry::Pose3;
 use crate::language::GroundedCommand;
-use crate::language::Role;
 use crate::model::ddpm::{self, DenoiseObserver, NoiseSource, PoseVec};
 use crate::model::sport::{SceneInputs, ScenePredictor, SportModel};
 use crate::model::text::TextEncoder;
@@ -240,7 +240,7 @@ impl DiffusionSampler {
         &mut self,
         scene: &Scene,
         command: &str,
-        clouds: &[(u16, Role, Vec<Vec3>)],
+        clouds: &[ObjectCloud],
     ) -> Result<SceneInputs, ModelError> {
         let (t0, hits) = (std::time::Instant::now(), self.text.cache_hits());
         let text = self.text.encode(command)?;
@@ -466,13 +466,13 @@ impl GoalSampler for DiffusionSampler {
         &mut self,
         scene: &Scene,
         command: &str,
-        cmd: &GroundedCommand,
-        clouds: &[(u16, Role, Vec<Vec3>)],
+        grounded: &GroundedCommand,
+        clouds: &[ObjectCloud],
         observer: &mut dyn SamplerObserver,
     ) -> Result<Placement, SamplerError> {
-        let (movable, references) = super::movable_and_references(scene, cmd)?;
+        let (movable, references) = super::movable_and_references(scene, grounded)?;
         let view = scene.camera.view_frame();
-        let relation = cmd.parsed.relation;
+        let relation = grounded.parsed.relation;
         // The region is drawn for the researcher; the model never sees it.
         observer.on_region(&relation::region(
             relation,
@@ -482,7 +482,7 @@ impl GoalSampler for DiffusionSampler {
             &references,
         )?);
         let text = match self.options.text {
-            TextInput::Parsed => crate::language::canonical_command(scene, cmd),
+            TextInput::Parsed => crate::language::canonical_command(scene, grounded),
             TextInput::Raw => command.to_string(),
         };
         let trained_steps = self.model.meta.schedule.steps();

@@ -7,6 +7,7 @@
 //! that collide, and returns the first that passes. It knows the relation's geometry, which the
 //! learned model has to infer; it is a comparison, not a stand-in for the model.
 
+use crate::cloud::ObjectCloud;
 use crate::geometry::{Pose3, Quat, Vec3};
 use crate::language::GroundedCommand;
 use crate::physics::{collision_shape, BodySpec, Obstacles, PhysicsError, RealismThresholds};
@@ -16,9 +17,6 @@ use rand::{Rng, SeedableRng};
 
 pub mod diffusion;
 pub mod random;
-
-use crate::geometry::Vec3 as Point3;
-use crate::language::Role;
 
 /// Clearance above the support a candidate is placed at, so "resting" never starts as contact.
 pub const PLACEMENT_CLEARANCE_M: f32 = 0.001;
@@ -102,8 +100,8 @@ pub trait GoalSampler {
         &mut self,
         scene: &Scene,
         command: &str,
-        cmd: &GroundedCommand,
-        clouds: &[(u16, Role, Vec<Point3>)],
+        grounded: &GroundedCommand,
+        clouds: &[ObjectCloud],
         observer: &mut dyn SamplerObserver,
     ) -> Result<Placement, SamplerError>;
 }
@@ -144,12 +142,12 @@ pub struct Placement {
 /// The command's movable object and its references as bodies at their scene poses.
 pub fn movable_and_references<'s>(
     scene: &'s Scene,
-    cmd: &GroundedCommand,
+    grounded: &GroundedCommand,
 ) -> Result<(&'s crate::scene::SceneObject, Vec<Body<'s>>), SamplerError> {
     let movable = scene
-        .object(cmd.movable_id)
-        .ok_or(SamplerError::MissingObject(cmd.movable_id))?;
-    let references = cmd
+        .object(grounded.movable_id)
+        .ok_or(SamplerError::MissingObject(grounded.movable_id))?;
+    let references = grounded
         .reference_ids
         .iter()
         .map(|&id| {
@@ -193,17 +191,17 @@ impl RegionSampler {
     pub fn sample(
         &self,
         scene: &Scene,
-        cmd: &GroundedCommand,
+        grounded: &GroundedCommand,
         observer: &mut dyn SamplerObserver,
     ) -> Result<Placement, SamplerError> {
-        let (movable, references) = movable_and_references(scene, cmd)?;
+        let (movable, references) = movable_and_references(scene, grounded)?;
         let obstacles = Obstacles::new(
             &scene.table,
             &BodySpec::all_except(&scene.objects, movable.id),
         )?;
         let shape = collision_shape(movable.id, &movable.shape)?;
         let view = scene.camera.view_frame();
-        let relation = cmd.parsed.relation;
+        let relation = grounded.parsed.relation;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
         observer.on_region(&relation::region(
             relation,
@@ -271,10 +269,10 @@ impl GoalSampler for RegionSampler {
         &mut self,
         scene: &Scene,
         _command: &str,
-        cmd: &GroundedCommand,
-        _clouds: &[(u16, Role, Vec<Point3>)],
+        grounded: &GroundedCommand,
+        _clouds: &[ObjectCloud],
         observer: &mut dyn SamplerObserver,
     ) -> Result<Placement, SamplerError> {
-        RegionSampler::sample(self, scene, cmd, observer)
+        RegionSampler::sample(self, scene, grounded, observer)
     }
 }

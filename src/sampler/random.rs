@@ -5,9 +5,9 @@
 use super::{
     Candidate, GoalSampler, Placement, SamplerError, SamplerObserver, PLACEMENT_CLEARANCE_M,
 };
+use crate::cloud::ObjectCloud;
 use crate::geometry::{Pose3, Quat, Vec3};
 use crate::language::GroundedCommand;
-use crate::language::Role;
 use crate::physics::{collision_shape, BodySpec, Obstacles};
 use crate::relation;
 use crate::scene::Scene;
@@ -30,11 +30,11 @@ impl GoalSampler for RandomSampler {
         &mut self,
         scene: &Scene,
         _command: &str,
-        cmd: &GroundedCommand,
-        _clouds: &[(u16, Role, Vec<Vec3>)],
+        grounded: &GroundedCommand,
+        _clouds: &[ObjectCloud],
         observer: &mut dyn SamplerObserver,
     ) -> Result<Placement, SamplerError> {
-        let (movable, references) = super::movable_and_references(scene, cmd)?;
+        let (movable, references) = super::movable_and_references(scene, grounded)?;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
         let half = scene.table.size_m.map(|s| s * 0.5);
         // Keep the footprint on the table: margin = the object's horizontal radius.
@@ -51,7 +51,7 @@ impl GoalSampler for RandomSampler {
         );
         let view = scene.camera.view_frame();
         let verdict = relation::evaluate(
-            cmd.parsed.relation,
+            grounded.parsed.relation,
             &view,
             &movable.body_at(pose),
             &references,

@@ -14,6 +14,7 @@
 //! | `q` | finish this run without pausing, then stop |
 //! | `h` | list the commands |
 
+use crate::cloud::ObjectCloud;
 use crate::geometry::Pose3;
 use crate::physics::{BodyState, SettleObserver};
 use crate::pipeline::{self, RunError, RunObserver, RunOptions, RunReport};
@@ -180,7 +181,7 @@ impl<R: BufRead, W: Write> RunObserver for Stepper<'_, R, W> {
     fn on_grounded(&mut self, scene: &Scene, command: &str, g: &crate::language::GroundedCommand) {
         self.recording.on_grounded(scene, command, g)
     }
-    fn on_clouds(&mut self, clouds: &[(u16, crate::language::Role, Vec<crate::geometry::Vec3>)]) {
+    fn on_clouds(&mut self, clouds: &[ObjectCloud]) {
         self.recording.on_clouds(clouds)
     }
     fn on_observed_scene(&mut self, observed: &Scene) {

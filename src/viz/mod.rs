@@ -34,6 +34,7 @@ pub mod interactive;
 /// Failure triage: cases, thumbnails, the report page.
 pub mod report;
 
+use crate::cloud::ObjectCloud;
 use crate::geometry::{Mesh, Pose3, Vec3};
 use crate::language::GroundedCommand;
 use crate::language::Role;
@@ -660,8 +661,13 @@ impl RunObserver for Recording {
         }
     }
 
-    fn on_clouds(&mut self, clouds: &[(u16, Role, Vec<Vec3>)]) {
-        for (id, role, pts) in clouds {
+    fn on_clouds(&mut self, clouds: &[ObjectCloud]) {
+        for ObjectCloud {
+            id,
+            role,
+            points: pts,
+        } in clouds
+        {
             self.log_static(
                 &format!("/world/objects/{id}/cloud"),
                 &rerun::Points3D::new(pts.iter().map(|p| p.to_array()))
