@@ -11,6 +11,43 @@ use crate::sim::{self, SceneConfig};
 use crate::util::Progress;
 use std::time::Instant;
 
+/// Why a benchmark could not run (each wraps the part's own error).
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    #[error("no placements to check: the region sampler found none")]
+    NoPlacements,
+    #[error("a benchmark thread panicked")]
+    ThreadPanicked,
+    #[error("benchmark inputs are inconsistent: {0}")]
+    Inconsistent(&'static str),
+    #[error("the PyBullet peer failed: {0}")]
+    Peer(String),
+    #[error("benchmark scratch files: {0}")]
+    Io(#[from] std::io::Error),
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    #[error(transparent)]
+    Sim(#[from] crate::sim::SimError),
+    #[error(transparent)]
+    Render(#[from] crate::sim::render::RenderError),
+    #[error(transparent)]
+    Scene(#[from] crate::scene::SceneFileError),
+    #[error(transparent)]
+    Language(#[from] crate::language::LanguageError),
+    #[error(transparent)]
+    Cloud(#[from] crate::cloud::CloudError),
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
+    #[error(transparent)]
+    Sampler(#[from] crate::sampler::SamplerError),
+    #[error(transparent)]
+    Physics(#[from] crate::physics::PhysicsError),
+    #[error(transparent)]
+    Gen(#[from] crate::datagen::GenError),
+    #[error(transparent)]
+    Sample(#[from] crate::model::ddpm::SampleError<crate::model::ModelError>),
+}
+
 /// One prepared realism check: a scene and a placement that passed the region sampler.
 struct Job {
     scene: Scene,
@@ -77,16 +114,15 @@ pub fn run(
     checks: usize,
     threads: usize,
     progress: &dyn Progress,
-) -> Result<BenchReport, String> {
+) -> Result<BenchReport, BenchError> {
     let thresholds = RealismThresholds::default();
     progress.start("preparing scenes", scenes as u64);
     let mut jobs = Vec::new();
     let mut render_secs = 0.0;
     let mut size = (0, 0);
     for seed in 0..scenes as u64 {
-        let scene = sim::generate(&SceneConfig::default().seed(1000 + seed).object_count(5))
-            .map_err(|e| e.to_string())?;
-        let renderer = Renderer::new(&scene.table, &scene.objects).map_err(|e| e.to_string())?;
+        let scene = sim::generate(&SceneConfig::default().seed(1000 + seed).object_count(5))?;
+        let renderer = Renderer::new(&scene.table, &scene.objects)?;
         let t = Instant::now();
         let _ = renderer.render(&scene.camera);
         render_secs += t.elapsed().as_secs_f64();
@@ -112,7 +148,7 @@ pub fn run(
     }
     progress.finish();
     if jobs.is_empty() {
-        return Err("no placements to check: the region sampler found none".into());
+        return Err(BenchError::NoPlacements);
     }
     let pick = |i: usize| &jobs[i % jobs.len()];
 
@@ -141,7 +177,7 @@ pub fn run(
             });
         }
     })
-    .map_err(|_| "a benchmark thread panicked".to_string())?;
+    .map_err(|_| BenchError::ThreadPanicked)?;
     let parallel = checks as f64 / t.elapsed().as_secs_f64();
     progress.finish();
 
@@ -246,7 +282,7 @@ pub fn run_generation(
     n: usize,
     python: Option<(&std::path::Path, &std::path::Path)>,
     progress: &dyn Progress,
-) -> Result<GenBenchReport, String> {
+) -> Result<GenBenchReport, BenchError> {
     use crate::datagen::{self, GenConfig};
     use crate::geometry::{pose_to_xyzw, Vec3};
     let cfg = GenConfig {
@@ -257,11 +293,7 @@ pub fn run_generation(
     let t = Instant::now();
     let mut instances = Vec::with_capacity(n);
     for i in 0..n as u64 {
-        instances.push(
-            datagen::generate_instance(&cfg, i)
-                .0
-                .map_err(|e| e.to_string())?,
-        );
+        instances.push(datagen::generate_instance(&cfg, i).0?);
         progress.advance(1);
     }
     let full = n as f64 / t.elapsed().as_secs_f64();
@@ -281,17 +313,19 @@ pub fn run_generation(
         for o in &mut objects {
             o.world_from_object = lift(&o.world_from_object);
         }
-        crate::sim::settle_in_place(&inst.scene.table, &mut objects).map_err(|e| e.to_string())?;
+        crate::sim::settle_in_place(&inst.scene.table, &mut objects)?;
         settle_secs += t_phase.elapsed().as_secs_f64();
         let t_phase = Instant::now();
-        let renderer = Renderer::new(&inst.scene.table, &objects).map_err(|e| e.to_string())?;
+        let renderer = Renderer::new(&inst.scene.table, &objects)?;
         let _ = renderer.render(&inst.scene.camera);
         render_secs += t_phase.elapsed().as_secs_f64();
         let t_phase = Instant::now();
         let movable = inst
             .scene
             .object(inst.meta.movable_id)
-            .ok_or("movable missing")?;
+            .ok_or(BenchError::Inconsistent(
+                "a generated instance lost its movable object",
+            ))?;
         let others = BodySpec::all_except(&inst.scene.objects, movable.id);
         check_placement(
             &inst.scene.table,
@@ -299,16 +333,14 @@ pub fn run_generation(
             &BodySpec::at(movable, inst.goal),
             &thresholds,
             &mut (),
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         check_secs += t_phase.elapsed().as_secs_f64();
     }
     let workload = n as f64 / t.elapsed().as_secs_f64();
     // The reference ray-cast renderer on the same scenes, outside the workload.
     for inst in &instances {
         let t_phase = Instant::now();
-        let renderer =
-            Renderer::new(&inst.scene.table, &inst.scene.objects).map_err(|e| e.to_string())?;
+        let renderer = Renderer::new(&inst.scene.table, &inst.scene.objects)?;
         let _ = renderer.render_ray_cast(&inst.scene.camera);
         ray_cast_secs += t_phase.elapsed().as_secs_f64();
     }
@@ -349,25 +381,21 @@ pub fn run_generation(
             })
             .collect();
         let dir = std::env::temp_dir().join(format!("sport-viz-bench-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+        std::fs::create_dir_all(&dir)?;
         let jobs_path = dir.join("jobs.json");
-        std::fs::write(
-            &jobs_path,
-            serde_json::to_vec(&jobs).map_err(|e| e.to_string())?,
-        )
-        .map_err(|e| e.to_string())?;
+        std::fs::write(&jobs_path, serde_json::to_vec(&jobs)?)?;
         let out = std::process::Command::new(python)
             .arg(script)
             .arg(&jobs_path)
             .output()
-            .map_err(|e| format!("cannot run {}: {e}", python.display()))?;
+            .map_err(|e| BenchError::Peer(format!("cannot run {}: {e}", python.display())))?;
         let _ = std::fs::remove_dir_all(&dir);
         if out.status.success() {
             let v: serde_json::Value = serde_json::from_slice(&out.stdout)
-                .map_err(|e| format!("PyBullet peer printed no JSON: {e}"))?;
+                .map_err(|e| BenchError::Peer(format!("PyBullet peer printed no JSON: {e}")))?;
             let secs = v["seconds"]
                 .as_f64()
-                .ok_or("PyBullet peer printed no 'seconds'")?;
+                .ok_or_else(|| BenchError::Peer("PyBullet peer printed no 'seconds'".into()))?;
             pybullet_per_sec = Some(n as f64 / secs);
             pybullet_realistic = v["realistic"].as_u64();
         } else {
@@ -421,13 +449,12 @@ struct DemoInputs {
     clouds: Vec<crate::cloud::ObjectCloud>,
 }
 
-fn demo_inputs() -> Result<DemoInputs, String> {
+fn demo_inputs() -> Result<DemoInputs, BenchError> {
     let scene = crate::scene::read_scene(
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/demo.mcap"),
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     let command = "put the orange can on the blue plate";
-    let grounded = language::ground(&scene, command).map_err(|e| e.to_string())?;
+    let grounded = language::ground(&scene, command)?;
     let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
     let clouds = crate::cloud::ObjectCloud::with_roles(
         crate::cloud::object_clouds(
@@ -435,8 +462,7 @@ fn demo_inputs() -> Result<DemoInputs, String> {
             scene.images.as_ref(),
             &ids,
             crate::cloud::DEFAULT_POINTS_PER_OBJECT,
-        )
-        .map_err(|e| e.to_string())?,
+        )?,
         &grounded,
     );
     Ok(DemoInputs {
@@ -502,7 +528,7 @@ pub fn served_overhead(
     onnx_dir: &std::path::Path,
     url: &str,
     repeats: usize,
-) -> Result<ServedBenchReport, String> {
+) -> Result<ServedBenchReport, BenchError> {
     use crate::model::ddpm::{sample_with_noise, RngNoise};
     use crate::model::sport::ScenePredictor;
     use crate::sampler::diffusion::DiffusionSampler;
@@ -514,13 +540,11 @@ pub fn served_overhead(
         clouds,
         ..
     } = demo_inputs()?;
-    let per_step = |model: &std::path::Path| -> Result<(f64, f64, usize), String> {
-        let mut s = DiffusionSampler::load(model).map_err(|e| e.to_string())?;
-        let inputs = s
-            .inputs(&scene, command, &clouds)
-            .map_err(|e| e.to_string())?;
+    let per_step = |model: &std::path::Path| -> Result<(f64, f64, usize), BenchError> {
+        let mut s = DiffusionSampler::load(model)?;
+        let inputs = s.inputs(&scene, command, &clouds)?;
         let schedule = s.model.meta.schedule.clone();
-        let encoded = s.model.encode(&inputs).map_err(|e| e.to_string())?;
+        let encoded = s.model.encode(&inputs)?;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         let (mut wall, mut compute) = (vec![], vec![]);
         // One sample first, untimed: a PyTorch server's first calls are its slowest.
@@ -532,8 +556,7 @@ pub fn served_overhead(
                 inputs: &inputs,
                 encoded: &encoded,
             };
-            sample_with_noise(&schedule, &mut p, 1, &mut RngNoise(&mut rng), &mut ())
-                .map_err(|e| e.to_string())?;
+            sample_with_noise(&schedule, &mut p, 1, &mut RngNoise(&mut rng), &mut ())?;
             let secs = t0.elapsed().as_secs_f64();
             let after = s.model.served_compute().unwrap_or((0.0, 0));
             if k > 0 {
@@ -704,12 +727,12 @@ fn timed_sample(
     batch: usize,
     ddim: Option<&[usize]>,
     rng: &mut rand_chacha::ChaCha8Rng,
-) -> Result<f64, String> {
+) -> Result<f64, BenchError> {
     use crate::model::ddpm::{sample_ddim, sample_with_noise, RngNoise};
     let schedule = s.model.meta.schedule.clone();
     let t0 = Instant::now();
-    let _ = s.text.encode_uncached(command).map_err(|e| e.to_string())?;
-    let encoded = s.model.encode(inputs).map_err(|e| e.to_string())?;
+    let _ = s.text.encode_uncached(command)?;
+    let encoded = s.model.encode(inputs)?;
     let mut p = crate::model::sport::ScenePredictor {
         model: &mut s.model,
         inputs,
@@ -726,8 +749,7 @@ fn timed_sample(
             &mut RngNoise(rng),
             &mut (),
         ),
-    }
-    .map_err(|e| e.to_string())?;
+    }?;
     Ok(t0.elapsed().as_secs_f64() * 1e3)
 }
 
@@ -736,7 +758,7 @@ pub fn diffusion_latency(
     repeats: usize,
     batches: &[usize],
     progress: &dyn Progress,
-) -> Result<DiffusionBenchReport, String> {
+) -> Result<DiffusionBenchReport, BenchError> {
     use crate::model::ddpm::{sample_with_noise, RngNoise};
     use crate::model::sport::ScenePredictor;
     use crate::sampler::diffusion::DiffusionSampler;
@@ -748,10 +770,8 @@ pub fn diffusion_latency(
         grounded,
         clouds,
     } = demo_inputs()?;
-    let mut s = DiffusionSampler::load(model_dir).map_err(|e| e.to_string())?;
-    let inputs = s
-        .inputs(&scene, command, &clouds)
-        .map_err(|e| e.to_string())?;
+    let mut s = DiffusionSampler::load(model_dir)?;
+    let inputs = s.inputs(&scene, command, &clouds)?;
     let schedule = s.model.meta.schedule.clone();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
@@ -759,18 +779,17 @@ pub fn diffusion_latency(
     progress.start("diffusion", (repeats * (1 + batches.len())) as u64);
     for _ in 0..repeats {
         let t0 = Instant::now();
-        let _ = s.text.encode_uncached(command).map_err(|e| e.to_string())?;
+        let _ = s.text.encode_uncached(command)?;
         text.push(ms(t0));
         let t1 = Instant::now();
-        let encoded = s.model.encode(&inputs).map_err(|e| e.to_string())?;
+        let encoded = s.model.encode(&inputs)?;
         enc.push(ms(t1));
         let mut p = ScenePredictor {
             model: &mut s.model,
             inputs: &inputs,
             encoded: &encoded,
         };
-        sample_with_noise(&schedule, &mut p, 1, &mut RngNoise(&mut rng), &mut ())
-            .map_err(|e| e.to_string())?;
+        sample_with_noise(&schedule, &mut p, 1, &mut RngNoise(&mut rng), &mut ())?;
         full.push(ms(t0));
         progress.advance(1);
     }
@@ -779,7 +798,7 @@ pub fn diffusion_latency(
     let mut text_warm = vec![];
     for _ in 0..repeats {
         let t0 = Instant::now();
-        let _ = s.text.encode_uncached(command).map_err(|e| e.to_string())?;
+        let _ = s.text.encode_uncached(command)?;
         text_warm.push(ms(t0));
     }
     // DDIM: interleaved with nothing else, same inputs, same repeats.
@@ -807,13 +826,11 @@ pub fn diffusion_latency(
         rows.push((b, m, b as f64 / (m / 1e3)));
     }
     // Several scenes per denoiser call (the demo scene and its twin with another command).
-    let other = s
-        .inputs(
-            &scene,
-            "place the orange can to the left of the blue plate",
-            &clouds,
-        )
-        .map_err(|e| e.to_string())?;
+    let other = s.inputs(
+        &scene,
+        "place the orange can to the left of the blue plate",
+        &clouds,
+    )?;
     let (scenes_n, k) = (4usize, 8usize);
     let mut times = vec![];
     for _ in 0..repeats {
@@ -824,8 +841,7 @@ pub fn diffusion_latency(
         let encs = all
             .iter()
             .map(|i| s.model.encode(i))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| e.to_string())?;
+            .collect::<Result<Vec<_>, _>>()?;
         let mut p = crate::model::sport::MultiScenePredictor {
             model: &mut s.model,
             scenes: all.iter().copied().zip(encs.iter()).collect(),
@@ -837,8 +853,7 @@ pub fn diffusion_latency(
             scenes_n * k,
             &mut RngNoise(&mut rng),
             &mut (),
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         times.push(ms(t0));
     }
     let m = median(times);
@@ -884,8 +899,8 @@ pub fn diffusion_latency(
                 verify_threads: 1,
                 ..DiffusionOptions::default()
             };
-            s = s.options(options).map_err(|e| e.to_string())?;
-            let place = |s: &mut DiffusionSampler| -> Result<f64, String> {
+            s = s.options(options)?;
+            let place = |s: &mut DiffusionSampler| -> Result<f64, BenchError> {
                 s.set_seed(r as u64);
                 let t0 = Instant::now();
                 // As the pipeline does: the sampler works on the observed scene.
@@ -894,8 +909,7 @@ pub fn diffusion_latency(
                     &clouds,
                     crate::cloud::observed::ObjectFrames::Observed,
                 );
-                s.sample(&observed, command, &grounded, &clouds, &mut ())
-                    .map_err(|e| e.to_string())?;
+                s.sample(&observed, command, &grounded, &clouds, &mut ())?;
                 Ok(ms(t0))
             };
             s.text.clear_cache();

@@ -104,13 +104,20 @@ impl Relation {
     }
 }
 
+/// A relation name that is not one of [`Relation::ALL`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "unknown relation '{0}' (one of: left_of, right_of, in_front_of, behind, on_top_of, between)"
+)]
+pub struct UnknownRelation(pub String);
+
 impl std::str::FromStr for Relation {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownRelation;
+    fn from_str(s: &str) -> Result<Self, UnknownRelation> {
         Relation::ALL
             .into_iter()
             .find(|r| r.as_str() == s)
-            .ok_or_else(|| format!("unknown relation '{s}' (one of: left_of, right_of, in_front_of, behind, on_top_of, between)"))
+            .ok_or_else(|| UnknownRelation(s.to_string()))
     }
 }
 

@@ -30,8 +30,8 @@ pub fn temp_sibling(path: &Path) -> std::path::PathBuf {
 
 /// Finds `relative` inside the `site-packages` of the project's `.venv` (made by `.ci/setup`),
 /// looking from the current directory and from the repository this binary was built from.
-/// On failure, returns the `.venv` folders searched (for the error message).
-pub fn find_in_venv(relative: &str) -> Result<std::path::PathBuf, String> {
+/// On failure, says which `.venv` folders were searched (for the caller's error message).
+pub fn find_in_venv(relative: &str) -> Result<std::path::PathBuf, NotInVenv> {
     let mut roots = vec![];
     if let Ok(cwd) = std::env::current_dir() {
         roots.push(cwd);
@@ -48,11 +48,20 @@ pub fn find_in_venv(relative: &str) -> Result<std::path::PathBuf, String> {
             }
         }
     }
-    Err(roots
-        .iter()
-        .map(|r| r.join(".venv").display().to_string())
-        .collect::<Vec<_>>()
-        .join(", "))
+    Err(NotInVenv {
+        searched: roots
+            .iter()
+            .map(|r| r.join(".venv").display().to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+    })
+}
+
+/// A file [`find_in_venv`] did not find: the `.venv` folders it searched.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("not installed in {searched}")]
+pub struct NotInVenv {
+    pub searched: String,
 }
 
 /// Today's date in UTC as YYYY-MM-DD (reports carry the day they were measured).

@@ -174,12 +174,12 @@ impl Split {
 /// objects and the TurboSquid artist models; **test** = the Google Scanned Objects and HOPE
 /// real scans. Both need the registry packages (a clear error says how to install them), so a
 /// split has the same objects on every machine.
-pub fn library(split: Split) -> Result<&'static [AssetSpec], String> {
-    static TRAIN: OnceLock<Result<Vec<AssetSpec>, String>> = OnceLock::new();
-    static TEST: OnceLock<Result<Vec<AssetSpec>, String>> = OnceLock::new();
+pub fn library(split: Split) -> Result<&'static [AssetSpec], registry::RegistryError> {
+    static TRAIN: OnceLock<Result<Vec<AssetSpec>, registry::RegistryError>> = OnceLock::new();
+    static TEST: OnceLock<Result<Vec<AssetSpec>, registry::RegistryError>> = OnceLock::new();
     let cell = if split == Split::Train { &TRAIN } else { &TEST };
     cell.get_or_init(|| {
-        let reg = registry::registry().map_err(|e| e.to_string())?;
+        let reg = registry::registry().map_err(|e| e.clone())?;
         let mut specs: Vec<AssetSpec> = if split == Split::Train {
             PROCEDURAL.to_vec()
         } else {
@@ -199,9 +199,11 @@ pub fn library(split: Split) -> Result<&'static [AssetSpec], String> {
 
 /// The categories of the training split's objects: what "novel category" is measured against
 /// (the novel-category evaluation and its generator).
-pub fn training_categories() -> Result<&'static std::collections::BTreeSet<String>, String> {
-    static CATEGORIES: OnceLock<Result<std::collections::BTreeSet<String>, String>> =
-        OnceLock::new();
+pub fn training_categories(
+) -> Result<&'static std::collections::BTreeSet<String>, registry::RegistryError> {
+    static CATEGORIES: OnceLock<
+        Result<std::collections::BTreeSet<String>, registry::RegistryError>,
+    > = OnceLock::new();
     CATEGORIES
         .get_or_init(|| {
             Ok(library(Split::Train)?

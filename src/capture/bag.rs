@@ -34,14 +34,43 @@ pub enum BagError {
         flag: &'static str,
         listing: String,
     },
-    #[error("{path}: topic {topic}: {detail}")]
+    #[error("{path}: topic {topic}: {source}")]
     BadMessage {
         path: String,
         topic: String,
-        detail: String,
+        source: MessageError,
     },
     #[error(transparent)]
     Capture(#[from] CaptureError),
+}
+
+/// What is wrong with one message of the chosen topics.
+#[derive(Debug, thiserror::Error)]
+pub enum MessageError {
+    #[error("{0}")]
+    Cdr(#[from] cdr::Error),
+    #[error("camera_info has a zero size or focal length")]
+    NoIntrinsics,
+    #[error(transparent)]
+    Distortion(#[from] capture::DistortionError),
+    #[error(transparent)]
+    Compressed(#[from] CaptureError),
+    #[error("{len} bytes for a {width}x{height} {encoding} image")]
+    Short {
+        len: usize,
+        width: usize,
+        height: usize,
+        encoding: String,
+    },
+    #[error("colour encoding '{0}' is not supported (rgb8, bgr8, rgba8, bgra8, mono8)")]
+    ColorEncoding(String),
+    #[error("depth encoding '{0}' is not supported (16UC1 millimetres, 32FC1 metres)")]
+    DepthEncoding(String),
+    #[error("depth frames of different sizes ({}x{} and {}x{}) cannot be fused; use --frames 1", first.0, first.1, other.0, other.1)]
+    UnequalFrames {
+        first: (u32, u32),
+        other: (u32, u32),
+    },
 }
 
 /// A topic of the bag: name, message type, count.
@@ -343,14 +372,14 @@ fn scene_from_indexed_bag<R: std::io::Read>(
         i.and_then(|&i| read.get(&(t.to_string(), i)))
             .ok_or_else(changed)
     };
-    let bad = |topic: &str, detail: String| BagError::BadMessage {
+    let bad = |topic: &str, source: MessageError| BagError::BadMessage {
         path: path.into(),
         topic: topic.into(),
-        detail,
+        source,
     };
 
     let info_msg: CameraInfo = ros::decode(&take(&info, wanted[info.as_str()].first())?.data)
-        .map_err(|e| bad(&info, e.to_string()))?;
+        .map_err(|e| bad(&info, e.into()))?;
     let cam = camera_model(&info_msg).map_err(|d| bad(&info, d))?;
     let (cw, ch, rgb) =
         decode_color(take(&color, wanted[color.as_str()].first())?).map_err(|d| bad(&color, d))?;
@@ -363,7 +392,10 @@ fn scene_from_indexed_bag<R: std::io::Read>(
     if let Some((w, h, _)) = decoded.iter().find(|(w, h, _)| (*w, *h) != (dw, dh)) {
         return Err(bad(
             &depth,
-            format!("depth frames of different sizes ({dw}x{dh} and {w}x{h}) cannot be fused; use --frames 1"),
+            MessageError::UnequalFrames {
+                first: (dw, dh),
+                other: (*w, *h),
+            },
         ));
     }
     let frames: Vec<Vec<f32>> = decoded.into_iter().map(|(_, _, d)| d).collect();
@@ -380,19 +412,17 @@ fn scene_from_indexed_bag<R: std::io::Read>(
     Ok((scene, report, [color, depth, info]))
 }
 
-fn camera_model(info: &CameraInfo) -> Result<CameraModel, String> {
+fn camera_model(info: &CameraInfo) -> Result<CameraModel, MessageError> {
     Ok(CameraModel {
-        intrinsics: info
-            .intrinsics()
-            .ok_or("camera_info has a zero size or focal length")?,
+        intrinsics: info.intrinsics().ok_or(MessageError::NoIntrinsics)?,
         distortion: Distortion::from_coefficients(&info.distortion_model, &info.d)?,
     })
 }
 
 /// Image bytes of a raw or compressed message (PNG/JPEG inside CompressedImage).
-fn image_payload(m: &Msg) -> Result<Result<Image, Vec<u8>>, String> {
+fn image_payload(m: &Msg) -> Result<Result<Image, Vec<u8>>, MessageError> {
     if m.schema == COMPRESSED {
-        let c: CompressedImage = ros::decode(&m.data).map_err(|e| e.to_string())?;
+        let c: CompressedImage = ros::decode(&m.data)?;
         // compressedDepth prefixes the PNG with a 12-byte config header.
         let png_at = c.data.windows(8).position(|w| w == b"\x89PNG\r\n\x1a\n");
         let payload = match png_at {
@@ -401,14 +431,15 @@ fn image_payload(m: &Msg) -> Result<Result<Image, Vec<u8>>, String> {
         };
         return Ok(Err(payload));
     }
-    ros::decode::<Image>(&m.data)
-        .map(Ok)
-        .map_err(|e| e.to_string())
+    Ok(Ok(ros::decode::<Image>(&m.data)?))
 }
 
 /// A raw image's pixels in row-major order, `bytes_per_pixel` bytes each, honouring the row
 /// stride (rows may be padded); an error when the buffer is shorter than the header says.
-fn pixels(img: &Image, bytes_per_pixel: usize) -> Result<impl Iterator<Item = &[u8]>, String> {
+fn pixels(
+    img: &Image,
+    bytes_per_pixel: usize,
+) -> Result<impl Iterator<Item = &[u8]>, MessageError> {
     let (w, h) = (img.width as usize, img.height as usize);
     let row = w.checked_mul(bytes_per_pixel);
     let step = row.map(|r| (img.step as usize).max(r));
@@ -417,11 +448,12 @@ fn pixels(img: &Image, bytes_per_pixel: usize) -> Result<impl Iterator<Item = &[
         .and_then(|s| s.checked_mul(h))
         .is_none_or(|need| img.data.len() < need)
     {
-        return Err(format!(
-            "{} bytes for a {w}x{h} {} image",
-            img.data.len(),
-            img.encoding
-        ));
+        return Err(MessageError::Short {
+            len: img.data.len(),
+            width: w,
+            height: h,
+            encoding: img.encoding.clone(),
+        });
     }
     let step = step.unwrap_or(0);
     Ok((0..h).flat_map(move |row| {
@@ -430,22 +462,18 @@ fn pixels(img: &Image, bytes_per_pixel: usize) -> Result<impl Iterator<Item = &[
     }))
 }
 
-fn decode_color(m: &Msg) -> Result<(u32, u32, Vec<u8>), String> {
+fn decode_color(m: &Msg) -> Result<(u32, u32, Vec<u8>), MessageError> {
     match image_payload(m)? {
-        Err(compressed) => {
-            capture::decode_color(std::path::Path::new("compressed image"), &compressed)
-                .map_err(|e| e.to_string())
-        }
+        Err(compressed) => Ok(capture::decode_color(
+            std::path::Path::new("compressed image"),
+            &compressed,
+        )?),
         Ok(img) => {
             let ch = match img.encoding.as_str() {
                 "rgb8" | "bgr8" => 3,
                 "rgba8" | "bgra8" => 4,
                 "mono8" => 1,
-                e => {
-                    return Err(format!(
-                        "colour encoding '{e}' is not supported (rgb8, bgr8, rgba8, bgra8, mono8)"
-                    ))
-                }
+                e => return Err(MessageError::ColorEncoding(e.to_string())),
             };
             let bgr = img.encoding.starts_with("bgr");
             // After `pixels` checked that the buffer holds that many (the header is anyone's).
@@ -464,12 +492,13 @@ fn decode_color(m: &Msg) -> Result<(u32, u32, Vec<u8>), String> {
     }
 }
 
-fn decode_depth(m: &Msg) -> Result<(u32, u32, Vec<f32>), String> {
+fn decode_depth(m: &Msg) -> Result<(u32, u32, Vec<f32>), MessageError> {
     match image_payload(m)? {
-        Err(compressed) => {
-            capture::decode_depth(std::path::Path::new("compressed depth"), &compressed, 0.001)
-                .map_err(|e| e.to_string())
-        }
+        Err(compressed) => Ok(capture::decode_depth(
+            std::path::Path::new("compressed depth"),
+            &compressed,
+            0.001,
+        )?),
         Ok(img) => {
             let (bytes_per, metres): (usize, fn(&[u8], bool) -> f32) = match img.encoding.as_str() {
                 "16UC1" | "mono16" => (2, |b, be| {
@@ -488,11 +517,7 @@ fn decode_depth(m: &Msg) -> Result<(u32, u32, Vec<f32>), String> {
                         f32::from_le_bytes(a)
                     }
                 }),
-                e => {
-                    return Err(format!(
-                        "depth encoding '{e}' is not supported (16UC1 millimetres, 32FC1 metres)"
-                    ))
-                }
+                e => return Err(MessageError::DepthEncoding(e.to_string())),
             };
             let be = img.is_bigendian != 0;
             let pixels = pixels(&img, bytes_per)?;

@@ -30,9 +30,18 @@ pub struct Distortion {
     pub p: [f64; 2],
 }
 
+/// Lens distortion a camera description gives that we cannot model.
+#[derive(Debug, thiserror::Error)]
+pub enum DistortionError {
+    #[error("{0} distortion coefficients; expected 4, 5 (plumb_bob) or 8 (rational_polynomial)")]
+    CoefficientCount(usize),
+    #[error("distortion model '{0}' is not supported (use plumb_bob or rational_polynomial)")]
+    UnknownModel(String),
+}
+
 impl Distortion {
     /// From a ROS `CameraInfo` / OpenCV model name and coefficients `k1 k2 p1 p2 [k3 [k4 k5 k6]]`.
-    pub fn from_coefficients(model: &str, d: &[f64]) -> Result<Distortion, String> {
+    pub fn from_coefficients(model: &str, d: &[f64]) -> Result<Distortion, DistortionError> {
         let mut dist = Distortion::default();
         match (model, d.len()) {
             (_, 0) => {}
@@ -48,15 +57,9 @@ impl Distortion {
                 }
             }
             ("plumb_bob" | "rational_polynomial" | "opencv", n) => {
-                return Err(format!(
-                    "{n} distortion coefficients; expected 4, 5 (plumb_bob) or 8 (rational_polynomial)"
-                ))
+                return Err(DistortionError::CoefficientCount(n))
             }
-            (other, _) => {
-                return Err(format!(
-                    "distortion model '{other}' is not supported (use plumb_bob or rational_polynomial)"
-                ))
-            }
+            (other, _) => return Err(DistortionError::UnknownModel(other.to_string())),
         }
         Ok(dist)
     }
@@ -428,7 +431,7 @@ pub fn parse_intrinsics(path: &Path, text: &str) -> Result<CameraModel, CaptureE
             "focal lengths must be positive and the size at least 1x1 (fx {fx}, fy {fy}, {w}x{h})"
         )));
     }
-    let dist = Distortion::from_coefficients(&model, &d).map_err(bad)?;
+    let dist = Distortion::from_coefficients(&model, &d).map_err(|e| bad(e.to_string()))?;
     Ok(CameraModel {
         intrinsics: Intrinsics {
             width: w as u32,

@@ -54,15 +54,14 @@ impl BenchCommand {
         } = self;
         if let Some(url) = served {
             let dir = model_dir.unwrap_or_else(model::sport::default_model_dir);
-            let report = bench::served_overhead(&dir, &url, repeats).map_err(anyhow::Error::msg)?;
+            let report = bench::served_overhead(&dir, &url, repeats)?;
             print!("{report}");
             return Ok(ExitCode::SUCCESS);
         }
         if diffusion {
             let dir = model_dir.unwrap_or_else(model::sport::default_model_dir);
             let bar = args::Bar::stages();
-            let report = bench::diffusion_latency(&dir, repeats, &[8, 32, 128], &bar)
-                .map_err(anyhow::Error::msg)?;
+            let report = bench::diffusion_latency(&dir, repeats, &[8, 32, 128], &bar)?;
             print!("{report}");
             return Ok(ExitCode::SUCCESS);
         }
@@ -71,7 +70,7 @@ impl BenchCommand {
             bail!("--scenes, --checks and --threads must be positive");
         }
         let bar = args::Bar::stages();
-        let report = bench::run(scenes, checks, threads, &bar).map_err(anyhow::Error::msg)?;
+        let report = bench::run(scenes, checks, threads, &bar)?;
         println!("{report}");
         if let Some(n) = generation.filter(|&n| n > 0) {
             let root = std::env::current_dir()?;
@@ -83,10 +82,7 @@ impl BenchCommand {
             if peer.is_none() {
                 eprintln!("note: no .venv/bin/python or tests/py/pybullet_workload.py here (run from the repository after `bash .ci/setup`): PyBullet peer skipped");
             }
-            println!(
-                "{}",
-                bench::run_generation(n, peer, &bar).map_err(anyhow::Error::msg)?
-            );
+            println!("{}", bench::run_generation(n, peer, &bar)?);
         }
         Ok(ExitCode::SUCCESS)
     }

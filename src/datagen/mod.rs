@@ -169,7 +169,7 @@ pub struct Instance {
 #[derive(Debug, thiserror::Error)]
 pub enum GenError {
     #[error("{0}")]
-    Split(String),
+    Split(crate::assets::registry::RegistryError),
     #[error("instance {index}: no valid placement after {MAX_ATTEMPTS} scenes")]
     GaveUp { index: u64 },
     #[error("scene generation: {0}")]
@@ -596,6 +596,15 @@ pub struct GenSummary {
     pub stats: Stats,
 }
 
+/// Shard metadata that does not describe a generator configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ShardMetadataError {
+    #[error("shard metadata lacks '{0}'")]
+    Missing(&'static str),
+    #[error("shard metadata '{key}': {detail}")]
+    Bad { key: &'static str, detail: String },
+}
+
 /// Generates this machine's shards of a dataset of `instances` instances into `out`, in
 /// parallel over `threads`, skipping shards already complete (resume).
 pub fn run(
@@ -705,12 +714,14 @@ pub fn run(
 }
 
 /// The config a dataset folder was generated with, read from one of its shards.
-pub fn config_of_shard(contents: &ShardContents) -> Result<GenConfig, String> {
+pub fn config_of_shard(contents: &ShardContents) -> Result<GenConfig, ShardMetadataError> {
     let m = &contents.metadata;
-    let get = |k: &str| {
-        m.get(k)
-            .cloned()
-            .ok_or_else(|| format!("shard metadata lacks '{k}'"))
+    let get = |k: &'static str| m.get(k).cloned().ok_or(ShardMetadataError::Missing(k));
+    let bad = |key: &'static str| {
+        move |e: &dyn std::fmt::Display| ShardMetadataError::Bad {
+            key,
+            detail: e.to_string(),
+        }
     };
     let (w, h) = get("image_size")?
         .split_once('x')
@@ -718,13 +729,13 @@ pub fn config_of_shard(contents: &ShardContents) -> Result<GenConfig, String> {
         .unwrap_or((0, 0));
     Ok(GenConfig {
         split: serde_json::from_value(serde_json::Value::String(get("split")?))
-            .map_err(|e| e.to_string())?,
+            .map_err(|e| bad("split")(&e))?,
         phrasing: serde_json::from_value(serde_json::Value::String(get("phrasing")?))
-            .map_err(|e| e.to_string())?,
-        seed: get("seed")?.parse().map_err(|e| format!("seed: {e}"))?,
+            .map_err(|e| bad("phrasing")(&e))?,
+        seed: get("seed")?.parse().map_err(|e| bad("seed")(&e))?,
         points_per_object: get("points_per_object")?
             .parse()
-            .map_err(|e| format!("points: {e}"))?,
+            .map_err(|e| bad("points_per_object")(&e))?,
         image_width: w,
         image_height: h,
         per_shard: contents.instances.len(),
@@ -756,9 +767,9 @@ pub fn show_instance(dir: &Path, index: u64) -> Result<(Scene, InstanceMeta, Pos
     for (path, contents) in read_dataset(dir)? {
         count += contents.instances.len() as u64;
         if let Some(pos) = contents.instances.iter().position(|m| m.index == index) {
-            let cfg = config_of_shard(&contents).map_err(|detail| GenError::BadShard {
+            let cfg = config_of_shard(&contents).map_err(|e| GenError::BadShard {
                 path: path.display().to_string(),
-                detail,
+                detail: e.to_string(),
             })?;
             let meta = contents.instances[pos].clone();
             let scene = instance_scene(&cfg, &meta)?;

@@ -24,6 +24,7 @@
 pub mod table1;
 
 use crate::assets::Split;
+use crate::cloud::CloudError;
 use crate::datagen::{self, grammar::Phrasing, GenConfig};
 use crate::language::GroundedCommand;
 use crate::model::ModelError;
@@ -305,7 +306,7 @@ pub enum EvalError {
         source: datagen::GenError,
     },
     #[error("object library: {0}")]
-    Library(String),
+    Library(crate::assets::registry::RegistryError),
     #[error("triage recording {path}: {detail}")]
     Triage { path: String, detail: String },
     #[error("interrupted after {done} of {total} instances: no report or triage recording was written (they are written whole, at the end)")]
@@ -333,13 +334,10 @@ fn run_options(cfg: &EvalConfig) -> RunOptions {
 /// The instance's scene as our own segmentation sees it (see [`Masks::Segmented`]): the
 /// images' depth with sensor noise, and the mask of the segments, each relabelled with the
 /// simulated object it overlaps most. Returns the ids some segment covers.
-pub fn segmented_view(scene: &Scene, seed: u64) -> Result<(Scene, Vec<u16>), String> {
+pub fn segmented_view(scene: &Scene, seed: u64) -> Result<(Scene, Vec<u16>), CloudError> {
     use rand::SeedableRng;
-    let images = scene.images.as_ref().ok_or("the scene has no images")?;
-    let truth_mask = images
-        .instance_mask
-        .as_ref()
-        .ok_or("the scene has no instance mask")?;
+    let images = scene.images.as_ref().ok_or(CloudError::NoImages)?;
+    let truth_mask = images.instance_mask.as_ref().ok_or(CloudError::NoMask)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5E67_3E47);
     let mut depth_m = images.depth_m.clone();
     crate::sim::add_depth_noise(&mut depth_m, &mut rng);
@@ -430,7 +428,7 @@ fn run_instance(
                 seg = s;
                 &seg
             }
-            Err(e) => return (Outcome::NotSegmented, None, e),
+            Err(e) => return (Outcome::NotSegmented, None, e.to_string()),
         },
     };
     let known = cfg.oracle_parse.then(|| {

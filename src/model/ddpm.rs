@@ -357,8 +357,12 @@ mod tests {
     }
 
     impl NoisePredictor for Gaussian {
-        type Error = String;
-        fn predict(&mut self, x_t: &[PoseVec], t: usize) -> Result<Vec<PoseVec>, String> {
+        type Error = std::convert::Infallible;
+        fn predict(
+            &mut self,
+            x_t: &[PoseVec],
+            t: usize,
+        ) -> Result<Vec<PoseVec>, std::convert::Infallible> {
             let ab = self.schedule.alpha_bars[t - 1];
             let var = ab * self.std * self.std + 1.0 - ab;
             Ok(x_t
@@ -596,8 +600,12 @@ mod tests {
         ));
         struct Broken(bool);
         impl NoisePredictor for Broken {
-            type Error = String;
-            fn predict(&mut self, x: &[PoseVec], _: usize) -> Result<Vec<PoseVec>, String> {
+            type Error = std::convert::Infallible;
+            fn predict(
+                &mut self,
+                x: &[PoseVec],
+                _: usize,
+            ) -> Result<Vec<PoseVec>, std::convert::Infallible> {
                 Ok(if self.0 {
                     vec![[f32::NAN; 9]; x.len()]
                 } else {

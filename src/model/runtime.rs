@@ -26,8 +26,10 @@ pub fn library_path() -> Result<PathBuf, ModelError> {
             })
         };
     }
-    let capi = crate::util::find_in_venv("onnxruntime/capi")
-        .map_err(|searched| ModelError::RuntimeMissing { searched })?;
+    let capi =
+        crate::util::find_in_venv("onnxruntime/capi").map_err(|e| ModelError::RuntimeMissing {
+            searched: e.searched,
+        })?;
     let mut libs: Vec<PathBuf> = std::fs::read_dir(&capi)
         .map(|d| {
             d.flatten()

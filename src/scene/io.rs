@@ -528,7 +528,9 @@ fn read_scene_from<R: std::io::Read>(
             ),
         ));
     }
-    let objects = desc.objects().map_err(|d| bad(topics::SCENE, d))?;
+    let objects = desc
+        .objects()
+        .map_err(|e| bad(topics::SCENE, e.to_string()))?;
 
     let info: CameraInfo = ros::decode(need(topics::CAMERA_INFO, "camera intrinsics")?)
         .map_err(|e| bad(topics::CAMERA_INFO, e.to_string()))?;

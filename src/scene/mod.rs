@@ -268,30 +268,29 @@ impl SceneDescription {
     }
 
     /// Objects with their meshes built; every problem names the object it is in.
-    pub fn objects(&self) -> Result<Vec<SceneObject>, String> {
+    pub fn objects(&self) -> Result<Vec<SceneObject>, SceneError> {
         if self.objects.len() > MAX_OBJECTS {
-            return Err(format!(
-                "the scene holds {} objects; sport-viz reads at most {MAX_OBJECTS} (a tabletop scene has tens: split the scene, or drop what is far from the table)",
-                self.objects.len()
-            ));
+            return Err(SceneError::TooManyObjects(self.objects.len()));
         }
         let mut out: Vec<SceneObject> = Vec::with_capacity(self.objects.len());
         for o in &self.objects {
             if o.id == 0 {
-                return Err(format!(
-                    "object '{}' has id 0, which the mask reserves for the background",
-                    o.label
-                ));
+                return Err(SceneError::BackgroundId(o.label.clone()));
             }
             if out.iter().any(|p| p.id == o.id) {
-                return Err(format!("two objects share id {}", o.id));
+                return Err(SceneError::DuplicateId(o.id));
             }
-            let mesh = o
-                .shape
-                .to_mesh()
-                .map_err(|e| format!("object {} ('{}'): bad shape: {e}", o.id, o.label))?;
-            let world_from_object = pose_from_xyzw(&o.world_from_object)
-                .map_err(|e| format!("object {} ('{}'): bad pose: {e}", o.id, o.label))?;
+            let mesh = o.shape.to_mesh().map_err(|source| SceneError::BadShape {
+                id: o.id,
+                label: o.label.clone(),
+                source,
+            })?;
+            let world_from_object =
+                pose_from_xyzw(&o.world_from_object).map_err(|source| SceneError::BadPose {
+                    id: o.id,
+                    label: o.label.clone(),
+                    source,
+                })?;
             out.push(SceneObject {
                 id: o.id,
                 asset_id: o.asset_id.clone(),
@@ -310,24 +309,62 @@ impl SceneDescription {
             let ids = std::iter::once(ins.movable_id).chain(ins.reference_ids.iter().copied());
             for id in ids {
                 if !out.iter().any(|o| o.id == id) {
-                    return Err(format!(
-                        "instruction {k} ('{}') names object id {id}, which the scene lacks",
-                        ins.text
-                    ));
+                    return Err(SceneError::UnknownObject {
+                        instruction: k,
+                        text: ins.text.clone(),
+                        id,
+                    });
                 }
             }
             if ins.reference_ids.len() != ins.relation.reference_count() {
-                return Err(format!(
-                    "instruction {k} ('{}'): relation '{}' takes {} reference(s), the file gives {}",
-                    ins.text,
-                    ins.relation.as_str(),
-                    ins.relation.reference_count(),
-                    ins.reference_ids.len()
-                ));
+                return Err(SceneError::ReferenceCount {
+                    instruction: k,
+                    text: ins.text.clone(),
+                    relation: ins.relation.as_str(),
+                    takes: ins.relation.reference_count(),
+                    given: ins.reference_ids.len(),
+                });
             }
         }
         Ok(out)
     }
+}
+
+/// What is wrong with a scene description (each names the object or instruction it is in).
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    #[error("the scene holds {0} objects; sport-viz reads at most {MAX_OBJECTS} (a tabletop scene has tens: split the scene, or drop what is far from the table)")]
+    TooManyObjects(usize),
+    #[error("object '{0}' has id 0, which the mask reserves for the background")]
+    BackgroundId(String),
+    #[error("two objects share id {0}")]
+    DuplicateId(u16),
+    #[error("object {id} ('{label}'): bad shape: {source}")]
+    BadShape {
+        id: u16,
+        label: String,
+        source: crate::assets::ShapeError,
+    },
+    #[error("object {id} ('{label}'): bad pose: {source}")]
+    BadPose {
+        id: u16,
+        label: String,
+        source: crate::geometry::Pose9Error,
+    },
+    #[error("instruction {instruction} ('{text}') names object id {id}, which the scene lacks")]
+    UnknownObject {
+        instruction: usize,
+        text: String,
+        id: u16,
+    },
+    #[error("instruction {instruction} ('{text}'): relation '{relation}' takes {takes} reference(s), the file gives {given}")]
+    ReferenceCount {
+        instruction: usize,
+        text: String,
+        relation: &'static str,
+        takes: usize,
+        given: usize,
+    },
 }
 
 /// Depth noise of a structured-light / time-of-flight camera at `z_m` (Kinect-like: about 1.5 mm

@@ -166,15 +166,15 @@ impl TopDown {
         }
     }
 
-    pub fn png(&self) -> Result<Vec<u8>, String> {
+    pub fn png(&self) -> Result<Vec<u8>, png::EncodingError> {
         let mut out = Vec::new();
         {
             let mut enc = png::Encoder::new(&mut out, self.width as u32, self.height as u32);
             enc.set_color(png::ColorType::Rgb);
             enc.set_depth(png::BitDepth::Eight);
-            let mut writer = enc.write_header().map_err(|e| e.to_string())?;
+            let mut writer = enc.write_header()?;
             let flat: Vec<u8> = self.pixels.iter().flatten().copied().collect();
-            writer.write_image_data(&flat).map_err(|e| e.to_string())?;
+            writer.write_image_data(&flat)?;
         }
         Ok(out)
     }
@@ -210,7 +210,7 @@ pub fn scene_canvas(scene: &Scene, width: u32, dim: Option<u16>) -> TopDown {
 /// A top-down picture of a case: the table, every object's footprint in its colour, the region
 /// outline (yellow), the ground-truth goal (green outline) and the sampled goal (red outline),
 /// the viewer at the bottom. PNG bytes, `width` pixels wide.
-pub fn thumbnail_png(case: &Case, width: u32) -> Result<Vec<u8>, String> {
+pub fn thumbnail_png(case: &Case, width: u32) -> Result<Vec<u8>, png::EncodingError> {
     let mut c = scene_canvas(&case.scene, width, Some(case.movable_id));
     c.polyline(&case.region, REGION_RGB, 2);
     if let Some(m) = case.scene.object(case.movable_id) {
