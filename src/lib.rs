@@ -23,41 +23,59 @@
 //! code reports progress through callbacks.
 
 // The parts in data-flow order, ground floor first: a module uses only those above it in this
-// list (tests may use any).
+// list (tests may use any; `tests/layout.rs` checks it). One blank line between them keeps
+// rustfmt from sorting them alphabetically.
+
+/// Small shared helpers: atomic writes, folder locks, Ctrl-C, seeded normal draws, progress.
+pub mod util;
+
+/// Frames, poses, units and triangle meshes.
+pub mod geometry;
 
 /// The object library: procedural and registry meshes, shapes, categories, splits.
 pub mod assets;
-/// The benchmarks behind README's figures.
-pub mod bench;
-/// Captured RGB-D frames and ROS 2 bags to scenes: readers, table plane, clusters.
-pub mod capture;
-/// Partial point clouds of the objects, the shapes fitted to them, the observed scene.
-pub mod cloud;
-/// Training data: physically valid placements with instructions, as shards.
-pub mod datagen;
-/// The paper's Table 1 measured with the same pipeline, and its committed reports.
-pub mod eval;
-/// The fuzz targets' entry points (replayed by the unit tests).
-pub mod fuzzing;
-/// Frames, poses, units and triangle meshes.
-pub mod geometry;
-/// Parsing and grounding instructions; an object's role in a grounded command.
-pub mod language;
-/// The learned model: DDPM, ONNX Runtime, the text encoder, the graphs, served models.
-pub mod model;
-/// Rapier worlds: settling a placement and judging its realism.
-pub mod physics;
-/// One placement end to end, reporting every stage to an observer; the one sampler factory.
-pub mod pipeline;
+
 /// The spatial relations: regions and predicates on geometry alone.
 pub mod relation;
-/// Goal-pose samplers: the diffusion model, region and random baselines.
-pub mod sampler;
+
 /// Scenes, cameras, their files (MCAP + ROS 2 + JSON).
 pub mod scene;
+
+/// Parsing and grounding instructions; an object's role in a grounded command.
+pub mod language;
+
+/// Rapier worlds: settling a placement and judging its realism.
+pub mod physics;
+
+/// Partial point clouds of the objects, the shapes fitted to them, the observed scene.
+pub mod cloud;
+
+/// Captured RGB-D frames and ROS 2 bags to scenes: readers, table plane, clusters.
+pub mod capture;
+
 /// Simulated scenes: procedural tabletops, settled and rendered.
 pub mod sim;
-/// Small shared helpers: atomic writes, folder locks, Ctrl-C, seeded normal draws.
-pub mod util;
+
+/// The learned model: DDPM, ONNX Runtime, the text encoder, the graphs, served models.
+pub mod model;
+
+/// Goal-pose samplers: the diffusion model, region and random baselines.
+pub mod sampler;
+
+/// One placement end to end, reporting every stage to an observer; the one sampler factory.
+pub mod pipeline;
+
+/// Training data: physically valid placements with instructions, as shards.
+pub mod datagen;
+
 /// The Rerun recording (the one observer that knows Rerun), triage pages, the stepper.
 pub mod viz;
+
+/// The paper's Table 1 measured with the same pipeline, and its committed reports.
+pub mod eval;
+
+/// The benchmarks behind README's figures.
+pub mod bench;
+
+/// The fuzz targets' entry points (replayed by the unit tests).
+pub mod fuzzing;

@@ -11,6 +11,7 @@ mod datagen;
 mod eval;
 mod hostile;
 mod language;
+mod layout;
 mod model;
 mod parse_set;
 mod pipeline;

@@ -4,6 +4,7 @@
 use super::args;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use sport_viz::capture::{bag, CaptureReport};
 use sport_viz::{pipeline, scene, viz};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -64,98 +65,23 @@ impl RunCommand {
 
     /// Runs the placement on the scene (or a bag's frame) and writes its recording.
     pub fn run(self) -> Result<ExitCode> {
-        let args = self;
-        let path = args.scene.context("give a scene file (.mcap)")?;
-        let mut capture_report = None;
-        // Streamed, never read whole: a bag may be many GiB. A file that is not a readable bag is
-        // read as a scene file (whose reader names what is wrong with it).
-        let bag_index = sport_viz::capture::bag::BagIndex::of_file(&path).ok();
-        let s = if let Some(index) = bag_index.filter(|i| i.is_bag()) {
-            // A ROS 2 bag: import the frame (table plane, clusters) instead of a scene description.
-            let choice = sport_viz::capture::bag::TopicChoice {
-                color: args.color_topic.clone(),
-                depth: args.depth_topic.clone(),
-                info: args.info_topic.clone(),
-            };
-            let (s, report, topics) = sport_viz::capture::bag::scene_from_bag_file(
-                &index,
-                &path,
-                &choice,
-                args.at,
-                args.frames as usize,
-            )?;
-            println!(
-                "bag: colour {}, depth {}, camera_info {}; {} object(s) found",
-                topics[0],
-                topics[1],
-                topics[2],
-                s.objects.len()
-            );
-            for c in report.clusters.iter().filter(|c| c.kept) {
-                println!("  {}", c.reason);
-            }
-            capture_report = Some(report);
-            s
-        } else {
-            scene::read_scene(&path)?
-        };
-        let command = match args.cmd {
-            Some(c) => c,
-            None => match s.instructions.get(args.instruction) {
-                Some(ins) => ins.text.clone(),
-                None if s.instructions.is_empty() => bail!("{} stores no instructions: give one with --cmd \"...\"", path.display()),
-                None => bail!(
-                    "{} has {} instruction(s) (0..{}), not {}: pick one with --instruction or give --cmd",
-                    path.display(),
-                    s.instructions.len(),
-                    s.instructions.len() - 1,
-                    args.instruction
-                ),
-            },
-        };
-        // --interactive streams to a viewer unless told to save; with no viewer listening it saves
-        // instead (the gRPC sink would drop everything without a word).
-        let mut connect = match (&args.connect, args.interactive && args.save.is_none()) {
-            (Some(u), _) if !u.is_empty() => Some(u.clone()),
-            (Some(_), _) | (None, true) => Some(viz::DEFAULT_VIEWER_URL.to_owned()),
-            (None, false) => None,
-        };
-        if let Some(url) = &connect {
-            if !viz::viewer_reachable(url)? {
-                if args.connect.is_some() {
-                    anyhow::bail!(
-                        "no Rerun viewer is listening at {url}: start one first (`rerun`, from \
-                         pip install rerun-sdk==0.36.3), or leave out --connect to save a .rrd file"
-                    );
-                }
-                eprintln!(
-                    "note: no Rerun viewer is listening at {url} (start one with `rerun` to watch \
-                     live); saving the recording to a file instead"
-                );
-                connect = None;
-            }
-        }
-        let sinks = viz::Sinks {
-            save: match (&args.save, &connect) {
-                (Some(p), _) => Some(p.clone()),
-                (None, Some(_)) => None,
-                (None, None) => Some(default_recording_path(&path, &command)?),
-            },
-            connect,
-        };
-        let spec = args.sampler.spec();
+        let path = self.scene.clone().context("give a scene file (.mcap)")?;
+        let (s, capture_report) = self.load_scene(&path)?;
+        let command = self.command_of(&s, &path)?;
+        let sinks = self.sinks(&path, &command)?;
+        let spec = self.sampler.spec();
         let opts = pipeline::RunOptions {
             sampler: spec.kind,
-            seed: args.seed,
+            seed: self.seed,
             ..Default::default()
         };
         // Load the model before the recording starts: a bad model is an error, not a recording.
-        let mut sampler = spec.build(args.seed)?;
+        let mut sampler = spec.build(self.seed)?;
         let mut recording = viz::Recording::start(&format!("{} — {}", s.name, command), &sinks)?;
         if let Some(report) = &capture_report {
             recording.log_capture(report);
         }
-        let result = if args.interactive {
+        if self.interactive {
             let stdin = std::io::stdin();
             let mut results = sport_viz::viz::interactive::run(
                 &s,
@@ -166,17 +92,15 @@ impl RunCommand {
                 stdin.lock(),
                 std::io::stdout(),
             );
-            let saved = finish_recording(recording)?;
-            if let Some(p) = saved {
+            if let Some(p) = finish_recording(recording)? {
                 println!("recording: {}", p.display());
             }
             return Ok(match results.pop() {
                 Some(Ok(_)) => ExitCode::SUCCESS,
                 _ => ExitCode::from(2),
             });
-        } else {
-            pipeline::run_with(&s, &command, &opts, sampler.as_mut(), &mut recording)
-        };
+        }
+        let result = pipeline::run_with(&s, &command, &opts, sampler.as_mut(), &mut recording);
         // The recording is kept on failure too: it shows the scene and where the run stopped.
         let saved = finish_recording(recording)?;
         let where_ = saved
@@ -194,6 +118,88 @@ impl RunCommand {
                 Ok(ExitCode::from(2))
             }
         }
+    }
+
+    /// The scene file, or a ROS 2 bag's frame imported (table plane, clusters) with its capture
+    /// report. Streamed, never read whole: a bag may be many GiB. A file that is not a readable
+    /// bag is read as a scene file (whose reader names what is wrong with it).
+    fn load_scene(&self, path: &Path) -> Result<(scene::Scene, Option<CaptureReport>)> {
+        let bag_index = bag::BagIndex::of_file(path).ok();
+        let Some(index) = bag_index.filter(|i| i.is_bag()) else {
+            return Ok((scene::read_scene(path)?, None));
+        };
+        let choice = bag::TopicChoice {
+            color: self.color_topic.clone(),
+            depth: self.depth_topic.clone(),
+            info: self.info_topic.clone(),
+        };
+        let (s, report, topics) =
+            bag::scene_from_bag_file(&index, path, &choice, self.at, self.frames as usize)?;
+        println!(
+            "bag: colour {}, depth {}, camera_info {}; {} object(s) found",
+            topics[0],
+            topics[1],
+            topics[2],
+            s.objects.len()
+        );
+        for c in report.clusters.iter().filter(|c| c.kept) {
+            println!("  {}", c.reason);
+        }
+        Ok((s, Some(report)))
+    }
+
+    /// `--cmd`, else the scene's stored instruction number `--instruction`.
+    fn command_of(&self, s: &scene::Scene, path: &Path) -> Result<String> {
+        if let Some(c) = &self.cmd {
+            return Ok(c.clone());
+        }
+        match s.instructions.get(self.instruction) {
+            Some(ins) => Ok(ins.text.clone()),
+            None if s.instructions.is_empty() => bail!(
+                "{} stores no instructions: give one with --cmd \"...\"",
+                path.display()
+            ),
+            None => bail!(
+                "{} has {} instruction(s) (0..{}), not {}: pick one with --instruction or give --cmd",
+                path.display(),
+                s.instructions.len(),
+                s.instructions.len() - 1,
+                self.instruction
+            ),
+        }
+    }
+
+    /// Where the recording goes. --interactive streams to a viewer unless told to save; with no
+    /// viewer listening it saves instead (the gRPC sink would drop everything without a word).
+    fn sinks(&self, path: &Path, command: &str) -> Result<viz::Sinks> {
+        let mut connect = match (&self.connect, self.interactive && self.save.is_none()) {
+            (Some(u), _) if !u.is_empty() => Some(u.clone()),
+            (Some(_), _) | (None, true) => Some(viz::DEFAULT_VIEWER_URL.to_owned()),
+            (None, false) => None,
+        };
+        if let Some(url) = &connect {
+            if !viz::viewer_reachable(url)? {
+                if self.connect.is_some() {
+                    bail!(
+                        "no Rerun viewer is listening at {url}: start one first (`rerun`, from \
+                         pip install rerun-sdk==0.36.3), or leave out --connect to save a .rrd file"
+                    );
+                }
+                eprintln!(
+                    "note: no Rerun viewer is listening at {url} (start one with `rerun` to watch \
+                     live); saving the recording to a file instead"
+                );
+                connect = None;
+            }
+        }
+        Ok(viz::Sinks {
+            save: match (&self.save, &connect) {
+                (Some(p), _) => Some(p.clone()),
+                (None, Some(_)) => None,
+                (None, None) => Some(default_recording_path(path, command)?),
+            },
+            connect,
+        })
     }
 }
 

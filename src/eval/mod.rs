@@ -483,17 +483,36 @@ pub fn evaluate(
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<EvalReport, EvalError> {
     let started = std::time::Instant::now();
-    let gen = gen_config(cfg);
     // Fail fast (and once) on a missing or bad model, before any thread starts.
     if cfg.sampler.kind == SamplerKind::Diffusion {
         crate::model::sport::SportModel::load(&cfg.sampler.model_dir)?;
     }
     let training_categories = crate::assets::training_categories().map_err(EvalError::Library)?;
+    let all = evaluate_instances(cfg, training_categories, progress)?;
+    let triage = match &cfg.triage {
+        Some(dir) => write_triage_folder(cfg, dir, &all)?,
+        None => Vec::new(),
+    };
+    let results: Vec<InstanceResult> = all.into_iter().map(|(r, _)| r).collect();
+    let mut report = report_of(cfg, results, training_categories)?;
+    report.triage = triage;
+    report.seconds = started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// An instance's scene and run report, kept for the triage.
+type Kept = Option<(Scene, Option<RunReport>)>;
+
+/// Every instance of `cfg`, in parallel over `cfg.threads`, in index order.
+fn evaluate_instances(
+    cfg: &EvalConfig,
+    training_categories: &std::collections::BTreeSet<String>,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<Vec<(InstanceResult, Kept)>, EvalError> {
+    let gen = gen_config(cfg);
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
     let threads = cfg.threads.max(1);
-    // Each instance's result and, for the triage, its scene and run report.
-    type Kept = Option<(Scene, Option<RunReport>)>;
     let results: Vec<Result<Vec<(InstanceResult, Kept)>, EvalError>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads)
             .map(|_| {
@@ -505,56 +524,13 @@ pub fn evaluate(
                         if i >= cfg.instances || crate::util::interrupt::interrupted() {
                             break;
                         }
-                        let (inst, _) = datagen::generate_instance(&gen, i);
-                        let inst =
-                            inst.map_err(|source| EvalError::Instance { index: i, source })?;
-                        let seed = instance_seed(cfg.seed, i);
-                        sampler.set_seed(seed);
-                        let command = inst.meta.instruction.clone();
-                        let novel = is_novel(&inst.scene, &inst.meta, training_categories);
-                        let (outcome, report, detail) = run_instance(
+                        out.push(evaluate_instance(
                             cfg,
-                            &inst.scene,
-                            &command,
-                            (
-                                inst.meta.movable_id,
-                                &inst.meta.reference_ids,
-                                Some(inst.meta.relation),
-                            ),
+                            &gen,
+                            i,
                             sampler.as_mut(),
-                            &mut (),
-                        );
-                        let grounded_ok =
-                            !matches!(outcome, Outcome::GroundingFailed | Outcome::WrongParse);
-                        let pose_accurate =
-                            grounded_ok && report.as_ref().is_some_and(|r| r.pose_accurate());
-                        let sampled_pose_accurate = grounded_ok
-                            && report.as_ref().is_some_and(|r| r.sampled_pose_accurate());
-                        let realistic =
-                            grounded_ok && report.as_ref().is_some_and(|r| r.realism.realistic);
-                        let keep_scene =
-                            cfg.triage.is_some() && (cfg.triage_all || outcome != Outcome::Success);
-                        out.push((
-                            InstanceResult {
-                                index: i,
-                                relation: inst.meta.relation.as_str(),
-                                instruction: command,
-                                outcome,
-                                pose_accurate,
-                                sampled_pose_accurate,
-                                realistic,
-                                success: pose_accurate && realistic,
-                                detail,
-                                parse_confidence: report.as_ref().map(|r| r.grounded.confidence),
-                                parsed_relation: report
-                                    .as_ref()
-                                    .map(|r| r.grounded.parsed.relation.as_str()),
-                                novel,
-                            },
-                            // The run's report too: a success's triage case needs
-                            // no second run.
-                            keep_scene.then(|| (scene_with_truth(inst), report)),
-                        ));
+                            training_categories,
+                        )?);
                         progress(done.fetch_add(1, Ordering::Relaxed) as u64 + 1);
                     }
                     Ok(out)
@@ -577,58 +553,120 @@ pub fn evaluate(
         all.extend(r?);
     }
     all.sort_by_key(|(r, _)| r.index);
+    Ok(all)
+}
 
-    let mut triage = Vec::new();
-    if let Some(dir) = &cfg.triage {
-        std::fs::create_dir_all(dir).map_err(|e| triage_error(dir, &e))?;
-        let mut sampler = make_sampler(cfg, cfg.seed)?;
-        let mut cases = Vec::new();
-        for (r, kept) in &all {
-            let Some((scene, first_report)) = kept else {
-                continue;
-            };
-            let (report, recording) = if r.outcome == Outcome::Success {
-                // Successes (with --triage-all) are cases, not recordings of their own.
-                (first_report.clone(), None)
-            } else {
-                let seed = instance_seed(cfg.seed, r.index);
-                sampler.set_seed(seed);
-                let name = format!("{:05}-{}.rrd", r.index, r.outcome.as_str());
-                let path = dir.join(&name);
-                let report = write_triage(cfg, scene, r, sampler.as_mut(), &path)?;
-                triage.push(path.display().to_string());
-                (report, Some(name))
-            };
-            cases.push(triage_case(scene, r, report.as_ref(), recording));
-        }
-        let results: Vec<(u64, &str, bool)> = all
-            .iter()
-            .map(|(r, _)| (r.index, r.relation, r.success))
-            .collect();
-        let successes = results.iter().filter(|r| r.2).count();
-        let header = format!(
-            "{} on {} instances (split {}, seed {}): {} successes ({:.1}%), {} cases shown{}",
-            cfg.sampler.kind.as_str(),
-            results.len(),
-            cfg.split.as_str(),
-            cfg.seed,
-            successes,
-            100.0 * successes as f64 / results.len().max(1) as f64,
-            cases.len(),
-            if cfg.triage_all {
-                " (every instance)"
-            } else {
-                " (the failures)"
-            }
-        );
-        let rrd = dir.join("triage.rrd");
-        crate::viz::write_triage(&rrd, &header, &cases, &results)
-            .map_err(|e| triage_error(&rrd, &e))?;
-        crate::viz::report::write_report(dir, &cases, &header)
-            .map_err(|e| triage_error(dir, &e))?;
+/// Instance `i`: generated, run with no observer, and scored (on the settled poses).
+fn evaluate_instance(
+    cfg: &EvalConfig,
+    gen: &datagen::GenConfig,
+    i: u64,
+    sampler: &mut dyn GoalSampler,
+    training_categories: &std::collections::BTreeSet<String>,
+) -> Result<(InstanceResult, Kept), EvalError> {
+    let (inst, _) = datagen::generate_instance(gen, i);
+    let inst = inst.map_err(|source| EvalError::Instance { index: i, source })?;
+    sampler.set_seed(instance_seed(cfg.seed, i));
+    let command = inst.meta.instruction.clone();
+    let novel = is_novel(&inst.scene, &inst.meta, training_categories);
+    let (outcome, report, detail) = run_instance(
+        cfg,
+        &inst.scene,
+        &command,
+        (
+            inst.meta.movable_id,
+            &inst.meta.reference_ids,
+            Some(inst.meta.relation),
+        ),
+        sampler,
+        &mut (),
+    );
+    let grounded_ok = !matches!(outcome, Outcome::GroundingFailed | Outcome::WrongParse);
+    let pose_accurate = grounded_ok && report.as_ref().is_some_and(|r| r.pose_accurate());
+    let sampled_pose_accurate =
+        grounded_ok && report.as_ref().is_some_and(|r| r.sampled_pose_accurate());
+    let realistic = grounded_ok && report.as_ref().is_some_and(|r| r.realism.realistic);
+    let keep_scene = cfg.triage.is_some() && (cfg.triage_all || outcome != Outcome::Success);
+    let result = InstanceResult {
+        index: i,
+        relation: inst.meta.relation.as_str(),
+        instruction: command,
+        outcome,
+        pose_accurate,
+        sampled_pose_accurate,
+        realistic,
+        success: pose_accurate && realistic,
+        detail,
+        parse_confidence: report.as_ref().map(|r| r.grounded.confidence),
+        parsed_relation: report.as_ref().map(|r| r.grounded.parsed.relation.as_str()),
+        novel,
+    };
+    // The run's report too: a success's triage case needs no second run.
+    Ok((result, keep_scene.then(|| (scene_with_truth(inst), report))))
+}
+
+/// The triage folder: a recording per failure (run again with the recording as observer),
+/// `triage.rrd` with every case, and the report page. Returns the recordings written.
+fn write_triage_folder(
+    cfg: &EvalConfig,
+    dir: &Path,
+    all: &[(InstanceResult, Kept)],
+) -> Result<Vec<String>, EvalError> {
+    std::fs::create_dir_all(dir).map_err(|e| triage_error(dir, &e))?;
+    let mut sampler = make_sampler(cfg, cfg.seed)?;
+    let mut written = Vec::new();
+    let mut cases = Vec::new();
+    for (r, kept) in all {
+        let Some((scene, first_report)) = kept else {
+            continue;
+        };
+        let (report, recording) = if r.outcome == Outcome::Success {
+            // Successes (with --triage-all) are cases, not recordings of their own.
+            (first_report.clone(), None)
+        } else {
+            sampler.set_seed(instance_seed(cfg.seed, r.index));
+            let name = format!("{:05}-{}.rrd", r.index, r.outcome.as_str());
+            let path = dir.join(&name);
+            let report = write_triage(cfg, scene, r, sampler.as_mut(), &path)?;
+            written.push(path.display().to_string());
+            (report, Some(name))
+        };
+        cases.push(triage_case(scene, r, report.as_ref(), recording));
     }
+    let results: Vec<(u64, &str, bool)> = all
+        .iter()
+        .map(|(r, _)| (r.index, r.relation, r.success))
+        .collect();
+    let successes = results.iter().filter(|r| r.2).count();
+    let header = format!(
+        "{} on {} instances (split {}, seed {}): {} successes ({:.1}%), {} cases shown{}",
+        cfg.sampler.kind.as_str(),
+        results.len(),
+        cfg.split.as_str(),
+        cfg.seed,
+        successes,
+        100.0 * successes as f64 / results.len().max(1) as f64,
+        cases.len(),
+        if cfg.triage_all {
+            " (every instance)"
+        } else {
+            " (the failures)"
+        }
+    );
+    let rrd = dir.join("triage.rrd");
+    crate::viz::write_triage(&rrd, &header, &cases, &results)
+        .map_err(|e| triage_error(&rrd, &e))?;
+    crate::viz::report::write_report(dir, &cases, &header).map_err(|e| triage_error(dir, &e))?;
+    Ok(written)
+}
 
-    let results: Vec<InstanceResult> = all.into_iter().map(|(r, _)| r).collect();
+/// The report of `results` under `cfg`: Table 1's rows, per relation, the novel subset and the
+/// outcome counts (no triage, zero seconds: the caller fills them in).
+fn report_of(
+    cfg: &EvalConfig,
+    results: Vec<InstanceResult>,
+    training_categories: &std::collections::BTreeSet<String>,
+) -> Result<EvalReport, EvalError> {
     let refs: Vec<&InstanceResult> = results.iter().collect();
     let novel: Vec<&InstanceResult> = results.iter().filter(|r| r.novel).collect();
     let novel_categories = novel_category_names(cfg.split, training_categories)?;
@@ -691,9 +729,9 @@ pub fn evaluate(
         novel_categories,
         per_relation,
         outcomes,
-        seconds: started.elapsed().as_secs_f64(),
+        seconds: 0.0,
         results,
-        triage,
+        triage: Vec::new(),
     })
 }
 
