@@ -1,6 +1,6 @@
 """Writes a long ROS 2 bag (.mcap, uncompressed, like `ros2 bag record` at 30 fps) by repeating a
 scene file's camera messages (colour, registered depth, camera_info) FRAMES times: the input of the
-huge-bag memory measurement in README's Reliability section (scripts/memory_bounds.sh).
+huge-bag memory measurement in docs/reliability.md (scripts/memory_bounds.sh).
 
 usage: big_bag.py SCENE.mcap OUT.mcap FRAMES
 """

@@ -2,7 +2,7 @@
 objects until it holds N (the table grows to hold them); `instruction N` makes instruction 0 a
 sentence padded to N bytes; `nan-pose N`, `zero-size N` and `point-mesh N` give object N a NaN
 position, a zero-height box or a mesh whose vertices are all one point. Inputs of the memory
-measurements in README's Reliability section (scripts/memory_bounds.sh) and of tests/hostile.rs;
+measurements in docs/reliability.md (scripts/memory_bounds.sh) and of tests/hostile.rs;
 the camera images are kept as they are.
 
 usage: hostile_scene.py SCENE.mcap OUT.mcap objects|instruction|nan-pose|zero-size|point-mesh N

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Measures what sport-viz does with inputs far larger than usual (README, Reliability): for each
+# Measures what sport-viz does with inputs far larger than usual (docs/reliability.md): for each
 # case, the outcome (exit status and the first line of any error), the peak resident memory
 # (/usr/bin/time's maximum RSS) and the wall time. Writes its inputs under WORK (default
 # /tmp/sport-viz-memory; the long bag needs about 3.3 GB of disk there) and prints one table.

@@ -1,4 +1,4 @@
-"""The README's pictures, taken where people look: the default layout of a run and the triage
+"""The documents' pictures, taken where people look: the default layout of a run and the triage
 report in headless Chromium (Debian's `chromium`, driven by Playwright from PyPI), and the
 density image of K samples. Checks that the views are drawn (a screenshot that is one flat
 colour, or the viewer's empty-state, fails) and writes `recordings/screenshots/*.png`.

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerates the README's pictures (recordings/screenshots/*.png): a run's default layout in the
+# Regenerates the documents' pictures (recordings/screenshots/*.png): a run's default layout in the
 # stock Rerun web viewer and the triage report, both in headless Chromium, and a density image.
 # Needs Debian's chromium (apt-get install chromium) and Playwright (pip, into .venv).
 set -euo pipefail

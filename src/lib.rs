@@ -74,7 +74,7 @@ pub mod viz;
 /// The paper's Table 1 measured with the same pipeline, and its committed reports.
 pub mod eval;
 
-/// The benchmarks behind README's figures.
+/// The benchmarks behind the figures of docs/benchmarks.md.
 pub mod bench;
 
 /// The fuzz targets' entry points (replayed by the unit tests).

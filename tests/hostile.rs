@@ -339,7 +339,7 @@ fn on_hostile_scene(what: &str, n: &str, args: &[&str]) -> (std::process::Output
 }
 
 /// A scene of 5,000 objects is a clear error at once (one placement among them would take
-/// minutes and gigabytes: README, Reliability).
+/// minutes and gigabytes: docs/reliability.md).
 #[test]
 fn a_scene_of_5000_objects_is_a_clear_error() {
     let (out, secs) = on_hostile_scene("objects", "5000", &["--cmd", DEMO_CMD]);

@@ -1,4 +1,4 @@
-//! The shape of the source tree (docs/layout in README): the layers of `src/lib.rs` hold, and
+//! The shape of the source tree (README, Layout): the layers of `src/lib.rs` hold, and
 //! the heavy front-end crates stay in their one module.
 
 use crate::common;

@@ -858,7 +858,7 @@ fn an_unobserved_run_places_exactly_where_an_observed_one_does() {
 }
 
 /// `bench --diffusion` times every Table 1 sampler row with DDPM and each fast solver in one
-/// run (the figures README quotes); fewer steps must be faster whatever else runs beside it.
+/// run (the figures docs/benchmarks.md quotes); fewer steps must be faster whatever else runs beside it.
 #[test]
 fn diffusion_bench_times_every_sampler_row_with_each_solver() {
     let report = sport_viz::bench::diffusion_latency(&default_model_dir(), 1, &[], &()).unwrap();

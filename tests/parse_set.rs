@@ -261,19 +261,19 @@ fn hand_written_instructions_parse_exactly_and_never_confidently_wrong() {
     check("instructions.tsv", 150, 95.0);
 }
 
-/// Blind set 1 (README, "Instructions": its first-run score and commits).
+/// Blind set 1 (docs/how-it-decides.md, "Instructions": its first-run score and commits).
 #[test]
 fn blind_set_1_parses_without_a_silent_wrong_parse() {
     check("parse-blind-1.tsv", 190, 95.0);
 }
 
-/// Blind set 2, written after set 1's fixes (README: its first-run score).
+/// Blind set 2, written after set 1's fixes (docs/how-it-decides.md: its first-run score).
 #[test]
 fn blind_set_2_parses_without_a_silent_wrong_parse() {
     check("parse-blind-2.tsv", 120, 97.0);
 }
 
-/// Blind set 3, written after set 2's fixes (README: its first-run score).
+/// Blind set 3, written after set 2's fixes (docs/how-it-decides.md: its first-run score).
 #[test]
 fn blind_set_3_parses_without_a_silent_wrong_parse() {
     check("parse-blind-3.tsv", 85, 97.0);

@@ -1,4 +1,4 @@
-//! `sport-viz bench`: the figures behind README's benchmarks (render, settle checks, dataset
+//! `sport-viz bench`: the figures of docs/benchmarks.md (render, settle checks, dataset
 //! generation against PyBullet, the diffusion sampler, a served model's transport).
 
 use super::args;

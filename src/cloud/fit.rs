@@ -1,7 +1,7 @@
 //! Collision shapes from partial views: what a captured object is taken to be, so that it rests
 //! on the table in the settle as the real one does.
 //!
-//! A camera sees an object's front and top, never its back or underside. The rules (README,
+//! A camera sees an object's front and top, never its back or underside. The rules (docs/captured-scenes.md,
 //! "Captured scenes"):
 //! - **The base is the table plane**: the shape's lowest face is flat at z = 0 of the object frame
 //!   (seen points below the table are its noise and are lifted onto it); its frame is on the

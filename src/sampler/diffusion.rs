@@ -89,7 +89,7 @@ impl TextInput {
 
 /// The most samples one placement draws ([`DiffusionOptions::samples`]): they run as one batch
 /// and all are kept (every step of each for the recording, each a candidate for the selection),
-/// so memory grows with them; README's Reliability section has the measured bound.
+/// so memory grows with them; docs/reliability.md has the measured bound.
 pub const MAX_SAMPLES: usize = 512;
 
 /// How the diffusion sampler samples: K, the solver's steps and the selection.

@@ -199,7 +199,7 @@ impl Scene {
 
 /// The most objects a scene may hold. Cost grows faster than linearly with the objects (every
 /// object is a collision body in each settle and a mesh in the recording): 1,000 objects take
-/// about 13 s and 260 MB for one placement, 5,000 took 4 min and 1.6 GB (README, Reliability).
+/// about 13 s and 260 MB for one placement, 5,000 took 4 min and 1.6 GB (docs/reliability.md).
 pub const MAX_OBJECTS: usize = 1000;
 
 /// The scene description as stored in the file (everything but the images and camera, which
