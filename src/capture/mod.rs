@@ -828,6 +828,66 @@ fn why_static(
     }
 }
 
+/// What a kept piece is called: the segmenter's label, else its shape's word; obstacles are
+/// "obstacle".
+fn object_label(piece: &Piece, fixed: bool, desc: &segmentation::ClusterDescription) -> String {
+    if fixed {
+        "obstacle".to_string()
+    } else {
+        piece
+            .label
+            .clone()
+            .unwrap_or_else(|| shape_word(desc.shape).to_string())
+    }
+}
+
+/// The words an instruction may name a kept piece by. Obstacles are named only as obstacles,
+/// so "the white object" never grounds to a wall; a segmenter's label names the object, and
+/// shape nouns beside it would make it ambiguous.
+fn object_synonyms(
+    piece: &Piece,
+    fixed: bool,
+    desc: &segmentation::ClusterDescription,
+    label: &str,
+) -> Vec<String> {
+    if fixed {
+        return vec!["background".to_string()];
+    }
+    (if piece.label.is_some() {
+        &[][..]
+    } else {
+        shape_synonyms(desc.shape)
+    })
+    .iter()
+    .map(|w| w.to_string())
+    .chain(["thing".to_string(), "item".to_string(), label.to_string()])
+    .collect()
+}
+
+/// The Capture document's line for a kept piece: colour, label, fitted size and kind, its id,
+/// and why it is a static obstacle when it is one.
+fn kept_reason(
+    desc: &segmentation::ClusterDescription,
+    label: &str,
+    fitted: &crate::cloud::fit::Fitted,
+    id: u16,
+    why_static: Option<&str>,
+) -> String {
+    let size = fitted.size_m;
+    format!(
+        "{} {} ({:.1}x{:.1}x{:.1} cm, {}) as object {id}{}",
+        desc.color_name,
+        label,
+        size[0] * 100.0,
+        size[1] * 100.0,
+        size[2] * 100.0,
+        fitted.kind.as_str(),
+        why_static
+            .map(|why| format!(", a static obstacle: {why}"))
+            .unwrap_or_default()
+    )
+}
+
 /// Judges one piece: the verdict for the report, and (when kept) the scene object with id `id`
 /// and its pixels for the instance mask.
 fn judge_piece(
@@ -931,47 +991,14 @@ fn judge_piece(
         verdict.reason = "too thin for a collision shape".into();
         return (verdict, None);
     };
-    let label = if fixed {
-        "obstacle".to_string()
-    } else {
-        piece
-            .label
-            .clone()
-            .unwrap_or_else(|| shape_word(desc.shape).to_string())
-    };
+    let label = object_label(piece, fixed, &desc);
     verdict.kept = true;
     verdict.fixed = fixed;
-    let size = fitted.size_m;
-    verdict.reason = format!(
-        "{} {} ({:.1}x{:.1}x{:.1} cm, {}) as object {id}{}",
-        desc.color_name,
-        label,
-        size[0] * 100.0,
-        size[1] * 100.0,
-        size[2] * 100.0,
-        fitted.kind.as_str(),
-        fixed_because
-            .map(|why| format!(", a static obstacle: {why}"))
-            .unwrap_or_default()
-    );
+    verdict.reason = kept_reason(&desc, &label, &fitted, id, fixed_because.as_deref());
     if let Some(note) = &piece.split_note {
         verdict.reason.push_str(&format!(" ({note})"));
     }
-    // Obstacles are named only as obstacles, so "the white object" never grounds to a wall.
-    let synonyms: Vec<String> = if fixed {
-        vec!["background".to_string()]
-    } else {
-        // A segmenter's label names the object; shape nouns would make it ambiguous.
-        (if piece.label.is_some() {
-            &[][..]
-        } else {
-            shape_synonyms(desc.shape)
-        })
-        .iter()
-        .map(|w| w.to_string())
-        .chain(["thing".to_string(), "item".to_string(), label.clone()])
-        .collect()
-    };
+    let synonyms = object_synonyms(piece, fixed, &desc, &label);
     let object = SceneObject {
         id,
         asset_id: format!("captured/cluster-{id}"),

@@ -156,28 +156,7 @@ impl EvalCommand {
             if json {
                 println!("{}", serde_json::to_string_pretty(&cmp)?);
             } else {
-                println!("model A: {}", cfg.sampler.model_dir.display());
-                print!("{}", eval::format_table(&cmp.a));
-                println!("\nmodel B: {}", model_b.display());
-                print!("{}", eval::format_table(&cmp.b));
-                println!(
-                    "\n{} instance(s) where A and B differ:",
-                    cmp.differences.len()
-                );
-                for d in &cmp.differences {
-                    println!(
-                        "  {:5} {:12} A {:17} B {:17} {}{}",
-                        d.index,
-                        d.relation,
-                        d.a.as_str(),
-                        d.b.as_str(),
-                        d.instruction,
-                        d.recording
-                            .as_ref()
-                            .map(|r| format!("  [{r}]"))
-                            .unwrap_or_default()
-                    );
-                }
+                print_comparison(&cfg, &model_b, &cmp);
             }
             return Ok(ExitCode::SUCCESS);
         }
@@ -205,5 +184,31 @@ impl EvalCommand {
             }
         }
         Ok(ExitCode::SUCCESS)
+    }
+}
+
+/// Both models' tables and the instances where they differ (with their recordings).
+fn print_comparison(cfg: &eval::EvalConfig, model_b: &std::path::Path, cmp: &eval::Comparison) {
+    println!("model A: {}", cfg.sampler.model_dir.display());
+    print!("{}", eval::format_table(&cmp.a));
+    println!("\nmodel B: {}", model_b.display());
+    print!("{}", eval::format_table(&cmp.b));
+    println!(
+        "\n{} instance(s) where A and B differ:",
+        cmp.differences.len()
+    );
+    for d in &cmp.differences {
+        println!(
+            "  {:5} {:12} A {:17} B {:17} {}{}",
+            d.index,
+            d.relation,
+            d.a.as_str(),
+            d.b.as_str(),
+            d.instruction,
+            d.recording
+                .as_ref()
+                .map(|r| format!("  [{r}]"))
+                .unwrap_or_default()
+        );
     }
 }
