@@ -17,12 +17,14 @@
 #   bash training/reproduce.sh                 # CPU, 2 threads (what made the committed model)
 #   THREADS=16 bash training/reproduce.sh      # more cores
 #   torchrun --nproc_per_node 4 -m sport_train.train ...   # several GPUs (see train.py)
+#   OUT=runs/reproduced bash training/reproduce.sh          # check a reproduction, keep the committed model
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/train}
 STAGE1=${STAGE1:-runs/sport-minilm-stage1}
 RUN=${RUN:-runs/sport-minilm-stage2}
 THREADS=${THREADS:-2}
+OUT=${OUT:-models/sport-minilm}
 bash .ci/setup
 cargo run --release -- gen --split train --instances 40000 --out "$DATA"
 train() { (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --batch 64 --draws 8 \
@@ -34,9 +36,9 @@ train --out "../$STAGE1" --height absolute --steps 2000 --lr 1e-4
 train --out "../$RUN" --height above-support --steps 750 --lr 1e-4 --init-from "../$STAGE1/model/model.pt"
 # --guidance 1: the Rust sampler's default physics guidance (model card: with and without).
 (cd training && ../.venv/bin/python -m sport_train.export --checkpoint "../$RUN/checkpoint.pt" \
-  --out ../models/sport-minilm --guidance 1)
-cp "$RUN/log.jsonl" models/sport-minilm/training-log.jsonl
-cp "$RUN/config.json" models/sport-minilm/training-config.json
-cp "$STAGE1/log.jsonl" models/sport-minilm/training-log-stage1.jsonl
-cp "$STAGE1/config.json" models/sport-minilm/training-config-stage1.json
-echo "done: models/sport-minilm (evaluate with: cargo run --release -- eval --instances 1200)"
+  --out "../$OUT" --guidance 1)
+cp "$RUN/log.jsonl" "$OUT/training-log.jsonl"
+cp "$RUN/config.json" "$OUT/training-config.json"
+cp "$STAGE1/log.jsonl" "$OUT/training-log-stage1.jsonl"
+cp "$STAGE1/config.json" "$OUT/training-config-stage1.json"
+echo "done: $OUT (evaluate with: cargo run --release -- eval --instances 1200 --model $OUT)"
