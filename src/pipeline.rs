@@ -186,6 +186,8 @@ pub enum RunError {
     Physics(#[from] PhysicsError),
     #[error("the diffusion sampler needs a loaded model: use pipeline::run_with with a DiffusionSampler")]
     NeedsModel,
+    #[error("model: {0}")]
+    Model(#[from] crate::model::ModelError),
 }
 
 /// Sees every stage of a run.
@@ -214,11 +216,8 @@ pub fn run(
         observer.on_error(&RunError::NeedsModel);
         return Err(RunError::NeedsModel);
     }
-    // A baseline needs no model, so building it cannot fail.
-    match SamplerSpec::new(opts.sampler).build(opts.seed) {
-        Ok(mut sampler) => run_with(scene, command, opts, sampler.as_mut(), observer),
-        Err(_) => Err(RunError::NeedsModel),
-    }
+    let mut sampler = SamplerSpec::new(opts.sampler).build(opts.seed)?;
+    run_with(scene, command, opts, sampler.as_mut(), observer)
 }
 
 /// Runs the whole pipeline on one scene and command with the given sampler.

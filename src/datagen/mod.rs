@@ -717,11 +717,9 @@ pub fn run(
 pub fn config_of_shard(contents: &ShardContents) -> Result<GenConfig, ShardMetadataError> {
     let m = &contents.metadata;
     let get = |k: &'static str| m.get(k).cloned().ok_or(ShardMetadataError::Missing(k));
-    let bad = |key: &'static str| {
-        move |e: &dyn std::fmt::Display| ShardMetadataError::Bad {
-            key,
-            detail: e.to_string(),
-        }
+    let bad = |key: &'static str, e: &dyn std::fmt::Display| ShardMetadataError::Bad {
+        key,
+        detail: e.to_string(),
     };
     let (w, h) = get("image_size")?
         .split_once('x')
@@ -729,13 +727,13 @@ pub fn config_of_shard(contents: &ShardContents) -> Result<GenConfig, ShardMetad
         .unwrap_or((0, 0));
     Ok(GenConfig {
         split: serde_json::from_value(serde_json::Value::String(get("split")?))
-            .map_err(|e| bad("split")(&e))?,
+            .map_err(|e| bad("split", &e))?,
         phrasing: serde_json::from_value(serde_json::Value::String(get("phrasing")?))
-            .map_err(|e| bad("phrasing")(&e))?,
-        seed: get("seed")?.parse().map_err(|e| bad("seed")(&e))?,
+            .map_err(|e| bad("phrasing", &e))?,
+        seed: get("seed")?.parse().map_err(|e| bad("seed", &e))?,
         points_per_object: get("points_per_object")?
             .parse()
-            .map_err(|e| bad("points_per_object")(&e))?,
+            .map_err(|e| bad("points_per_object", &e))?,
         image_width: w,
         image_height: h,
         per_shard: contents.instances.len(),
