@@ -205,7 +205,7 @@ pub mod interrupt {
     }
 }
 
-/// How long work reports how far it got: the binary draws a progress bar from it, tests and
+/// How long-running work reports how far it got: the binary draws a progress bar from it, tests and
 /// library callers pass `&()`. Kept here so no library module needs a terminal crate.
 pub trait Progress: Sync {
     /// A stage of `len` units named `what` begins.

@@ -212,14 +212,6 @@ impl Bar {
         }
     }
 
-    pub fn set_length(&self, len: u64) {
-        self.current().set_length(len);
-    }
-
-    pub fn set_position(&self, pos: u64) {
-        self.current().set_position(pos);
-    }
-
     pub fn clear(&self) {
         self.current().finish_and_clear();
     }
@@ -228,7 +220,7 @@ impl Bar {
 impl Progress for Bar {
     fn start(&self, what: &str, len: u64) {
         if !self.named_stages {
-            self.set_length(len);
+            self.current().set_length(len);
             return;
         }
         let bar = indicatif::ProgressBar::new(len);

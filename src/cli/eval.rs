@@ -139,18 +139,10 @@ impl EvalCommand {
                 .collect::<Vec<_>>()
                 .join(" "),
         };
-        let pb = args::Bar::counting("evaluating", instances);
         if let Some(model_b) = compare_model {
-            pb.set_length(2 * instances);
-            let offset = std::sync::atomic::AtomicU64::new(0);
-            let cmp = eval::compare(&cfg, &model_b, cfg.triage.as_deref(), &|n| {
-                // Two passes over the instances: the bar runs once over both.
-                let base = offset.load(std::sync::atomic::Ordering::Relaxed);
-                if n == instances {
-                    offset.store(instances, std::sync::atomic::Ordering::Relaxed);
-                }
-                pb.set_position(base + n)
-            });
+            // Two passes over the instances: the bar runs once over both.
+            let pb = args::Bar::counting("evaluating", 2 * instances);
+            let cmp = eval::compare(&cfg, &model_b, cfg.triage.as_deref(), &pb);
             pb.clear();
             let cmp = cmp?;
             if json {
@@ -160,7 +152,8 @@ impl EvalCommand {
             }
             return Ok(ExitCode::SUCCESS);
         }
-        let report = eval::evaluate(&cfg, &|n| pb.set_position(n));
+        let pb = args::Bar::counting("evaluating", instances);
+        let report = eval::evaluate(&cfg, &pb);
         pb.clear();
         let report = report?;
         if let Some(path) = &report_path {

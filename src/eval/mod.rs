@@ -35,6 +35,7 @@ use crate::relation::Relation;
 use crate::sampler::diffusion::DiffusionOptions;
 use crate::sampler::GoalSampler;
 use crate::scene::Scene;
+use crate::util::Progress;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -476,12 +477,9 @@ fn run_instance(
     }
 }
 
-/// Evaluates `cfg.instances` test instances on `cfg.threads` threads; `progress` is called
-/// with the number done after each instance.
-pub fn evaluate(
-    cfg: &EvalConfig,
-    progress: &(dyn Fn(u64) + Sync),
-) -> Result<EvalReport, EvalError> {
+/// Evaluates `cfg.instances` test instances on `cfg.threads` threads; `progress` advances by
+/// one after each instance (the caller knows the total: [`compare`] runs two evaluations).
+pub fn evaluate(cfg: &EvalConfig, progress: &dyn Progress) -> Result<EvalReport, EvalError> {
     let started = std::time::Instant::now();
     // Fail fast (and once) on a missing or bad model, before any thread starts.
     if cfg.sampler.kind == SamplerKind::Diffusion {
@@ -507,7 +505,7 @@ type Kept = Option<(Scene, Option<RunReport>)>;
 fn evaluate_instances(
     cfg: &EvalConfig,
     training_categories: &std::collections::BTreeSet<String>,
-    progress: &(dyn Fn(u64) + Sync),
+    progress: &dyn Progress,
 ) -> Result<Vec<(InstanceResult, Kept)>, EvalError> {
     let gen = gen_config(cfg);
     let next = AtomicUsize::new(0);
@@ -531,7 +529,8 @@ fn evaluate_instances(
                             sampler.as_mut(),
                             training_categories,
                         )?);
-                        progress(done.fetch_add(1, Ordering::Relaxed) as u64 + 1);
+                        done.fetch_add(1, Ordering::Relaxed);
+                        progress.advance(1);
                     }
                     Ok(out)
                 })
@@ -983,7 +982,7 @@ pub fn compare(
     cfg: &EvalConfig,
     model_b: &Path,
     out_dir: Option<&Path>,
-    progress: &(dyn Fn(u64) + Sync),
+    progress: &dyn Progress,
 ) -> Result<Comparison, EvalError> {
     let cfg_a = EvalConfig {
         triage: None,
