@@ -127,12 +127,11 @@ pub fn scene_from_frame_with_masks(
     if !objects.iter().any(|o| !o.fixed) {
         return Err(CaptureError::NoObjects);
     }
-    let [width_m, depth_of_table_m] = table.size_m();
     let scene = Scene {
         name: name.to_string(),
         seed: None,
         table: Table {
-            size_m: [width_m, depth_of_table_m],
+            size_m: table.size_m(),
             color_rgb: [200, 200, 200],
         },
         camera: Camera {
@@ -205,8 +204,7 @@ impl TableView {
     /// The seen table's extents (x, y), metres.
     fn size_m(&self) -> [f32; 2] {
         let (lo, hi) = self.workspace.bounds_m();
-        let half = [(hi[0] - lo[0]) * 0.5, (hi[1] - lo[1]) * 0.5];
-        [half[0] * 2.0, half[1] * 2.0]
+        [hi[0] - lo[0], hi[1] - lo[1]]
     }
 
     /// Whether a world point stands over the seen table (within `margin` grid cells).
