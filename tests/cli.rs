@@ -342,19 +342,10 @@ fn interactive_without_a_viewer_saves_instead_of_streaming_nowhere() {
     let cmd = "put the blue plate left of the orange can";
     let path = common::repo().join("recordings/demo-put-the-blue-plate-left-of-the-orange-can.rrd");
     let _ = std::fs::remove_file(&path);
-    let mut child = sport_viz()
-        .args([DEMO, "--cmd", cmd, "--interactive"])
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    {
-        use std::io::Write;
-        let mut stdin = child.stdin.take().unwrap();
-        stdin.write_all(b"c\nq\n").unwrap();
-    }
-    let out = child.wait_with_output().unwrap();
+    let out = common::output_with_stdin(
+        sport_viz().args([DEMO, "--cmd", cmd, "--interactive"]),
+        b"c\nq\n",
+    );
     let log = text(&out);
     assert!(out.status.success(), "{log}");
     assert!(log.contains("no Rerun viewer is listening"), "{log}");

@@ -50,6 +50,30 @@ fn top_module(src: &Path, file: &Path) -> String {
     first.trim_end_matches(".rs").to_string()
 }
 
+/// One source file of `src/`.
+struct Source {
+    path: PathBuf,
+    /// Its part of the crate: the first component under `src/` (`viz`, `cli`, `main`, ...).
+    top: String,
+    /// Its code without unit tests and comments ([`code_of`]).
+    code: String,
+}
+
+/// Every `.rs` file under `src/`.
+fn sources() -> Vec<Source> {
+    let src = common::repo().join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    files
+        .into_iter()
+        .map(|path| Source {
+            top: top_module(&src, &path),
+            code: code_of(&path),
+            path,
+        })
+        .collect()
+}
+
 #[test]
 fn no_module_uses_one_listed_below_it_in_lib_rs() {
     let src = common::repo().join("src");
@@ -60,17 +84,15 @@ fn no_module_uses_one_listed_below_it_in_lib_rs() {
         .collect();
     assert!(order.len() > 10, "lib.rs lists its modules as `pub mod x;`");
     let rank = |m: &str| order.iter().position(|o| *o == m);
-    let mut files = Vec::new();
-    rust_files(&src, &mut files);
     let mut upward = Vec::new();
-    for f in &files {
-        let top = top_module(&src, f);
-        let Some(mine) = rank(&top) else { continue }; // lib.rs, main.rs, cli/
-        for dep in names_after(&code_of(f), "crate::") {
+    for f in sources() {
+        let Some(mine) = rank(&f.top) else { continue }; // lib.rs, main.rs, cli/
+        for dep in names_after(&f.code, "crate::") {
             if let Some(theirs) = rank(dep).filter(|&r| r > mine) {
                 upward.push(format!(
-                    "{}: `{top}` (layer {mine}) uses `{dep}` (layer {theirs})",
-                    f.display()
+                    "{}: `{}` (layer {mine}) uses `{dep}` (layer {theirs})",
+                    f.path.display(),
+                    f.top
                 ));
             }
         }
@@ -86,33 +108,30 @@ fn no_module_uses_one_listed_below_it_in_lib_rs() {
 
 #[test]
 fn rerun_only_in_viz_and_clap_and_indicatif_only_in_the_binary() {
-    let src = common::repo().join("src");
-    let mut files = Vec::new();
-    rust_files(&src, &mut files);
     let mut wrong = Vec::new();
-    for f in &files {
-        let top = top_module(&src, f);
-        let code = code_of(f);
+    for f in sources() {
+        let (top, code) = (f.top.as_str(), &f.code);
+        let path = &f.path;
         let uses = |krate: &str| {
             code.contains(&format!("{krate}::")) || code.contains(&format!("use {krate}"))
         };
         for krate in ["re_sdk", "re_sdk_types"] {
             if uses(krate) && top != "viz" {
-                wrong.push(format!("{} uses {krate} (only viz/ may)", f.display()));
+                wrong.push(format!("{} uses {krate} (only viz/ may)", path.display()));
             }
         }
         for krate in ["clap", "indicatif"] {
             if uses(krate) && top != "cli" && top != "main" {
                 wrong.push(format!(
                     "{} uses {krate} (only the binary may)",
-                    f.display()
+                    path.display()
                 ));
             }
         }
         if top != "cli" && top != "main" && uses("anyhow") {
             wrong.push(format!(
                 "{} uses anyhow (library errors are typed)",
-                f.display()
+                path.display()
             ));
         }
     }
@@ -121,18 +140,15 @@ fn rerun_only_in_viz_and_clap_and_indicatif_only_in_the_binary() {
 
 #[test]
 fn library_errors_are_typed_not_strings() {
-    let src = common::repo().join("src");
-    let mut files = Vec::new();
-    rust_files(&src, &mut files);
     let mut found = Vec::new();
-    for f in &files {
-        for (n, line) in code_of(f).lines().enumerate() {
+    for f in sources() {
+        for (n, line) in f.code.lines().enumerate() {
             let squeezed: String = line.split_whitespace().collect();
-            if squeezed.contains(",String>{") && squeezed.contains("Result<")
+            if (squeezed.contains(",String>{") && squeezed.contains("Result<"))
                 || squeezed.contains("typeErr=String")
                 || squeezed.contains("typeError=String")
             {
-                found.push(format!("{}:{}: {}", f.display(), n + 1, line.trim()));
+                found.push(format!("{}:{}: {}", f.path.display(), n + 1, line.trim()));
             }
         }
     }

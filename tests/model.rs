@@ -1085,30 +1085,22 @@ fn a_pytorch_checkpoint_served_live_samples_like_its_onnx_export() {
     assert!(out.status.success(), "{}", common::text(&out));
     assert!(triage.join("triage.rrd").is_file() && triage.join("index.html").is_file());
     // The interactive stepper on the served model: step, resample, quit.
-    let mut child = common::sport_viz()
-        .args([
-            "scenes/demo.mcap",
-            "--cmd",
-            DEMO_CMD,
-            "--steps",
-            "10",
-            "--interactive",
-            "--model",
-        ])
-        .arg(&server.url)
-        .arg("--save")
-        .arg(dir.path().join("interactive.rrd"))
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    {
-        use std::io::Write;
-        let mut stdin = child.stdin.take().unwrap();
-        stdin.write_all(b"n\ns 9\nq\n").unwrap();
-    }
-    let out = child.wait_with_output().unwrap();
+    let out = common::output_with_stdin(
+        common::sport_viz()
+            .args([
+                "scenes/demo.mcap",
+                "--cmd",
+                DEMO_CMD,
+                "--steps",
+                "10",
+                "--interactive",
+                "--model",
+            ])
+            .arg(&server.url)
+            .arg("--save")
+            .arg(dir.path().join("interactive.rrd")),
+        b"n\ns 9\nq\n",
+    );
     let log = common::text(&out);
     assert!(out.status.success(), "{log}");
     assert!(log.contains("resampling with seed 9"), "{log}");

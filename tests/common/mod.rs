@@ -40,6 +40,22 @@ pub fn sport_viz() -> Command {
     c
 }
 
+/// Runs `cmd` with `input` on its stdin (then closed), capturing stdout and stderr: how the
+/// tests drive the interactive stepper.
+pub fn output_with_stdin(cmd: &mut Command, input: &[u8]) -> Output {
+    use std::io::Write;
+    let mut child = cmd
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The pipe closes when its handle drops, at the end of this statement: the child reads
+    // end of input after the script.
+    child.stdin.take().unwrap().write_all(input).unwrap();
+    child.wait_with_output().unwrap()
+}
+
 pub fn text(out: &Output) -> String {
     format!(
         "{}{}",
