@@ -1,24 +1,39 @@
 #!/usr/bin/env bash
-# The ablation table of the model card: every lever trained from scratch for the same steps on
-# the same data with the same seed (batch 64 x 8, Adam 3e-4), exported, and evaluated on the same
-# 1,200 unseen-object instances (`sport-viz eval --json`), then one table with exact McNemar
-# tests against the paper-faithful row. Resumable: finished runs and evaluations are kept.
+# The ablation table of the model card: every lever trained from scratch with the same steps on
+# the same data with the same seed (batch 64 x 8), exported, and evaluated on the same 1,200
+# unseen-object instances (`sport-viz eval --json`), then one table with exact McNemar tests
+# against the baseline row. Resumable: finished runs and evaluations are kept.
+#
+# Two budgets (RECIPE):
+# - one-stage (default): STEPS from scratch at Adam 3e-4, the lever arms of 2026-12-14, read as
+#   written with EVAL_FLAGS (default `--text raw`), against the paper-faithful row;
+# - final: the committed recipe's two stages exactly as `reproduce.sh` runs them (1,750 steps at
+#   3e-4 and 250 at 1e-4 with the absolute height, then 750 at 1e-4 above the seen support from
+#   stage 1's weights), with the arm's flag in both stages, evaluated on the paper's protocol
+#   (seed 7000001, the command as written, no guidance, one sample) against the reproduction of
+#   2026-12-18 (`reports/reproduction/2026-12-18-paper-protocol.json`, the same recipe with no
+#   flag on the same data and instances). Each arm's report is kept in reports/ablation/.
 #
 #   bash training/ablate.sh                    # the lever arms, 500 steps each
 #   ARMS="paper-faithful full" bash training/ablate.sh
-#   ARMS="support free-references train-text-encoder fraction-50 fraction-25 fraction-10" \
-#     STEPS=5000 bash training/ablate.sh       # the paper's ablation rows at the final budget
+#   RECIPE=final ARMS="free-references fraction-50" bash training/ablate.sh   # about 45 min an arm
 #   STEPS=750 THREADS=1 bash training/ablate.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/train}
+RECIPE=${RECIPE:-one-stage}
 STEPS=${STEPS:-500}
 THREADS=${THREADS:-2}
 INSTANCES=${INSTANCES:-1200}
 ARMS=${ARMS:-"paper-faithful canonical canonical-x0 canonical-x0-ema full world-x0-ema-relation"}
 # The model reads the command as written (the paper's setting), as when the first arms were
 # measured; `--text parsed` (the product's default) would hide how each lever copes with wording.
-EVAL_FLAGS=${EVAL_FLAGS:-"--text raw"}
+case "$RECIPE" in
+  one-stage) EVAL_FLAGS=${EVAL_FLAGS:-"--text raw"}; BASELINE=${BASELINE:-} ;;
+  final) EVAL_FLAGS=${EVAL_FLAGS:-"--seed 7000001 --text raw --guidance 0 --samples 1"}
+    BASELINE=${BASELINE:-reproduction=reports/reproduction/2026-12-18-paper-protocol.json} ;;
+  *) echo "RECIPE is one-stage or final, not '$RECIPE'" >&2; exit 2 ;;
+esac
 flags() {
   case "$1" in
     paper-faithful) echo "--paper-faithful" ;;                      # world frame, epsilon, no EMA, no aux loss, absolute z
@@ -38,22 +53,54 @@ flags() {
   esac
 }
 cargo build --release --locked
+train() { # shellcheck disable=SC2086
+  (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --batch 64 --draws 8 \
+    --threads "$THREADS" "$@"); }
+export_model() { (cd training && ../.venv/bin/python -m sport_train.export --checkpoint "../$1/checkpoint.pt" --out "../$2"); }
 reports=()
 for arm in $ARMS; do
-  run="runs/ablate-$arm"
   f=$(flags "$arm")
+  if [ "$RECIPE" = final ]; then
+    run="runs/ablate-final-$arm"
+    case " $f " in *" --height "*|*" --paper-faithful "*|*" --frame "*|*" --prediction "*)
+      echo "arm '$arm' changes the recipe itself; RECIPE=final takes the paper's rows and support" >&2; exit 2 ;;
+    esac
+  else
+    run="runs/ablate-$arm"
+  fi
   if [ ! -s "$run/eval.json" ]; then
-    # shellcheck disable=SC2086
-    (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --out "../$run" \
-      --steps "$STEPS" --batch 64 --draws 8 --lr 3e-4 --threads "$THREADS" $f)
-    (cd training && ../.venv/bin/python -m sport_train.export \
-      --checkpoint "../$run/checkpoint.pt" --out "../$run/model")
+    if [ "$RECIPE" = final ]; then
+      # shellcheck disable=SC2086
+      train --out "../$run/stage1" --height absolute --steps 1750 --lr 3e-4 $f
+      # shellcheck disable=SC2086
+      train --out "../$run/stage1" --height absolute --steps 2000 --lr 1e-4 $f
+      [ -s "$run/stage1/model/model.pt" ] || export_model "$run/stage1" "$run/stage1/model"
+      # shellcheck disable=SC2086
+      train --out "../$run" --height above-support --steps 750 --lr 1e-4 \
+        --init-from "../$run/stage1/model/model.pt" $f
+    else
+      # shellcheck disable=SC2086
+      train --out "../$run" --steps "$STEPS" --lr 3e-4 $f
+    fi
+    export_model "$run" "$run/model"
     # shellcheck disable=SC2086
     target/release/sport-viz eval --instances "$INSTANCES" --model "$run/model" $EVAL_FLAGS --json > "$run/eval.json.tmp"
     mv "$run/eval.json.tmp" "$run/eval.json"
   fi
+  if [ "$RECIPE" = final ]; then
+    mkdir -p reports/ablation
+    cp "$run/eval.json" "reports/ablation/final-$arm.json"
+  fi
   reports+=("$arm=$run/eval.json")
 done
 against=()
-case " $ARMS " in *" paper-faithful "*) against=(--against paper-faithful) ;; esac
-(cd training && ../.venv/bin/python -m sport_train.ablation "${reports[@]/=/=../}" "${against[@]}")
+if [ -n "$BASELINE" ]; then
+  reports=("$BASELINE" "${reports[@]}")
+  against=(--against "${BASELINE%%=*}")
+else
+  case " $ARMS " in *" paper-faithful "*) against=(--against paper-faithful) ;; esac
+fi
+# Relative paths are the repository's: the table is made from training/.
+rel=()
+for r in "${reports[@]}"; do rel+=("${r%%=*}=../${r#*=}"); done
+(cd training && ../.venv/bin/python -m sport_train.ablation "${rel[@]}" "${against[@]}")

@@ -146,8 +146,10 @@ def export(model, ckpt, out, extra_meta=None, check=True):
                 DENOISER_INPUTS, DENOISER_OUTPUTS, den_dyn, out / "denoiser.onnx", meta)
     # The weights alone (no optimiser state), so PyTorch can rerun the committed model.
     atomic = out / "model.pt.tmp"
+    # A fine-tuned text encoder travels with the weights, so `--init-from` goes on from it.
     torch.save({"config": cfg.to_dict(), "model": model.state_dict(), "step": ckpt.get("step", 0),
-                "args": ckpt.get("args", {})}, atomic)
+                "args": ckpt.get("args", {}),
+                **({"text_encoder": ckpt["text_encoder"]} if "text_encoder" in ckpt else {})}, atomic)
     os.replace(atomic, out / "model.pt")
     if "text_encoder" in ckpt:  # the trainable-text-encoder ablation ships its own encoder
         export_text_encoder(ckpt["text_encoder"], out / "text_encoder.onnx", meta)

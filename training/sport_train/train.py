@@ -202,6 +202,8 @@ def main(argv=None):
         if same(ModelConfig.from_dict(init["config"]).to_dict()) != same(cfg.to_dict()):
             raise SystemExit(f"{args.init_from} has config {init['config']}, not {cfg.to_dict()}")
         model.load_state_dict(init["model"])
+        if text_encoder is not None and "text_encoder" in init:  # stage 2 of the BERT-train ablation
+            text_encoder.load_state_dict(init["text_encoder"])
         if relation_head is not None and "relation_head" in init:
             relation_head.load_state_dict(init["relation_head"])
         if ema is not None:

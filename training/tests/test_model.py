@@ -282,3 +282,24 @@ def test_paper_faithful_recipe_trains_and_exports(tmp_path):
     assert "ema" not in ckpt and "relation_head" not in ckpt
     export(model, ckpt, tmp_path / "model", check=False)
     assert check_parity(model, tmp_path / "model") < 2e-4
+
+
+def test_bert_train_stage_two_goes_on_from_the_fine_tuned_text_encoder(tmp_path):
+    """Regression: `--init-from` loaded the denoiser only, so the second stage of the BERT-train
+    ablation (`ablate.sh RECIPE=final`) restarted the text encoder from the pretrained weights."""
+    common = ["--data", str(SAMPLE), "--batch", "4", "--draws", "2", "--d-model", "32", "--layers", "1",
+              "--val-fraction", "0.25", "--val-every", "100", "--no-progress", "--points", "16",
+              "--train-text-encoder", "--threads", "1"]
+    assert train_main(common + ["--out", str(tmp_path / "stage1"), "--steps", "2", "--lr", "1e-2"]) == 2
+    from sport_train.bert import MiniLM
+    from sport_train.export import load_checkpoint
+
+    model, ckpt = load_checkpoint(tmp_path / "stage1" / "checkpoint.pt")
+    export(model, ckpt, tmp_path / "stage1" / "model", check=False)
+    tuned = torch.load(tmp_path / "stage1" / "model" / "model.pt", weights_only=False)["text_encoder"]
+    pretrained = MiniLM.pretrained().state_dict()
+    k = next(k for k in tuned if tuned[k].dtype.is_floating_point and not torch.equal(tuned[k], pretrained[k]))
+    assert train_main(common + ["--out", str(tmp_path / "stage2"), "--steps", "1", "--lr", "0",
+                                "--init-from", str(tmp_path / "stage1" / "model" / "model.pt")]) == 1
+    stage2 = torch.load(tmp_path / "stage2" / "checkpoint.pt", weights_only=False)["text_encoder"]
+    assert torch.equal(stage2[k], tuned[k])
