@@ -8,6 +8,7 @@
 #   bash training/finetune.sh                       # arms "committed", "continue", "physics", 750 steps
 #   ARMS=height bash training/finetune.sh           # z as the height above the seen support
 #   ARMS=physics STEPS=500 bash training/finetune.sh
+#   ARMS="height paraphrases" PHRASINGS="train held-out" bash training/finetune.sh  # the wording lever and its control
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/train}
@@ -15,6 +16,9 @@ STEPS=${STEPS:-750}
 THREADS=${THREADS:-2}
 INSTANCES=${INSTANCES:-1200}
 ARMS=${ARMS:-"committed continue physics"}
+# Which wordings each arm is evaluated on: the training phrasings (dev.json), and with
+# PHRASINGS="train held-out" the held-out ones too (dev-held-out.json; the wording lever).
+PHRASINGS=${PHRASINGS:-train}
 export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-$HOME/.cache/sport-viz-target}
 BIN=$CARGO_TARGET_DIR/release/sport-viz
 flags() {
@@ -23,6 +27,7 @@ flags() {
     continue) echo "--height absolute" ;;                  # the same recipe, more steps (the control)
     physics) echo "--height absolute --physics-loss 10 --physics-max-t 50" ;; # + the realism loss on x0
     height) echo "--height above-support" ;;               # z above the seen support (support.py)
+    paraphrases) echo "--height above-support --paraphrases 4" ;; # + 4 rewordings per instruction (paraphrase.py)
     *) echo "unknown arm '$1'" >&2; exit 2 ;;
   esac
 }
@@ -43,9 +48,13 @@ for arm in $ARMS; do
     (cd training && ../.venv/bin/python -m sport_train.export \
       --checkpoint "../$run/checkpoint.pt" --out "../$run/model" --guidance 1)
   fi
-  if [ ! -s "$run/dev.json" ]; then
-    "$BIN" eval --instances "$INSTANCES" --seed 99 --model "$model" --text raw --guidance 0 \
-      --samples 1 --report "$run/dev.json.tmp" | head -14
-    mv "$run/dev.json.tmp" "$run/dev.json"
-  fi
+  for phrasing in $PHRASINGS; do
+    report="$run/dev.json"
+    [ "$phrasing" = train ] || report="$run/dev-$phrasing.json"
+    if [ ! -s "$report" ]; then
+      "$BIN" eval --instances "$INSTANCES" --seed 99 --phrasing "$phrasing" --model "$model" --text raw \
+        --guidance 0 --samples 1 --report "$report.tmp" | head -14
+      mv "$report.tmp" "$report"
+    fi
+  done
 done

@@ -32,12 +32,12 @@ def object_frame_clouds(clouds, poses):
     return out
 
 
-def text_cache(folder, sentences, encoder_factory, batch=256, progress=True):
+def text_cache(folder, sentences, encoder_factory, batch=256, progress=True, name=None):
     """Hidden states of each distinct instruction, cached beside the dataset."""
     folder = Path(folder)
     unique = sorted(set(sentences))
     key = hashlib.sha256("\n".join(unique).encode()).hexdigest()
-    path = folder / CACHE_NAME
+    path = folder / (name or CACHE_NAME)
     if path.exists():
         data = np.load(path, allow_pickle=False)
         if str(data["key"]) == key:
@@ -70,12 +70,14 @@ class PlacementData:
     """All instances of a dataset folder, ready to batch."""
 
     def __init__(self, folder, points=128, encoder_factory=None, fraction=1.0, progress=True, tokens=False,
-                 frame="world", height="absolute"):
+                 frame="world", height="absolute", paraphrases=0):
         """`tokens`: keep token ids instead of cached frozen states (trainable text encoder).
         `frame`: "world" (the table frame of the shards) or "canonical" (`frame.py`): poses and
         camera moved into the reference-centred, view-aligned frame; clouds do not change.
         `height`: "absolute" or "above-support" (`support.py`): the movable goal's z becomes its
-        height above where it would rest on the other objects' seen clouds."""
+        height above where it would rest on the other objects' seen clouds.
+        `paraphrases`: K rewordings of each instruction besides its own (`paraphrase.py`), one of
+        the K + 1 drawn per instance and batch when `batch` is given an rng (training only)."""
         tensors, instances = load_dataset(folder)
         n = len(instances)
         if fraction < 1.0:  # the "fraction of data" ablation: a deterministic prefix
@@ -107,11 +109,16 @@ class PlacementData:
         self.poses = poses
         self.relation = tensors["relation"].astype(np.int64)
         sentences = [i["instruction"] for i in instances]
+        choices = [sentences]
+        if paraphrases > 0:
+            from .paraphrase import paraphrases as reword_all
+
+            choices += [list(c) for c in zip(*reword_all(sentences, [i["relation"] for i in instances], paraphrases))]
         self.tokens = tokens
         if tokens:
             from .text import load_tokenizer
 
-            unique = sorted(set(sentences))
+            unique = sorted(set(x for c in choices for x in c))
             encs = load_tokenizer().encode_batch(unique)
             self.lengths = np.asarray([len(e.ids) for e in encs], dtype=np.int32)
             self.token_ids = np.zeros((len(unique), int(self.lengths.max())), dtype=np.int64)
@@ -123,14 +130,23 @@ class PlacementData:
                 from .text import TextEncoder
 
                 encoder_factory = TextEncoder
-            unique, self.hidden, self.lengths = text_cache(folder, sentences, encoder_factory, progress=progress)
+            # Its own cache file: a run with rewordings never evicts the plain one.
+            unique, self.hidden, self.lengths = text_cache(
+                folder, [x for c in choices for x in c], encoder_factory, progress=progress,
+                name=CACHE_NAME if paraphrases == 0 else CACHE_NAME.replace(".npz", f"-paraphrases-{paraphrases}.npz"))
         index = {s: i for i, s in enumerate(unique)}
-        self.text_index = np.asarray([index[s] for s in sentences], dtype=np.int64)
+        # Column 0 the instruction itself, then its rewordings.
+        self.text_choices = np.asarray([[index[s] for s in c] for c in choices], dtype=np.int64).T
+        self.text_index = self.text_choices[:, 0]
         self.instances = instances
 
-    def batch(self, idx, device="cpu"):
+    def batch(self, idx, device="cpu", rng=None):
+        """The instances `idx`; with an `rng`, each reads one of its wordings drawn at random."""
         idx = np.asarray(idx)
-        ti = self.text_index[idx]
+        if rng is not None and self.text_choices.shape[1] > 1:
+            ti = self.text_choices[idx, rng.integers(self.text_choices.shape[1], size=len(idx))]
+        else:
+            ti = self.text_index[idx]
         length = int(self.lengths[ti].max())
         mask = (np.arange(length)[None] < self.lengths[ti][:, None]).astype(np.float32)
         # Trim object slots no instance in the batch uses.

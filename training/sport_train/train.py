@@ -71,6 +71,9 @@ def parse_args(argv=None):
                         "the table and the other objects' observed boxes, and distance from the support under it, "
                         "at timesteps <= --physics-max-t (0: off; x0 prediction only)")
     p.add_argument("--physics-max-t", type=int, default=50)
+    p.add_argument("--paraphrases", type=int, default=0,
+                   help="K rewordings of each training instruction (paraphrase.py: other relation phrases, "
+                        "verbs and frames, never the held-out ones); each batch reads one of the K + 1 at random")
     p.add_argument("--init-from", default=None,
                    help="start a new run from these weights (a model folder's model.pt or a checkpoint.pt); "
                         "ignored when the run resumes")
@@ -171,7 +174,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     data = PlacementData(args.data, points=args.points, fraction=args.fraction,
                          progress=rank == 0 and not args.no_progress, tokens=args.train_text_encoder,
-                         frame=args.frame, height=args.height)
+                         frame=args.frame, height=args.height, paraphrases=args.paraphrases)
     train_idx, val_idx = split_indices(data.n, args.val_fraction, seed=args.seed)
 
     cfg = ModelConfig(d_model=args.d_model, shape_dim=args.d_model // 2, layers=args.layers,
@@ -265,7 +268,7 @@ def main(argv=None):
         if args.minutes is not None and out_of_time(time.time() - started > args.minutes * 60, world, device):
             break
         idx = rng.choice(train_idx, size=min(args.batch, len(train_idx)), replace=False)
-        batch = with_text(data.batch(idx, device), text_encoder)
+        batch = with_text(data.batch(idx, device, rng=rng if args.paraphrases else None), text_encoder)
         parts = {}
         loss = diffusion_loss(model, batch, args.draws, free_references=args.free_references,
                               relation_head=relation_head, relation_weight=args.relation_loss, parts=parts,
