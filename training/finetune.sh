@@ -27,7 +27,7 @@ flags() {
     continue) echo "--height absolute" ;;                  # the same recipe, more steps (the control)
     physics) echo "--height absolute --physics-loss 10 --physics-max-t 50" ;; # + the realism loss on x0
     height) echo "--height above-support" ;;               # z above the seen support (support.py)
-    paraphrases) echo "--height above-support --paraphrases 4" ;; # + 4 rewordings per instruction (paraphrase.py)
+    paraphrases) echo "--height above-support --paraphrases 2" ;; # + 2 rewordings per instruction (paraphrase.py)
     *) echo "unknown arm '$1'" >&2; exit 2 ;;
   esac
 }
