@@ -80,6 +80,9 @@ class PlacementData:
         the K + 1 drawn per instance and batch when `batch` is given an rng (training only)."""
         tensors, instances = load_dataset(folder)
         n = len(instances)
+        # The text cache holds every instruction of the folder, so a fraction run reads the full
+        # run's cache instead of replacing it with its own (and the next full run re-encoding).
+        folder_sentences = [i["instruction"] for i in instances]
         if fraction < 1.0:  # the "fraction of data" ablation: a deterministic prefix
             n = max(1, int(round(n * fraction)))
             tensors = {k: v[:n] for k, v in tensors.items()}
@@ -132,7 +135,7 @@ class PlacementData:
                 encoder_factory = TextEncoder
             # Its own cache file: a run with rewordings never evicts the plain one.
             unique, self.hidden, self.lengths = text_cache(
-                folder, [x for c in choices for x in c], encoder_factory, progress=progress,
+                folder, folder_sentences + [x for c in choices[1:] for x in c], encoder_factory, progress=progress,
                 name=CACHE_NAME if paraphrases == 0 else CACHE_NAME.replace(".npz", f"-paraphrases-{paraphrases}.npz"))
         index = {s: i for i, s in enumerate(unique)}
         # Column 0 the instruction itself, then its rewordings.

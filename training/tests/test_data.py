@@ -56,3 +56,28 @@ def test_exact_mcnemar_and_the_paired_ablation_table():
     b = report([(True, True, True)] * 2 + [(False, True, False)] * 8)
     text = table([("a", a), ("b", b)], against="b")
     assert "| a | 60.0%" in text and "+4/-0 p=0.12" in text
+
+
+def test_a_fraction_run_reads_the_full_runs_text_cache(tmp_path):
+    """Regression: a `--fraction` run replaced the folder's text cache with one of its own
+    instructions, so the next full run encoded all 40,000 again (minutes on 2 cores)."""
+    import shutil
+
+    from sport_train.dataset import PlacementData
+    from sport_train.text import TextEncoder
+
+    folder = tmp_path / "data"
+    shutil.copytree(SAMPLE, folder, ignore=shutil.ignore_patterns("text-cache-*"))
+    made = []
+
+    def encoder():
+        made.append(1)
+        return TextEncoder()
+
+    full = PlacementData(folder, points=16, progress=False, encoder_factory=encoder)
+    half = PlacementData(folder, points=16, progress=False, encoder_factory=encoder, fraction=0.5)
+    PlacementData(folder, points=16, progress=False, encoder_factory=encoder)
+    assert len(made) == 1
+    assert half.n < full.n
+    idx = np.arange(half.n)
+    assert np.array_equal(half.batch(idx)["text_hidden"].numpy(), full.batch(idx)["text_hidden"].numpy())
