@@ -14,6 +14,7 @@ most of "on top of" (model card, "Limits"): its text path knows the handful of p
 trained on, not the relation they share.
 """
 import re
+from pathlib import Path
 
 import numpy as np
 
@@ -27,6 +28,21 @@ TRAIN_RELATION_PHRASES = {
     "between": ["between"],
 }
 TRAIN_VERBS = ["put", "place", "move", "set", "position", "bring", "drop", "lay", "stand"]
+
+_GRAMMAR = Path(__file__).resolve().parents[2] / "src" / "datagen" / "grammar.rs"
+_RUST_RELATIONS = {"LeftOf": "left_of", "RightOf": "right_of", "InFrontOf": "in_front_of", "Behind": "behind",
+                   "OnTopOf": "on_top_of", "Between": "between"}
+
+
+def generator_relation_phrases(phrasing):
+    """The generator's relation phrases for `phrasing` ("Train" or "HeldOut"), per relation, read
+    from `grammar.rs` itself (the source of truth the lists above must follow)."""
+    grammar = _GRAMMAR.read_text()
+    found = {}
+    for rel, body in re.findall(r"\((\w+), " + phrasing + r"\) => &\[(.*?)\]", grammar, re.DOTALL):
+        found[_RUST_RELATIONS[rel]] = re.findall(r'"([^"]*)"', body)
+    return found
+
 
 # What a rewording may use instead: the generator's own phrases and these.
 EXTRA_RELATION_PHRASES = {
@@ -67,7 +83,8 @@ def bare(sentence):
     return s
 
 
-def _pattern(phrase):
+def phrase_pattern(phrase):
+    """A phrase as a whole-word, case-blind pattern ("on" is not found in "onto" or "on-line")."""
     return re.compile(r"(?<![\w-])" + re.escape(phrase) + r"(?![\w-])", re.IGNORECASE)
 
 
@@ -85,7 +102,7 @@ def find_relation(sentence, relation):
     after = verb.end() if verb else 0
     best = None
     for phrase in _FIND[relation]:
-        m = _pattern(phrase).search(sentence, after)
+        m = phrase_pattern(phrase).search(sentence, after)
         if m and (best is None or m.start() < best[0] or (m.start() == best[0] and m.end() > best[1])):
             best = (m.start(), m.end())
     return best

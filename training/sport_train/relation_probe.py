@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .data import RELATIONS
 from .text import TextEncoder
 
-RELATIONS = ["left_of", "right_of", "in_front_of", "behind", "on_top_of", "between"]
 PROTOTYPES = {
     "left_of": ["put it to the left of it", "put it on the left side of it", "place it left of it"],
     "right_of": ["put it to the right of it", "put it on the right side of it", "place it right of it"],

@@ -1,8 +1,8 @@
 """How much of a held-out phrasing's relation the frozen text encoder's states carry at all.
 
 The denoiser reads the command only through the frozen MiniLM token states. A linear readout
-trained on the training phrasings and tested on the held-out ones bounds what any text path on
-those states can be expected to read from wording it never saw:
+trained on the training phrasings and tested on the held-out ones is a guide (not a proof: the
+denoiser is not linear) to what a text path on those states can read from wording it never saw:
 
 - `tokens`: the relation's logit is the max over the sentence's tokens of one linear map of the
   token states (what a single attention readout could pick out: one word decides);
@@ -18,17 +18,16 @@ of held-out phrasings of the same split; deterministic (seed 0, full-batch Adam)
 """
 import argparse
 import json
-import re
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from .paraphrase import paraphrases
+from .data import RELATIONS
+from .paraphrase import generator_relation_phrases, paraphrases, phrase_pattern
 
 ROOT = Path(__file__).resolve().parents[2]
-RELATIONS = ["left_of", "right_of", "in_front_of", "behind", "on_top_of", "between"]
 
 
 def read_report(path):
@@ -96,17 +95,6 @@ def pooled(hidden, mask):
     return v / v.norm(dim=1, keepdim=True).clamp(min=1e-9)
 
 
-def held_out_relation_phrases():
-    """The generator's held-out relation phrases (grammar.rs), per relation."""
-    grammar = (ROOT / "src" / "datagen" / "grammar.rs").read_text()
-    names = {"LeftOf": "left_of", "RightOf": "right_of", "InFrontOf": "in_front_of", "Behind": "behind",
-             "OnTopOf": "on_top_of", "Between": "between"}
-    found = {}
-    for rel, body in re.findall(r"\((\w+), HeldOut\) => &\[(.*?)\]", grammar, re.DOTALL):
-        found[names[rel]] = re.findall(r'"([^"]*)"', body)
-    return found
-
-
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--train", default=str(ROOT / "reports/table1/paper-protocol.json"),
@@ -132,7 +120,7 @@ def main(argv=None):
     enc = TextEncoder(threads=args.threads)
     h_tr, m_tr = encode(enc, tr_s)
     h_ho, m_ho = encode(enc, ho_s)
-    phrases = held_out_relation_phrases()
+    phrases = generator_relation_phrases("HeldOut")
     print(f"readout fitted on {len(tr_s)} training-phrasing instructions ({args.paraphrases} rewordings each), "
           f"scored on {len(ho_s)} held-out ones")
     for name, (x_tr, mk_tr, x_ho, mk_ho) in {
@@ -150,8 +138,8 @@ def main(argv=None):
                 continue
             words = []
             for phrase in phrases.get(rel, []):
-                idx = [j for j in range(len(ho_s)) if bool(sel[j]) and re.search(
-                    r"(?<![\w-])" + re.escape(phrase) + r"(?![\w-])", ho_s[j], re.IGNORECASE)]
+                found = phrase_pattern(phrase)
+                idx = [j for j in range(len(ho_s)) if bool(sel[j]) and found.search(ho_s[j])]
                 if idx:
                     got = Counter(RELATIONS[int(pred[j])] for j in idx)
                     words.append(f"'{phrase}' {100 * got[rel] / len(idx):.0f}% of {len(idx)}"

@@ -11,15 +11,6 @@ from sport_train.dataset import PlacementData
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "scenes" / "dataset-sample"
 GRAMMAR = (ROOT / "src" / "datagen" / "grammar.rs").read_text()
-RELATION_OF = {"LeftOf": "left_of", "RightOf": "right_of", "InFrontOf": "in_front_of", "Behind": "behind",
-               "OnTopOf": "on_top_of", "Between": "between"}
-
-
-def rust_relation_phrases(phrasing):
-    found = {}
-    for rel, body in re.findall(r"\((\w+), " + phrasing + r"\) => &\[(.*?)\]", GRAMMAR, re.DOTALL):
-        found[RELATION_OF[rel]] = re.findall(r'"([^"]*)"', body)
-    return found
 
 
 def rust_list(name):
@@ -29,7 +20,7 @@ def rust_list(name):
 
 def held_out_words():
     """Every held-out phrase of the generator, as it may appear inside a sentence."""
-    words = [p for ps in rust_relation_phrases("HeldOut").values() for p in ps]
+    words = [p for ps in P.generator_relation_phrases("HeldOut").values() for p in ps]
     words += rust_list("HELD_OUT_VERBS") + rust_list("HELD_OUT_SYNONYMS")
     # The held-out templates' fixed words ("i would like you to", "should end up", "go ahead and").
     words += [w.strip(" ,") for t in rust_list("HELD_OUT_TEMPLATES") for w in re.split(r"\{\w\}", t) if w.strip(" ,")]
@@ -41,11 +32,11 @@ def held_out_words():
 
 
 def contains(sentence, phrase):
-    return re.search(r"(?<![\w-])" + re.escape(phrase) + r"(?![\w-])", sentence, re.IGNORECASE) is not None
+    return P.phrase_pattern(phrase).search(sentence) is not None
 
 
 def test_the_training_lists_are_the_generators():
-    assert P.TRAIN_RELATION_PHRASES == rust_relation_phrases("Train")
+    assert P.TRAIN_RELATION_PHRASES == P.generator_relation_phrases("Train")
     assert P.TRAIN_VERBS == rust_list("TRAIN_VERBS")
 
 

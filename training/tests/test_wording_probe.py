@@ -2,7 +2,8 @@
 cannot read one that no token carries."""
 import torch
 
-from sport_train.wording_probe import fit_readout, held_out_relation_phrases, pooled
+from sport_train.paraphrase import generator_relation_phrases
+from sport_train.wording_probe import fit_readout, pooled
 
 
 def sentences(n, informative, seed):
@@ -41,6 +42,6 @@ def test_padding_never_decides_and_pooling_ignores_it():
 
 
 def test_the_held_out_phrases_are_read_from_the_generator():
-    phrases = held_out_relation_phrases()
+    phrases = generator_relation_phrases("HeldOut")
     assert set(phrases) == {"left_of", "right_of", "in_front_of", "behind", "on_top_of", "between"}
     assert "atop" in phrases["on_top_of"]
