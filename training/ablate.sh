@@ -27,10 +27,11 @@ THREADS=${THREADS:-2}
 INSTANCES=${INSTANCES:-1200}
 ARMS=${ARMS:-"paper-faithful canonical canonical-x0 canonical-x0-ema full world-x0-ema-relation"}
 # The model reads the command as written (the paper's setting), as when the first arms were
-# measured; `--text parsed` (the product's default) would hide how each lever copes with wording.
+# measured, with the paper's sampler spelled out (one sample, 200-step DDPM), not the product's;
+# `--text parsed` (the product's default) would hide how each lever copes with wording.
 case "$RECIPE" in
-  one-stage) EVAL_FLAGS=${EVAL_FLAGS:-"--text raw"}; BASELINE=${BASELINE:-} ;;
-  final) EVAL_FLAGS=${EVAL_FLAGS:-"--seed 7000001 --text raw --guidance 0 --samples 1"}
+  one-stage) EVAL_FLAGS=${EVAL_FLAGS:-"--text raw --samples 1 --steps 200"}; BASELINE=${BASELINE:-} ;;
+  final) EVAL_FLAGS=${EVAL_FLAGS:-"--seed 7000001 --text raw --guidance 0 --samples 1 --steps 200"}
     BASELINE=${BASELINE:-reproduction=reports/reproduction/2026-12-18-paper-protocol.json} ;;
   *) echo "RECIPE is one-stage or final, not '$RECIPE'" >&2; exit 2 ;;
 esac
