@@ -15,7 +15,16 @@ N=${INSTANCES:-1200}
 SEED=7000001
 OUT=reports/table1
 mkdir -p "$OUT"
-paper=(--text raw --guidance 0 --samples 1)
+# The paper's sampler spelled out: the product's default is 8 samples of 10-step DPM-Solver++.
+paper=(--text raw --guidance 0 --samples 1 --steps 200)
+# The model committed before 2026-12-15, for the comparison rows: taken from git.
+PREVIOUS_COMMIT=620060d
+PREVIOUS=runs/previous-model
+if [ ! -s "$PREVIOUS/denoiser.onnx" ]; then
+  mkdir -p "$PREVIOUS.tmp"
+  git archive "$PREVIOUS_COMMIT" models/sport-minilm | tar -x -C "$PREVIOUS.tmp" --strip-components=2
+  rm -rf "$PREVIOUS" && mv "$PREVIOUS.tmp" "$PREVIOUS"
+fi
 declare -A ROWS=(
   [paper-protocol]="${paper[*]}"
   [paper-protocol-segmented]="${paper[*]} --masks segmented"
@@ -29,11 +38,12 @@ declare -A ROWS=(
   [held-out-raw]="--phrasing held-out --text raw"
   [held-out-paper-protocol]="${paper[*]} --phrasing held-out"
   [paper-protocol-fresh-seed]="${paper[*]} --seed 20261217"
-  [k8-physics]="--samples 8 --steps 10 --solver dpm-solver --select physics"
-  [k8-physics-oracle-geometry]="--samples 8 --steps 10 --solver dpm-solver --select physics --oracle-geometry"
+  [one-sample-ddpm]="--samples 1 --steps 200"
+  [previous-model-paper-protocol]="${paper[*]} --model $PREVIOUS"
+  [previous-model-default]="--model $PREVIOUS"
   [region]="--sampler region"
 )
-ORDER=(paper-protocol default paper-protocol-segmented novel-paper-protocol default-oracle-geometry default-oracle-parse paper-protocol-oracle-frames novel-default held-out held-out-raw held-out-paper-protocol paper-protocol-fresh-seed k8-physics k8-physics-oracle-geometry region)
+ORDER=(paper-protocol default paper-protocol-segmented novel-paper-protocol default-oracle-geometry default-oracle-parse paper-protocol-oracle-frames novel-default held-out held-out-raw held-out-paper-protocol paper-protocol-fresh-seed one-sample-ddpm previous-model-paper-protocol previous-model-default region)
 [ $# -gt 0 ] && ORDER=("$@")
 for row in "${ORDER[@]}"; do
   [ -n "${ROWS[$row]+x}" ] || { echo "unknown row: $row (rows: ${!ROWS[*]})" >&2; exit 2; }

@@ -395,7 +395,8 @@ fn ros2_bags_written_by_python_are_read_and_recorded_end_to_end() {
             );
             let check = common::run_python("check_rrd.py", &[&drrd]);
             let d: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
-            assert_eq!(d["rows"]["denoise_step"], 201);
+            // The product's default sampler: x_T and 10 DPM-Solver++ steps.
+            assert_eq!(d["rows"]["denoise_step"], 11);
         }
         for e in [
             "/capture",

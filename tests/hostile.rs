@@ -404,9 +404,19 @@ fn a_viewer_closed_mid_stream_still_leaves_the_saved_recording() {
     }
     let dir = common::tempdir().unwrap();
     let rrd = dir.path().join("run.rrd");
-    // 24 samples: several seconds of streaming, so the viewer goes away mid-run.
+    // 24 samples of 200 DDPM steps: several seconds of streaming, so the viewer goes away
+    // mid-run.
     let mut run = sport_viz()
-        .args([DEMO, "--cmd", DEMO_CMD, "--samples", "24", "--connect"])
+        .args([
+            DEMO,
+            "--cmd",
+            DEMO_CMD,
+            "--samples",
+            "24",
+            "--steps",
+            "200",
+            "--connect",
+        ])
         .arg(format!("rerun+http://127.0.0.1:{port}/proxy"))
         .arg("--save")
         .arg(&rrd)

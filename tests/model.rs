@@ -158,7 +158,7 @@ fn record_demo(extra: &[&str]) -> serde_json::Value {
 
 #[test]
 fn a_diffusion_run_records_all_200_denoising_steps() {
-    let v = record_demo(&[]);
+    let v = record_demo(&["--samples", "1", "--steps", "200"]);
     assert_eq!(v["rows"]["denoise_step"], 201, "x_T and 200 steps: {v}");
     let entities: Vec<String> = serde_json::from_value(v["entities"].clone()).unwrap();
     for e in [
@@ -909,13 +909,40 @@ fn a_recording_says_which_solver_and_steps_sampled_it() {
         );
     }
     assert_eq!(v["rows"]["denoise_step"], 11, "x_T and 10 steps");
-    let ddpm = record_demo(&[]);
+    let ddpm = record_demo(&["--steps", "200"]);
     assert!(
         ddpm["parse"]
             .as_str()
             .unwrap()
             .contains("200 steps of DDPM"),
         "{ddpm}"
+    );
+}
+
+/// The product's default sampler, as the recording says it sampled: 8 samples of 10-step
+/// DPM-Solver++ and the first that passes the realism check (`DiffusionOptions::product`).
+#[test]
+fn the_default_run_samples_8_of_10_dpm_solver_steps_and_checks_physics() {
+    let v = record_demo(&[]);
+    let parse = v["parse"].as_str().expect("a /parse document");
+    for needle in [
+        "10 dpm-solver steps (the model was trained with 200)",
+        "8 sample(s), selection `physics`",
+    ] {
+        assert!(
+            parse.contains(needle),
+            "{needle} missing from /parse:\n{parse}"
+        );
+    }
+    assert_eq!(v["rows"]["denoise_step"], 11, "x_T and 10 steps");
+    // A given --steps keeps its solver (DDIM below T) unless one is named.
+    let ddim = record_demo(&["--steps", "20"]);
+    assert!(
+        ddim["parse"]
+            .as_str()
+            .unwrap()
+            .contains("20 ddim steps (the model was trained with 200)"),
+        "{ddim}"
     );
 }
 
@@ -1016,6 +1043,9 @@ fn a_pytorch_checkpoint_served_live_samples_like_its_onnx_export() {
                 DEMO_CMD,
                 "--steps",
                 "10",
+                // One sample: a selection among K could flip on float noise between the two.
+                "--samples",
+                "1",
                 "--model",
                 model,
             ])
@@ -1053,6 +1083,8 @@ fn a_pytorch_checkpoint_served_live_samples_like_its_onnx_export() {
             "3",
             "--steps",
             "10",
+            "--samples",
+            "1",
             "--threads",
             "2",
             "--model",

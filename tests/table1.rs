@@ -50,3 +50,70 @@ fn every_table1_report_says_how_it_was_made() {
         assert_eq!(v["results"].as_array().unwrap().len() as u64, n, "{f}");
     }
 }
+
+/// Regression: when the product's default sampler changed (2026-12-21: 8 samples of 10-step
+/// DPM-Solver++, physics selection), commands recorded under the former default (one 200-step
+/// DDPM sample) would have run another sampler. Every report's command, read with today's
+/// defaults, must give the sampler settings the report says it ran.
+#[test]
+fn every_table1_command_reproduces_its_sampler_settings_today() {
+    use sport_viz::sampler::diffusion::{PRODUCT_SAMPLES, PRODUCT_STEPS};
+    const TRAINED_STEPS: u64 = 200;
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("reports/table1");
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("table.json")).unwrap()).unwrap();
+    let mut files: Vec<String> = manifest["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["report"].as_str().unwrap().to_string())
+        .collect();
+    for d in manifest["deltas"].as_array().unwrap() {
+        files.push(d["with"].as_str().unwrap().to_string());
+        files.push(d["without"].as_str().unwrap().to_string());
+    }
+    for f in files {
+        let v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join(&f)).unwrap()).unwrap();
+        if v["sampler"] != "diffusion" {
+            continue;
+        }
+        let command = v["command"].as_str().unwrap();
+        let words: Vec<&str> = command.split_whitespace().collect();
+        let flag = |name: &str| {
+            words
+                .windows(2)
+                .find(|w| w[0] == name)
+                .map(|w| w[1].to_string())
+        };
+        let samples = flag("--samples").map_or(PRODUCT_SAMPLES as u64, |s| s.parse().unwrap());
+        let given_steps = flag("--steps").map(|s| s.parse::<u64>().unwrap());
+        let steps = given_steps.unwrap_or(PRODUCT_STEPS as u64);
+        let solver = flag("--solver").unwrap_or_else(|| {
+            if given_steps.is_some() {
+                "ddim"
+            } else {
+                "dpm-solver"
+            }
+            .to_string()
+        });
+        let select = flag("--select").unwrap_or_else(|| "physics".to_string());
+        assert_eq!(v["samples"].as_u64(), Some(samples), "{f}: {command}");
+        let reported_steps = v["steps"].as_u64().unwrap_or(TRAINED_STEPS);
+        assert_eq!(reported_steps, steps, "{f}: {command}");
+        if steps < TRAINED_STEPS {
+            assert_eq!(
+                v["solver"].as_str(),
+                Some(solver.as_str()),
+                "{f}: {command}"
+            );
+        }
+        if samples > 1 {
+            assert_eq!(
+                v["select"].as_str(),
+                Some(select.as_str()),
+                "{f}: {command}"
+            );
+        }
+    }
+}

@@ -3,7 +3,7 @@
 
 use clap::Args;
 use sport_viz::pipeline::{SamplerKind, SamplerSpec};
-use sport_viz::sampler::diffusion::{DiffusionOptions, Selection, Solver, TextInput};
+use sport_viz::sampler::diffusion::{self, DiffusionOptions, Selection, Solver, TextInput};
 use sport_viz::util::Progress;
 use sport_viz::{assets, datagen, model};
 use std::path::PathBuf;
@@ -17,23 +17,31 @@ pub struct SamplerArgs {
     /// committed models/sport-minilm).
     #[arg(long)]
     model: Option<PathBuf>,
-    /// Diffusion samples drawn per placement, in one batch (see --select).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    /// Diffusion samples drawn per placement, in one batch (see --select). Default: 8 (the
+    /// paper's setting is 1: `--samples 1 --steps 200`).
+    #[arg(long, default_value_t = diffusion::PRODUCT_SAMPLES as u64, value_parser = clap::value_parser!(u64).range(1..))]
     samples: u64,
     /// Denoising steps: the model's T (200) runs DDPM, the paper's sampler; fewer runs the fast
     /// --solver (deterministic) on the same model, about T/N times faster per sample.
+    /// Default: 10 steps of DPM-Solver++.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     steps: Option<u64>,
-    /// Solver for --steps below the model's T: `ddim` (evenly strided timesteps) or
+    /// Solver for steps below the model's T: `ddim` (evenly strided timesteps) or
     /// `dpm-solver` (DPM-Solver++ 2M, second order, on a log-SNR grid; one network call per step
-    /// like DDIM).
-    #[arg(long, value_enum, default_value_t = SolverArg::Ddim)]
-    solver: SolverArg,
-    /// Which of the K samples is used: the least penetrating (`penetration`), the first that
-    /// passes the rapier realism check (`physics`), or the first that is realistic and whose
-    /// parsed relation holds (`full`: uses the relation's geometry, which the model should learn).
-    #[arg(long, value_enum, default_value_t = SelectArg::Penetration)]
+    /// like DDIM). Default: `dpm-solver` for the default steps, `ddim` for a given --steps.
+    #[arg(long, value_enum)]
+    solver: Option<SolverArg>,
+    /// Which of the K samples is used: the first that passes the rapier realism check on the
+    /// observed scene (`physics`, the default), the least penetrating (`penetration`), or the
+    /// first that is realistic and whose parsed relation holds (`full`: uses the relation's
+    /// geometry, which the model should learn).
+    #[arg(long, value_enum, default_value_t = SelectArg::Physics)]
     select: SelectArg,
+    /// With `--select physics` or `full`: do not prefer the candidates that the depth image
+    /// shows clear of the other objects' unseen backs (by default a realistic candidate with no
+    /// point hidden just behind a neighbour's seen surface is taken first).
+    #[arg(long)]
+    ignore_hidden: bool,
     /// Physics guidance scale: in the late denoising steps each sample's predicted pose is
     /// pushed out of the table and the other objects (1 = resolve each contact fully; 0 = off,
     /// the paper). Default: the model's `sport.guidance` metadata, else 0.
@@ -58,11 +66,18 @@ impl SamplerArgs {
             .diffusion(DiffusionOptions {
                 samples: self.samples as usize,
                 steps: self.steps.map(|n| n as usize),
-                solver: self.solver.into(),
+                // A given --steps keeps its meaning (DDIM below T, DDPM at T) unless a solver
+                // is named; the product's default steps run DPM-Solver++.
+                solver: match (self.solver, self.steps) {
+                    (Some(s), _) => s.into(),
+                    (None, Some(_)) => Solver::Ddim,
+                    (None, None) => Solver::DpmSolver,
+                },
                 select: self.select.into(),
                 guidance: self.guidance,
                 text: self.text.into(),
-                ..DiffusionOptions::default()
+                avoid_hidden: !self.ignore_hidden,
+                ..DiffusionOptions::product()
             })
     }
 }

@@ -4,6 +4,8 @@
 
 /// Shapes fitted to observed clouds (what a robot knows of an object's geometry).
 pub mod fit;
+/// Where the depth image says a point is hidden inside an object's unseen back.
+pub mod hidden;
 /// The scene a robot observes: objects as fitted to their segmented clouds.
 pub mod observed;
 

@@ -76,6 +76,35 @@ pub fn hull_from_cloud(
     crate::cloud::fit::hull(&hull_in)
 }
 
+/// The upright column an observed object may fill: its seen hull's footprint from the hull's
+/// lowest point (the table, for an object resting there: the hull holds its shadow) up to its
+/// top, as a hull in the object's frame. A simulated object collides as the column of its true
+/// footprint (a cylinder or box, [`crate::assets::registry`]) and a real one can be anything
+/// under its seen top, so the seen hull alone (narrowing to a bottle's neck, a bowl's foot) lets
+/// a goal touch what is there. `None` for a mesh without vertices or volume.
+pub fn column_in_frame(mesh: &crate::geometry::Mesh, world_from_object: &Pose3) -> Option<Shape> {
+    let world: Vec<Vec3> = mesh
+        .vertices
+        .iter()
+        .map(|v| *world_from_object * *v)
+        .collect();
+    let (bottom, top) = world
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p.z), hi.max(p.z))
+        });
+    if !(top - bottom >= MIN_EXTENT_M) {
+        return None;
+    }
+    let object_from_world = world_from_object.inverse();
+    let column: Vec<Vec3> = world
+        .iter()
+        .flat_map(|p| [Vec3::new(p.x, p.y, bottom), Vec3::new(p.x, p.y, top)])
+        .map(|p| object_from_world * p)
+        .collect();
+    crate::cloud::fit::hull(&column)
+}
+
 /// The eight corners of the points' bounding box, each side at least 5 mm.
 fn padded_box(points: &[Vec3]) -> Vec<Vec3> {
     let Some(bb) = crate::geometry::Aabb::from_points(points.iter().copied()) else {
@@ -181,5 +210,48 @@ mod tests {
             .collect();
         assert!(hull_from_cloud(&frame, &flat, false).is_none());
         let _ = hull_from_cloud(&frame, &flat, true);
+    }
+
+    #[test]
+    fn a_column_fills_a_narrowing_hull_from_the_table_to_its_top() {
+        // A seen cone-like hull: a 10 cm base narrowing to a 2 cm neck at 20 cm.
+        let mut vertices_m = Vec::new();
+        for i in 0..8 {
+            let a = i as f32 * std::f32::consts::FRAC_PI_4;
+            vertices_m.push([0.05 * a.cos(), 0.05 * a.sin(), 0.0]);
+            vertices_m.push([0.01 * a.cos(), 0.01 * a.sin(), 0.2]);
+        }
+        let hull = crate::cloud::fit::hull(
+            &vertices_m
+                .iter()
+                .map(|v| Vec3::from_array(*v))
+                .collect::<Vec<_>>(),
+        )
+        .unwrap();
+        let frame = Pose3::from_translation(Vec3::new(0.3, 0.1, 0.0));
+        let column = column_in_frame(&hull.to_mesh().unwrap(), &frame).expect("a column");
+        let bb = column.to_mesh().unwrap().world_aabb(&frame);
+        assert!(
+            (bb.min.z).abs() < 1e-5 && (bb.max.z - 0.2).abs() < 1e-5,
+            "{bb:?}"
+        );
+        // As wide at the top as at the base.
+        let top: Vec<Vec3> = (column.to_mesh().unwrap().vertices.into_iter())
+            .filter(|v| v.z > 0.19)
+            .collect();
+        let r = top
+            .iter()
+            .map(|v| v.truncate().length())
+            .fold(0.0, f32::max);
+        assert!((r - 0.05).abs() < 1e-3, "{r}");
+        // Regression: a column down to the table would make an object stacked on another
+        // (here 5 cm up) as tall as its stack; it starts at the object's own bottom.
+        let stacked = Pose3::from_translation(Vec3::new(0.3, 0.1, 0.05));
+        let column = column_in_frame(&hull.to_mesh().unwrap(), &stacked).expect("a column");
+        let bb = column.to_mesh().unwrap().world_aabb(&stacked);
+        assert!(
+            (bb.min.z - 0.05).abs() < 1e-5 && (bb.max.z - 0.25).abs() < 1e-5,
+            "{bb:?}"
+        );
     }
 }

@@ -263,6 +263,9 @@ pub struct EvalReport {
     pub solver: &'static str,
     /// How the returned sample was chosen among `samples` ("full" uses the relation).
     pub select: &'static str,
+    /// Whether physics-verified selection preferred candidates clear of the depth image's
+    /// hidden backs ([`crate::cloud::hidden`]).
+    pub avoid_hidden: bool,
     /// The physics guidance scale asked for (`null`: the model's default).
     pub guidance: Option<f32>,
     /// What the model reads: "parsed" (the parse in canonical wording) or "raw" (the command).
@@ -708,9 +711,10 @@ fn report_of(
         },
         sampler: cfg.sampler.kind.as_str(),
         samples: cfg.sampler.diffusion.samples,
-        steps: cfg.sampler.diffusion.steps,
+        steps: cfg.sampler.diffusion.requested_steps(),
         solver: cfg.sampler.diffusion.solver.as_str(),
         select: cfg.sampler.diffusion.select.as_str(),
+        avoid_hidden: cfg.sampler.diffusion.avoid_hidden,
         guidance: cfg.sampler.diffusion.guidance,
         text: cfg.sampler.diffusion.text.as_str(),
         seed: cfg.seed,

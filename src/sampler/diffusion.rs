@@ -92,14 +92,24 @@ impl TextInput {
 /// so memory grows with them; docs/reliability.md has the measured bound.
 pub const MAX_SAMPLES: usize = 512;
 
+/// The product's samples per placement ([`DiffusionOptions::product`]).
+pub const PRODUCT_SAMPLES: usize = 8;
+/// The product's denoising steps ([`DiffusionOptions::product`]).
+pub const PRODUCT_STEPS: usize = 10;
+
 /// How the diffusion sampler samples: K, the solver's steps and the selection.
+/// [`Default`] is the paper's sampler (one sample, DDPM over the model's T steps, no selection
+/// to make); [`DiffusionOptions::product`] is what `sport-viz` runs when no flag says otherwise.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct DiffusionOptions {
     /// Samples drawn in one batch (1: the paper's setting).
     pub samples: usize,
-    /// Denoising steps: `None` or the model's T runs DDPM (Algorithm 1); fewer runs `solver`
-    /// on the same model.
+    /// Denoising steps: `None` runs `product_steps`, else the model's T; the model's T runs
+    /// DDPM (Algorithm 1); fewer runs `solver` on the same model.
     pub steps: Option<usize>,
+    /// The steps a denoising model runs when `steps` is `None` (a served sampler takes none):
+    /// the product's [`PRODUCT_STEPS`]; `None`: the model's T (DDPM). At or above T: DDPM.
+    pub product_steps: Option<usize>,
     /// The solver for fewer steps than T.
     pub solver: Solver,
     pub select: Selection,
@@ -111,6 +121,9 @@ pub struct DiffusionOptions {
     pub verify_threads: usize,
     /// The command as written or its parse in canonical wording.
     pub text: TextInput,
+    /// Physics-verified selection (`physics`, `full`) prefers candidates that are not hidden
+    /// inside an object's unseen back by the depth image ([`crate::cloud::hidden`]).
+    pub avoid_hidden: bool,
 }
 
 impl Default for DiffusionOptions {
@@ -118,6 +131,7 @@ impl Default for DiffusionOptions {
         DiffusionOptions {
             samples: 1,
             steps: None,
+            product_steps: None,
             solver: Solver::default(),
             select: Selection::Penetration,
             guidance: None,
@@ -125,7 +139,32 @@ impl Default for DiffusionOptions {
                 .map(|n| n.get())
                 .unwrap_or(1),
             text: TextInput::default(),
+            avoid_hidden: false,
         }
+    }
+}
+
+impl DiffusionOptions {
+    /// The sampler `sport-viz run` and `eval` use when no flag says otherwise: K = 8 samples of
+    /// 10-step DPM-Solver++ (with the model's guidance), the first that passes the rapier
+    /// realism check on the observed scene and is clear of the neighbours' hidden backs.
+    /// Chosen on the dev seed (2026-12-21): 84.7% overall against 81.3% for one 200-step DDPM
+    /// sample with hull guidance, the former default, in about half the time (the model card
+    /// has the reported seed's figures).
+    pub fn product() -> Self {
+        DiffusionOptions {
+            samples: PRODUCT_SAMPLES,
+            product_steps: Some(PRODUCT_STEPS),
+            solver: Solver::DpmSolver,
+            select: Selection::Physics,
+            avoid_hidden: true,
+            ..DiffusionOptions::default()
+        }
+    }
+
+    /// The steps asked for, `None` meaning the model's T (DDPM): what a report records.
+    pub fn requested_steps(&self) -> Option<usize> {
+        self.steps.or(self.product_steps)
     }
 }
 
@@ -203,7 +242,13 @@ impl DiffusionSampler {
                 )));
             }
         }
-        if options.solver != Solver::Ddim && options.steps.is_none_or(|n| n == t) {
+        // A solver named for the model's T is a mistake to point out; the product's preset
+        // on a model of T <= PRODUCT_STEPS simply runs DDPM.
+        let asked_for_t = match options.steps {
+            Some(n) => n == t,
+            None => options.product_steps.is_none(),
+        };
+        if options.solver != Solver::Ddim && asked_for_t {
             return Err(ModelError::Inputs(format!(
                 "--solver {}: give --steps N below {t} (e.g. --steps 10); at the model's {t} steps the sampler is DDPM",
                 options.solver.as_str()
@@ -232,7 +277,7 @@ impl DiffusionSampler {
     /// The solver's steps, at most the model's T (T: DDPM).
     pub fn steps(&self) -> usize {
         let t = self.model.meta.schedule.steps();
-        self.options.steps.unwrap_or(t).min(t)
+        self.options.requested_steps().unwrap_or(t).min(t)
     }
 
     /// The model inputs of a scene and command (text encoded, clouds in object frames).
@@ -512,12 +557,14 @@ impl GoalSampler for DiffusionSampler {
         let steps = self.model.meta.schedule.steps();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
         let meta = self.model.meta.clone();
+        // Guidance and selection read the observed objects as columns (seen footprint, table
+        // to top): the seen hulls narrow to a bottle's neck or a bowl's foot, where something
+        // is (dev seed 2026-12-21: collisions 95 -> 55 of 1,200 with one DDPM sample, 107 -> 81
+        // with the product default).
+        let columns = Columns::new(scene, movable)?;
         let guide = PhysicsGuide {
-            obstacles: Obstacles::new(
-                &scene.table,
-                &BodySpec::all_except(&scene.objects, movable.id),
-            )?,
-            shape: collision_shape(movable.id, &movable.shape)?,
+            obstacles: columns.obstacles,
+            shape: columns.movable_shape,
             scale: self.guidance(),
             last: Default::default(),
             x0: Default::default(),
@@ -551,14 +598,28 @@ impl GoalSampler for DiffusionSampler {
         // least penetrating one when no sample passes.
         let t_select = std::time::Instant::now();
         let (obstacles, shape) = (&guide.obstacles, &guide.shape);
-        let mut drawn: Vec<(usize, Pose3, Verdict, f32)> = Vec::new();
+        let max_penetration_m = RealismThresholds::default().max_penetration_m;
+        let hidden_view = (self.options.avoid_hidden
+            && self.options.select != Selection::Penetration)
+            .then(|| crate::cloud::hidden::DepthView::new(scene, movable.id))
+            .flatten();
+        let mut drawn: Vec<(usize, Pose3, Verdict, f32, usize)> = Vec::new();
         for (index, v) in finals.iter().step_by(inputs.noised_slots.len()).enumerate() {
             let Ok(pose) = inputs.world_from_object(&meta, v) else {
                 continue;
             };
             let verdict = relation::evaluate(relation, &view, &movable.body_at(pose), &references)?;
-            let (penetration_m, _) = obstacles.penetration_m(shape.as_ref(), &pose);
-            drawn.push((index, pose, verdict, penetration_m));
+            let (penetration_m, into) = obstacles.penetration_m(shape.as_ref(), &pose);
+            // Blocked: into a neighbour's column beyond the realism check's tolerance (all its
+            // probes), else its probes hidden behind a neighbour's seen surface.
+            let hidden = match &hidden_view {
+                Some(_) if into.is_some_and(|id| id != 0) && penetration_m > max_penetration_m => {
+                    columns.movable_probes.len()
+                }
+                Some(view) => view.hidden_points(&pose, &columns.movable_probes),
+                None => 0,
+            };
+            drawn.push((index, pose, verdict, penetration_m, hidden));
         }
         let least_penetrating = drawn
             .iter()
@@ -571,22 +632,32 @@ impl GoalSampler for DiffusionSampler {
                 let poses: Vec<Pose3> = drawn.iter().map(|d| d.1).collect();
                 let realistic =
                     realistic_placements(scene, movable, &poses, self.options.verify_threads)?;
-                let first = |need_relation: bool| {
-                    (0..drawn.len()).find(|&i| realistic[i] && (!need_relation || drawn[i].2.holds))
+                // Realistic on the observed hulls first, then (when asked) clear of the
+                // depth image's hidden backs; each preference is dropped before none is left.
+                let first = |need_relation: bool, need_clear: bool| {
+                    (0..drawn.len()).find(|&i| {
+                        realistic[i]
+                            && (!need_relation || drawn[i].2.holds)
+                            && (!need_clear || drawn[i].4 == 0)
+                    })
                 };
                 match select {
-                    Selection::Full => first(true).or_else(|| first(false)),
-                    _ => first(false),
+                    Selection::Full => first(true, true)
+                        .or_else(|| first(true, false))
+                        .or_else(|| first(false, true))
+                        .or_else(|| first(false, false)),
+                    _ => first(false, true).or_else(|| first(false, false)),
                 }
                 .or(least_penetrating)
             }
         };
-        for (i, (index, pose, verdict, penetration_m)) in drawn.iter().enumerate() {
+        for (i, (index, pose, verdict, penetration_m, hidden)) in drawn.iter().enumerate() {
             observer.on_candidate(&Candidate {
                 index: *index,
                 world_from_object: *pose,
                 verdict: verdict.clone(),
                 penetration_m: *penetration_m,
+                hidden_points: *hidden,
                 accepted: Some(i) == chosen,
                 score: self
                     .last_scores
@@ -596,7 +667,7 @@ impl GoalSampler for DiffusionSampler {
             });
         }
         self.last_timings.select_secs = t_select.elapsed().as_secs_f64();
-        let (_, world_from_object, verdict, _) =
+        let (_, world_from_object, verdict, _, _) =
             chosen
                 .map(|i| drawn.swap_remove(i))
                 .ok_or(SamplerError::Degenerate {
@@ -606,6 +677,52 @@ impl GoalSampler for DiffusionSampler {
             world_from_object,
             verdict,
             candidates_tried: finals.len(),
+        })
+    }
+}
+
+/// The observed objects as the columns they may fill ([`observed::column_in_frame`]): the
+/// neighbours' (and the table) as obstacles, the placed object's as a collision shape and as
+/// probe points for the depth image's hidden space. An object whose hull makes no column keeps
+/// its shape.
+///
+/// [`observed::column_in_frame`]: crate::cloud::observed::column_in_frame
+struct Columns {
+    obstacles: Obstacles,
+    movable_shape: parry3d::shape::SharedShape,
+    movable_probes: Vec<crate::geometry::Vec3>,
+}
+
+impl Columns {
+    fn new(scene: &Scene, movable: &crate::scene::SceneObject) -> Result<Columns, SamplerError> {
+        use crate::cloud::observed::column_in_frame;
+        let column = |o: &crate::scene::SceneObject| {
+            column_in_frame(&o.mesh, &o.world_from_object).unwrap_or_else(|| o.shape.clone())
+        };
+        let others: Vec<(u16, crate::assets::Shape, Pose3)> = scene
+            .objects
+            .iter()
+            .filter(|o| o.id != movable.id)
+            .map(|o| (o.id, column(o), o.world_from_object))
+            .collect();
+        let bodies: Vec<BodySpec> = others
+            .iter()
+            .map(|(id, shape, pose)| BodySpec {
+                id: *id,
+                shape,
+                world_from_object: *pose,
+                fixed: true,
+            })
+            .collect();
+        let own = column(movable);
+        let movable_probes = match own.to_mesh() {
+            Ok(mesh) => crate::cloud::hidden::probe_points(&mesh),
+            Err(_) => crate::cloud::hidden::probe_points(&movable.mesh),
+        };
+        Ok(Columns {
+            obstacles: Obstacles::new(&scene.table, &bodies)?,
+            movable_shape: collision_shape(movable.id, &own)?,
+            movable_probes,
         })
     }
 }

@@ -28,6 +28,9 @@ pub struct Candidate {
     pub world_from_object: Pose3,
     pub verdict: Verdict,
     pub penetration_m: f32,
+    /// Probe points of the placed object hidden inside another object's unseen back by the
+    /// depth image ([`crate::cloud::hidden`]; 0 where not checked).
+    pub hidden_points: usize,
     pub accepted: bool,
     /// The model's own score of this sample (a served sample-and-score model); None otherwise.
     pub score: Option<f32>,
@@ -239,6 +242,7 @@ impl RegionSampler {
                 world_from_object: pose,
                 verdict: verdict.clone(),
                 penetration_m,
+                hidden_points: 0,
                 accepted,
                 score: None,
             };

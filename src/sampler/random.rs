@@ -67,6 +67,7 @@ impl GoalSampler for RandomSampler {
             world_from_object: pose,
             verdict: verdict.clone(),
             penetration_m,
+            hidden_points: 0,
             accepted: true,
             score: None,
         });

@@ -366,6 +366,10 @@ impl SamplerObserver for Recording {
             "/plots/candidates/penetration_m",
             &rerun::Scalars::single(c.penetration_m as f64),
         );
+        self.log(
+            "/plots/candidates/hidden_points",
+            &rerun::Scalars::single(c.hidden_points as f64),
+        );
         if let Some(score) = c.score {
             self.log(
                 "/plots/candidates/score",
