@@ -935,6 +935,13 @@ fn the_default_run_samples_8_of_10_dpm_solver_steps_and_checks_physics() {
         );
     }
     assert_eq!(v["rows"]["denoise_step"], 11, "x_T and 10 steps");
+    // Each candidate with what the depth image hides of it, for triage.
+    let entities: Vec<String> = serde_json::from_value(v["entities"].clone()).unwrap();
+    assert!(
+        entities.iter().any(|e| e == "/plots/candidates/hidden_points"),
+        "{entities:?}"
+    );
+    assert_eq!(v["rows"]["candidate"], 8, "{v}");
     // A given --steps keeps its solver (DDIM below T) unless one is named.
     let ddim = record_demo(&["--steps", "20"]);
     assert!(
