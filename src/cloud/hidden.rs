@@ -1,15 +1,17 @@
 //! What the depth image says of a point in the world: whether it lies hidden just behind an
 //! object's seen surface, where that object's unseen back probably is. The observed hulls
 //! ([`crate::cloud::observed`]) end where the camera stopped seeing, so a goal checked against
-//! them alone can sit inside a neighbour's back (the product default's collisions were 96 of
-//! 1,200 with the observed hulls and none with the simulator's shapes, 2026-12-15).
+//! them alone can sit inside a neighbour's back (eight physics-verified samples collided in 96 of
+//! 1,200 instances on the observed hulls and in none on the simulator's shapes, 2026-12-15).
+//! Physics-verified selection prefers a candidate with no point of its column hidden so
+//! ([`crate::sampler::diffusion`]).
 //!
 //! The test uses only what a robot has: the camera, the depth image, the instance masks and the
 //! observed objects' hulls. A point is *hidden inside* object `o` when the pixel it projects to
 //! shows `o`, the point is farther along the view than that surface by more than
 //! [`HIDDEN_MARGIN_M`] and by less than `o`'s likely depth (as deep as its seen footprint is
 //! wide, the capture fit's extrusion rule), and not above `o`'s seen top. Everything else (seen
-//! free space, the table, the movable object's own pixels, out of view) is not.
+//! free space, the table, the placed object's own pixels, out of view) is not.
 
 use crate::geometry::{Pose3, Vec3};
 use crate::scene::{Camera, Scene};
