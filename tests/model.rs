@@ -938,7 +938,9 @@ fn the_default_run_samples_8_of_10_dpm_solver_steps_and_checks_physics() {
     // Each candidate with what the depth image hides of it, for triage.
     let entities: Vec<String> = serde_json::from_value(v["entities"].clone()).unwrap();
     assert!(
-        entities.iter().any(|e| e == "/plots/candidates/hidden_points"),
+        entities
+            .iter()
+            .any(|e| e == "/plots/candidates/hidden_points"),
         "{entities:?}"
     );
     assert_eq!(v["rows"]["candidate"], 8, "{v}");
@@ -1172,6 +1174,8 @@ fn a_misbehaving_or_absent_model_server_is_a_clear_error() {
                 DEMO_CMD,
                 "--steps",
                 "10",
+                "--samples",
+                "1",
                 "--model",
             ])
             .arg(&server.url)
