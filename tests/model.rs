@@ -895,28 +895,30 @@ fn a_recording_says_which_solver_and_steps_sampled_it() {
         "--select",
         "physics",
     ]);
+    assert_parse_mentions(
+        &v,
+        &[
+            "## How it sampled",
+            "10 dpm-solver steps (the model was trained with 200)",
+            "physics guidance 1",
+            "2 sample(s), selection `physics`",
+            "sport-minilm",
+        ],
+    );
+    assert_eq!(v["rows"]["denoise_step"], 11, "x_T and 10 steps");
+    assert_parse_mentions(&record_demo(&["--steps", "200"]), &["200 steps of DDPM"]);
+}
+
+/// Fails naming each of `needles` that a recording's `/parse` document (as `check_rrd.py`
+/// read it) lacks.
+fn assert_parse_mentions(v: &serde_json::Value, needles: &[&str]) {
     let parse = v["parse"].as_str().expect("a /parse document");
-    for needle in [
-        "## How it sampled",
-        "10 dpm-solver steps (the model was trained with 200)",
-        "physics guidance 1",
-        "2 sample(s), selection `physics`",
-        "sport-minilm",
-    ] {
+    for needle in needles {
         assert!(
             parse.contains(needle),
             "{needle} missing from /parse:\n{parse}"
         );
     }
-    assert_eq!(v["rows"]["denoise_step"], 11, "x_T and 10 steps");
-    let ddpm = record_demo(&["--steps", "200"]);
-    assert!(
-        ddpm["parse"]
-            .as_str()
-            .unwrap()
-            .contains("200 steps of DDPM"),
-        "{ddpm}"
-    );
 }
 
 /// The product's default sampler, as the recording says it sampled: 8 samples of 10-step
@@ -924,16 +926,13 @@ fn a_recording_says_which_solver_and_steps_sampled_it() {
 #[test]
 fn the_default_run_samples_8_of_10_dpm_solver_steps_and_checks_physics() {
     let v = record_demo(&[]);
-    let parse = v["parse"].as_str().expect("a /parse document");
-    for needle in [
-        "10 dpm-solver steps (the model was trained with 200)",
-        "8 sample(s), selection `physics`",
-    ] {
-        assert!(
-            parse.contains(needle),
-            "{needle} missing from /parse:\n{parse}"
-        );
-    }
+    assert_parse_mentions(
+        &v,
+        &[
+            "10 dpm-solver steps (the model was trained with 200)",
+            "8 sample(s), selection `physics`",
+        ],
+    );
     assert_eq!(v["rows"]["denoise_step"], 11, "x_T and 10 steps");
     // Each candidate with what the depth image hides of it, for triage.
     let entities: Vec<String> = serde_json::from_value(v["entities"].clone()).unwrap();
@@ -945,13 +944,9 @@ fn the_default_run_samples_8_of_10_dpm_solver_steps_and_checks_physics() {
     );
     assert_eq!(v["rows"]["candidate"], 8, "{v}");
     // A given --steps keeps its solver (DDIM below T) unless one is named.
-    let ddim = record_demo(&["--steps", "20"]);
-    assert!(
-        ddim["parse"]
-            .as_str()
-            .unwrap()
-            .contains("20 ddim steps (the model was trained with 200)"),
-        "{ddim}"
+    assert_parse_mentions(
+        &record_demo(&["--steps", "20"]),
+        &["20 ddim steps (the model was trained with 200)"],
     );
 }
 

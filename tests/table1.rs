@@ -11,8 +11,8 @@ fn readme_and_model_card_tables_match_the_committed_reports() {
     }
 }
 
-#[test]
-fn every_table1_report_says_how_it_was_made() {
+/// Every report the manifest names (its rows and both sides of its deltas), by file name.
+fn table1_reports() -> Vec<(String, serde_json::Value)> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("reports/table1");
     let manifest: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("table.json")).unwrap()).unwrap();
@@ -26,9 +26,18 @@ fn every_table1_report_says_how_it_was_made() {
         files.push(d["with"].as_str().unwrap().to_string());
         files.push(d["without"].as_str().unwrap().to_string());
     }
-    for f in files {
-        let v: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(dir.join(&f)).unwrap()).unwrap();
+    files
+        .into_iter()
+        .map(|f| {
+            let v = serde_json::from_slice(&std::fs::read(dir.join(&f)).unwrap()).unwrap();
+            (f, v)
+        })
+        .collect()
+}
+
+#[test]
+fn every_table1_report_says_how_it_was_made() {
+    for (f, v) in table1_reports() {
         let command = v["command"].as_str().unwrap_or_default();
         assert!(command.starts_with("sport-viz eval"), "{f}: {command}");
         for key in [
@@ -59,22 +68,7 @@ fn every_table1_report_says_how_it_was_made() {
 fn every_table1_command_reproduces_its_sampler_settings_today() {
     use sport_viz::sampler::diffusion::{PRODUCT_SAMPLES, PRODUCT_STEPS};
     const TRAINED_STEPS: u64 = 200;
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("reports/table1");
-    let manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("table.json")).unwrap()).unwrap();
-    let mut files: Vec<String> = manifest["rows"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|r| r["report"].as_str().unwrap().to_string())
-        .collect();
-    for d in manifest["deltas"].as_array().unwrap() {
-        files.push(d["with"].as_str().unwrap().to_string());
-        files.push(d["without"].as_str().unwrap().to_string());
-    }
-    for f in files {
-        let v: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(dir.join(&f)).unwrap()).unwrap();
+    for (f, v) in table1_reports() {
         if v["sampler"] != "diffusion" {
             continue;
         }

@@ -83,7 +83,8 @@ impl<'a> DepthView<'a> {
         if !(p.z > 0.0) {
             return None;
         }
-        let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
+        let pixel = k.project(p);
+        let (u, v) = (pixel.x, pixel.y);
         if !(u >= 0.0 && v >= 0.0 && u < k.width as f32 && v < k.height as f32) {
             return None;
         }

@@ -88,11 +88,8 @@ pub fn column_in_frame(mesh: &crate::geometry::Mesh, world_from_object: &Pose3) 
         .iter()
         .map(|v| *world_from_object * *v)
         .collect();
-    let (bottom, top) = world
-        .iter()
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
-            (lo.min(p.z), hi.max(p.z))
-        });
+    let bb = crate::geometry::Aabb::from_points(world.iter().copied())?;
+    let (bottom, top) = (bb.min.z, bb.max.z);
     if !(top - bottom >= MIN_EXTENT_M) {
         return None;
     }

@@ -557,7 +557,7 @@ impl GoalSampler for DiffusionSampler {
         let steps = self.model.meta.schedule.steps();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
         let meta = self.model.meta.clone();
-        // Guidance and selection read the observed objects as columns (seen footprint, table
+        // Guidance and selection read the observed objects as columns (seen footprint, bottom
         // to top): the seen hulls narrow to a bottle's neck or a bowl's foot, where something
         // is (dev seed 2026-12-21: collisions 95 -> 55 of 1,200 with one DDPM sample, 107 -> 81
         // with the product default).

@@ -52,6 +52,15 @@ impl Intrinsics {
         Vec3::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0)
     }
 
+    /// Where a point in the camera frame (z > 0) lands on the image, in pixels: the inverse of
+    /// [`Self::ray_in_camera`].
+    pub fn project(&self, point_in_camera: Vec3) -> glamx::Vec2 {
+        glamx::Vec2::new(
+            self.fx * point_in_camera.x / point_in_camera.z + self.cx,
+            self.fy * point_in_camera.y / point_in_camera.z + self.cy,
+        )
+    }
+
     /// The ray through the centre of pixel `index` (row-major): the one pixel convention that
     /// rendering and back-projection share.
     pub fn ray_through_pixel(&self, index: usize) -> Vec3 {

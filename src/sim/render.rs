@@ -368,8 +368,7 @@ impl Renderer {
             return false;
         }
         let (w, h) = (k.width as i64, k.height as i64);
-        let project = |v: &Vec3| glamx::Vec2::new(k.fx * v.x / v.z + k.cx, k.fy * v.y / v.z + k.cy);
-        let projected: Vec<glamx::Vec2> = verts.iter().map(project).collect();
+        let projected: Vec<glamx::Vec2> = verts.iter().map(|v| k.project(*v)).collect();
         // Pixels where two hits came within NEAR_TIE of each other: there parry's tree walk
         // may keep either (it skips a box whose entry rounds to the best so far), so the
         // mesh ray cast decides.
