@@ -897,6 +897,8 @@ pub fn diffusion_latency(
                 select,
                 guidance: Some(g),
                 verify_threads: 1,
+                // As the product selects: physics-verified rows check the hidden space too.
+                avoid_hidden: DiffusionOptions::product().avoid_hidden,
                 ..DiffusionOptions::default()
             };
             s = s.options(options)?;

@@ -149,8 +149,8 @@ impl DiffusionOptions {
     /// 10-step DPM-Solver++ (with the model's guidance), the first that passes the rapier
     /// realism check on the observed scene and is clear of the neighbours' hidden backs.
     /// Chosen on the dev seed (2026-12-21): 84.7% overall against 81.3% for one 200-step DDPM
-    /// sample with hull guidance, the former default, in about half the time (the model card
-    /// has the reported seed's figures).
+    /// sample with hull guidance, the former default; 50.8 against 96.1 ms a placement in
+    /// `bench --diffusion` (2026-12-21; the model card has the reported seed's figures).
     pub fn product() -> Self {
         DiffusionOptions {
             samples: PRODUCT_SAMPLES,
