@@ -1281,3 +1281,96 @@ fn a_served_sampler_returns_scored_candidates() {
     assert_eq!(out.status.code(), Some(2), "{log}");
     assert!(log.contains("its 'scores' is [3]"), "{log}");
 }
+
+/// `redraws`: a verified selection draws another batch only while no candidate so far passes
+/// (realistic on the observed scene and clear of the hidden backs), the first batch is the
+/// batch it would draw without redraws, and the indices run on from batch to batch.
+#[test]
+fn redraws_draw_another_batch_only_while_every_candidate_is_blocked() {
+    use sport_viz::physics::{check_placement, BodySpec, RealismThresholds};
+    use sport_viz::sampler::diffusion::{DiffusionOptions, Selection};
+    let scene = demo();
+    let (samples, redraws) = (2, 3);
+    // Two steps without guidance: rough samples, so some placements need a redraw.
+    let options = DiffusionOptions {
+        samples,
+        steps: Some(2),
+        guidance: Some(0.0),
+        select: Selection::Physics,
+        avoid_hidden: true,
+        redraws,
+        ..DiffusionOptions::default()
+    };
+    let run = |options: DiffusionOptions, cmd: &str, seed: u64| {
+        let mut s = sampler_with(options).unwrap().seed(seed);
+        let mut seen = Candidates(vec![], None);
+        let report = pipeline::run_with(&scene, cmd, &RunOptions::default(), &mut s, &mut seen)
+            .expect("samples");
+        (report, seen)
+    };
+    let mut redrawn = 0;
+    for (seed, cmd) in (0..6u64).flat_map(|seed| {
+        [
+            DEMO_CMD,
+            "put the orange can behind the blue plate",
+            "put the orange can left of the blue plate",
+        ]
+        .map(|cmd| (seed, cmd))
+    }) {
+        let (report, seen) = run(options, cmd, seed);
+        let n = seen.0.len();
+        assert_eq!(report.candidates_tried, n);
+        assert!(n % samples == 0 && n >= samples && n <= samples * (1 + redraws));
+        assert!(seen.0.iter().enumerate().all(|(i, c)| c.index == i));
+        let observed = seen.1.clone().expect("the observed scene");
+        let movable = observed.object(report.grounded.movable_id).unwrap();
+        let others = BodySpec::all_except(&observed.objects, movable.id);
+        let passes = |c: &sport_viz::sampler::Candidate| {
+            check_placement(
+                &observed.table,
+                &others,
+                &BodySpec::at(movable, c.world_from_object),
+                &RealismThresholds::default(),
+                &mut (),
+            )
+            .unwrap()
+            .realistic
+                && c.hidden_points == 0
+        };
+        let batches: Vec<_> = seen.0.chunks(samples).collect();
+        for (b, batch) in batches.iter().enumerate() {
+            let last = b + 1 == batches.len();
+            if !last {
+                assert!(
+                    !batch.iter().any(passes),
+                    "{cmd} seed {seed}: batch {b} passed yet was redrawn"
+                );
+            } else if batches.len() < 1 + redraws {
+                assert!(
+                    batch.iter().any(passes),
+                    "{cmd} seed {seed}: stopped before a pass"
+                );
+            }
+        }
+        if n > samples {
+            redrawn += 1;
+            // The first batch is the batch drawn without redraws.
+            let (_, alone) = run(
+                DiffusionOptions {
+                    redraws: 0,
+                    ..options
+                },
+                cmd,
+                seed,
+            );
+            assert_eq!(alone.0.len(), samples);
+            for (a, b) in alone.0.iter().zip(&seen.0) {
+                assert_eq!(a.world_from_object, b.world_from_object);
+            }
+        }
+    }
+    assert!(
+        redrawn > 0,
+        "no placement needed a redraw: the test checks nothing"
+    );
+}

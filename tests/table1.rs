@@ -66,7 +66,7 @@ fn every_table1_report_says_how_it_was_made() {
 /// defaults, must give the sampler settings the report says it ran.
 #[test]
 fn every_table1_command_reproduces_its_sampler_settings_today() {
-    use sport_viz::sampler::diffusion::{PRODUCT_SAMPLES, PRODUCT_STEPS};
+    use sport_viz::sampler::diffusion::{PRODUCT_REDRAWS, PRODUCT_SAMPLES, PRODUCT_STEPS};
     const TRAINED_STEPS: u64 = 200;
     for (f, v) in table1_reports() {
         if v["sampler"] != "diffusion" {
@@ -109,5 +109,20 @@ fn every_table1_command_reproduces_its_sampler_settings_today() {
                 "{f}: {command}"
             );
         }
+        // Redraws: the product's with several samples, none with one (a report from before
+        // redraws existed drew none).
+        let redraws = flag("--redraws").map_or(
+            if samples > 1 {
+                PRODUCT_REDRAWS as u64
+            } else {
+                0
+            },
+            |s| s.parse().unwrap(),
+        );
+        assert_eq!(
+            v["redraws"].as_u64().unwrap_or(0),
+            redraws,
+            "{f}: {command}"
+        );
     }
 }

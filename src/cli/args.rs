@@ -42,6 +42,12 @@ pub struct SamplerArgs {
     /// point hidden just behind a neighbour's seen surface is taken first).
     #[arg(long)]
     ignore_hidden: bool,
+    /// With `--select physics` or `full`: batches of --samples more to draw, one at a time,
+    /// while no candidate drawn so far passes every check (realistic on the observed scene,
+    /// clear of the hidden backs; for `full` the relation too). Default: 2 with more than one
+    /// sample, 0 with one (the paper's single sample stays single).
+    #[arg(long)]
+    redraws: Option<u64>,
     /// Physics guidance scale: in the late denoising steps each sample's predicted pose is
     /// pushed out of the table and the other objects (1 = resolve each contact fully; 0 = off,
     /// the paper). Default: the model's `sport.guidance` metadata, else 0.
@@ -77,6 +83,11 @@ impl SamplerArgs {
                 guidance: self.guidance,
                 text: self.text.into(),
                 avoid_hidden: !self.ignore_hidden,
+                redraws: match self.redraws {
+                    Some(n) => n as usize,
+                    None if self.samples > 1 => diffusion::PRODUCT_REDRAWS,
+                    None => 0,
+                },
                 ..DiffusionOptions::product()
             })
     }

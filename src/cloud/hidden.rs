@@ -22,6 +22,13 @@ pub const HIDDEN_MARGIN_M: f32 = 0.01;
 /// Bounds of an object's likely depth behind its seen surface.
 pub const HIDDEN_DEPTH_M: std::ops::RangeInclusive<f32> = 0.02..=0.25;
 
+/// How deep an observed object probably is behind its seen surface, from the world bounds of
+/// what was seen: as deep as its seen footprint is wide, within [`HIDDEN_DEPTH_M`].
+pub fn likely_depth_m(seen_world: &crate::geometry::Aabb) -> f32 {
+    let wide = seen_world.size().x.max(seen_world.size().y);
+    wide.clamp(*HIDDEN_DEPTH_M.start(), *HIDDEN_DEPTH_M.end())
+}
+
 /// One observed object's likely extent behind what was seen of it.
 #[derive(Debug, Clone, Copy)]
 struct Extent {
@@ -59,10 +66,9 @@ impl<'a> DepthView<'a> {
             .filter(|o| o.id != ignore)
             .map(|o| {
                 let bb = o.mesh.world_aabb(&o.world_from_object);
-                let wide = bb.size().x.max(bb.size().y);
                 Extent {
                     id: o.id,
-                    depth_m: wide.clamp(*HIDDEN_DEPTH_M.start(), *HIDDEN_DEPTH_M.end()),
+                    depth_m: likely_depth_m(&bb),
                     top_z_m: bb.max.z,
                 }
             })

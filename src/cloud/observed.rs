@@ -102,6 +102,37 @@ pub fn column_in_frame(mesh: &crate::geometry::Mesh, world_from_object: &Pose3) 
     crate::cloud::fit::hull(&column)
 }
 
+/// [`column_in_frame`] with the space the camera cannot see behind it: the column swept away
+/// from `camera_world` (horizontally, through the seen middle) by the object's likely depth
+/// ([`crate::cloud::hidden::likely_depth_m`]). An obstacle for guidance when the plain columns
+/// left every sample inside a neighbour's unseen back. `None` as for [`column_in_frame`].
+pub fn shadowed_column_in_frame(
+    mesh: &crate::geometry::Mesh,
+    world_from_object: &Pose3,
+    camera_world: Vec3,
+) -> Option<Shape> {
+    let column = column_in_frame(mesh, world_from_object)?;
+    let column_mesh = column.to_mesh().ok()?;
+    let world: Vec<Vec3> = column_mesh
+        .vertices
+        .iter()
+        .map(|v| *world_from_object * *v)
+        .collect();
+    let bb = crate::geometry::Aabb::from_points(world.iter().copied())?;
+    let away = (bb.center() - camera_world).truncate().normalize_or_zero();
+    if away == crate::geometry::Vec2::ZERO {
+        return Some(column);
+    }
+    let shift = (away * crate::cloud::hidden::likely_depth_m(&bb)).extend(0.0);
+    let object_from_world = world_from_object.inverse();
+    let swept: Vec<Vec3> = world
+        .iter()
+        .flat_map(|p| [*p, *p + shift])
+        .map(|p| object_from_world * p)
+        .collect();
+    crate::cloud::fit::hull(&swept)
+}
+
 /// The eight corners of the points' bounding box, each side at least 5 mm.
 fn padded_box(points: &[Vec3]) -> Vec<Vec3> {
     let Some(bb) = crate::geometry::Aabb::from_points(points.iter().copied()) else {
@@ -250,5 +281,34 @@ mod tests {
             (bb.min.z - 0.05).abs() < 1e-5 && (bb.max.z - 0.25).abs() < 1e-5,
             "{bb:?}"
         );
+    }
+
+    #[test]
+    fn a_shadowed_column_reaches_away_from_the_camera_by_the_likely_depth() {
+        // A 6 cm seen box at x = 0.4 seen from a camera at the origin (1 m up): the shadow
+        // runs along +x only, as far as the box is wide.
+        let seen = Shape::Box {
+            size_m: [0.06, 0.06, 0.1],
+        };
+        let mesh = seen.to_mesh().unwrap();
+        let frame = Pose3::from_translation(Vec3::new(0.4, 0.0, 0.05));
+        let camera = Vec3::new(0.0, 0.0, 1.0);
+        let plain = column_in_frame(&mesh, &frame).unwrap().to_mesh().unwrap();
+        let shadowed = shadowed_column_in_frame(&mesh, &frame, camera)
+            .unwrap()
+            .to_mesh()
+            .unwrap();
+        let (a, b) = (plain.world_aabb(&frame), shadowed.world_aabb(&frame));
+        assert!((b.max.x - (a.max.x + 0.06)).abs() < 1e-4, "{a:?} {b:?}");
+        assert!((b.min.x - a.min.x).abs() < 1e-4 && (b.min.y - a.min.y).abs() < 1e-4);
+        assert!((b.max.y - a.max.y).abs() < 1e-4 && (b.max.z - a.max.z).abs() < 1e-4);
+        // A camera straight above leaves nothing hidden behind: the plain column.
+        let above = Vec3::new(0.4, 0.0, 1.0);
+        let c = shadowed_column_in_frame(&mesh, &frame, above)
+            .unwrap()
+            .to_mesh()
+            .unwrap();
+        let c = c.world_aabb(&frame);
+        assert!((c.max.x - a.max.x).abs() < 1e-4, "{c:?}");
     }
 }

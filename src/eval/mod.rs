@@ -266,6 +266,9 @@ pub struct EvalReport {
     /// Whether physics-verified selection preferred candidates clear of the depth image's
     /// hidden backs ([`crate::cloud::hidden`]).
     pub avoid_hidden: bool,
+    /// Batches of `samples` more that verified selection could draw while every candidate was
+    /// blocked ([`crate::sampler::diffusion::DiffusionOptions::redraws`]).
+    pub redraws: usize,
     /// The physics guidance scale asked for (`null`: the model's default).
     pub guidance: Option<f32>,
     /// What the model reads: "parsed" (the parse in canonical wording) or "raw" (the command).
@@ -715,6 +718,7 @@ fn report_of(
         solver: cfg.sampler.diffusion.solver.as_str(),
         select: cfg.sampler.diffusion.select.as_str(),
         avoid_hidden: cfg.sampler.diffusion.avoid_hidden,
+        redraws: cfg.sampler.diffusion.redraws,
         guidance: cfg.sampler.diffusion.guidance,
         text: cfg.sampler.diffusion.text.as_str(),
         seed: cfg.seed,

@@ -92,10 +92,15 @@ impl TextInput {
 /// so memory grows with them; docs/reliability.md has the measured bound.
 pub const MAX_SAMPLES: usize = 512;
 
+/// The most batches a verified selection redraws ([`DiffusionOptions::redraws`]).
+pub const MAX_REDRAWS: usize = 64;
+
 /// The product's samples per placement ([`DiffusionOptions::product`]).
 pub const PRODUCT_SAMPLES: usize = 8;
 /// The product's denoising steps ([`DiffusionOptions::product`]).
 pub const PRODUCT_STEPS: usize = 10;
+/// The product's redrawn batches when every candidate is blocked ([`DiffusionOptions::redraws`]).
+pub const PRODUCT_REDRAWS: usize = 2;
 
 /// How the diffusion sampler samples: K, the solver's steps and the selection.
 /// [`Default`] is the paper's sampler (one sample, DDPM over the model's T steps, no selection
@@ -124,6 +129,10 @@ pub struct DiffusionOptions {
     /// Physics-verified selection (`physics`, `full`) prefers candidates that are not hidden
     /// inside an object's unseen back by the depth image ([`crate::cloud::hidden`]).
     pub avoid_hidden: bool,
+    /// Batches of `samples` more that a verified selection (`physics`, `full`) draws, one at
+    /// a time, while no candidate drawn so far passes every check: K = 8 with 2 redraws draws
+    /// 8, 16 or 24 samples.
+    pub redraws: usize,
 }
 
 impl Default for DiffusionOptions {
@@ -140,6 +149,7 @@ impl Default for DiffusionOptions {
                 .unwrap_or(1),
             text: TextInput::default(),
             avoid_hidden: false,
+            redraws: 0,
         }
     }
 }
@@ -147,10 +157,12 @@ impl Default for DiffusionOptions {
 impl DiffusionOptions {
     /// The sampler `sport-viz run` and `eval` use when no flag says otherwise: K = 8 samples of
     /// 10-step DPM-Solver++ (with the model's guidance), the first that passes the rapier
-    /// realism check on the observed scene and is clear of the neighbours' hidden backs.
+    /// realism check on the observed scene and is clear of the neighbours' hidden backs, with up
+    /// to [`PRODUCT_REDRAWS`] batches more while none is.
     /// Chosen on the dev seed (2026-12-21): 84.7% overall against 81.3% for one 200-step DDPM
-    /// sample with hull guidance, the former default; 50.8 against 96.1 ms a placement in
-    /// `bench --diffusion` (2026-12-21; the model card has the reported seed's figures).
+    /// sample with hull guidance, the former default; the redraws 84.6 -> 85.4% (dev seed 99)
+    /// and 84.9 -> 85.7% (98); 50.8 against 96.1 ms a placement in `bench --diffusion`
+    /// (2026-12-21; the model card has the reported seed's figures).
     pub fn product() -> Self {
         DiffusionOptions {
             samples: PRODUCT_SAMPLES,
@@ -158,6 +170,7 @@ impl DiffusionOptions {
             solver: Solver::DpmSolver,
             select: Selection::Physics,
             avoid_hidden: true,
+            redraws: PRODUCT_REDRAWS,
             ..DiffusionOptions::default()
         }
     }
@@ -235,6 +248,12 @@ impl DiffusionSampler {
                 options.samples
             )));
         }
+        if options.redraws > MAX_REDRAWS {
+            return Err(ModelError::Inputs(format!(
+                "--redraws {}: at most {MAX_REDRAWS} batches more per placement",
+                options.redraws
+            )));
+        }
         if let Some(n) = options.steps {
             if n == 0 || n > t {
                 return Err(ModelError::Inputs(format!(
@@ -310,6 +329,37 @@ impl DiffusionSampler {
         observer: &mut dyn DenoiseObserver,
         guide: Option<&PhysicsGuide>,
     ) -> Result<Vec<PoseVec>, ModelError> {
+        self.denoise(inputs, noise, observer, guide, self.seed)
+    }
+
+    /// Batch `batch` of a placement's samples: the noise continues `rng`; a served sampler
+    /// gets a seed of its own for each batch (batch 0: the sampler's seed).
+    fn draw(
+        &mut self,
+        inputs: &SceneInputs,
+        rng: &mut rand_chacha::ChaCha8Rng,
+        observer: &mut dyn DenoiseObserver,
+        guide: &PhysicsGuide,
+        batch: usize,
+    ) -> Result<Vec<PoseVec>, ModelError> {
+        let served_seed = self.seed ^ (batch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        self.denoise(
+            inputs,
+            &mut ddpm::RngNoise(rng),
+            observer,
+            Some(guide),
+            served_seed,
+        )
+    }
+
+    fn denoise(
+        &mut self,
+        inputs: &SceneInputs,
+        noise: &mut dyn NoiseSource,
+        observer: &mut dyn DenoiseObserver,
+        guide: Option<&PhysicsGuide>,
+        served_seed: u64,
+    ) -> Result<Vec<PoseVec>, ModelError> {
         let t0 = std::time::Instant::now();
         let encoded = self.model.encode(inputs)?;
         self.last_timings.scene_encoder_secs = t0.elapsed().as_secs_f64();
@@ -319,7 +369,7 @@ impl DiffusionSampler {
             let t0 = std::time::Instant::now();
             let (poses, scores) =
                 self.model
-                    .sample_served(inputs, &encoded, self.options.samples, self.seed)?;
+                    .sample_served(inputs, &encoded, self.options.samples, served_seed)?;
             self.last_scores = scores;
             self.last_timings.denoise_secs = t0.elapsed().as_secs_f64();
             return Ok(poses);
@@ -569,116 +619,179 @@ impl GoalSampler for DiffusionSampler {
             last: Default::default(),
             x0: Default::default(),
         };
-        let finals = if !observer.wants_denoise_steps() {
-            self.run_steps(
-                &inputs,
-                &mut ddpm::RngNoise(&mut rng),
-                &mut (),
-                Some(&guide),
-            )?
-        } else {
-            let mut reporter = StepReporter {
-                meta: &meta,
-                inputs: &inputs,
-                steps,
-                stride: inputs.noised_slots.len(),
-                judge: &judge,
-                guide: Some(&guide),
-                observer,
-            };
-            self.run_steps(
-                &inputs,
-                &mut ddpm::RngNoise(&mut rng),
-                &mut reporter,
-                Some(&guide),
-            )?
-        };
-
         // Pick among the samples by physics (and, for `full`, the parsed relation); the
-        // least penetrating one when no sample passes.
-        let t_select = std::time::Instant::now();
-        let (obstacles, shape) = (&guide.obstacles, &guide.shape);
+        // least penetrating one when no sample passes. While no sample drawn so far passes
+        // every check, the verified selections draw up to `redraws` more batches: the blocked
+        // instances are few, so this costs little on the rest.
         let max_penetration_m = RealismThresholds::default().max_penetration_m;
         let hidden_view = (self.options.avoid_hidden
             && self.options.select != Selection::Penetration)
             .then(|| crate::cloud::hidden::DepthView::new(scene, movable.id))
             .flatten();
-        let mut drawn: Vec<(usize, Pose3, Verdict, f32, usize)> = Vec::new();
-        for (index, v) in finals.iter().step_by(inputs.noised_slots.len()).enumerate() {
-            let Ok(pose) = inputs.world_from_object(&meta, v) else {
-                continue;
+        let batches = match self.options.select {
+            Selection::Penetration => 1,
+            _ => 1 + self.options.redraws,
+        };
+        let slots = inputs.noised_slots.len();
+        let mut drawn: Vec<Drawn> = Vec::new();
+        // Per drawn candidate: realistic on the observed scene (verified selections only).
+        let mut realistic: Vec<bool> = Vec::new();
+        let mut scores: Vec<f32> = Vec::new();
+        let (mut encode_secs, mut denoise_secs, mut select_secs) = (0.0, 0.0, 0.0);
+        let passes = |d: &Drawn, realistic: bool, need_relation: bool, need_clear: bool| {
+            realistic
+                && (!need_relation || d.verdict.holds)
+                && (!need_clear || d.hidden_points == 0)
+        };
+        let need_relation = self.options.select == Selection::Full;
+        // A redrawn batch is guided out of the neighbours' hidden backs too: more samples
+        // from the same guidance mostly land in the same blocked place (dev seed 2026-12-21:
+        // 2 redraws +5 / -1 with the columns alone, +13 / -3 so; from the first batch on it
+        // costs more than it gains, -29 / +11: the shadows overlap the free space too; at
+        // twice the scale the redrawn samples leave the region, -9 / +4).
+        let mut redraw_guide = None;
+        for batch in 0..batches {
+            if batch == 1 {
+                redraw_guide = Some(PhysicsGuide {
+                    obstacles: shadowed_obstacles(scene, movable)?,
+                    shape: guide.shape.clone(),
+                    scale: guide.scale,
+                    last: Default::default(),
+                    x0: Default::default(),
+                });
+            }
+            // Only the first batch's denoising steps are recorded (a redrawn batch would
+            // overwrite them on the same timeline); every batch's candidates are.
+            let finals = if let Some(redraw_guide) = &redraw_guide {
+                self.draw(&inputs, &mut rng, &mut (), redraw_guide, batch)?
+            } else if !observer.wants_denoise_steps() {
+                self.draw(&inputs, &mut rng, &mut (), &guide, batch)?
+            } else {
+                let mut reporter = StepReporter {
+                    meta: &meta,
+                    inputs: &inputs,
+                    steps,
+                    stride: slots,
+                    judge: &judge,
+                    guide: Some(&guide),
+                    observer,
+                };
+                self.draw(&inputs, &mut rng, &mut reporter, &guide, batch)?
             };
-            let verdict = relation::evaluate(relation, &view, &movable.body_at(pose), &references)?;
-            let (penetration_m, into) = obstacles.penetration_m(shape.as_ref(), &pose);
-            // Blocked: into a neighbour's column beyond the realism check's tolerance (all its
-            // probes), else its probes hidden behind a neighbour's seen surface.
-            let hidden = match &hidden_view {
-                Some(_) if into.is_some_and(|id| id != 0) && penetration_m > max_penetration_m => {
-                    columns.movable_probes.len()
-                }
-                Some(view) => view.hidden_points(&pose, &columns.movable_probes),
-                None => 0,
-            };
-            drawn.push((index, pose, verdict, penetration_m, hidden));
+            encode_secs += self.last_timings.scene_encoder_secs;
+            denoise_secs += self.last_timings.denoise_secs;
+            scores.extend(self.last_scores.iter().copied());
+            let t_select = std::time::Instant::now();
+            let first_new = drawn.len();
+            for (i, v) in finals.iter().step_by(slots).enumerate() {
+                let Ok(pose) = inputs.world_from_object(&meta, v) else {
+                    continue;
+                };
+                let verdict =
+                    relation::evaluate(relation, &view, &movable.body_at(pose), &references)?;
+                let (penetration_m, into) =
+                    guide.obstacles.penetration_m(guide.shape.as_ref(), &pose);
+                // Blocked: into a neighbour's column beyond the realism check's tolerance
+                // (all its probes), else its probes hidden behind a neighbour's seen surface.
+                let hidden_points = match &hidden_view {
+                    Some(_)
+                        if into.is_some_and(|id| id != 0) && penetration_m > max_penetration_m =>
+                    {
+                        columns.movable_probes.len()
+                    }
+                    Some(view) => view.hidden_points(&pose, &columns.movable_probes),
+                    None => 0,
+                };
+                drawn.push(Drawn {
+                    index: batch * self.options.samples + i,
+                    world_from_object: pose,
+                    verdict,
+                    penetration_m,
+                    hidden_points,
+                });
+            }
+            if self.options.select != Selection::Penetration {
+                let poses: Vec<Pose3> = drawn[first_new..]
+                    .iter()
+                    .map(|d| d.world_from_object)
+                    .collect();
+                realistic.extend(realistic_placements(
+                    scene,
+                    movable,
+                    &poses,
+                    self.options.verify_threads,
+                )?);
+            }
+            select_secs += t_select.elapsed().as_secs_f64();
+            let done = self.options.select == Selection::Penetration
+                || (first_new..drawn.len())
+                    .any(|i| passes(&drawn[i], realistic[i], need_relation, true));
+            if done {
+                break;
+            }
         }
-        let least_penetrating = drawn
-            .iter()
-            .enumerate()
-            .min_by(|a, b| a.1 .3.total_cmp(&b.1 .3))
-            .map(|(i, _)| i);
+        let least_penetrating = (0..drawn.len())
+            .min_by(|&a, &b| drawn[a].penetration_m.total_cmp(&drawn[b].penetration_m));
         let chosen = match self.options.select {
             Selection::Penetration => least_penetrating,
-            select => {
-                let poses: Vec<Pose3> = drawn.iter().map(|d| d.1).collect();
-                let realistic =
-                    realistic_placements(scene, movable, &poses, self.options.verify_threads)?;
-                // Realistic on the observed hulls first, then (when asked) clear of the
-                // depth image's hidden backs; each preference is dropped before none is left.
+            _ => {
+                // Realistic on the observed hulls first, then (when asked) clear of the depth
+                // image's hidden backs; each preference is dropped before none is left.
                 let first = |need_relation: bool, need_clear: bool| {
-                    (0..drawn.len()).find(|&i| {
-                        realistic[i]
-                            && (!need_relation || drawn[i].2.holds)
-                            && (!need_clear || drawn[i].4 == 0)
-                    })
+                    (0..drawn.len())
+                        .find(|&i| passes(&drawn[i], realistic[i], need_relation, need_clear))
                 };
-                match select {
-                    Selection::Full => first(true, true)
-                        .or_else(|| first(true, false))
-                        .or_else(|| first(false, true))
-                        .or_else(|| first(false, false)),
-                    _ => first(false, true).or_else(|| first(false, false)),
-                }
-                .or(least_penetrating)
+                let relation_first = if need_relation {
+                    first(true, true).or_else(|| first(true, false))
+                } else {
+                    None
+                };
+                relation_first
+                    .or_else(|| first(false, true))
+                    .or_else(|| first(false, false))
+                    .or(least_penetrating)
             }
         };
-        for (i, (index, pose, verdict, penetration_m, hidden)) in drawn.iter().enumerate() {
+        for (i, d) in drawn.iter().enumerate() {
             observer.on_candidate(&Candidate {
-                index: *index,
-                world_from_object: *pose,
-                verdict: verdict.clone(),
-                penetration_m: *penetration_m,
-                hidden_points: *hidden,
+                index: d.index,
+                world_from_object: d.world_from_object,
+                verdict: d.verdict.clone(),
+                penetration_m: d.penetration_m,
+                hidden_points: d.hidden_points,
                 accepted: Some(i) == chosen,
-                score: self
-                    .last_scores
-                    .get(*index)
-                    .copied()
-                    .filter(|s| s.is_finite()),
+                score: scores.get(d.index).copied().filter(|s| s.is_finite()),
             });
         }
-        self.last_timings.select_secs = t_select.elapsed().as_secs_f64();
-        let (_, world_from_object, verdict, _, _) =
-            chosen
-                .map(|i| drawn.swap_remove(i))
-                .ok_or(SamplerError::Degenerate {
-                    samples: finals.len(),
-                })?;
+        self.last_scores = scores;
+        self.last_timings.scene_encoder_secs = encode_secs;
+        self.last_timings.denoise_secs = denoise_secs;
+        self.last_timings.select_secs = select_secs;
+        let candidates_tried = drawn.len();
+        let chosen = chosen
+            .map(|i| drawn.swap_remove(i))
+            .ok_or(SamplerError::Degenerate {
+                samples: candidates_tried,
+            })?;
         Ok(Placement {
-            world_from_object,
-            verdict,
-            candidates_tried: finals.len(),
+            world_from_object: chosen.world_from_object,
+            verdict: chosen.verdict,
+            candidates_tried,
         })
     }
+}
+
+/// One drawn sample as the selection sees it.
+struct Drawn {
+    /// Its place among every sample drawn for this placement (batch after batch).
+    index: usize,
+    world_from_object: Pose3,
+    /// The parsed relation on the observed scene.
+    verdict: Verdict,
+    penetration_m: f32,
+    /// Probe points hidden behind a neighbour's seen surface (all of them when it enters a
+    /// neighbour's column).
+    hidden_points: usize,
 }
 
 /// The observed objects as the columns they may fill ([`observed::column_in_frame`]): the
@@ -691,6 +804,41 @@ struct Columns {
     obstacles: Obstacles,
     movable_shape: parry3d::shape::SharedShape,
     movable_probes: Vec<crate::geometry::Vec3>,
+}
+
+/// The neighbours' columns with the space hidden behind each
+/// ([`observed::shadowed_column_in_frame`]), and the table, as obstacles.
+///
+/// [`observed::shadowed_column_in_frame`]: crate::cloud::observed::shadowed_column_in_frame
+fn shadowed_obstacles(
+    scene: &Scene,
+    movable: &crate::scene::SceneObject,
+) -> Result<Obstacles, SamplerError> {
+    let camera_world = scene.camera.world_from_camera.translation.into();
+    let shapes: Vec<(u16, crate::assets::Shape, Pose3)> = scene
+        .objects
+        .iter()
+        .filter(|o| o.id != movable.id)
+        .map(|o| {
+            let shape = crate::cloud::observed::shadowed_column_in_frame(
+                &o.mesh,
+                &o.world_from_object,
+                camera_world,
+            )
+            .unwrap_or_else(|| o.shape.clone());
+            (o.id, shape, o.world_from_object)
+        })
+        .collect();
+    let bodies: Vec<BodySpec> = shapes
+        .iter()
+        .map(|(id, shape, pose)| BodySpec {
+            id: *id,
+            shape,
+            world_from_object: *pose,
+            fixed: true,
+        })
+        .collect();
+    Ok(Obstacles::new(&scene.table, &bodies)?)
 }
 
 impl Columns {
