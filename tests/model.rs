@@ -188,7 +188,8 @@ fn a_diffusion_run_records_all_200_denoising_steps() {
 /// recording holds a top-down density image of them over the table with the region outlined.
 #[test]
 fn k_samples_record_every_sample_and_their_density_over_the_table() {
-    let v = record_demo(&["--samples", "8", "--steps", "20"]);
+    // No redraws: the K of one batch are what is recorded.
+    let v = record_demo(&["--samples", "8", "--steps", "20", "--redraws", "0"]);
     assert_eq!(v["rows"]["candidate"], 8, "{v}");
     let entities: Vec<String> = serde_json::from_value(v["entities"].clone()).unwrap();
     assert!(entities.iter().any(|x| x == "/density"), "{entities:?}");
@@ -498,6 +499,37 @@ fn an_above_support_export_decodes_the_height_on_the_seen_clouds() {
         at(px + 4.0, py + 4.0).abs() < 1e-6,
         "1 m away it rests on the table"
     );
+    let report = pipeline::run_with(&demo(), DEMO_CMD, &RunOptions::default(), &mut s, &mut ())
+        .expect("samples");
+    assert!(report.goal_pose.translation.is_finite());
+}
+
+/// An above-columns export (`--height above-columns`): Rust reads it and decodes over each
+/// object's whole footprint, never lower than the above-support rule on the same clouds.
+#[test]
+fn an_above_columns_export_decodes_over_the_footprints_never_below_the_cells() {
+    let (_dir, model) = train_and_export(&["--height", "above-columns"]);
+    let mut s = DiffusionSampler::load(&model).expect("above-columns export loads");
+    assert_eq!(s.model.meta.height, HeightTarget::AboveColumns);
+    let columns = scene_inputs(&mut s, "scenes/demo.mcap", DEMO_CMD);
+    let meta = s.model.meta.clone();
+    s.model.meta.height = HeightTarget::AboveSupport;
+    let cells = scene_inputs(&mut s, "scenes/demo.mcap", DEMO_CMD);
+    let z = |inputs: &sport_viz::model::sport::SceneInputs, x: f32, y: f32| -> f32 {
+        let v: PoseVec = [x, y, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+        inputs.world_from_object(&meta, &v).unwrap().translation.z
+    };
+    let mut higher = 0;
+    for i in -10..=10 {
+        for j in -10..=10 {
+            let (x, y) = (i as f32 * 0.1, j as f32 * 0.1);
+            let (c, k) = (z(&columns, x, y), z(&cells, x, y));
+            assert!(c >= k - 1e-6, "at ({x}, {y}): columns {c} below cells {k}");
+            higher += usize::from(c > k + 1e-4);
+        }
+    }
+    assert!(higher > 0, "the footprints' insides lift some goals");
+    s.model.meta.height = HeightTarget::AboveColumns;
     let report = pipeline::run_with(&demo(), DEMO_CMD, &RunOptions::default(), &mut s, &mut ())
         .expect("samples");
     assert!(report.goal_pose.translation.is_finite());
@@ -942,7 +974,17 @@ fn the_default_run_samples_8_of_10_dpm_solver_steps_and_checks_physics() {
             .any(|e| e == "/plots/candidates/hidden_points"),
         "{entities:?}"
     );
-    assert_eq!(v["rows"]["candidate"], 8, "{v}");
+    // One batch of 8, or up to two more while every candidate is blocked on the observed
+    // scene; the verdict counts what the recording holds.
+    let n = v["rows"]["candidate"].as_u64().unwrap();
+    assert!(n % 8 == 0 && (8..=24).contains(&n), "{v}");
+    assert!(
+        v["verdict"]
+            .as_str()
+            .unwrap()
+            .contains(&format!("{n} candidate(s) tried")),
+        "{v}"
+    );
     // A given --steps keeps its solver (DDIM below T) unless one is named.
     assert_parse_mentions(
         &record_demo(&["--steps", "20"]),
@@ -1226,6 +1268,8 @@ fn a_served_sampler_returns_scored_candidates() {
             DEMO_CMD,
             "--samples",
             "4",
+            "--redraws",
+            "0",
             "--model",
         ])
         .arg(&server.url)
@@ -1373,4 +1417,11 @@ fn redraws_draw_another_batch_only_while_every_candidate_is_blocked() {
         redrawn > 0,
         "no placement needed a redraw: the test checks nothing"
     );
+    let err = sampler_with(DiffusionOptions {
+        redraws: sport_viz::sampler::diffusion::MAX_REDRAWS + 1,
+        ..options
+    })
+    .err()
+    .expect("too many redraws are refused");
+    assert!(err.to_string().contains("--redraws"), "{err}");
 }

@@ -35,8 +35,11 @@ train --out "../$STAGE1" --height absolute --steps 2000 --lr 1e-4
   --checkpoint "../$STAGE1/checkpoint.pt" --out "../$STAGE1/model")
 train --out "../$RUN" --height above-support --steps 750 --lr 1e-4 --init-from "../$STAGE1/model/model.pt"
 # --guidance 1: the Rust sampler's default physics guidance (model card: with and without).
+# --decode-height above-columns: the height decoded over each object's whole seen footprint
+# (support.py; 2026-12-21, model card): the targets of --height above-support wherever an
+# object's inside was seen, its rim where it was not (a basket's floor).
 (cd training && ../.venv/bin/python -m sport_train.export --checkpoint "../$RUN/checkpoint.pt" \
-  --out "../$OUT" --guidance 1)
+  --out "../$OUT" --guidance 1 --decode-height above-columns)
 cp "$RUN/log.jsonl" "$OUT/training-log.jsonl"
 cp "$RUN/config.json" "$OUT/training-config.json"
 cp "$STAGE1/log.jsonl" "$OUT/training-log-stage1.jsonl"

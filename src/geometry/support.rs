@@ -16,6 +16,12 @@
 //! `max(height of the covered cells) - (lowest rotated point)`, i.e. its footprint is treated
 //! as a prism standing on the highest seen surface under any part of it. Only what a
 //! robot has goes in: the segmented clouds and their (observed) frames.
+//!
+//! The columns rule (`sport.height = above-columns`, [`SupportMap::from_columns`]) adds each
+//! object's whole footprint, the convex hull of its points' xy, at its seen top: the cells alone
+//! leave a deep basket's unseen floor at the table, so a goal "on the basket" sank into it (15
+//! of 19 such instances failed on the dev seed, 2026-12-21). On the training goals it agrees
+//! with the cells rule in 99.7% of instances and is nearer the true resting height where not.
 
 use super::{Quat, Vec2, Vec3};
 use std::collections::HashMap;
@@ -30,6 +36,9 @@ pub const SUPPORT_CELL_M: f32 = 0.005;
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SupportMap {
     cells: HashMap<(i32, i32), f32>,
+    /// With [`SupportMap::from_columns`]: each object's footprint (the convex hull of its
+    /// points' xy, counter-clockwise) and its seen top.
+    columns: Vec<(Vec<Vec2>, f32)>,
 }
 
 fn cell_of(x: f32, y: f32) -> (i32, i32) {
@@ -55,7 +64,48 @@ impl SupportMap {
                 *cell = cell.max(top);
             }
         }
-        SupportMap { cells }
+        SupportMap {
+            cells,
+            columns: Vec::new(),
+        }
+    }
+
+    /// [`SupportMap::from_objects`], and each object also stands at its seen top over every
+    /// cell whose centre is inside the convex hull of its points' xy (`sport.height =
+    /// above-columns`): a basket whose floor the camera did not see holds what rests on it at
+    /// its rim, where the cells alone would put it on the table inside. The same rule as
+    /// `resting_z(..., columns=True)` in `training/sport_train/support.py`.
+    pub fn from_columns<'a>(objects: impl IntoIterator<Item = &'a [Vec3]> + Clone) -> SupportMap {
+        let mut map = SupportMap::from_objects(objects.clone());
+        for points in objects {
+            let seen: Vec<Vec3> = points
+                .iter()
+                .filter(|p| p.is_finite() && p.z > 0.0)
+                .copied()
+                .collect();
+            let Some(top) = seen.iter().map(|p| p.z).reduce(f32::max) else {
+                continue;
+            };
+            let hull = convex_hull_2d(seen.iter().map(|p| p.truncate()).collect());
+            if hull.len() >= 3 {
+                map.columns.push((hull, top));
+            }
+        }
+        map
+    }
+
+    /// The highest column top over the cell that holds `(x, y)` (its centre inside the hull).
+    fn column_top(&self, x: f32, y: f32) -> Option<f32> {
+        let (i, j) = cell_of(x, y);
+        let centre = Vec2::new(
+            (i as f32 + 0.5) * SUPPORT_CELL_M,
+            (j as f32 + 0.5) * SUPPORT_CELL_M,
+        );
+        self.columns
+            .iter()
+            .filter(|(hull, _)| inside_hull(hull, centre))
+            .map(|(_, top)| *top)
+            .reduce(f32::max)
     }
 
     /// How many cells hold a seen surface.
@@ -84,6 +134,11 @@ impl SupportMap {
             if let Some(h) = self.cells.get(&cell_of(q.x + xy.x, q.y + xy.y)) {
                 surface_m = surface_m.max(*h);
             }
+            if !self.columns.is_empty() {
+                if let Some(h) = self.column_top(q.x + xy.x, q.y + xy.y) {
+                    surface_m = surface_m.max(h);
+                }
+            }
         }
         if lowest_m.is_finite() {
             surface_m - lowest_m
@@ -91,6 +146,40 @@ impl SupportMap {
             0.0
         }
     }
+}
+
+/// The convex hull of `points`, counter-clockwise, without collinear points (Andrew's
+/// monotone chain, as `hull_2d` in support.py); fewer than 3 points when it spans no area.
+pub fn convex_hull_2d(mut points: Vec<Vec2>) -> Vec<Vec2> {
+    points.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    points.dedup();
+    if points.len() < 3 {
+        return points;
+    }
+    let cross = |o: Vec2, a: Vec2, b: Vec2| (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x);
+    let half = |pts: &mut dyn Iterator<Item = Vec2>| {
+        let mut out: Vec<Vec2> = Vec::new();
+        for p in pts {
+            while out.len() >= 2 && cross(out[out.len() - 2], out[out.len() - 1], p) <= 0.0 {
+                out.pop();
+            }
+            out.push(p);
+        }
+        out.pop();
+        out
+    };
+    let mut hull = half(&mut points.iter().copied());
+    hull.extend(half(&mut points.iter().rev().copied()));
+    hull
+}
+
+/// Whether `p` lies in the counter-clockwise convex `hull`, edges included.
+fn inside_hull(hull: &[Vec2], p: Vec2) -> bool {
+    hull.len() >= 3
+        && (0..hull.len()).all(|k| {
+            let (a, b) = (hull[k], hull[(k + 1) % hull.len()]);
+            (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x) >= 0.0
+        })
 }
 
 #[cfg(test)]
@@ -180,5 +269,78 @@ mod tests {
         ][..]]);
         assert!(map.is_empty());
         assert_eq!(map.resting_z_m(&[], Quat::IDENTITY, Vec2::ZERO), 0.0);
+    }
+
+    /// The basket of `test_support.py`: rim (0.1 m) and walls seen, the floor not.
+    fn basket() -> Vec<Vec3> {
+        (0..24)
+            .flat_map(|k| {
+                let a = k as f32 * std::f32::consts::TAU / 24.0;
+                [
+                    Vec3::new(0.08 * a.cos(), 0.08 * a.sin(), 0.1),
+                    Vec3::new(0.079 * a.cos(), 0.079 * a.sin(), 0.05),
+                ]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn an_unseen_basket_floor_is_the_table_to_the_cells_rule_and_the_rim_to_the_columns() {
+        let (_, movable) = fixture_points();
+        let b = basket();
+        let cells = SupportMap::from_objects([&b[..]]);
+        let columns = SupportMap::from_columns([&b[..]]);
+        let at =
+            |m: &SupportMap, x: f32| m.resting_z_m(&movable, Quat::IDENTITY, Vec2::new(x, 0.0));
+        assert!(at(&cells, 0.0).abs() < 1e-6);
+        assert!((at(&columns, 0.0) - 0.1).abs() < 1e-6);
+        assert!(
+            at(&columns, 0.3).abs() < 1e-6,
+            "beside the basket: the table"
+        );
+    }
+
+    #[test]
+    fn columns_agree_with_cells_on_the_box_fixture() {
+        let (reference, movable) = fixture_points();
+        let cells = SupportMap::from_objects([&reference[..]]);
+        let columns = SupportMap::from_columns([&reference[..]]);
+        for xy in [
+            Vec2::new(0.13, 0.23),
+            Vec2::new(-0.2, 0.0),
+            Vec2::new(0.0830, 0.1830),
+        ] {
+            let (a, b) = (
+                cells.resting_z_m(&movable, Quat::IDENTITY, xy),
+                columns.resting_z_m(&movable, Quat::IDENTITY, xy),
+            );
+            assert!((a - b).abs() < 1e-6, "{xy:?}: {a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn hull_2d_is_counter_clockwise_without_collinear_or_inner_points() {
+        let v = |x: f32, y: f32| Vec2::new(x, y);
+        let square = vec![
+            v(0.0, 0.0),
+            v(1.0, 0.0),
+            v(1.0, 1.0),
+            v(0.0, 1.0),
+            v(0.5, 0.0),
+            v(0.5, 0.5),
+            v(0.0, 0.0),
+        ];
+        let h = convex_hull_2d(square);
+        assert_eq!(h.len(), 4, "{h:?}");
+        let area: f32 = (0..h.len())
+            .map(|i| {
+                let (a, b) = (h[(i + h.len() - 1) % h.len()], h[i]);
+                0.5 * (a.x * b.y - b.x * a.y)
+            })
+            .sum();
+        assert!((area - 1.0).abs() < 1e-6, "{area}");
+        assert!(inside_hull(&h, v(0.5, 0.5)) && inside_hull(&h, v(1.0, 0.5)));
+        assert!(!inside_hull(&h, v(1.5, 0.5)));
+        assert!(convex_hull_2d(vec![v(0.0, 0.0), v(1.0, 1.0), v(2.0, 2.0)]).len() < 3);
     }
 }

@@ -183,7 +183,7 @@ pub const METADATA: &[MetaKey] = &[
     MetaKey { key: "sport.text_encoder", required: true, meaning: "which text encoder made text_hidden (shown; a folder with text_encoder.onnx + tokenizer uses its own)" },
     MetaKey { key: "sport.noised", required: true, meaning: "`movable` (only the movable pose is noised, the paper) or `free-references`" },
     MetaKey { key: "sport.frame", required: false, meaning: "`world` (default: the table frame) or `canonical` (a frame from the viewer and the references)" },
-    MetaKey { key: "sport.height", required: false, meaning: "`absolute` (default) or `above-support`: the height is decoded onto the seen clouds below" },
+    MetaKey { key: "sport.height", required: false, meaning: "`absolute` (default), `above-support` or `above-columns`: the height is decoded onto the seen clouds below (`above-columns`: each object stands at its top over its points' convex footprint)" },
     MetaKey { key: "sport.point_encoder", required: false, meaning: "`pointnet` (default) or another name: shown only" },
     MetaKey { key: "sport.prediction", required: false, meaning: "`eps` (default) or `x0`: shown only (the graph always outputs eps)" },
     MetaKey { key: "sport.guidance", required: false, meaning: "default physics-guidance scale for this model (a number >= 0; `--guidance` overrides)" },

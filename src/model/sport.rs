@@ -65,6 +65,9 @@ pub enum HeightTarget {
     /// The height above where the object would rest on the seen clouds under it
     /// ([`crate::geometry::support`]); decoded with the scene's clouds.
     AboveSupport,
+    /// The same, with each object standing at its seen top over its whole footprint
+    /// ([`SupportMap::from_columns`]).
+    AboveColumns,
 }
 
 /// The frame of the poses the model reads and writes.
@@ -95,7 +98,7 @@ pub struct SceneInputs {
     pub ids: Vec<u16>,
     /// Where the model's frame is: identity for world-frame models.
     pub world_from_model: Pose3,
-    /// For [`HeightTarget::AboveSupport`] models: the other objects' clouds as a height map in
+    /// For above-support (and above-columns) models: the other objects' clouds as a height map in
     /// the model frame, and the movable cloud in its own frame (the graphs' points). Built from
     /// the observed poses, also for free-reference models (as their training targets were).
     pub support: Option<(SupportMap, Vec<Vec3>)>,
@@ -249,9 +252,10 @@ impl ModelMeta {
             height: match custom("sport.height").as_deref() {
                 None | Some("absolute") => HeightTarget::Absolute,
                 Some("above-support") => HeightTarget::AboveSupport,
+                Some("above-columns") => HeightTarget::AboveColumns,
                 Some(other) => {
                     return Err(bad(format!(
-                        "sport.height is '{other}', expected 'absolute' or 'above-support'"
+                        "sport.height is '{other}', expected 'absolute', 'above-support' or 'above-columns'"
                     )))
                 }
             },
@@ -473,10 +477,17 @@ impl SportModel {
             noised_slots,
             ids,
             world_from_model,
-            support: (self.meta.height == HeightTarget::AboveSupport).then(|| {
-                let map = SupportMap::from_objects(seen_in_model.iter().map(|c| &c[..]));
-                (map, movable_cloud)
-            }),
+            support: match self.meta.height {
+                HeightTarget::Absolute => None,
+                HeightTarget::AboveSupport => Some((
+                    SupportMap::from_objects(seen_in_model.iter().map(|c| &c[..])),
+                    movable_cloud,
+                )),
+                HeightTarget::AboveColumns => Some((
+                    SupportMap::from_columns(seen_in_model.iter().map(|c| &c[..])),
+                    movable_cloud,
+                )),
+            },
         })
     }
 

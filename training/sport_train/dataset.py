@@ -74,8 +74,9 @@ class PlacementData:
         """`tokens`: keep token ids instead of cached frozen states (trainable text encoder).
         `frame`: "world" (the table frame of the shards) or "canonical" (`frame.py`): poses and
         camera moved into the reference-centred, view-aligned frame; clouds do not change.
-        `height`: "absolute" or "above-support" (`support.py`): the movable goal's z becomes its
-        height above where it would rest on the other objects' seen clouds.
+        `height`: "absolute", "above-support" or "above-columns" (`support.py`): the movable goal's
+        z becomes its height above where it would rest on the other objects' seen clouds (for
+        "above-columns", over each object's whole convex footprint).
         `paraphrases`: K rewordings of each instruction besides its own (`paraphrase.py`), one of
         the K + 1 drawn per instance and batch when `batch` is given an rng (training only)."""
         tensors, instances = load_dataset(folder)
@@ -106,8 +107,8 @@ class PlacementData:
         self.frame = frame
         if height not in HEIGHTS:
             raise ValueError(f"height {height!r}: expected one of {list(HEIGHTS)}")
-        if height == "above-support":
-            poses[mov, 2] -= resting_z(self.clouds, poses, types)
+        if height != "absolute":
+            poses[mov, 2] -= resting_z(self.clouds, poses, types, columns=height == "above-columns")
         self.height = height
         self.poses = poses
         self.relation = tensors["relation"].astype(np.int64)

@@ -9,6 +9,10 @@ rim, not at its seen inside); the movable cloud and its shadow on its base
 (z = 0 of its frame), rotated as the pose says and moved to its xy, covers some cells; the object
 rests at max(height of the covered cells, 0) - (lowest rotated point).
 
+`columns=True` (metadata `sport.height = above-columns`) adds each other object's whole
+footprint, the convex hull of its points' xy, at its seen top (a basket's unseen floor holds
+what rests on it at its rim, not at the table).
+
 Computed in float32, in the model's frame (canonical or world), from the same points the graphs
 see (the first `points` of each cloud), as the Rust sampler does when it decodes a sample.
 """
@@ -18,7 +22,7 @@ from .data import MOVABLE
 from .pose import gram_schmidt
 
 CELL_M = 0.005  # see SUPPORT_CELL_M in support.rs for why
-HEIGHTS = ("absolute", "above-support")  # ModelConfig.height; metadata sport.height
+HEIGHTS = ("absolute", "above-support", "above-columns")  # ModelConfig.height; metadata sport.height
 _OFFSET = 1 << 20  # cell indices are shifted to be non-negative before packing into one key
 
 
@@ -27,10 +31,49 @@ def _keys(instance, xy):
     return (instance.astype(np.int64) << 42) | (cell[..., 0] << 21) | cell[..., 1]
 
 
-def resting_z(clouds, poses, types):
+def hull_2d(xy):
+    """The convex hull of points (K, 2), counter-clockwise, without collinear points (Andrew's
+    monotone chain, as `convex_hull_2d` in support.rs): (H, 2), H < 3 when it spans no area."""
+    pts = sorted(set(map(tuple, np.asarray(xy, np.float32).tolist())))
+    if len(pts) < 3:
+        return np.asarray(pts, np.float32).reshape(-1, 2)
+
+    def half(points):
+        out = []
+        for p in points:
+            while len(out) >= 2 and _cross(out[-2], out[-1], p) <= 0:
+                out.pop()
+            out.append(p)
+        return out[:-1]
+
+    return np.asarray(half(pts) + half(pts[::-1]), np.float32).reshape(-1, 2)
+
+
+def _cross(o, a, b):
+    return (np.float32(a[0]) - np.float32(o[0])) * (np.float32(b[1]) - np.float32(o[1])) - \
+        (np.float32(a[1]) - np.float32(o[1])) * (np.float32(b[0]) - np.float32(o[0]))
+
+
+def inside_hull(hull, xy):
+    """Whether each point of xy (M, 2) lies in the counter-clockwise hull (H, 2), edges
+    included (float32, as `SupportMap::column_top` computes it)."""
+    xy = np.asarray(xy, np.float32)
+    if len(hull) < 3:
+        return np.zeros(len(xy), bool)
+    a, b = hull, np.roll(hull, -1, 0)
+    cross = (b[None, :, 0] - a[None, :, 0]) * (xy[:, None, 1] - a[None, :, 1]) - \
+        (b[None, :, 1] - a[None, :, 1]) * (xy[:, None, 0] - a[None, :, 0])
+    return np.all(cross >= 0, 1)
+
+
+def resting_z(clouds, poses, types, columns=False):
     """clouds (N, O, P, 3) in object frames, poses (N, O, 9) frame_from_object (the movable
     slot: the pose to rest, of which only xy and rotation count), types (N, O) ->
-    (N,) float32: the z at which each movable object's frame rests."""
+    (N,) float32: the z at which each movable object's frame rests.
+
+    `columns` (`--height above-columns`): each other object also stands at its seen top over
+    every cell whose centre is inside the convex hull of its points' xy, so a basket whose floor
+    the camera did not see holds what rests on it at its rim, not at the table."""
     clouds = np.asarray(clouds, dtype=np.float32)
     poses = np.asarray(poses, dtype=np.float64)
     types = np.asarray(types)
@@ -69,5 +112,18 @@ def resting_z(clouds, poses, types):
         cell_keys, cell_top = keys[starts], np.maximum.reduceat(heights, starts)
         at = np.minimum(np.searchsorted(cell_keys, q), len(cell_keys) - 1)
         under = np.where(cell_keys[at] == q, cell_top[at], 0.0)
-    surface = np.maximum(under.reshape(xy.shape[:2]).max(1), 0.0)
+    under = under.reshape(xy.shape[:2])
+    if columns:
+        centres = (np.floor(xy / np.float32(CELL_M)) + np.float32(0.5)) * np.float32(CELL_M)
+        lo, hi = centres.min(1), centres.max(1)  # (N, 2): where the movable could stand
+        for i, j in zip(*np.nonzero(other)):
+            pts = world[i, j][keep[i, j]]
+            if len(pts) < 3:
+                continue
+            a, b = pts[:, :2].min(0), pts[:, :2].max(0)
+            if np.any(b < lo[i]) or np.any(a > hi[i]):
+                continue  # its footprint's bounds miss the movable's: nothing to look up
+            inside = inside_hull(hull_2d(pts[:, :2]), centres[i])
+            under[i] = np.where(inside, np.maximum(under[i], top[i, j]), under[i])
+    surface = np.maximum(under.max(1), 0.0)
     return (surface - lowest).astype(np.float32)

@@ -61,7 +61,8 @@ def parse_args(argv=None):
                    help="what the head predicts: x0 (the clean pose) or eps (the noise, the paper)")
     p.add_argument("--height", choices=list(HEIGHTS), default="above-support",
                    help="the movable z target: its height above where it would rest on the other objects' "
-                        "seen clouds (support.py; decoded by the Rust sampler), or absolute (the paper)")
+                        "seen clouds (support.py; decoded by the Rust sampler; above-columns: over each "
+                        "object's whole convex footprint), or absolute (the paper)")
     p.add_argument("--ema-decay", type=float, default=0.995,
                    help="exponential moving average of the weights, exported and validated (0: off)")
     p.add_argument("--relation-loss", type=float, default=0.1,
@@ -85,7 +86,7 @@ def parse_args(argv=None):
     if args.paper_faithful:
         args.frame, args.prediction, args.ema_decay, args.relation_loss = "world", "eps", 0.0, 0.0
         args.height = "absolute"
-    if args.height == "above-support" and args.physics_loss > 0:
+    if args.height != "absolute" and args.physics_loss > 0:
         p.error("--physics-loss reads the movable z as absolute: add --height absolute")
     if not 0.0 <= args.ema_decay < 1.0:
         p.error(f"--ema-decay {args.ema_decay}: expected a number in [0, 1)")

@@ -1,5 +1,6 @@
 """The SPORT model: shapes, what is noised, the sampler, the Gram-Schmidt pose, export parity."""
 from pathlib import Path
+import json
 
 import numpy as np
 import pytest
@@ -303,3 +304,28 @@ def test_bert_train_stage_two_goes_on_from_the_fine_tuned_text_encoder(tmp_path)
                                 "--init-from", str(tmp_path / "stage1" / "model" / "model.pt")]) == 1
     stage2 = torch.load(tmp_path / "stage2" / "checkpoint.pt", weights_only=False)["text_encoder"]
     assert torch.equal(stage2[k], tuned[k])
+
+
+def test_decode_height_travels_in_the_metadata_and_model_pt_and_refuses_absolute_models(tmp_path):
+    """`export --decode-height above-columns`: the graphs say `sport.height = above-columns`,
+    `sport.config` keeps the trained target, and model.pt carries it on (a re-export and
+    serve.py read it); an absolute-height model has no support to decode on."""
+    import onnx
+    from sport_train.export import load_checkpoint, main as export_main
+
+    out = tmp_path / "run"
+    common = ["--data", str(SAMPLE), "--batch", "4", "--draws", "2", "--d-model", "32", "--layers", "1",
+              "--val-fraction", "0.25", "--val-every", "100", "--no-progress", "--points", "16", "--steps", "1"]
+    assert train_main(common + ["--out", str(out), "--height", "above-support"]) == 1
+    export_main(["--checkpoint", str(out / "checkpoint.pt"), "--out", str(tmp_path / "m"),
+                 "--decode-height", "above-columns"])
+    meta = {p.key: p.value for p in onnx.load(str(tmp_path / "m" / "denoiser.onnx")).metadata_props}
+    assert meta["sport.height"] == "above-columns"
+    assert json.loads(meta["sport.config"])["height"] == "above-support"
+    _, again = load_checkpoint(tmp_path / "m" / "model.pt")
+    assert again["decode_height"] == "above-columns"
+    absolute = tmp_path / "abs"
+    assert train_main(common + ["--out", str(absolute), "--height", "absolute"]) == 1
+    with pytest.raises(SystemExit):
+        export_main(["--checkpoint", str(absolute / "checkpoint.pt"), "--out", str(tmp_path / "a"),
+                     "--decode-height", "above-columns"])

@@ -53,11 +53,49 @@ def test_instances_do_not_see_each_others_clouds():
     assert z[0] == pytest.approx(0.085, abs=1e-6) and z[1] == pytest.approx(0.0, abs=1e-6)
 
 
+def ring(radius, z, n):
+    a = np.arange(n) * 2 * np.pi / n
+    return np.stack([radius * np.cos(a), radius * np.sin(a), np.full(n, z)], -1)
+
+
+def with_reference(xy, points):
+    """The fixture with the reference's cloud replaced by `points` (padded by repeating)."""
+    clouds, poses, types = fixture(xy)
+    clouds[0, 1] = np.concatenate([points, np.repeat(points[-1:], clouds.shape[2] - len(points), 0)])
+    return clouds, poses, types
+
+
 def test_a_bowl_holds_what_rests_on_it_at_its_rim():
-    a = np.arange(8) * 2 * np.pi / 8
-    rim = np.stack([0.0525 * np.cos(a), 0.0525 * np.sin(a), np.full(8, 0.06)], -1)
-    inside = np.stack([0.0125 * np.cos(a), 0.0125 * np.sin(a), np.full(8, 0.01)], -1)
-    clouds, poses, types = fixture([0.0126, 0.0001])
-    bowl = np.concatenate([rim, inside])
-    clouds[0, 1] = np.concatenate([bowl, np.repeat(bowl[-1:], clouds.shape[2] - len(bowl), 0)])
-    assert resting_z(clouds, poses, types)[0] == pytest.approx(0.06, abs=1e-6)
+    bowl = np.concatenate([ring(0.0525, 0.06, 8), ring(0.0125, 0.01, 8)])
+    assert resting_z(*with_reference([0.0126, 0.0001], bowl))[0] == pytest.approx(0.06, abs=1e-6)
+
+
+def basket_fixture():
+    """A 16 cm basket whose rim (at 0.1 m) and walls were seen but not its floor, and the
+    fixture's cube movable standing in its middle."""
+    return with_reference([0.0, 0.0], np.concatenate([ring(0.08, 0.1, 24), ring(0.079, 0.05, 24)]))
+
+
+def test_an_unseen_basket_floor_is_the_table_to_the_cells_rule_and_the_rim_to_the_columns():
+    clouds, poses, types = basket_fixture()
+    assert resting_z(clouds, poses, types)[0] == pytest.approx(0.0, abs=1e-6)
+    assert resting_z(clouds, poses, types, columns=True)[0] == pytest.approx(0.1, abs=1e-6)
+    # Beside the basket, columns change nothing.
+    poses[0, 0, :2] = [0.3, 0.0]
+    assert resting_z(clouds, poses, types, columns=True)[0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_columns_agree_with_cells_on_the_box_fixture():
+    for xy in ([0.13, 0.23], [-0.2, 0.0], [0.0830, 0.1830]):
+        assert resting_z(*fixture(xy), columns=True)[0] == pytest.approx(resting_z(*fixture(xy))[0], abs=1e-6)
+
+
+def test_hull_2d_is_counter_clockwise_without_collinear_or_inner_points():
+    from sport_train.support import hull_2d, inside_hull
+    square = [[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0], [0.5, 0.5], [0, 0]]
+    h = hull_2d(square)
+    assert len(h) == 4 and {tuple(p) for p in h.tolist()} == {(0, 0), (1, 0), (1, 1), (0, 1)}
+    area = 0.5 * sum(h[i - 1][0] * h[i][1] - h[i][0] * h[i - 1][1] for i in range(len(h)))
+    assert area == pytest.approx(1.0)
+    assert inside_hull(h, [[0.5, 0.5], [1.0, 0.5], [1.5, 0.5]]).tolist() == [True, True, False]
+    assert len(hull_2d([[0, 0], [1, 1], [2, 2]])) < 3
