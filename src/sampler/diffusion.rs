@@ -161,8 +161,8 @@ impl DiffusionOptions {
     /// to [`PRODUCT_REDRAWS`] batches more while none is.
     /// Chosen on the dev seed (2026-12-21): 84.7% overall against 81.3% for one 200-step DDPM
     /// sample with hull guidance, the former default; the redraws 84.6 -> 85.4% (dev seed 99)
-    /// and 84.9 -> 85.7% (98); 50.8 against 96.1 ms a placement in `bench --diffusion`
-    /// (2026-12-21; the model card has the reported seed's figures).
+    /// and 84.9 -> 85.7% (98); one batch 50.8 against 96.1 ms a placement in
+    /// `bench --diffusion` (2026-12-21; the model card has the reported seed's figures).
     pub fn product() -> Self {
         DiffusionOptions {
             samples: PRODUCT_SAMPLES,
