@@ -83,6 +83,20 @@ pub fn hull_from_cloud(
 /// under its seen top, so the seen hull alone (narrowing to a bottle's neck, a bowl's foot) lets
 /// a goal touch what is there. `None` for a mesh without vertices or volume.
 pub fn column_in_frame(mesh: &crate::geometry::Mesh, world_from_object: &Pose3) -> Option<Shape> {
+    let object_from_world = world_from_object.inverse();
+    let column: Vec<Vec3> = column_points_world(mesh, world_from_object)?
+        .into_iter()
+        .map(|p| object_from_world * p)
+        .collect();
+    crate::cloud::fit::hull(&column)
+}
+
+/// The points whose hull is [`column_in_frame`]'s column, in the world: each vertex at the
+/// mesh's bottom and at its top. `None` for a mesh without vertices or height.
+fn column_points_world(
+    mesh: &crate::geometry::Mesh,
+    world_from_object: &Pose3,
+) -> Option<Vec<Vec3>> {
     let world: Vec<Vec3> = mesh
         .vertices
         .iter()
@@ -93,13 +107,12 @@ pub fn column_in_frame(mesh: &crate::geometry::Mesh, world_from_object: &Pose3) 
     if !(top - bottom >= MIN_EXTENT_M) {
         return None;
     }
-    let object_from_world = world_from_object.inverse();
-    let column: Vec<Vec3> = world
-        .iter()
-        .flat_map(|p| [Vec3::new(p.x, p.y, bottom), Vec3::new(p.x, p.y, top)])
-        .map(|p| object_from_world * p)
-        .collect();
-    crate::cloud::fit::hull(&column)
+    Some(
+        world
+            .iter()
+            .flat_map(|p| [Vec3::new(p.x, p.y, bottom), Vec3::new(p.x, p.y, top)])
+            .collect(),
+    )
 }
 
 /// [`column_in_frame`] with the space the camera cannot see behind it: the column swept away
@@ -111,18 +124,9 @@ pub fn shadowed_column_in_frame(
     world_from_object: &Pose3,
     camera_world: Vec3,
 ) -> Option<Shape> {
-    let column = column_in_frame(mesh, world_from_object)?;
-    let column_mesh = column.to_mesh().ok()?;
-    let world: Vec<Vec3> = column_mesh
-        .vertices
-        .iter()
-        .map(|v| *world_from_object * *v)
-        .collect();
+    let world = column_points_world(mesh, world_from_object)?;
     let bb = crate::geometry::Aabb::from_points(world.iter().copied())?;
     let away = (bb.center() - camera_world).truncate().normalize_or_zero();
-    if away == crate::geometry::Vec2::ZERO {
-        return Some(column);
-    }
     let shift = (away * crate::cloud::hidden::likely_depth_m(&bb)).extend(0.0);
     let object_from_world = world_from_object.inverse();
     let swept: Vec<Vec3> = world

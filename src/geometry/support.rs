@@ -53,21 +53,7 @@ impl SupportMap {
     /// cell an object's point falls in stands at that object's highest point. Points at or
     /// below the table and non-finite ones add nothing.
     pub fn from_objects<'a>(objects: impl IntoIterator<Item = &'a [Vec3]>) -> SupportMap {
-        let mut cells: HashMap<(i32, i32), f32> = HashMap::new();
-        for points in objects {
-            let seen = || points.iter().filter(|p| p.is_finite() && p.z > 0.0);
-            let Some(top) = seen().map(|p| p.z).reduce(f32::max) else {
-                continue;
-            };
-            for p in seen() {
-                let cell = cells.entry(cell_of(p.x, p.y)).or_insert(0.0);
-                *cell = cell.max(top);
-            }
-        }
-        SupportMap {
-            cells,
-            columns: Vec::new(),
-        }
+        SupportMap::build(objects, false)
     }
 
     /// [`SupportMap::from_objects`], and each object also stands at its seen top over every
@@ -75,20 +61,26 @@ impl SupportMap {
     /// above-columns`): a basket whose floor the camera did not see holds what rests on it at
     /// its rim, where the cells alone would put it on the table inside. The same rule as
     /// `resting_z(..., columns=True)` in `training/sport_train/support.py`.
-    pub fn from_columns<'a>(objects: impl IntoIterator<Item = &'a [Vec3]> + Clone) -> SupportMap {
-        let mut map = SupportMap::from_objects(objects.clone());
+    pub fn from_columns<'a>(objects: impl IntoIterator<Item = &'a [Vec3]>) -> SupportMap {
+        SupportMap::build(objects, true)
+    }
+
+    fn build<'a>(objects: impl IntoIterator<Item = &'a [Vec3]>, columns: bool) -> SupportMap {
+        let mut map = SupportMap::default();
         for points in objects {
-            let seen: Vec<Vec3> = points
-                .iter()
-                .filter(|p| p.is_finite() && p.z > 0.0)
-                .copied()
-                .collect();
-            let Some(top) = seen.iter().map(|p| p.z).reduce(f32::max) else {
+            let seen = || points.iter().filter(|p| p.is_finite() && p.z > 0.0);
+            let Some(top) = seen().map(|p| p.z).reduce(f32::max) else {
                 continue;
             };
-            let hull = convex_hull_2d(seen.iter().map(|p| p.truncate()).collect());
-            if hull.len() >= 3 {
-                map.columns.push((hull, top));
+            for p in seen() {
+                let cell = map.cells.entry(cell_of(p.x, p.y)).or_insert(0.0);
+                *cell = cell.max(top);
+            }
+            if columns {
+                let hull = convex_hull_2d(seen().map(|p| p.truncate()).collect());
+                if hull.len() >= 3 {
+                    map.columns.push((hull, top));
+                }
             }
         }
         map

@@ -8,7 +8,7 @@ use crate::cloud::ObjectCloud;
 use crate::geometry::Pose3;
 use crate::language::GroundedCommand;
 use crate::model::ddpm::{self, DenoiseObserver, NoiseSource, PoseVec};
-use crate::model::sport::{SceneInputs, ScenePredictor, SportModel};
+use crate::model::sport::{Encoded, SceneInputs, ScenePredictor, SportModel};
 use crate::model::text::TextEncoder;
 use crate::model::ModelError;
 use crate::physics::{collision_shape, BodySpec, Obstacles, RealismThresholds};
@@ -329,7 +329,16 @@ impl DiffusionSampler {
         observer: &mut dyn DenoiseObserver,
         guide: Option<&PhysicsGuide>,
     ) -> Result<Vec<PoseVec>, ModelError> {
-        self.denoise(inputs, noise, observer, guide, self.seed)
+        let encoded = self.encode(inputs)?;
+        self.denoise(inputs, &encoded, noise, observer, guide, self.seed)
+    }
+
+    /// The scene encoder's output (once per placement, whatever the batches), timed.
+    fn encode(&mut self, inputs: &SceneInputs) -> Result<Encoded, ModelError> {
+        let t0 = std::time::Instant::now();
+        let encoded = self.model.encode(inputs)?;
+        self.last_timings.scene_encoder_secs = t0.elapsed().as_secs_f64();
+        Ok(encoded)
     }
 
     /// Batch `batch` of a placement's samples: the noise continues `rng`; a served sampler
@@ -337,6 +346,7 @@ impl DiffusionSampler {
     fn draw(
         &mut self,
         inputs: &SceneInputs,
+        encoded: &Encoded,
         rng: &mut rand_chacha::ChaCha8Rng,
         observer: &mut dyn DenoiseObserver,
         guide: &PhysicsGuide,
@@ -345,6 +355,7 @@ impl DiffusionSampler {
         let served_seed = self.seed ^ (batch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
         self.denoise(
             inputs,
+            encoded,
             &mut ddpm::RngNoise(rng),
             observer,
             Some(guide),
@@ -355,21 +366,19 @@ impl DiffusionSampler {
     fn denoise(
         &mut self,
         inputs: &SceneInputs,
+        encoded: &Encoded,
         noise: &mut dyn NoiseSource,
         observer: &mut dyn DenoiseObserver,
         guide: Option<&PhysicsGuide>,
         served_seed: u64,
     ) -> Result<Vec<PoseVec>, ModelError> {
-        let t0 = std::time::Instant::now();
-        let encoded = self.model.encode(inputs)?;
-        self.last_timings.scene_encoder_secs = t0.elapsed().as_secs_f64();
         self.last_scores.clear();
         if self.model.is_served_sampler() {
             // Whole samples from the server: no steps to report or guide.
             let t0 = std::time::Instant::now();
             let (poses, scores) =
                 self.model
-                    .sample_served(inputs, &encoded, self.options.samples, served_seed)?;
+                    .sample_served(inputs, encoded, self.options.samples, served_seed)?;
             self.last_scores = scores;
             self.last_timings.denoise_secs = t0.elapsed().as_secs_f64();
             return Ok(poses);
@@ -382,7 +391,7 @@ impl DiffusionSampler {
             inner: ScenePredictor {
                 model: &mut self.model,
                 inputs,
-                encoded: &encoded,
+                encoded: encoded,
             },
             schedule: &schedule,
             meta: &meta,
@@ -637,7 +646,7 @@ impl GoalSampler for DiffusionSampler {
         // Per drawn candidate: realistic on the observed scene (verified selections only).
         let mut realistic: Vec<bool> = Vec::new();
         let mut scores: Vec<f32> = Vec::new();
-        let (mut encode_secs, mut denoise_secs, mut select_secs) = (0.0, 0.0, 0.0);
+        let (mut denoise_secs, mut select_secs) = (0.0, 0.0);
         let passes = |d: &Drawn, realistic: bool, need_relation: bool, need_clear: bool| {
             realistic
                 && (!need_relation || d.verdict.holds)
@@ -650,6 +659,7 @@ impl GoalSampler for DiffusionSampler {
         // costs more than it gains, -29 / +11: the shadows overlap the free space too; at
         // twice the scale the redrawn samples leave the region, -9 / +4).
         let mut redraw_guide = None;
+        let encoded = self.encode(&inputs)?;
         for batch in 0..batches {
             if batch == 1 {
                 redraw_guide = Some(PhysicsGuide {
@@ -663,9 +673,9 @@ impl GoalSampler for DiffusionSampler {
             // Only the first batch's denoising steps are recorded (a redrawn batch would
             // overwrite them on the same timeline); every batch's candidates are.
             let finals = if let Some(redraw_guide) = &redraw_guide {
-                self.draw(&inputs, &mut rng, &mut (), redraw_guide, batch)?
+                self.draw(&inputs, &encoded, &mut rng, &mut (), redraw_guide, batch)?
             } else if !observer.wants_denoise_steps() {
-                self.draw(&inputs, &mut rng, &mut (), &guide, batch)?
+                self.draw(&inputs, &encoded, &mut rng, &mut (), &guide, batch)?
             } else {
                 let mut reporter = StepReporter {
                     meta: &meta,
@@ -676,9 +686,8 @@ impl GoalSampler for DiffusionSampler {
                     guide: Some(&guide),
                     observer,
                 };
-                self.draw(&inputs, &mut rng, &mut reporter, &guide, batch)?
+                self.draw(&inputs, &encoded, &mut rng, &mut reporter, &guide, batch)?
             };
-            encode_secs += self.last_timings.scene_encoder_secs;
             denoise_secs += self.last_timings.denoise_secs;
             scores.extend(self.last_scores.iter().copied());
             let t_select = std::time::Instant::now();
@@ -764,7 +773,6 @@ impl GoalSampler for DiffusionSampler {
             });
         }
         self.last_scores = scores;
-        self.last_timings.scene_encoder_secs = encode_secs;
         self.last_timings.denoise_secs = denoise_secs;
         self.last_timings.select_secs = select_secs;
         let candidates_tried = drawn.len();
@@ -815,17 +823,28 @@ fn shadowed_obstacles(
     movable: &crate::scene::SceneObject,
 ) -> Result<Obstacles, SamplerError> {
     let camera_world = scene.camera.world_from_camera.translation.into();
+    neighbour_obstacles(scene, movable, |o| {
+        crate::cloud::observed::shadowed_column_in_frame(
+            &o.mesh,
+            &o.world_from_object,
+            camera_world,
+        )
+    })
+}
+
+/// The table and every object but `movable` as fixed obstacles, each of the shape `shape_of`
+/// gives it (its own shape where that gives none).
+fn neighbour_obstacles(
+    scene: &Scene,
+    movable: &crate::scene::SceneObject,
+    shape_of: impl Fn(&crate::scene::SceneObject) -> Option<crate::assets::Shape>,
+) -> Result<Obstacles, SamplerError> {
     let shapes: Vec<(u16, crate::assets::Shape, Pose3)> = scene
         .objects
         .iter()
         .filter(|o| o.id != movable.id)
         .map(|o| {
-            let shape = crate::cloud::observed::shadowed_column_in_frame(
-                &o.mesh,
-                &o.world_from_object,
-                camera_world,
-            )
-            .unwrap_or_else(|| o.shape.clone());
+            let shape = shape_of(o).unwrap_or_else(|| o.shape.clone());
             (o.id, shape, o.world_from_object)
         })
         .collect();
@@ -844,31 +863,14 @@ fn shadowed_obstacles(
 impl Columns {
     fn new(scene: &Scene, movable: &crate::scene::SceneObject) -> Result<Columns, SamplerError> {
         use crate::cloud::observed::column_in_frame;
-        let column = |o: &crate::scene::SceneObject| {
-            column_in_frame(&o.mesh, &o.world_from_object).unwrap_or_else(|| o.shape.clone())
-        };
-        let others: Vec<(u16, crate::assets::Shape, Pose3)> = scene
-            .objects
-            .iter()
-            .filter(|o| o.id != movable.id)
-            .map(|o| (o.id, column(o), o.world_from_object))
-            .collect();
-        let bodies: Vec<BodySpec> = others
-            .iter()
-            .map(|(id, shape, pose)| BodySpec {
-                id: *id,
-                shape,
-                world_from_object: *pose,
-                fixed: true,
-            })
-            .collect();
-        let own = column(movable);
+        let column = |o: &crate::scene::SceneObject| column_in_frame(&o.mesh, &o.world_from_object);
+        let own = column(movable).unwrap_or_else(|| movable.shape.clone());
         let movable_probes = match own.to_mesh() {
             Ok(mesh) => crate::cloud::hidden::probe_points(&mesh),
             Err(_) => crate::cloud::hidden::probe_points(&movable.mesh),
         };
         Ok(Columns {
-            obstacles: Obstacles::new(&scene.table, &bodies)?,
+            obstacles: neighbour_obstacles(scene, movable, column)?,
             movable_shape: collision_shape(movable.id, &own)?,
             movable_probes,
         })
