@@ -165,6 +165,43 @@ pub fn collision_shape(id: u16, shape: &Shape) -> Result<SharedShape, PhysicsErr
     })
 }
 
+/// A face whose normal's z is at least this (within 60° of up) can carry an object.
+const UPWARD_FACE_MIN_NORMAL_Z: f32 = 0.5;
+
+/// Zero-mass triangles over each upward face of more than four vertices of `shape` (a convex hull: an
+/// observed or captured object), the fan about the face's middle, to attach to the same body as
+/// extra colliders. Why: parry's contact manifold for a polyhedron face keeps only the face's
+/// first four vertices (a sliver of a 25-gon's rim), so an object put on an observed plate's
+/// flat top touched a sliver and toppled; a triangle is a whole face to the contact solver.
+/// Separate colliders, not one compound: in a compound the same triangles made a plate rock
+/// on the table they never touch. Triangles have no volume (zero mass in 3D) and lie on the hull,
+/// so mass, penetration and the drawn shape stay the hull's. Empty for every other shape.
+pub(crate) fn whole_face_triangles(shape: &SharedShape) -> Vec<SharedShape> {
+    let Some(poly) = shape.as_convex_polyhedron() else {
+        return Vec::new();
+    };
+    let (points, around) = (poly.points(), poly.vertices_adj_to_face());
+    let mut triangles = Vec::new();
+    for face in poly.faces() {
+        let n = face.num_vertices_or_edges as usize;
+        let first = face.first_vertex_or_edge as usize;
+        let Some(ring) = around.get(first..first + n) else {
+            continue;
+        };
+        // Only faces things rest on: sides and bases touch by edges and corners, and every
+        // triangle is a collider the settle pays for (all faces: 5x slower evaluation).
+        if n <= 4 || face.normal.z < UPWARD_FACE_MIN_NORMAL_Z {
+            continue;
+        }
+        let ring: Vec<Vec3> = ring.iter().map(|&v| points[v as usize]).collect();
+        let middle = ring.iter().copied().sum::<Vec3>() / n as f32;
+        for i in 0..n {
+            triangles.push(SharedShape::triangle(middle, ring[i], ring[(i + 1) % n]));
+        }
+    }
+    triangles
+}
+
 /// The triangles of [`collision_shape`] (object frame): what the settle really collides, for
 /// drawing it beside the object's own mesh (a wrong collision shape is why a placement that
 /// looks fine fails the realism check).
@@ -237,6 +274,7 @@ impl World {
             } else {
                 RigidBodyBuilder::dynamic()
             };
+            let triangles = whole_face_triangles(&shape);
             let (h, _) = physics.insert(
                 builder.pose(*p),
                 ColliderBuilder::new(shape)
@@ -244,6 +282,15 @@ impl World {
                     .friction(FRICTION)
                     .restitution(0.0),
             );
+            for t in triangles {
+                physics.insert_collider(
+                    ColliderBuilder::new(t)
+                        .density(0.0)
+                        .friction(FRICTION)
+                        .restitution(0.0),
+                    Some(h),
+                );
+            }
             handles.push((b.id, h));
         }
         Ok(World {
@@ -380,6 +427,57 @@ mod tests {
         assert!(out.at_rest && out.fell_off.is_empty());
         assert_eq!(out.final_states[0].pose, slab_pose);
         assert!((out.final_states[1].pose.translation.z - 0.22).abs() < 0.005);
+    }
+
+    /// A prism of `sides` sides seen as a cloud and made an observed hull the way the observed
+    /// scene makes one (a [`Shape::Mesh`] resting on a four-cornered base).
+    fn observed_prism(radius_m: f32, height_m: f32, sides: usize) -> Shape {
+        let points: Vec<Vec3> = (0..sides)
+            .flat_map(|i| {
+                let a = i as f32 * std::f32::consts::TAU / sides as f32;
+                let (x, y) = (radius_m * a.cos(), radius_m * a.sin());
+                [Vec3::new(x, y, 0.002), Vec3::new(x, y, height_m)]
+            })
+            .collect();
+        crate::cloud::observed::hull_from_cloud(&Pose3::IDENTITY, &points, true).unwrap()
+    }
+
+    /// Regression: on the demo scene every "can on the plate" sample toppled in the rapier check
+    /// on the observed scene though the real objects held it: the plate's hull had a 29-sided
+    /// top, of which parry's contact manifold kept four neighbouring vertices (a sliver of the
+    /// rim), so the can stood on a sliver and fell.
+    #[test]
+    fn an_object_on_a_many_sided_observed_hull_rests_on_the_whole_face() {
+        let plate = observed_prism(0.105, 0.0156, 30);
+        let can = observed_prism(0.035, 0.114, 30);
+        let plate_pose = Pose3::from_translation(Vec3::new(0.09, 0.16, 0.0));
+        let can_start = crate::geometry::yaw_pose(Vec3::new(0.079, 0.163, 0.0166), 0.3);
+        let bodies = [
+            BodySpec::dynamic(1, &plate, plate_pose),
+            BodySpec::dynamic(2, &can, can_start),
+        ];
+        let out = World::new(&table(), &bodies)
+            .unwrap()
+            .settle(&SettleConfig::default(), &mut ());
+        assert!(out.at_rest, "still moving after {} s", out.duration_secs);
+        let plate_end = out.final_pose(1).unwrap();
+        let plate_moved_m = (plate_end.translation - plate_pose.translation).length();
+        assert!(plate_moved_m < 0.001, "the plate moved {plate_moved_m} m");
+        let can_end = out.final_pose(2).unwrap();
+        let tilt = can_end.rotation.angle_between(can_start.rotation);
+        assert!(tilt < 0.02, "the can tilted {tilt} rad");
+        assert!((can_end.translation - can_start.translation).length() < 0.005);
+        // The top is a 30-gon: laid out as 30 triangles (not the sides, nor the four-cornered
+        // base); nothing for true shapes.
+        assert_eq!(
+            whole_face_triangles(&collision_shape(1, &plate).unwrap()).len(),
+            30
+        );
+        let cylinder = Shape::Cylinder {
+            radius_m: 0.035,
+            height_m: 0.114,
+        };
+        assert!(whole_face_triangles(&collision_shape(3, &cylinder).unwrap()).is_empty());
     }
 
     /// Regression: round objects settled from a 5 mm drop rocked at ~3 rad/s for seconds (and
