@@ -184,15 +184,15 @@ pub(crate) fn whole_face_triangles(shape: &SharedShape) -> Vec<SharedShape> {
     let mut triangles = Vec::new();
     for face in poly.faces() {
         let n = face.num_vertices_or_edges as usize;
-        let first = face.first_vertex_or_edge as usize;
-        let Some(ring) = around.get(first..first + n) else {
-            continue;
-        };
         // Only faces things rest on: sides and bases touch by edges and corners, and every
         // triangle is a collider the settle pays for (all faces: 5x slower evaluation).
         if n <= 4 || face.normal.z < UPWARD_FACE_MIN_NORMAL_Z {
             continue;
         }
+        let first = face.first_vertex_or_edge as usize;
+        let Some(ring) = around.get(first..first + n) else {
+            continue;
+        };
         let ring: Vec<Vec3> = ring.iter().map(|&v| points[v as usize]).collect();
         let middle = ring.iter().copied().sum::<Vec3>() / n as f32;
         for i in 0..n {

@@ -391,7 +391,7 @@ impl DiffusionSampler {
             inner: ScenePredictor {
                 model: &mut self.model,
                 inputs,
-                encoded: encoded,
+                encoded,
             },
             schedule: &schedule,
             meta: &meta,
