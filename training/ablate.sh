@@ -47,6 +47,9 @@ flags() {
     # The paper's own ablation rows, on today's recipe:
     free-references) echo "--free-references" ;;                    # "Poses-train": references noised too
     train-text-encoder) echo "--train-text-encoder" ;;              # "BERT-train": the text encoder fine-tuned
+    # Only the encoder's top K layers fine-tuned, over cached states of the frozen lower ones
+    # (a step costs K of the six layers: BERT-train at about the frozen recipe's speed).
+    text-top-[1-6]) echo "--train-text-layers ${1#text-top-}" ;;
     fraction-50) echo "--fraction 0.5" ;;
     fraction-25) echo "--fraction 0.25" ;;
     fraction-10) echo "--fraction 0.1" ;;

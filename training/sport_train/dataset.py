@@ -70,7 +70,7 @@ class PlacementData:
     """All instances of a dataset folder, ready to batch."""
 
     def __init__(self, folder, points=128, encoder_factory=None, fraction=1.0, progress=True, tokens=False,
-                 frame="world", height="absolute", paraphrases=0):
+                 frame="world", height="absolute", paraphrases=0, text_below_layer=None):
         """`tokens`: keep token ids instead of cached frozen states (trainable text encoder).
         `frame`: "world" (the table frame of the shards) or "canonical" (`frame.py`): poses and
         camera moved into the reference-centred, view-aligned frame; clouds do not change.
@@ -78,7 +78,10 @@ class PlacementData:
         z becomes its height above where it would rest on the other objects' seen clouds (for
         "above-columns", over each object's whole convex footprint).
         `paraphrases`: K rewordings of each instruction besides its own (`paraphrase.py`), one of
-        the K + 1 drawn per instance and batch when `batch` is given an rng (training only)."""
+        the K + 1 drawn per instance and batch when `batch` is given an rng (training only).
+        `text_below_layer` L: cache the fp32 pretrained encoder's states entering layer L
+        (`bert.LowerStates`) instead of the int8 graph's last states, for a run that trains the
+        layers from L up (`--train-text-layers`)."""
         tensors, instances = load_dataset(folder)
         n = len(instances)
         # The text cache holds every instruction of the folder, so a fraction run reads the full
@@ -130,14 +133,20 @@ class PlacementData:
                 self.token_ids[i, : len(e.ids)] = e.ids
             self.hidden = self.token_ids  # one row per distinct instruction, as with the cache
         else:
-            if encoder_factory is None:
+            name = CACHE_NAME
+            if text_below_layer is not None:
+                from .bert import LowerStates
+
+                encoder_factory = lambda: LowerStates(text_below_layer)
+                name = f"text-cache-minilm-fp32-below-layer-{text_below_layer}.npz"
+            elif encoder_factory is None:
                 from .text import TextEncoder
 
                 encoder_factory = TextEncoder
             # Its own cache file: a run with rewordings never evicts the plain one.
             unique, self.hidden, self.lengths = text_cache(
                 folder, folder_sentences + [x for c in choices[1:] for x in c], encoder_factory, progress=progress,
-                name=CACHE_NAME if paraphrases == 0 else CACHE_NAME.replace(".npz", f"-paraphrases-{paraphrases}.npz"))
+                name=name if paraphrases == 0 else name.replace(".npz", f"-paraphrases-{paraphrases}.npz"))
         index = {s: i for i, s in enumerate(unique)}
         # Column 0 the instruction itself, then its rewordings.
         self.text_choices = np.asarray([[index[s] for s in c] for c in choices], dtype=np.int64).T

@@ -12,8 +12,10 @@ gradients averaged across ranks, each rank draws its own batches).
 
 Ablations (the paper's Table 1 rows): `--free-references` noises the reference poses too,
 `--fraction F` trains on the first F of the data, `--train-text-encoder` fine-tunes a PyTorch
-copy of the text encoder (fp32 MiniLM, `bert.py`) instead of reading frozen cached states; its
-export then carries its own `text_encoder.onnx`, which the Rust sampler uses.
+copy of the text encoder (fp32 MiniLM, `bert.py`) instead of reading frozen cached states, and
+`--train-text-layers K` only its top K layers, reading the frozen lower layers' states from a
+cache (so a step costs K layers, not six); either export then carries its own
+`text_encoder.onnx` (the whole encoder), which the Rust sampler uses.
 """
 import argparse
 import json
@@ -52,6 +54,9 @@ def parse_args(argv=None):
     p.add_argument("--free-references", action="store_true", help="ablation: noise reference poses too")
     p.add_argument("--fraction", type=float, default=1.0, help="ablation: fraction of the data used")
     p.add_argument("--train-text-encoder", action="store_true", help="ablation: fine-tune the text encoder")
+    p.add_argument("--train-text-layers", type=int, default=None,
+                   help="fine-tune only the text encoder's top K of its 6 layers over cached states of the frozen "
+                        "lower ones (6: the whole encoder but its embeddings)")
     # Levers for learning more per CPU hour (model card: ablation table). The defaults are the
     # committed recipe; --paper-faithful restores the paper's (world frame, epsilon, no EMA,
     # no auxiliary loss).
@@ -90,7 +95,20 @@ def parse_args(argv=None):
         p.error("--physics-loss reads the movable z as absolute: add --height absolute")
     if not 0.0 <= args.ema_decay < 1.0:
         p.error(f"--ema-decay {args.ema_decay}: expected a number in [0, 1)")
+    if args.train_text_layers is not None:
+        if args.train_text_encoder:
+            p.error("--train-text-layers K trains the top K layers; --train-text-encoder all of it: give one")
+        if not 1 <= args.train_text_layers <= TEXT_LAYERS:
+            p.error(f"--train-text-layers {args.train_text_layers}: expected 1 to {TEXT_LAYERS}")
     return args
+
+
+TEXT_LAYERS = 6  # all-MiniLM-L6-v2
+
+
+def first_trained_text_layer(args):
+    """The text encoder's first trained layer when only its top layers learn, else None."""
+    return None if args.train_text_layers is None else TEXT_LAYERS - args.train_text_layers
 
 
 def atomic_save(obj, path):
@@ -99,12 +117,17 @@ def atomic_save(obj, path):
     os.replace(tmp, path)
 
 
-def with_text(batch, text_encoder):
-    """Fills `text_hidden` from token ids when the text encoder is trained."""
+def with_text(batch, text_encoder, first_trained=None):
+    """Fills `text_hidden` from token ids when the text encoder is trained, or runs its trained
+    top layers (from `first_trained`) on the cached states of the frozen lower ones."""
     if text_encoder is not None:
-        ids = batch.pop("text_ids")
         mask = batch["text_mask"]
-        batch["text_hidden"] = text_encoder(ids, mask.to(torch.int64), torch.zeros_like(ids)) * mask[..., None]
+        if first_trained is None:
+            ids = batch.pop("text_ids")
+            hidden = text_encoder(ids, mask.to(torch.int64), torch.zeros_like(ids))
+        else:
+            hidden = text_encoder.upper(batch["text_hidden"], mask, first_trained)
+        batch["text_hidden"] = hidden * mask[..., None]
     return batch
 
 
@@ -154,7 +177,8 @@ def validation_loss(model, data, val_idx, args, device, batches=8, text_encoder=
         idx = val_idx[b * args.batch : (b + 1) * args.batch]
         if len(idx) == 0:
             break
-        loss = diffusion_loss(model, with_text(data.batch(idx, device), text_encoder), args.draws, generator=g,
+        loss = diffusion_loss(model, with_text(data.batch(idx, device), text_encoder, first_trained_text_layer(args)),
+                              args.draws, generator=g,
                               free_references=args.free_references)
         total += float(loss)
         count += 1
@@ -175,7 +199,8 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     data = PlacementData(args.data, points=args.points, fraction=args.fraction,
                          progress=rank == 0 and not args.no_progress, tokens=args.train_text_encoder,
-                         frame=args.frame, height=args.height, paraphrases=args.paraphrases)
+                         frame=args.frame, height=args.height, paraphrases=args.paraphrases,
+                         text_below_layer=first_trained_text_layer(args))
     train_idx, val_idx = split_indices(data.n, args.val_fraction, seed=args.seed)
 
     cfg = ModelConfig(d_model=args.d_model, shape_dim=args.d_model // 2, layers=args.layers,
@@ -188,11 +213,14 @@ def main(argv=None):
     relation_head = torch.nn.Linear(cfg.d_model, RELATION_COUNT).to(device) if args.relation_loss > 0 else None
     if relation_head is not None:
         params += list(relation_head.parameters())
-    if args.train_text_encoder:
+    if args.train_text_encoder or args.train_text_layers is not None:
         from .bert import MiniLM
 
         text_encoder = MiniLM.pretrained().to(device)
-        params += list(text_encoder.parameters())
+        if args.train_text_layers is None:
+            params += list(text_encoder.parameters())
+        else:  # the frozen lower layers are in the cache; Adam holds only the trained ones
+            params += text_encoder.freeze_below(first_trained_text_layer(args))
     opt = torch.optim.Adam(params, lr=args.lr)
     ema = Ema(model, args.ema_decay) if args.ema_decay > 0 else None
     step = 0
@@ -269,7 +297,8 @@ def main(argv=None):
         if args.minutes is not None and out_of_time(time.time() - started > args.minutes * 60, world, device):
             break
         idx = rng.choice(train_idx, size=min(args.batch, len(train_idx)), replace=False)
-        batch = with_text(data.batch(idx, device, rng=rng if args.paraphrases else None), text_encoder)
+        batch = with_text(data.batch(idx, device, rng=rng if args.paraphrases else None), text_encoder,
+                          first_trained_text_layer(args))
         parts = {}
         loss = diffusion_loss(model, batch, args.draws, free_references=args.free_references,
                               relation_head=relation_head, relation_weight=args.relation_loss, parts=parts,

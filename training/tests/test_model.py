@@ -306,6 +306,41 @@ def test_bert_train_stage_two_goes_on_from_the_fine_tuned_text_encoder(tmp_path)
     assert torch.equal(stage2[k], tuned[k])
 
 
+def test_training_the_top_text_layers_reads_the_lower_layers_from_the_cache_and_keeps_them(tmp_path):
+    """`--train-text-layers 2`: the cached states entering layer 4 are what the frozen layers
+    give (so the split run computes the same text states as the whole encoder), the lower layers
+    and embeddings stay pretrained, the top two learn, and the export ships the whole encoder."""
+    from sport_train.bert import LowerStates, MiniLM
+    from sport_train.export import load_checkpoint
+
+    m = MiniLM.pretrained().eval()
+    lower = LowerStates(4)
+    states, mask = lower.encode(["put the red mug on the plate", "place the can left of the bowl please"])
+    ids = torch.zeros(mask.shape, dtype=torch.int64)
+    for i, e in enumerate(lower.tokenizer.encode_batch(["put the red mug on the plate",
+                                                        "place the can left of the bowl please"])):
+        ids[i, : len(e.ids)] = torch.tensor(e.ids)
+    tmask = torch.from_numpy(mask).to(torch.int64)
+    with torch.no_grad():
+        whole = m(ids, tmask, torch.zeros_like(ids)) * tmask[..., None]
+        split = m.upper(torch.from_numpy(states), torch.from_numpy(mask), 4) * tmask[..., None]
+    assert float((whole - split).abs().max()) < 1e-4
+    out = tmp_path / "run"
+    args = ["--data", str(SAMPLE), "--out", str(out), "--batch", "4", "--draws", "2", "--d-model", "32",
+            "--layers", "1", "--val-fraction", "0.25", "--val-every", "100", "--no-progress", "--points", "16",
+            "--train-text-layers", "2", "--threads", "1", "--steps", "2", "--lr", "1e-2"]
+    assert train_main(args) == 2
+    model, ckpt = load_checkpoint(out / "checkpoint.pt")
+    tuned, pretrained = ckpt["text_encoder"], m.state_dict()
+    changed = {k.split(".")[0] + ("." + k.split(".")[1] if k.startswith("layers.") else "")
+               for k in tuned if not torch.equal(tuned[k], pretrained[k])}
+    assert changed == {"layers.4", "layers.5"}, changed
+    export(model, ckpt, tmp_path / "model", check=False)
+    assert (tmp_path / "model" / "text_encoder.onnx").exists()
+    with pytest.raises(SystemExit):  # one of the two text-training flags, never both
+        train_main(args + ["--train-text-encoder"])
+
+
 def test_decode_height_travels_in_the_metadata_and_model_pt_and_refuses_absolute_models(tmp_path):
     """`export --decode-height above-columns`: the graphs say `sport.height = above-columns`,
     `sport.config` keeps the trained target, and model.pt carries it on (a re-export and
