@@ -11,8 +11,11 @@
 # weights for 750 steps at 1e-4 with the movable z as its height above the seen support
 # (`--height above-support`, support.py), the lever that lifted "on top of" from 27% to 78% on
 # the dev seed. (The same recipe from scratch for 5,000 steps was measured and is worse: model
-# card, "Fine-tuning probes".) The committed stage 1 was trained on the 2026-12-14 generator's
-# data, which today's generator no longer makes; this script trains both stages on today's.
+# card, "Fine-tuning probes".) Since 2026-12-22 both stages also fine-tune the text encoder's
+# top two layers (`--train-text-layers 2`, over cached states of the frozen lower four): held-out
+# wording read as written went from 70.6 to 81.3% on the dev seed, training wording equal; the
+# export ships that encoder as text_encoder.onnx (int8). About 50 minutes on the 2 cores
+# (2026-12-22: data 1.5 min, text cache 2.5 min, stage 1 34 min, stage 2 13 min).
 #
 #   bash training/reproduce.sh                 # CPU, 2 threads (what made the committed model)
 #   THREADS=16 bash training/reproduce.sh      # more cores
@@ -28,7 +31,7 @@ OUT=${OUT:-models/sport-minilm}
 bash .ci/setup
 cargo run --release -- gen --split train --instances 40000 --out "$DATA"
 train() { (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --batch 64 --draws 8 \
-  --threads "$THREADS" "$@"); }
+  --threads "$THREADS" --train-text-layers 2 "$@"); }
 train --out "../$STAGE1" --height absolute --steps 1750 --lr 3e-4
 train --out "../$STAGE1" --height absolute --steps 2000 --lr 1e-4
 [ -s "$STAGE1/model/model.pt" ] || (cd training && ../.venv/bin/python -m sport_train.export \

@@ -558,6 +558,12 @@ impl SportModel {
                         Array::F32(inputs.text.hidden.clone()),
                     ),
                     ("text_mask", vec![1, l], Array::F32(mask)),
+                    // For a server whose model fine-tuned its own text encoder; others ignore it.
+                    (
+                        "input_ids",
+                        vec![1, l],
+                        Array::I64(inputs.text.token_ids.clone()),
+                    ),
                     (
                         "clouds",
                         vec![1, o, p, 3],

@@ -19,6 +19,9 @@ pub struct TextStates {
     /// `tokens × TEXT_DIM`, row-major.
     pub hidden: Vec<f32>,
     pub tokens: usize,
+    /// The tokenizer's ids (with `[CLS]` and `[SEP]`): a served model that fine-tuned its own
+    /// text encoder computes its states from these (docs/model-server.md).
+    pub token_ids: Vec<i64>,
 }
 
 pub struct TextEncoder {
@@ -172,6 +175,7 @@ impl TextEncoder {
         Ok(TextStates {
             hidden: data.to_vec(),
             tokens: n,
+            token_ids: ids,
         })
     }
 }

@@ -56,7 +56,9 @@ def main(inp, outp):
     noise_steps[:, 0, slot] = torch.tensor(np.asarray(d["noise_steps"], dtype=np.float32))
     traj = sample(model, inputs, noise_init, noise_steps)[:, 0, slot].numpy()
     traj = transform_poses(traj[None], rot, origin, inverse=True)[0]
-    py_hidden, _ = TextEncoder().encode([d["command"]])
+    # The folder's own text encoder when it has one, as the Rust sampler chooses.
+    own = Path(d["model_dir"]) / "text_encoder.onnx"
+    py_hidden, _ = TextEncoder(onnx=own if own.exists() else None).encode([d["command"]])
     out = {
         "trajectory": traj.astype(float).tolist(),
         "text_hidden_max_abs_diff": float(np.abs(py_hidden[0] - np.asarray(d["text_hidden"])).max())

@@ -78,6 +78,25 @@ class MiniLM(nn.Module):
         return trained
 
     @staticmethod
+    def pretrained_with(state):
+        """The pretrained encoder with `state`'s tensors in place of its own (a whole state
+        dict, or only the trained part `trained_part` keeps)."""
+        m = MiniLM.pretrained()
+        full = m.state_dict()
+        unknown = sorted(set(state) - set(full))
+        if unknown:
+            raise KeyError(f"text encoder weights {unknown[:3]} are not all-MiniLM-L6-v2's")
+        full.update(state)
+        m.load_state_dict(full)
+        return m
+
+    @staticmethod
+    def trained_part(state):
+        """The tensors of `state` that differ from the pretrained encoder's."""
+        pretrained = MiniLM.pretrained().state_dict()
+        return {k: v for k, v in state.items() if k not in pretrained or not torch.equal(v.cpu(), pretrained[k])}
+
+    @staticmethod
     def pretrained():
         from safetensors.torch import load_file
 

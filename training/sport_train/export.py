@@ -128,7 +128,7 @@ def _export(module, inputs, names_in, names_out, dynamic, path, meta):
     os.replace(tmp, path)
 
 
-def export(model, ckpt, out, extra_meta=None, check=True):
+def export(model, ckpt, out, extra_meta=None, check=True, text_encoder_precision="int8"):
     model.eval()  # no dropout or batch norm today, but export what inference runs
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -148,14 +148,21 @@ def export(model, ckpt, out, extra_meta=None, check=True):
                 DENOISER_INPUTS, DENOISER_OUTPUTS, den_dyn, out / "denoiser.onnx", meta)
     # The weights alone (no optimiser state), so PyTorch can rerun the committed model.
     atomic = out / "model.pt.tmp"
-    # A fine-tuned text encoder travels with the weights, so `--init-from` goes on from it.
+    # A fine-tuned text encoder travels with the weights, so `--init-from` goes on from it: only
+    # its tensors that differ from the pretrained ones (`MiniLM.pretrained_with` merges them
+    # back), so a model whose top layers alone learned stays small.
+    text = None
+    if "text_encoder" in ckpt:
+        from .bert import MiniLM
+
+        text = MiniLM.trained_part(ckpt["text_encoder"])
     torch.save({"config": cfg.to_dict(), "model": model.state_dict(), "step": ckpt.get("step", 0),
                 "args": ckpt.get("args", {}),
                 **({"decode_height": ckpt["decode_height"]} if ckpt.get("decode_height") else {}),
-                **({"text_encoder": ckpt["text_encoder"]} if "text_encoder" in ckpt else {})}, atomic)
+                **({"text_encoder": text} if text is not None else {})}, atomic)
     os.replace(atomic, out / "model.pt")
-    if "text_encoder" in ckpt:  # the trainable-text-encoder ablation ships its own encoder
-        export_text_encoder(ckpt["text_encoder"], out / "text_encoder.onnx", meta)
+    if text is not None:  # a model that fine-tuned its text encoder ships it
+        export_text_encoder(text, out / "text_encoder.onnx", meta, text_encoder_precision)
     else:
         stale = out / "text_encoder.onnx"
         if stale.exists():
@@ -165,21 +172,71 @@ def export(model, ckpt, out, extra_meta=None, check=True):
     return out
 
 
-def export_text_encoder(state, path, meta):
+TEXT_ENCODER_PRECISIONS = ("int8", "fp32")
+# Per-token cosine between the int8 graph's states and PyTorch's fp32 ones, worst token of a
+# few sentences. On the fine-tuned encoder of 2026-12-22: per-tensor int8 0.962, per-channel
+# 0.984, per-channel with the reduced range (7-bit weights) 0.993; the shipped frozen graph 0.999.
+INT8_MIN_COSINE = 0.98
+
+
+def export_text_encoder(state, path, meta, precision="int8"):
     """The fine-tuned MiniLM with the int8 graph's ports (input_ids, attention_mask,
-    token_type_ids -> last_hidden_state), so the Rust text encoder runs either."""
+    token_type_ids -> last_hidden_state), so the Rust text encoder runs either. `int8`: weights
+    dynamically quantized, as the frozen encoder the recipe trains against is (a quarter of
+    the size; on the dev seed no worse than fp32, model card); checked against fp32 PyTorch."""
     from .bert import MiniLM
 
-    m = MiniLM.pretrained()
-    m.load_state_dict(state)
+    if precision not in TEXT_ENCODER_PRECISIONS:
+        raise ValueError(f"text encoder precision {precision!r}: expected one of {TEXT_ENCODER_PRECISIONS}")
+    m = MiniLM.pretrained_with(state)
     m.eval()
     ids = torch.tensor([[101, 2404, 1996, 2417, 102]])
     B, L = torch.export.Dim("batch"), torch.export.Dim("tokens")
     dyn = ({0: B, 1: L}, {0: B, 1: L}, {0: B, 1: L})
-    meta = dict(meta, **{"sport.text_encoder": "fine-tuned all-MiniLM-L6-v2 (fp32, this folder)"})
+    meta = dict(meta, **{"sport.text_encoder": f"fine-tuned all-MiniLM-L6-v2 ({precision}, this folder)"})
+    path = Path(path)
+    fp32 = path.with_name(path.name + ".fp32")
     with torch.no_grad():
         _export(m, [ids, torch.ones_like(ids), torch.zeros_like(ids)], ["input_ids", "attention_mask", "token_type_ids"],
-                ["last_hidden_state"], dyn, path, meta)
+                ["last_hidden_state"], dyn, fp32 if precision == "int8" else path, meta)
+    if precision == "fp32":
+        return
+    import onnx
+    import onnxruntime as ort
+    from onnxruntime.quantization import QuantType, quantize_dynamic
+
+    tmp = path.with_name(path.name + ".tmp")
+    quantize_dynamic(str(fp32), str(tmp), weight_type=QuantType.QInt8, per_channel=True, reduce_range=True)
+    fp32.unlink()
+    q = onnx.load(str(tmp))
+    have = {p.key for p in q.metadata_props}
+    for k, v in meta.items():  # keep the metadata whether or not the quantizer copied it
+        if k not in have:
+            entry = q.metadata_props.add()
+            entry.key, entry.value = k, v
+    onnx.save(q, str(tmp))
+    from .text import load_tokenizer
+
+    sentences = ["put the red mug on the plate", "place the ketchup atop the box near the bowl",
+                 "could you set the bottle between the can and the basket"]
+    encs = load_tokenizer().encode_batch(sentences)
+    n = max(len(e.ids) for e in encs)
+    tok = np.zeros((len(encs), n), dtype=np.int64)
+    mask = np.zeros_like(tok)
+    for i, e in enumerate(encs):
+        tok[i, : len(e.ids)], mask[i, : len(e.ids)] = e.ids, 1
+    (got,) = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"]).run(
+        ["last_hidden_state"], {"input_ids": tok, "attention_mask": mask, "token_type_ids": np.zeros_like(tok)})
+    with torch.no_grad():
+        ref = m(torch.from_numpy(tok), torch.from_numpy(mask), torch.zeros_like(torch.from_numpy(tok))).numpy()
+    real = mask.astype(bool)
+    a, b = got[real], ref[real]
+    cos = (a * b).sum(-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1) + 1e-12)
+    if float(cos.min()) < INT8_MIN_COSINE:
+        tmp.unlink()
+        raise AssertionError(f"int8 text encoder: worst token cosine {cos.min():.4f} against fp32 "
+                             f"(< {INT8_MIN_COSINE}); export with --text-encoder fp32")
+    os.replace(tmp, path)
 
 
 def check_parity(model, folder, shapes=((1, 5, 2, 24), (3, 11, 6, 128)), atol=2e-4):
@@ -223,6 +280,9 @@ def main(argv=None):
                    help="decode an above-support model's height with the columns rule (metadata sport.height; "
                         "support.py): the same targets wherever an object's inside was seen, its rim where not; "
                         "sport.config keeps the trained target")
+    p.add_argument("--text-encoder", choices=TEXT_ENCODER_PRECISIONS, default="int8",
+                   help="precision of a fine-tuned text encoder's text_encoder.onnx (int8: dynamically "
+                        "quantized weights, checked against fp32)")
     args = p.parse_args(argv)
     if args.guidance is not None and not args.guidance >= 0:
         p.error(f"--guidance {args.guidance}: expected a number >= 0")
@@ -233,7 +293,7 @@ def main(argv=None):
             p.error(f"--decode-height {args.decode_height}: {args.checkpoint} predicts the absolute height, "
                     "there is no support to decode on")
         ckpt["decode_height"] = args.decode_height  # the metadata, and model.pt for serve.py
-    export(model, ckpt, args.out, extra_meta=extra)
+    export(model, ckpt, args.out, extra_meta=extra, text_encoder_precision=args.text_encoder)
     worst = check_parity(model, args.out)
     print(f"exported {args.out}/encoder.onnx and denoiser.onnx (step {ckpt.get('step')}); "
           f"onnxruntime matches PyTorch within {worst:.2e} at unseen shapes")

@@ -17,6 +17,12 @@ score, and sport-viz records the candidates with their scores but no denoising s
 sampler is the training package's DDPM (`model.sample`) and a sample's score is how clean the model finds it (minus the
 norm of its noise prediction at t = 1).
 
+A checkpoint that fine-tuned its text encoder (`--train-text-layers`, `--train-text-encoder`:
+model.pt carries `text_encoder`) computes its own text states from the `input_ids` the client
+sends with `encode`, with the folder's `text_encoder.onnx` when there is one (what the Rust
+sampler runs on the folder), else in PyTorch; the client's `text_hidden` (the frozen encoder's)
+would not be what it was trained on.
+
 `--fault` makes it misbehave on purpose, for the tests: wrong-shape, nan, slow, disconnect.
 """
 import argparse
@@ -93,6 +99,13 @@ class Handler(socketserver.BaseRequestHandler):
                     write_message(sock, {"type": "hello", "protocol": PROTOCOL, "version": VERSION,
                                          "kind": self.server.kind, "name": self.server.name, "metadata": meta})
                 elif kind == "encode":
+                    if self.server.text is not None:
+                        if "input_ids" not in arrays:
+                            write_message(sock, {"type": "error", "message":
+                                                 "this model fine-tuned its own text encoder: send input_ids with encode "
+                                                 "(sport-viz does since 2026-12-22)"})
+                            return
+                        arrays["text_hidden"] = self.server.text(arrays["input_ids"])
                     t = {k: torch.from_numpy(arrays[k].copy()) for k in
                          ["text_hidden", "text_mask", "clouds", "object_type", "camera_pose"]}
                     with torch.no_grad():
@@ -171,6 +184,38 @@ class Server(socketserver.ThreadingTCPServer):
     allow_reuse_address = True
 
 
+def own_text_encoder(checkpoint, ckpt):
+    """ids (1, L) int64 -> states (1, L, 384) float32, for a checkpoint that fine-tuned its text
+    encoder; None for one that reads the frozen encoder's states."""
+    if "text_encoder" not in ckpt:
+        return None
+    from pathlib import Path
+
+    onnx = Path(checkpoint).with_name("text_encoder.onnx")
+    if onnx.exists():
+        import onnxruntime as ort
+
+        session = ort.InferenceSession(str(onnx), providers=["CPUExecutionProvider"])
+        lock = threading.Lock()  # one session, many connections
+
+        def run(ids):
+            ids = np.ascontiguousarray(ids, dtype=np.int64)
+            with lock:
+                (h,) = session.run(["last_hidden_state"], {"input_ids": ids, "attention_mask": np.ones_like(ids),
+                                                           "token_type_ids": np.zeros_like(ids)})
+            return h.astype(np.float32)
+        return run
+    from .bert import MiniLM
+
+    m = MiniLM.pretrained_with(ckpt["text_encoder"]).eval()
+
+    def run(ids):
+        ids = torch.from_numpy(np.ascontiguousarray(ids, dtype=np.int64))
+        with torch.no_grad():
+            return m(ids, torch.ones_like(ids), torch.zeros_like(ids)).numpy()
+    return run
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--checkpoint", required=True, help="model.pt of an exported folder, or a training checkpoint.pt")
@@ -190,6 +235,7 @@ def main(argv=None):
     server = Server((args.host, args.port), Handler)
     server.model, server.meta, server.fault = model, metadata(model, ckpt, extra), args.fault
     server.name, server.kind = args.checkpoint, args.kind
+    server.text = own_text_encoder(args.checkpoint, ckpt)
     host, port = server.server_address[:2]
     print(f"sport-viz model server: listening on tcp://{host}:{port}", flush=True)
     try:

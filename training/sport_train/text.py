@@ -42,13 +42,15 @@ def load_tokenizer():
 class TextEncoder:
     """Token-level hidden states (never trained)."""
 
-    def __init__(self, threads=None):
+    def __init__(self, threads=None, onnx=None):
+        """`onnx`: another graph with the same ports (a model folder's own fine-tuned
+        `text_encoder.onnx`, which the Rust sampler then runs too); default the frozen one."""
         import onnxruntime as ort
 
         opts = ort.SessionOptions()
         if threads:
             opts.intra_op_num_threads = threads
-        self.session = ort.InferenceSession(str(text_encoder_path()), opts, providers=["CPUExecutionProvider"])
+        self.session = ort.InferenceSession(str(onnx or text_encoder_path()), opts, providers=["CPUExecutionProvider"])
         self.tokenizer = load_tokenizer()
 
     def tokenize(self, sentences):

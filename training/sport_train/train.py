@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .bert import MiniLM
 from .dataset import PlacementData, split_indices
 from .support import HEIGHTS
 from .model import FRAMES, POINT_ENCODERS, PREDICTIONS, RELATION_COUNT, ModelConfig, SportModel, diffusion_loss
@@ -214,8 +215,6 @@ def main(argv=None):
     if relation_head is not None:
         params += list(relation_head.parameters())
     if args.train_text_encoder or args.train_text_layers is not None:
-        from .bert import MiniLM
-
         text_encoder = MiniLM.pretrained().to(device)
         if args.train_text_layers is None:
             params += list(text_encoder.parameters())
@@ -235,7 +234,8 @@ def main(argv=None):
             raise SystemExit(f"{args.init_from} has config {init['config']}, not {cfg.to_dict()}")
         model.load_state_dict(init["model"])
         if text_encoder is not None and "text_encoder" in init:  # stage 2 of the BERT-train ablation
-            text_encoder.load_state_dict(init["text_encoder"])
+            # model.pt keeps only the tensors that learned; the rest are the pretrained ones.
+            text_encoder.load_state_dict(MiniLM.pretrained_with(init["text_encoder"]).state_dict())
         if relation_head is not None and "relation_head" in init:
             relation_head.load_state_dict(init["relation_head"])
         if ema is not None:

@@ -336,7 +336,19 @@ def test_training_the_top_text_layers_reads_the_lower_layers_from_the_cache_and_
                for k in tuned if not torch.equal(tuned[k], pretrained[k])}
     assert changed == {"layers.4", "layers.5"}, changed
     export(model, ckpt, tmp_path / "model", check=False)
-    assert (tmp_path / "model" / "text_encoder.onnx").exists()
+    # model.pt keeps only what learned; the shipped encoder is the whole one, int8 by default.
+    kept = torch.load(tmp_path / "model" / "model.pt", weights_only=False)["text_encoder"]
+    assert {".".join(k.split(".")[:2]) for k in kept} == {"layers.4", "layers.5"}
+    import onnx
+
+    graph = onnx.load(str(tmp_path / "model" / "text_encoder.onnx"))
+    assert any(n.op_type == "DynamicQuantizeLinear" for n in graph.graph.node)
+    assert "(int8, this folder)" in {p.key: p.value for p in graph.metadata_props}["sport.text_encoder"]
+    # Stage 2 goes on from the slim model.pt: the trained layers as trained, the rest pretrained.
+    stage2 = ["--init-from", str(tmp_path / "model" / "model.pt"), "--steps", "1", "--lr", "0"]
+    assert train_main([a if a != str(out) else str(tmp_path / "stage2") for a in args[:-4]] + stage2) == 1
+    resumed = torch.load(tmp_path / "stage2" / "checkpoint.pt", weights_only=False)["text_encoder"]
+    assert all(torch.equal(resumed[k], tuned[k]) for k in tuned)
     with pytest.raises(SystemExit):  # one of the two text-training flags, never both
         train_main(args + ["--train-text-encoder"])
 
