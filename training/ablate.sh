@@ -7,9 +7,10 @@
 # Two budgets (RECIPE):
 # - one-stage (default): STEPS from scratch at Adam 3e-4, the lever arms of 2026-12-14, read as
 #   written with EVAL_FLAGS (default `--text raw`), against the paper-faithful row;
-# - final: the committed recipe's two stages exactly as `reproduce.sh` runs them (1,750 steps at
-#   3e-4 and 250 at 1e-4 with the absolute height, then 750 at 1e-4 above the seen support from
-#   stage 1's weights), with the arm's flag in both stages, evaluated on the paper's protocol
+# - final: the two stages of the recipe of 2026-12-18 (1,750 steps at 3e-4 and 250 at 1e-4 with
+#   the absolute height, then 750 at 1e-4 above the seen support from stage 1's weights; the
+#   text encoder frozen: since 2026-12-22 `reproduce.sh` adds `--train-text-layers 2`, which is
+#   this recipe's arm text-top-2), with the arm's flag in both stages, evaluated on the paper's protocol
 #   (seed 7000001, the command as written, no guidance, one sample) against the reproduction of
 #   2026-12-18 (`reports/reproduction/2026-12-18-paper-protocol.json`, the same recipe with no
 #   flag on the same data and instances). Each arm's report is kept in reports/ablation/.
