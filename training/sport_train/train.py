@@ -247,6 +247,12 @@ def main(argv=None):
         ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
         if ModelConfig.from_dict(ckpt["config"]).to_dict() != cfg.to_dict():
             raise SystemExit(f"{ckpt_path} was trained with {ckpt['config']}, not {cfg.to_dict()}: use another --out")
+        if ("text_encoder" in ckpt) != (text_encoder is not None):
+            raise SystemExit(f"{ckpt_path} was trained with{'' if 'text_encoder' in ckpt else 'out'} a trainable text "
+                             "encoder; resume it with the same --train-text-layers / --train-text-encoder, or use another --out")
+        if ckpt.get("args", {}).get("train_text_layers") != args.train_text_layers:
+            raise SystemExit(f"{ckpt_path} was trained with --train-text-layers "
+                             f"{ckpt.get('args', {}).get('train_text_layers')}, not {args.train_text_layers}: use another --out")
         model.load_state_dict(ckpt["model"])
         if text_encoder is not None:
             text_encoder.load_state_dict(ckpt["text_encoder"])

@@ -351,6 +351,12 @@ def test_training_the_top_text_layers_reads_the_lower_layers_from_the_cache_and_
     assert all(torch.equal(resumed[k], tuned[k]) for k in tuned)
     with pytest.raises(SystemExit):  # one of the two text-training flags, never both
         train_main(args + ["--train-text-encoder"])
+    # Resuming with another text flag is refused (Adam's state would not match the parameters).
+    i = args.index("--train-text-layers")
+    without = args[:i] + args[i + 2:]
+    for other in (["--train-text-layers", "1"], []):
+        with pytest.raises(SystemExit, match="text"):
+            train_main(without[:-4] + ["--steps", "3"] + other)
 
 
 def test_decode_height_travels_in_the_metadata_and_model_pt_and_refuses_absolute_models(tmp_path):
