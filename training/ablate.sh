@@ -61,7 +61,7 @@ cargo build --release --locked
 train() { # shellcheck disable=SC2086
   (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --batch 64 --draws 8 \
     --threads "$THREADS" "$@"); }
-export_model() { (cd training && ../.venv/bin/python -m sport_train.export --checkpoint "../$1/checkpoint.pt" --out "../$2"); }
+export_model() { (cd training && ../.venv/bin/python -m sport_train.export --checkpoint "../$1/checkpoint.pt" --out "../$2" "${@:3}"); }
 reports=()
 for arm in $ARMS; do
   f=$(flags "$arm")
@@ -79,7 +79,7 @@ for arm in $ARMS; do
       train --out "../$run/stage1" --height absolute --steps 1750 --lr 3e-4 $f
       # shellcheck disable=SC2086
       train --out "../$run/stage1" --height absolute --steps 2000 --lr 1e-4 $f
-      [ -s "$run/stage1/model/model.pt" ] || export_model "$run/stage1" "$run/stage1/model"
+      [ -s "$run/stage1/model/model.pt" ] || export_model "$run/stage1" "$run/stage1/model" --text-encoder fp32
       # shellcheck disable=SC2086
       train --out "../$run" --height above-support --steps 750 --lr 1e-4 \
         --init-from "../$run/stage1/model/model.pt" $f

@@ -34,8 +34,10 @@ train() { (cd training && ../.venv/bin/python -m sport_train.train --data "../$D
   --threads "$THREADS" --train-text-layers 2 "$@"); }
 train --out "../$STAGE1" --height absolute --steps 1750 --lr 3e-4
 train --out "../$STAGE1" --height absolute --steps 2000 --lr 1e-4
+# Stage 1's export only carries its weights to stage 2 (model.pt): its text encoder stays fp32
+# (2026-12-22: the int8 check refused stage 1's encoder, worst-token cosine 0.978).
 [ -s "$STAGE1/model/model.pt" ] || (cd training && ../.venv/bin/python -m sport_train.export \
-  --checkpoint "../$STAGE1/checkpoint.pt" --out "../$STAGE1/model")
+  --checkpoint "../$STAGE1/checkpoint.pt" --out "../$STAGE1/model" --text-encoder fp32)
 train --out "../$RUN" --height above-support --steps 750 --lr 1e-4 --init-from "../$STAGE1/model/model.pt"
 # --guidance 1: the Rust sampler's default physics guidance (model card: with and without).
 # --decode-height above-columns: the height decoded over each object's whole seen footprint
