@@ -125,7 +125,7 @@ class LowerStates:
     `encode` (`dataset.text_cache`): a run that trains only the top layers reads these from the
     cache instead of running the frozen lower layers at every step."""
 
-    def __init__(self, first_trained, threads=None):
+    def __init__(self, first_trained):
         from .text import load_tokenizer
 
         self.first_trained = first_trained
@@ -133,13 +133,10 @@ class LowerStates:
         self.tokenizer = load_tokenizer()
 
     def encode(self, sentences):
-        encs = self.tokenizer.encode_batch(list(sentences))
-        length = max(len(e.ids) for e in encs)
-        ids = torch.zeros((len(encs), length), dtype=torch.int64)
-        mask = torch.zeros((len(encs), length), dtype=torch.int64)
-        for i, e in enumerate(encs):
-            ids[i, : len(e.ids)] = torch.tensor(e.ids)
-            mask[i, : len(e.ids)] = 1
+        """-> states (N, L, 384) float32 and mask (N, L) float32, as `TextEncoder.encode`."""
+        from .text import tokenize
+
+        ids, mask = (torch.from_numpy(a) for a in tokenize(self.tokenizer, sentences))
         with torch.no_grad():
             h = self.model.lower(ids, mask, torch.zeros_like(ids), self.first_trained)
         m = mask.numpy().astype("float32")

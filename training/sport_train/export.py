@@ -204,7 +204,6 @@ def export_text_encoder(state, path, meta, precision="int8"):
     if precision == "fp32":
         return
     import onnx
-    import onnxruntime as ort
     from onnxruntime.quantization import QuantType, quantize_dynamic
 
     tmp = path.with_name(path.name + ".tmp")
@@ -217,18 +216,13 @@ def export_text_encoder(state, path, meta, precision="int8"):
             entry = q.metadata_props.add()
             entry.key, entry.value = k, v
     onnx.save(q, str(tmp))
-    from .text import load_tokenizer
+    from .text import TextEncoder
 
     sentences = ["put the red mug on the plate", "place the ketchup atop the box near the bowl",
                  "could you set the bottle between the can and the basket"]
-    encs = load_tokenizer().encode_batch(sentences)
-    n = max(len(e.ids) for e in encs)
-    tok = np.zeros((len(encs), n), dtype=np.int64)
-    mask = np.zeros_like(tok)
-    for i, e in enumerate(encs):
-        tok[i, : len(e.ids)], mask[i, : len(e.ids)] = e.ids, 1
-    (got,) = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"]).run(
-        ["last_hidden_state"], {"input_ids": tok, "attention_mask": mask, "token_type_ids": np.zeros_like(tok)})
+    quantized = TextEncoder(onnx=tmp)
+    tok, mask = quantized.tokenize(sentences)
+    got, _ = quantized.encode(sentences)
     with torch.no_grad():
         ref = m(torch.from_numpy(tok), torch.from_numpy(mask), torch.zeros_like(torch.from_numpy(tok))).numpy()
     real = mask.astype(bool)

@@ -39,6 +39,18 @@ def load_tokenizer():
     return tok
 
 
+def tokenize(tokenizer, sentences):
+    """-> ids and mask (N, L) int64, padded to the longest sentence (L)."""
+    encs = tokenizer.encode_batch(list(sentences))
+    length = max(len(e.ids) for e in encs)
+    ids = np.zeros((len(encs), length), dtype=np.int64)
+    mask = np.zeros((len(encs), length), dtype=np.int64)
+    for i, e in enumerate(encs):
+        ids[i, : len(e.ids)] = e.ids
+        mask[i, : len(e.ids)] = 1
+    return ids, mask
+
+
 class TextEncoder:
     """Token-level hidden states (never trained)."""
 
@@ -54,14 +66,7 @@ class TextEncoder:
         self.tokenizer = load_tokenizer()
 
     def tokenize(self, sentences):
-        encs = self.tokenizer.encode_batch(list(sentences))
-        length = max(len(e.ids) for e in encs)
-        ids = np.zeros((len(encs), length), dtype=np.int64)
-        mask = np.zeros((len(encs), length), dtype=np.int64)
-        for i, e in enumerate(encs):
-            ids[i, : len(e.ids)] = e.ids
-            mask[i, : len(e.ids)] = 1
-        return ids, mask
+        return tokenize(self.tokenizer, sentences)
 
     def encode(self, sentences):
         """-> hidden (N, L, 384) float32 and mask (N, L) float32 (L = longest in the batch)."""
