@@ -899,6 +899,9 @@ pub fn diffusion_latency(
                 verify_threads: 1,
                 // As the product selects: physics-verified rows check the hidden space too.
                 avoid_hidden: DiffusionOptions::product().avoid_hidden,
+                prefer_room_m: DiffusionOptions::product().prefer_room_m,
+                planar_on_table: DiffusionOptions::product().planar_on_table,
+                object_clearance_m: DiffusionOptions::product().object_clearance_m,
                 ..DiffusionOptions::default()
             };
             s = s.options(options)?;

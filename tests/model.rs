@@ -1425,3 +1425,134 @@ fn redraws_draw_another_batch_only_while_every_candidate_is_blocked() {
     .expect("too many redraws are refused");
     assert!(err.to_string().contains("--redraws"), "{err}");
 }
+
+/// Regression (2026-12-22): with guidance on, a sample of a relation that rests the object on
+/// the table ("left of") whose footprint overlapped a neighbour's seen footprint was decoded
+/// standing on the neighbour's top, and tipped over in the settle: `rest_on_table` decodes it
+/// on the table, as the product sampler does for such relations.
+#[test]
+fn a_goal_resting_on_the_table_is_decoded_on_the_table_even_over_a_neighbour() {
+    let mut s = DiffusionSampler::load(&default_model_dir()).unwrap();
+    let mut inputs = scene_inputs(&mut s, "scenes/demo.mcap", DEMO_CMD);
+    let meta = s.model.meta.clone();
+    let z = |inputs: &sport_viz::model::sport::SceneInputs, x: f32, y: f32| -> f32 {
+        let v: PoseVec = [x, y, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+        inputs.world_from_object(&meta, &v).unwrap().translation.z
+    };
+    let plate = (0..inputs.objects())
+        .find(|&k| inputs.object_type[k] == sport_viz::model::sport::TYPE_REFERENCE)
+        .unwrap();
+    let (px, py) = (inputs.poses[plate * 9], inputs.poses[plate * 9 + 1]);
+    assert!(
+        z(&inputs, px, py) > 0.005,
+        "the model's own decode: on the plate's seen top"
+    );
+    inputs.rest_on_table();
+    assert!(
+        z(&inputs, px, py).abs() < 1e-6,
+        "on the table, overlapping the plate"
+    );
+    assert!(z(&inputs, px + 4.0, py + 4.0).abs() < 1e-6);
+}
+
+/// The product's selection takes, among the candidates that pass, the one that leaves the
+/// neighbours' columns the most room (up to 40 mm; 2026-12-22: collisions with their unseen
+/// backs 56 -> 49 of 1,200 on the dev seed).
+#[test]
+fn the_product_sampler_takes_the_pass_that_leaves_the_neighbours_most_room() {
+    use sport_viz::physics::{
+        check_placement, collision_shape, BodySpec, Obstacles, RealismThresholds,
+    };
+    use sport_viz::sampler::diffusion::{DiffusionOptions, PRODUCT_PREFER_ROOM_M};
+    let scene = demo();
+    let mut compared = 0;
+    for (seed, cmd) in (0..4u64).flat_map(|seed| {
+        [
+            "put the orange can left of the blue plate",
+            "put the orange can behind the blue plate",
+        ]
+        .map(|cmd| (seed, cmd))
+    }) {
+        let mut s = sampler_with(DiffusionOptions::product())
+            .unwrap()
+            .seed(seed);
+        let mut seen = Candidates(vec![], None);
+        let report = pipeline::run_with(&scene, cmd, &RunOptions::default(), &mut s, &mut seen)
+            .expect("samples");
+        let observed = seen.1.clone().expect("the observed scene");
+        let movable = observed.object(report.grounded.movable_id).unwrap();
+        // The room as the selection measures it: to the neighbours' columns.
+        let columns: Vec<(u16, sport_viz::assets::Shape, sport_viz::geometry::Pose3)> = observed
+            .objects
+            .iter()
+            .filter(|o| o.id != movable.id)
+            .map(|o| {
+                let shape =
+                    sport_viz::cloud::observed::column_in_frame(&o.mesh, &o.world_from_object)
+                        .unwrap_or_else(|| o.shape.clone());
+                (o.id, shape, o.world_from_object)
+            })
+            .collect();
+        let bodies: Vec<BodySpec> = columns
+            .iter()
+            .map(|(id, shape, pose)| BodySpec {
+                id: *id,
+                shape,
+                world_from_object: *pose,
+                fixed: true,
+            })
+            .collect();
+        let obstacles = Obstacles::new(&observed.table, &bodies).unwrap();
+        let own =
+            sport_viz::cloud::observed::column_in_frame(&movable.mesh, &movable.world_from_object)
+                .unwrap_or_else(|| movable.shape.clone());
+        let own = collision_shape(movable.id, &own).unwrap();
+        let others = BodySpec::all_except(&observed.objects, movable.id);
+        let passing: Vec<(usize, f32)> = seen
+            .0
+            .iter()
+            .filter(|c| {
+                c.hidden_points == 0
+                    && check_placement(
+                        &observed.table,
+                        &others,
+                        &BodySpec::at(movable, c.world_from_object),
+                        &RealismThresholds::default(),
+                        &mut (),
+                    )
+                    .unwrap()
+                    .realistic
+            })
+            .map(|c| {
+                let room = obstacles.object_gap_m(
+                    own.as_ref(),
+                    &c.world_from_object,
+                    PRODUCT_PREFER_ROOM_M,
+                );
+                (c.index, room)
+            })
+            .collect();
+        let Some(accepted) = seen.0.iter().find(|c| c.accepted) else {
+            panic!("{cmd} seed {seed}: no candidate accepted");
+        };
+        if passing.len() >= 2 {
+            let most = passing.iter().map(|p| p.1).fold(0.0f32, f32::max);
+            let room = passing
+                .iter()
+                .find(|p| p.0 == accepted.index)
+                .map(|p| p.1)
+                .expect("a pass was drawn, so a pass is accepted");
+            assert!(
+                room >= most - 1e-4,
+                "{cmd} seed {seed}: took room {room}, best {most}"
+            );
+            if passing.iter().any(|p| (p.1 - most).abs() > 1e-3) {
+                compared += 1;
+            }
+        }
+    }
+    assert!(
+        compared > 0,
+        "no placement offered passes of different room: the test checks nothing"
+    );
+}

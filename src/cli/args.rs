@@ -58,6 +58,40 @@ pub struct SamplerArgs {
     /// written, the paper's setting).
     #[arg(long, value_enum, default_value_t = TextArg::Parsed)]
     text: TextArg,
+    /// With physics guidance on: where the height of a relation that rests the object on the
+    /// table (all but "on top of") is decoded: `table` (a sample overlapping a neighbour is then
+    /// seen colliding and guided out, not stood on its edge) or `seen` (over the seen surfaces
+    /// under it, the model's own rule: what `--guidance 0`, the paper's setting, always uses).
+    /// Default: `table`.
+    #[arg(long, value_enum)]
+    planar_height: Option<PlanarHeightArg>,
+    /// Physics guidance keeps each sample this many millimetres from the other objects' seen
+    /// columns (their unseen backs reach further; the table and the object it is to stand on
+    /// keep 1 mm). Default: 15.
+    #[arg(long, value_parser = non_negative_mm)]
+    object_clearance_mm: Option<f32>,
+
+    /// With `--select physics` or `full`: among the candidates that pass, take the one that
+    /// leaves the seen neighbours the most room, up to this many millimetres (the first drawn
+    /// among equals); 0: the first that passes. Default: 40.
+    #[arg(long, value_parser = non_negative_mm)]
+    prefer_room_mm: Option<f32>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum PlanarHeightArg {
+    Table,
+    Seen,
+}
+
+/// A length in millimetres: finite and not negative.
+fn non_negative_mm(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(mm) if mm.is_finite() && mm >= 0.0 => Ok(mm),
+        _ => Err(format!(
+            "'{s}' is not a length in millimetres (a number >= 0)"
+        )),
+    }
 }
 
 impl SamplerArgs {
@@ -88,6 +122,18 @@ impl SamplerArgs {
                     None if self.samples > 1 => diffusion::PRODUCT_REDRAWS,
                     None => 0,
                 },
+                planar_on_table: match self.planar_height {
+                    Some(h) => h == PlanarHeightArg::Table,
+                    None => DiffusionOptions::product().planar_on_table,
+                },
+                object_clearance_m: self
+                    .object_clearance_mm
+                    .map_or(DiffusionOptions::product().object_clearance_m, |mm| {
+                        mm * 1e-3
+                    }),
+                prefer_room_m: self
+                    .prefer_room_mm
+                    .map_or(DiffusionOptions::product().prefer_room_m, |mm| mm * 1e-3),
                 ..DiffusionOptions::product()
             })
     }

@@ -188,6 +188,13 @@ pub struct InstanceResult {
     pub parsed_relation: Option<&'static str>,
     /// The movable and every reference are of categories absent from the training split.
     pub novel: bool,
+    /// How far the goal motion tips the movable object off the vertical axis it rests on now
+    /// (radians; `null` without a goal): every training goal keeps it (a turn about z only),
+    /// so a large tilt is the model's error, not the instruction's (diagnostic).
+    pub goal_tilt_rad: Option<f32>,
+    /// Samples the sampler drew before it chose (`null` without a goal): more than one batch
+    /// means every candidate of the first was blocked (diagnostic).
+    pub candidates_tried: Option<usize>,
 }
 
 /// A rate with its 95% Wilson score interval.
@@ -269,6 +276,14 @@ pub struct EvalReport {
     /// Batches of `samples` more that verified selection could draw while every candidate was
     /// blocked ([`crate::sampler::diffusion::DiffusionOptions::redraws`]).
     pub redraws: usize,
+    /// The room (metres) verified selection preferred to leave the seen neighbours (0: the
+    /// first candidate that passed).
+    pub prefer_room_m: f32,
+    /// Where relations that rest the object on the table decoded its height with guidance on:
+    /// "table" or "seen" (the model's own rule; always so with guidance off).
+    pub planar_height: &'static str,
+    /// Physics guidance's clearance from the other objects (metres).
+    pub object_clearance_m: f32,
     /// The physics guidance scale asked for (`null`: the model's default).
     pub guidance: Option<f32>,
     /// What the model reads: "parsed" (the parse in canonical wording) or "raw" (the command).
@@ -605,6 +620,13 @@ fn evaluate_instance(
         parse_confidence: report.as_ref().map(|r| r.grounded.confidence),
         parsed_relation: report.as_ref().map(|r| r.grounded.parsed.relation.as_str()),
         novel,
+        candidates_tried: report.as_ref().map(|r| r.candidates_tried),
+        goal_tilt_rad: report.as_ref().and_then(|r| {
+            let start = inst.scene.object(r.grounded.movable_id)?.world_from_object;
+            Some(crate::geometry::tilt_rad(
+                &(r.goal_pose * start.inverse()).rotation,
+            ))
+        }),
     };
     // The run's report too: a success's triage case needs no second run.
     Ok((result, keep_scene.then(|| (scene_with_truth(inst), report))))
@@ -719,6 +741,13 @@ fn report_of(
         select: cfg.sampler.diffusion.select.as_str(),
         avoid_hidden: cfg.sampler.diffusion.avoid_hidden,
         redraws: cfg.sampler.diffusion.redraws,
+        prefer_room_m: cfg.sampler.diffusion.prefer_room_m,
+        planar_height: if cfg.sampler.diffusion.planar_on_table {
+            "table"
+        } else {
+            "seen"
+        },
+        object_clearance_m: cfg.sampler.diffusion.object_clearance_m,
         guidance: cfg.sampler.diffusion.guidance,
         text: cfg.sampler.diffusion.text.as_str(),
         seed: cfg.seed,

@@ -13,8 +13,8 @@ pub mod support;
 
 pub use mesh::{Aabb, Mesh, MeshError};
 pub use pose::{
-    gram_schmidt, pose9_from_pose, pose_from_pose9, pose_from_xyzw, pose_to_xyzw, yaw_pose,
-    Pose9Error, PoseJson,
+    gram_schmidt, pose9_from_pose, pose_from_pose9, pose_from_xyzw, pose_to_xyzw, tilt_rad,
+    yaw_pose, Pose9Error, PoseJson,
 };
 
 /// Re-exported math types: rapier and parry use glam (through glamx), so the crate does too.

@@ -59,6 +59,12 @@ pub fn yaw_pose(translation: Vec3, yaw_rad: f32) -> Pose3 {
     Pose3::from_parts(translation, Quat::from_rotation_z(yaw_rad))
 }
 
+/// The angle (radians) by which `rotation` tips the z axis away from the vertical: 0 for a
+/// turn about z alone, pi for upside down.
+pub fn tilt_rad(rotation: &Quat) -> f32 {
+    (*rotation * Vec3::Z).z.clamp(-1.0, 1.0).acos()
+}
+
 /// How a pose is written in scene files: translation in metres and a unit quaternion (x, y, z, w),
 /// the order ROS and Rerun use.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -96,6 +102,15 @@ mod tests {
 
     fn close(a: Vec3, b: Vec3) -> bool {
         (a - b).length() < 1e-5
+    }
+
+    #[test]
+    fn tilt_is_the_angle_the_z_axis_is_tipped_by() {
+        let yaw = Quat::from_rotation_z(0.9);
+        assert!(tilt_rad(&yaw) < 1e-3);
+        assert!((tilt_rad(&(yaw * Quat::from_rotation_x(1.3))) - 1.3).abs() < 1e-5);
+        let flipped = Quat::from_rotation_y(std::f32::consts::PI);
+        assert!((tilt_rad(&flipped) - std::f32::consts::PI).abs() < 1e-3);
     }
 
     #[test]

@@ -109,6 +109,15 @@ impl SceneInputs {
         self.object_type.len()
     }
 
+    /// From now on an above-support (or above-columns) height is decoded over the table
+    /// alone, whatever the other objects' clouds: for a goal known to rest on the table
+    /// ([`crate::relation::Relation::goal_on_table`]). A model of absolute heights is unchanged.
+    pub fn rest_on_table(&mut self) {
+        if let Some((map, _)) = &mut self.support {
+            *map = SupportMap::default();
+        }
+    }
+
     /// A sampled (normalised) vector as the object's pose in the world; an above-support
     /// height is decoded on the seen surfaces under the sampled xy and rotation.
     pub fn world_from_object(

@@ -8,7 +8,7 @@
 mod realism;
 mod world;
 
-pub use realism::{check_placement, Obstacles, RealismReport, RealismThresholds};
+pub use realism::{check_placement, Clearance, Obstacles, RealismReport, RealismThresholds};
 pub use world::{
     collision_mesh, collision_shape, BodySpec, PhysicsError, SettleConfig, SettleOutcome, World,
 };

@@ -119,6 +119,37 @@ impl RealismReport {
     }
 }
 
+/// How far physics guidance keeps a shape from what it rests on (the table, and the object
+/// `support` when it is to stand on one) and from the other objects (whose unseen backs reach
+/// further than their seen surfaces), metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clearance {
+    pub table_m: f32,
+    pub objects_m: f32,
+    /// An object the shape is to rest on: kept at `table_m`, like the table.
+    pub support: Option<u16>,
+}
+
+impl Clearance {
+    /// The same clearance from everything.
+    pub fn uniform(m: f32) -> Clearance {
+        Clearance {
+            table_m: m,
+            objects_m: m,
+            support: None,
+        }
+    }
+
+    /// The clearance from obstacle `id` (0: the table).
+    fn of(self, id: u16) -> f32 {
+        if id == 0 || self.support == Some(id) {
+            self.table_m
+        } else {
+            self.objects_m
+        }
+    }
+}
+
 /// The table and the other objects as collision shapes, built once, for penetration queries.
 pub struct Obstacles {
     shapes: Vec<(u16, parry3d::shape::SharedShape, Pose3)>,
@@ -152,18 +183,32 @@ impl Obstacles {
         deepest
     }
 
-    /// The total penetration of `shape` at `pose` closer than `clearance_m` to the obstacles
+    /// The distance from `shape` at `pose` to the nearest other object (the table not counted),
+    /// up to `max_m` (also when there is none): how much room a placement leaves the parts of
+    /// its neighbours the camera did not see.
+    pub fn object_gap_m(&self, shape: &dyn parry3d::shape::Shape, pose: &Pose3, max_m: f32) -> f32 {
+        self.shapes
+            .iter()
+            .filter(|(id, _, _)| *id != 0)
+            .filter_map(|(_, s, p)| parry3d::query::distance(pose, shape, p, s.as_ref()).ok())
+            .map(|d| d.distance)
+            .fold(max_m, f32::min)
+            .max(0.0)
+    }
+
+    /// The total penetration of `shape` at `pose` closer than the clearance to the obstacles
     /// (the cost physics guidance descends, metres) and the translation that resolves it to
     /// first order: each contact pushes along its normal by its depth below the clearance.
     pub fn separation_m(
         &self,
         shape: &dyn parry3d::shape::Shape,
         pose: &Pose3,
-        clearance_m: f32,
+        clearance: Clearance,
     ) -> (f32, glamx::Vec3) {
         let mut cost = 0.0f32;
         let mut push = glamx::Vec3::ZERO;
-        for (_, s, p) in &self.shapes {
+        for (id, s, p) in &self.shapes {
+            let clearance_m = clearance.of(*id);
             if let Ok(Some(c)) = parry3d::query::contact(pose, shape, p, s.as_ref(), clearance_m) {
                 let depth = clearance_m - c.dist;
                 if depth > 0.0 {
@@ -214,9 +259,10 @@ impl Obstacles {
         &self,
         shape: &dyn parry3d::shape::Shape,
         pose: &Pose3,
-        clearance_m: f32,
+        clearance: Clearance,
     ) -> (f32, glamx::Vec3) {
-        let (cost, push) = self.separation_m(shape, pose, clearance_m);
+        let clearance_m = clearance.table_m;
+        let (cost, push) = self.separation_m(shape, pose, clearance);
         if cost > 0.0 {
             return (cost, push);
         }
@@ -305,6 +351,45 @@ mod tests {
         }
     }
 
+    /// Guidance keeps its object clearance from other objects, and only the table's from the
+    /// table and from the object "on top of" stands the shape on.
+    #[test]
+    fn the_object_clearance_applies_to_neighbours_not_to_what_the_shape_rests_on() {
+        let (a, b) = (
+            Shape::Box { size_m: [0.06; 3] },
+            Shape::Box { size_m: [0.05; 3] },
+        );
+        let other = BodySpec::dynamic(1, &a, Pose3::IDENTITY);
+        let obstacles = Obstacles::new(&table(), &[other]).unwrap();
+        let shape = collision_shape(2, &b).unwrap();
+        let wide = Clearance {
+            objects_m: 0.015,
+            ..Clearance::uniform(0.001)
+        };
+        // On the table, 5 mm beside the neighbour: pushed sideways only, by the 10 mm it lacks.
+        let beside = Pose3::from_translation(Vec3::new(0.06, 0.0, 0.001));
+        let (cost, push) = obstacles.separation_m(shape.as_ref(), &beside, wide);
+        assert!((cost - 0.010).abs() < 1e-3, "cost {cost}");
+        assert!(push.x > 0.009 && push.z.abs() < 1e-4, "push {push:?}");
+        let narrow = Clearance::uniform(0.001);
+        assert_eq!(
+            obstacles.separation_m(shape.as_ref(), &beside, narrow).0,
+            0.0
+        );
+        // On top of the neighbour, it being the support: kept 1 mm above it, not 15.
+        let on_top = Pose3::from_translation(Vec3::new(0.0, 0.0, 0.0605));
+        let support = Clearance {
+            support: Some(1),
+            ..wide
+        };
+        assert!(obstacles.separation_m(shape.as_ref(), &on_top, support).0 < 1e-3);
+        assert!(obstacles.separation_m(shape.as_ref(), &on_top, wide).0 > 0.01);
+        // Room: the gap to the nearest object, capped; the table is not an object.
+        assert!((obstacles.object_gap_m(shape.as_ref(), &beside, 0.04) - 0.005).abs() < 1e-4);
+        let far = Pose3::from_translation(Vec3::new(0.3, 0.0, 0.001));
+        assert_eq!(obstacles.object_gap_m(shape.as_ref(), &far, 0.04), 0.04);
+    }
+
     /// Physics guidance follows this: moving by the push resolves the contacts it measured.
     #[test]
     fn separation_push_resolves_overlap_with_objects_and_the_table() {
@@ -317,36 +402,48 @@ mod tests {
         let shape = collision_shape(2, &b).unwrap();
         // 1 cm into the other box sideways and 4 mm into the table (origins at the base).
         let pose = Pose3::from_translation(Vec3::new(0.045, 0.0, -0.004));
-        let (cost, push) = obstacles.separation_m(shape.as_ref(), &pose, 0.001);
+        let (cost, push) = obstacles.separation_m(shape.as_ref(), &pose, Clearance::uniform(0.001));
         assert!(cost > 0.01, "cost {cost}");
         assert!(push.x > 0.005 && push.z > 0.003, "push {push:?}");
         let mut p = pose;
         for _ in 0..3 {
-            let (_, push) = obstacles.separation_m(shape.as_ref(), &p, 0.001);
+            let (_, push) = obstacles.separation_m(shape.as_ref(), &p, Clearance::uniform(0.001));
             p.translation += push;
         }
-        let (after, _) = obstacles.separation_m(shape.as_ref(), &p, 0.001);
+        let (after, _) = obstacles.separation_m(shape.as_ref(), &p, Clearance::uniform(0.001));
         assert!(after < 1e-4, "cost after pushing {after}");
         assert!(obstacles.penetration_m(shape.as_ref(), &p).0 < 1e-4);
         // Apart: no cost, no push.
         let far = Pose3::from_translation(Vec3::new(0.3, 0.3, 0.01));
-        assert_eq!(obstacles.separation_m(shape.as_ref(), &far, 0.001).0, 0.0);
+        assert_eq!(
+            obstacles
+                .separation_m(shape.as_ref(), &far, Clearance::uniform(0.001))
+                .0,
+            0.0
+        );
         // Floating: guidance pushes down to rest on what is below (the table here: 9 mm gap;
         // above the other box: its top at 6 cm).
-        let (cost, push) = obstacles.guidance_push_m(shape.as_ref(), &far, 0.001);
+        let (cost, push) =
+            obstacles.guidance_push_m(shape.as_ref(), &far, Clearance::uniform(0.001));
         assert!(
             (cost - 0.009).abs() < 5e-4 && (push.z + 0.009).abs() < 5e-4,
             "{cost} {push:?}"
         );
         let above = Pose3::from_translation(Vec3::new(0.0, 0.0, 0.1));
-        let (_, push) = obstacles.guidance_push_m(shape.as_ref(), &above, 0.001);
+        let (_, push) =
+            obstacles.guidance_push_m(shape.as_ref(), &above, Clearance::uniform(0.001));
         assert!(
             (push.z + 0.039).abs() < 1e-3,
             "lands on the other box: {push:?}"
         );
         // Resting: nothing to do.
         let resting = Pose3::from_translation(Vec3::new(0.3, 0.3, 0.001));
-        assert!(obstacles.guidance_push_m(shape.as_ref(), &resting, 0.001).0 < 1e-4);
+        assert!(
+            obstacles
+                .guidance_push_m(shape.as_ref(), &resting, Clearance::uniform(0.001))
+                .0
+                < 1e-4
+        );
     }
 
     #[test]

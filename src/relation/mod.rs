@@ -80,6 +80,12 @@ impl Relation {
         }
     }
 
+    /// Whether the movable object ends on the table (every relation but "on top of"): the
+    /// regions rest it there, so every generated goal of these relations does too.
+    pub fn goal_on_table(self) -> bool {
+        self != Relation::OnTopOf
+    }
+
     /// How the relation reads in English ("to the left of").
     pub fn phrase(self) -> &'static str {
         match self {

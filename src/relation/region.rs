@@ -48,7 +48,8 @@ pub fn region(
         world_from_object: Pose3::from_parts(Vec3::ZERO, movable_rotation),
     };
     let mov_radius = mov.radius();
-    // Base height that puts the rotated mesh's lowest point on z = 0.
+    // Base height that puts the rotated mesh's lowest point on z = 0 (the table: where every
+    // relation but "on top of" rests the object, `Relation::goal_on_table`).
     let lift = -movable_mesh.world_aabb(&mov.world_from_object).min.z;
     Ok(match relation.planar_axis() {
         Some(axis) => {

@@ -133,6 +133,23 @@ pub struct DiffusionOptions {
     /// a time, while no candidate drawn so far passes every check: K = 8 with 2 redraws draws
     /// 8, 16 or 24 samples.
     pub redraws: usize,
+    /// A verified selection takes, among the candidates that pass, the one that leaves the
+    /// observed neighbours the most room (distance to their columns) up to this many metres,
+    /// the first drawn among equals: what a neighbour's unseen back needs. 0: the first that
+    /// passes.
+    pub prefer_room_m: f32,
+    /// With physics guidance on: for a parsed relation whose goal rests on the table
+    /// ([`Relation::goal_on_table`]), a model's height above the seen support is decoded over
+    /// the table alone: a sample whose footprint overlaps a neighbour is then seen colliding
+    /// with it (and guided out of it), not stood on its edge, where it tips. Guidance off (the
+    /// paper's setting) always decodes the model's own way.
+    ///
+    /// [`Relation::goal_on_table`]: crate::relation::Relation::goal_on_table
+    pub planar_on_table: bool,
+    /// How far physics guidance keeps a sample from the other objects' seen columns (metres;
+    /// from the table, and from the object "on top of" puts it on, it keeps
+    /// [`super::PLACEMENT_CLEARANCE_M`]): their unseen backs reach further.
+    pub object_clearance_m: f32,
 }
 
 impl Default for DiffusionOptions {
@@ -150,15 +167,28 @@ impl Default for DiffusionOptions {
             text: TextInput::default(),
             avoid_hidden: false,
             redraws: 0,
+            prefer_room_m: 0.0,
+            planar_on_table: false,
+            object_clearance_m: super::PLACEMENT_CLEARANCE_M,
         }
     }
 }
 
+/// The product's room preference ([`DiffusionOptions::prefer_room_m`]).
+pub const PRODUCT_PREFER_ROOM_M: f32 = 0.04;
+/// The product's guidance clearance from other objects ([`DiffusionOptions::object_clearance_m`]).
+pub const PRODUCT_OBJECT_CLEARANCE_M: f32 = 0.015;
+
 impl DiffusionOptions {
     /// The sampler `sport-viz run` and `eval` use when no flag says otherwise: K = 8 samples of
-    /// 10-step DPM-Solver++ (with the model's guidance), the first that passes the rapier
-    /// realism check on the observed scene and is clear of the neighbours' hidden backs, with up
-    /// to [`PRODUCT_REDRAWS`] batches more while none is.
+    /// 10-step DPM-Solver++ (with the model's guidance, 15 mm from the other objects), the one
+    /// that passes the rapier realism check on the observed scene, is clear of the neighbours'
+    /// hidden backs and leaves them the most room (up to 40 mm), with up to
+    /// [`PRODUCT_REDRAWS`] batches more while none passes; relations that rest the object on
+    /// the table decode its height there.
+    /// The last three chosen on the dev seeds (2026-12-22, `reports/sampler/`): 86.9 -> 92.3%
+    /// overall (seed 99; unstable 46 -> 16, wrong region 45 -> 27, collisions 66 -> 49) and
+    /// 86.9 -> 92.8% (seed 98).
     /// Chosen on the dev seed (2026-12-21): 84.7% overall against 81.3% for one 200-step DDPM
     /// sample with hull guidance, the former default; the redraws 84.6 -> 85.4% (dev seed 99)
     /// and 84.9 -> 85.7% (98); one batch 50.8 against 96.1 ms a placement in
@@ -171,6 +201,9 @@ impl DiffusionOptions {
             select: Selection::Physics,
             avoid_hidden: true,
             redraws: PRODUCT_REDRAWS,
+            prefer_room_m: PRODUCT_PREFER_ROOM_M,
+            planar_on_table: true,
+            object_clearance_m: PRODUCT_OBJECT_CLEARANCE_M,
             ..DiffusionOptions::default()
         }
     }
@@ -433,6 +466,7 @@ pub struct PhysicsGuide {
     pub obstacles: Obstacles,
     pub shape: parry3d::shape::SharedShape,
     pub scale: f32,
+    pub clearance: crate::physics::Clearance,
     /// The last guided step's (cost_m, push_m) per sample, for the observer.
     pub last: std::cell::RefCell<Vec<(f32, f32)>>,
     /// The last step's predicted clean pose x0 of each sample's movable object (normalised,
@@ -489,11 +523,10 @@ impl<P: ddpm::NoisePredictor<Error = ModelError>> ddpm::NoisePredictor for Guide
                 imagined.push(x0);
                 continue;
             };
-            let (cost_m, push) = guide.obstacles.guidance_push_m(
-                guide.shape.as_ref(),
-                &pose,
-                super::PLACEMENT_CLEARANCE_M,
-            );
+            let (cost_m, push) =
+                guide
+                    .obstacles
+                    .guidance_push_m(guide.shape.as_ref(), &pose, guide.clearance);
             last.push((cost_m, push.length()));
             let delta = model_from_world * (push * guide.scale);
             for (k, d) in delta.to_array().iter().enumerate() {
@@ -610,7 +643,10 @@ impl GoalSampler for DiffusionSampler {
             seed: self.seed,
         });
         observer.on_model_text(&text);
-        let inputs = self.inputs(scene, &text, clouds)?;
+        let mut inputs = self.inputs(scene, &text, clouds)?;
+        if self.options.planar_on_table && self.guidance() > 0.0 && relation.goal_on_table() {
+            inputs.rest_on_table();
+        }
         let judge =
             |p: &Pose3| relation::evaluate(relation, &view, &movable.body_at(*p), &references).ok();
         let steps = self.model.meta.schedule.steps();
@@ -625,6 +661,14 @@ impl GoalSampler for DiffusionSampler {
             obstacles: columns.obstacles,
             shape: columns.movable_shape,
             scale: self.guidance(),
+            clearance: crate::physics::Clearance {
+                table_m: super::PLACEMENT_CLEARANCE_M,
+                objects_m: self.options.object_clearance_m,
+                // "On top of" rests the object on its reference.
+                support: (!relation.goal_on_table())
+                    .then(|| grounded.reference_ids.first().copied())
+                    .flatten(),
+            },
             last: Default::default(),
             x0: Default::default(),
         };
@@ -666,6 +710,7 @@ impl GoalSampler for DiffusionSampler {
                     obstacles: shadowed_obstacles(scene, movable)?,
                     shape: guide.shape.clone(),
                     scale: guide.scale,
+                    clearance: guide.clearance,
                     last: Default::default(),
                     x0: Default::default(),
                 });
@@ -711,12 +756,22 @@ impl GoalSampler for DiffusionSampler {
                     Some(view) => view.hidden_points(&pose, &columns.movable_probes),
                     None => 0,
                 };
+                let room_m = if self.options.prefer_room_m > 0.0 {
+                    guide.obstacles.object_gap_m(
+                        guide.shape.as_ref(),
+                        &pose,
+                        self.options.prefer_room_m,
+                    )
+                } else {
+                    0.0
+                };
                 drawn.push(Drawn {
                     index: batch * self.options.samples + i,
                     world_from_object: pose,
                     verdict,
                     penetration_m,
                     hidden_points,
+                    room_m,
                 });
             }
             if self.options.select != Selection::Penetration {
@@ -746,9 +801,13 @@ impl GoalSampler for DiffusionSampler {
             _ => {
                 // Realistic on the observed hulls first, then (when asked) clear of the depth
                 // image's hidden backs; each preference is dropped before none is left.
+                // The most room (capped, so 0 when not asked for), then the first drawn.
                 let first = |need_relation: bool, need_clear: bool| {
                     (0..drawn.len())
-                        .find(|&i| passes(&drawn[i], realistic[i], need_relation, need_clear))
+                        .filter(|&i| passes(&drawn[i], realistic[i], need_relation, need_clear))
+                        .max_by(|&a, &b| {
+                            drawn[a].room_m.total_cmp(&drawn[b].room_m).then(b.cmp(&a))
+                        })
                 };
                 let relation_first = if need_relation {
                     first(true, true).or_else(|| first(true, false))
@@ -800,6 +859,8 @@ struct Drawn {
     /// Probe points hidden behind a neighbour's seen surface (all of them when it enters a
     /// neighbour's column).
     hidden_points: usize,
+    /// Distance to the nearest neighbour's column, up to [`DiffusionOptions::prefer_room_m`].
+    room_m: f32,
 }
 
 /// The observed objects as the columns they may fill ([`observed::column_in_frame`]): the
