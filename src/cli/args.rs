@@ -85,14 +85,16 @@ enum PlanarHeightArg {
 }
 
 /// A length in millimetres: finite and not negative.
-fn non_negative_mm(s: &str) -> Result<f32, String> {
+fn non_negative_mm(s: &str) -> Result<f32, NotALength> {
     match s.parse::<f32>() {
         Ok(mm) if mm.is_finite() && mm >= 0.0 => Ok(mm),
-        _ => Err(format!(
-            "'{s}' is not a length in millimetres (a number >= 0)"
-        )),
+        _ => Err(NotALength(s.to_string())),
     }
 }
+
+#[derive(Debug, thiserror::Error)]
+#[error("'{0}' is not a length in millimetres (a number >= 0)")]
+struct NotALength(String);
 
 impl SamplerArgs {
     /// The library's sampler description: what [`SamplerSpec::build`] makes a sampler of.
