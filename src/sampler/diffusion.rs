@@ -641,6 +641,13 @@ impl GoalSampler for DiffusionSampler {
             select: self.options.select.as_str(),
             text: self.options.text.as_str(),
             seed: self.seed,
+            planar_height: if self.options.planar_on_table && self.guidance() > 0.0 {
+                "table"
+            } else {
+                "seen"
+            },
+            object_clearance_m: self.options.object_clearance_m,
+            prefer_room_m: self.options.prefer_room_m,
         });
         observer.on_model_text(&text);
         let mut inputs = self.inputs(scene, &text, clouds)?;

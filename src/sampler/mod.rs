@@ -92,6 +92,13 @@ pub struct SamplerSettings {
     pub select: &'static str,
     pub text: &'static str,
     pub seed: u64,
+    /// Where a relation that rests the object on the table decoded its height: "table" or
+    /// "seen" (the model's own decode; always so without guidance).
+    pub planar_height: &'static str,
+    /// Guidance's clearance from the other objects (metres).
+    pub object_clearance_m: f32,
+    /// The room to the neighbours the selection preferred, up to (metres; 0: the first pass).
+    pub prefer_room_m: f32,
 }
 
 /// Anything that proposes a goal pose for the movable object of a grounded command.

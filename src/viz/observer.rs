@@ -306,9 +306,28 @@ impl SamplerObserver for Recording {
                 s.steps, s.solver, s.trained_steps
             )
         };
+        let height = match s.planar_height {
+            "table" => "relations other than \"on top of\" decode the height over the table",
+            _ => "the height is decoded over the seen surfaces (the model's own rule)",
+        };
+        let room = if s.prefer_room_m > 0.0 {
+            format!(
+                ", the pass with the most room to the neighbours (up to {:.0} mm)",
+                s.prefer_room_m * 1e3
+            )
+        } else {
+            String::new()
+        };
         self.sampler_md = format!(
-            "\n## How it sampled\n\n- model: `{}` (training step {})\n- {steps}\n- physics guidance {}\n- {} sample(s), selection `{}`\n- text: `{}`, seed {}\n",
-            s.model_dir, s.train_step, s.guidance, s.samples, s.select, s.text, s.seed
+            "\n## How it sampled\n\n- model: `{}` (training step {})\n- {steps}\n- physics guidance {}, {:.0} mm clear of the other objects\n- {} sample(s), selection `{}`{room}\n- {height}\n- text: `{}`, seed {}\n",
+            s.model_dir,
+            s.train_step,
+            s.guidance,
+            s.object_clearance_m * 1e3,
+            s.samples,
+            s.select,
+            s.text,
+            s.seed
         );
     }
 
