@@ -186,9 +186,9 @@ impl DiffusionOptions {
     /// hidden backs and leaves them the most room (up to 40 mm), with up to
     /// [`PRODUCT_REDRAWS`] batches more while none passes; relations that rest the object on
     /// the table decode its height there.
-    /// The last three chosen on the dev seeds (2026-12-22, `reports/sampler/`): 86.9 -> 92.3%
-    /// overall (seed 99; unstable 46 -> 16, wrong region 45 -> 27, collisions 66 -> 49) and
-    /// 86.9 -> 92.8% (seed 98).
+    /// The last three, and the redrawn batches' 1 mm, chosen on the dev seeds (2026-12-22,
+    /// `reports/sampler/`): 86.9 -> 92.8% overall on seed 99 (unstable 46 -> 15, wrong region
+    /// 45 -> 18, collisions 66 -> 54) and on seed 98.
     /// Chosen on the dev seed (2026-12-21): 84.7% overall against 81.3% for one 200-step DDPM
     /// sample with hull guidance, the former default; the redraws 84.6 -> 85.4% (dev seed 99)
     /// and 84.9 -> 85.7% (98); one batch 50.8 against 96.1 ms a placement in
@@ -717,7 +717,13 @@ impl GoalSampler for DiffusionSampler {
                     obstacles: shadowed_obstacles(scene, movable)?,
                     shape: guide.shape.clone(),
                     scale: guide.scale,
-                    clearance: guide.clearance,
+                    // The swept columns already stand for the backs: 15 mm more pushed
+                    // redrawn samples out of the region (dev seeds 2026-12-22: wrong region
+                    // 27 -> 18 and 24 -> 19 with 1 mm; overall +10 / -4 and +6 / -5).
+                    clearance: crate::physics::Clearance {
+                        objects_m: super::PLACEMENT_CLEARANCE_M,
+                        ..guide.clearance
+                    },
                     last: Default::default(),
                     x0: Default::default(),
                 });
