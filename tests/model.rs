@@ -662,6 +662,26 @@ impl sport_viz::pipeline::RunObserver for Candidates {
     }
 }
 
+/// Whether candidate `c` passes every check a verified selection makes on the `observed` scene:
+/// the rapier realism check and clear of the neighbours' hidden backs.
+fn passes_on(
+    observed: &sport_viz::scene::Scene,
+    movable: &sport_viz::scene::SceneObject,
+    c: &sport_viz::sampler::Candidate,
+) -> bool {
+    use sport_viz::physics::{check_placement, BodySpec, RealismThresholds};
+    c.hidden_points == 0
+        && check_placement(
+            &observed.table,
+            &BodySpec::all_except(&observed.objects, movable.id),
+            &BodySpec::at(movable, c.world_from_object),
+            &RealismThresholds::default(),
+            &mut (),
+        )
+        .unwrap()
+        .realistic
+}
+
 fn sampler_with(
     options: sport_viz::sampler::diffusion::DiffusionOptions,
 ) -> Result<DiffusionSampler, ModelError> {
@@ -1337,7 +1357,6 @@ fn a_served_sampler_returns_scored_candidates() {
 /// batch it would draw without redraws, and the indices run on from batch to batch.
 #[test]
 fn redraws_draw_another_batch_only_while_every_candidate_is_blocked() {
-    use sport_viz::physics::{check_placement, BodySpec, RealismThresholds};
     use sport_viz::sampler::diffusion::{DiffusionOptions, Selection};
     let scene = demo();
     let (samples, redraws) = (2, 3);
@@ -1374,19 +1393,7 @@ fn redraws_draw_another_batch_only_while_every_candidate_is_blocked() {
         assert!(seen.0.iter().enumerate().all(|(i, c)| c.index == i));
         let observed = seen.1.clone().expect("the observed scene");
         let movable = observed.object(report.grounded.movable_id).unwrap();
-        let others = BodySpec::all_except(&observed.objects, movable.id);
-        let passes = |c: &sport_viz::sampler::Candidate| {
-            check_placement(
-                &observed.table,
-                &others,
-                &BodySpec::at(movable, c.world_from_object),
-                &RealismThresholds::default(),
-                &mut (),
-            )
-            .unwrap()
-            .realistic
-                && c.hidden_points == 0
-        };
+        let passes = |c: &sport_viz::sampler::Candidate| passes_on(&observed, movable, c);
         let batches: Vec<_> = seen.0.chunks(samples).collect();
         for (b, batch) in batches.iter().enumerate() {
             let last = b + 1 == batches.len();
@@ -1466,9 +1473,7 @@ fn a_goal_resting_on_the_table_is_decoded_on_the_table_even_over_a_neighbour() {
 /// backs 56 -> 49 of 1,200 on the dev seed).
 #[test]
 fn the_product_sampler_takes_the_pass_that_leaves_the_neighbours_most_room() {
-    use sport_viz::physics::{
-        check_placement, collision_shape, BodySpec, Obstacles, RealismThresholds,
-    };
+    use sport_viz::physics::collision_shape;
     use sport_viz::sampler::diffusion::{DiffusionOptions, PRODUCT_PREFER_ROOM_M};
     let scene = demo();
     let mut compared = 0;
@@ -1488,47 +1493,16 @@ fn the_product_sampler_takes_the_pass_that_leaves_the_neighbours_most_room() {
         let observed = seen.1.clone().expect("the observed scene");
         let movable = observed.object(report.grounded.movable_id).unwrap();
         // The room as the selection measures it: to the neighbours' columns.
-        let columns: Vec<(u16, sport_viz::assets::Shape, sport_viz::geometry::Pose3)> = observed
-            .objects
-            .iter()
-            .filter(|o| o.id != movable.id)
-            .map(|o| {
-                let shape =
-                    sport_viz::cloud::observed::column_in_frame(&o.mesh, &o.world_from_object)
-                        .unwrap_or_else(|| o.shape.clone());
-                (o.id, shape, o.world_from_object)
-            })
-            .collect();
-        let bodies: Vec<BodySpec> = columns
-            .iter()
-            .map(|(id, shape, pose)| BodySpec {
-                id: *id,
-                shape,
-                world_from_object: *pose,
-                fixed: true,
-            })
-            .collect();
-        let obstacles = Obstacles::new(&observed.table, &bodies).unwrap();
+        let obstacles =
+            sport_viz::sampler::diffusion::column_obstacles(&observed, movable).unwrap();
         let own =
             sport_viz::cloud::observed::column_in_frame(&movable.mesh, &movable.world_from_object)
                 .unwrap_or_else(|| movable.shape.clone());
         let own = collision_shape(movable.id, &own).unwrap();
-        let others = BodySpec::all_except(&observed.objects, movable.id);
         let passing: Vec<(usize, f32)> = seen
             .0
             .iter()
-            .filter(|c| {
-                c.hidden_points == 0
-                    && check_placement(
-                        &observed.table,
-                        &others,
-                        &BodySpec::at(movable, c.world_from_object),
-                        &RealismThresholds::default(),
-                        &mut (),
-                    )
-                    .unwrap()
-                    .realistic
-            })
+            .filter(|c| passes_on(&observed, movable, c))
             .map(|c| {
                 let room = obstacles.object_gap_m(
                     own.as_ref(),

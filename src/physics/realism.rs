@@ -351,17 +351,20 @@ mod tests {
         }
     }
 
+    /// A 6 cm box (object 1) at the origin as the only obstacle, and a 5 cm box's shape.
+    fn box_beside_box() -> (Obstacles, parry3d::shape::SharedShape) {
+        let other = Shape::Box { size_m: [0.06; 3] };
+        let obstacles =
+            Obstacles::new(&table(), &[BodySpec::dynamic(1, &other, Pose3::IDENTITY)]).unwrap();
+        let shape = collision_shape(2, &Shape::Box { size_m: [0.05; 3] }).unwrap();
+        (obstacles, shape)
+    }
+
     /// Guidance keeps its object clearance from other objects, and only the table's from the
     /// table and from the object "on top of" stands the shape on.
     #[test]
     fn the_object_clearance_applies_to_neighbours_not_to_what_the_shape_rests_on() {
-        let (a, b) = (
-            Shape::Box { size_m: [0.06; 3] },
-            Shape::Box { size_m: [0.05; 3] },
-        );
-        let other = BodySpec::dynamic(1, &a, Pose3::IDENTITY);
-        let obstacles = Obstacles::new(&table(), &[other]).unwrap();
-        let shape = collision_shape(2, &b).unwrap();
+        let (obstacles, shape) = box_beside_box();
         let wide = Clearance {
             objects_m: 0.015,
             ..Clearance::uniform(0.001)
@@ -393,13 +396,7 @@ mod tests {
     /// Physics guidance follows this: moving by the push resolves the contacts it measured.
     #[test]
     fn separation_push_resolves_overlap_with_objects_and_the_table() {
-        let (a, b) = (
-            Shape::Box { size_m: [0.06; 3] },
-            Shape::Box { size_m: [0.05; 3] },
-        );
-        let other = BodySpec::dynamic(1, &a, Pose3::IDENTITY);
-        let obstacles = Obstacles::new(&table(), &[other]).unwrap();
-        let shape = collision_shape(2, &b).unwrap();
+        let (obstacles, shape) = box_beside_box();
         // 1 cm into the other box sideways and 4 mm into the table (origins at the base).
         let pose = Pose3::from_translation(Vec3::new(0.045, 0.0, -0.004));
         let (cost, push) = obstacles.separation_m(shape.as_ref(), &pose, Clearance::uniform(0.001));

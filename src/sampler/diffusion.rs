@@ -326,6 +326,12 @@ impl DiffusionSampler {
             .or(self.model.meta.guidance)
             .unwrap_or(0.0)
     }
+    /// Whether relations that rest the object on the table decode its height there
+    /// ([`DiffusionOptions::planar_on_table`]: only with guidance on).
+    fn planar_height_over_table(&self) -> bool {
+        self.options.planar_on_table && self.guidance() > 0.0
+    }
+
     /// The solver's steps, at most the model's T (T: DDPM).
     pub fn steps(&self) -> usize {
         let t = self.model.meta.schedule.steps();
@@ -641,7 +647,7 @@ impl GoalSampler for DiffusionSampler {
             select: self.options.select.as_str(),
             text: self.options.text.as_str(),
             seed: self.seed,
-            planar_height: if self.options.planar_on_table && self.guidance() > 0.0 {
+            planar_height: if self.planar_height_over_table() {
                 "table"
             } else {
                 "seen"
@@ -651,7 +657,7 @@ impl GoalSampler for DiffusionSampler {
         });
         observer.on_model_text(&text);
         let mut inputs = self.inputs(scene, &text, clouds)?;
-        if self.options.planar_on_table && self.guidance() > 0.0 && relation.goal_on_table() {
+        if self.planar_height_over_table() && relation.goal_on_table() {
             inputs.rest_on_table();
         }
         let judge =
@@ -906,6 +912,19 @@ fn shadowed_obstacles(
     })
 }
 
+/// The table and the other objects' columns ([`observed::column_in_frame`]) as fixed obstacles:
+/// what physics guidance of a first batch pushes out of and what the room preference measures.
+///
+/// [`observed::column_in_frame`]: crate::cloud::observed::column_in_frame
+pub fn column_obstacles(
+    scene: &Scene,
+    movable: &crate::scene::SceneObject,
+) -> Result<Obstacles, SamplerError> {
+    neighbour_obstacles(scene, movable, |o| {
+        crate::cloud::observed::column_in_frame(&o.mesh, &o.world_from_object)
+    })
+}
+
 /// The table and every object but `movable` as fixed obstacles, each of the shape `shape_of`
 /// gives it (its own shape where that gives none).
 fn neighbour_obstacles(
@@ -944,7 +963,7 @@ impl Columns {
             Err(_) => crate::cloud::hidden::probe_points(&movable.mesh),
         };
         Ok(Columns {
-            obstacles: neighbour_obstacles(scene, movable, column)?,
+            obstacles: column_obstacles(scene, movable)?,
             movable_shape: collision_shape(movable.id, &own)?,
             movable_probes,
         })
