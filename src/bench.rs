@@ -902,6 +902,7 @@ pub fn diffusion_latency(
                 prefer_room_m: DiffusionOptions::product().prefer_room_m,
                 planar_on_table: DiffusionOptions::product().planar_on_table,
                 object_clearance_m: DiffusionOptions::product().object_clearance_m,
+                nudge_m: DiffusionOptions::product().nudge_m,
                 ..DiffusionOptions::default()
             };
             s = s.options(options)?;

@@ -148,6 +148,8 @@ pub struct RunReport {
     pub grounded: GroundedCommand,
     pub goal_pose: Pose3,
     pub candidates_tried: usize,
+    /// How far the goal was moved sideways from a blocked sample (metres), if it was.
+    pub nudge_m: Option<f32>,
     /// The relation at the sampled pose, judged on the true shapes (a diagnostic: the paper
     /// scores the final poses).
     pub verdict: Verdict,
@@ -355,6 +357,7 @@ fn run_stages(
         command: command.to_string(),
         goal_pose: world_from_goal,
         candidates_tried: placement.candidates_tried,
+        nudge_m: placement.nudge_m,
         verdict,
         settled_verdict,
         realism,
@@ -410,7 +413,7 @@ pub fn summary(scene: &Scene, report: &RunReport) -> String {
         f => format!(": {}", f.join("; ")),
     };
     let s = format!(
-        "command:   {}\nparsed:    move {} {} {}\ngoal pose: ({:.3}, {:.3}, {:.3}) m after {} candidate(s)\nrelation:  {} (margin {:+.1} mm; after settling {:+.1} mm)\nphysics:   realistic {}{} (penetration {:.1} mm, settled in {:.2} s, drift {:.1} mm, turn {:.1}°, others moved {:.1} mm)\nverdict:   pose accuracy {}, physical realism {}, overall {}\n",
+        "command:   {}\nparsed:    move {} {} {}\ngoal pose: ({:.3}, {:.3}, {:.3}) m after {} candidate(s){}\nrelation:  {} (margin {:+.1} mm; after settling {:+.1} mm)\nphysics:   realistic {}{} (penetration {:.1} mm, settled in {:.2} s, drift {:.1} mm, turn {:.1}°, others moved {:.1} mm)\nverdict:   pose accuracy {}, physical realism {}, overall {}\n",
         report.command,
         name(report.grounded.movable_id),
         report.grounded.parsed.relation.phrase(),
@@ -419,6 +422,10 @@ pub fn summary(scene: &Scene, report: &RunReport) -> String {
         t.y,
         t.z,
         report.candidates_tried,
+        match report.nudge_m {
+            Some(m) => format!(", a blocked sample moved {:.0} mm sideways", m * 1e3),
+            None => String::new(),
+        },
         if report.verdict.holds { "holds" } else { "does NOT hold" },
         report.verdict.margin_m * 1e3,
         report.settled_verdict.margin_m * 1e3,

@@ -346,3 +346,38 @@ fn eval_gives_the_same_json_with_one_and_two_threads() {
         serde_json::to_string(&again).unwrap()
     );
 }
+
+/// Regression (dev seed 98, instance 54, "left of", 2026-12-22): all 24 samples were blocked on
+/// the observed scene and the least penetrating one, taken as drawn, tipped in the judge's
+/// settle. The product moves the least penetrating candidates sideways instead and takes the
+/// nearest ring of moves that passes; placements with a sample that passes are untouched.
+#[test]
+fn a_placement_whose_every_sample_is_blocked_is_moved_sideways_not_taken_as_drawn() {
+    use sport_viz::sampler::diffusion::PRODUCT_NUDGE_M;
+    let args = ["--instances", "55", "--seed", "98"];
+    let moved = eval(&args);
+    let taken = eval(&[&args[..], &["--nudge-mm", "0"]].concat());
+    assert!((moved["nudge_m"].as_f64().unwrap() - PRODUCT_NUDGE_M as f64).abs() < 1e-6);
+    assert_eq!(taken["nudge_m"].as_f64(), Some(0.0));
+    let at = |v: &Value, i: u64| -> Value {
+        v["results"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["index"] == i)
+            .cloned()
+            .unwrap()
+    };
+    let (before, after) = (at(&taken, 54), at(&moved, 54));
+    assert_eq!(before["candidates_tried"], 24, "{before}");
+    assert!(before["nudge_m"].is_null() && before["success"] == false, "{before}");
+    let nudge_m = after["nudge_m"].as_f64().expect("moved");
+    assert!(nudge_m > 0.0 && nudge_m <= PRODUCT_NUDGE_M as f64 + 1e-6);
+    assert_eq!(after["success"], true, "{after}");
+    for i in 0..55 {
+        let (a, b) = (at(&moved, i), at(&taken, i));
+        if a["nudge_m"].is_null() {
+            assert_eq!(a["outcome"], b["outcome"], "instance {i} was not moved");
+        }
+    }
+}

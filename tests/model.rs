@@ -934,7 +934,7 @@ fn diffusion_bench_times_every_sampler_row_with_each_solver() {
 }
 
 /// A recording says how it was sampled: model, solver and steps, guidance and its clearance, K
-/// and selection, where the height was decoded, in `/parse` as the stock reader sees it.
+/// and selection (and its sideways moves), where the height was decoded, in `/parse` as the stock reader sees it.
 #[test]
 fn a_recording_says_which_solver_and_steps_sampled_it() {
     let v = record_demo(&[
@@ -954,14 +954,20 @@ fn a_recording_says_which_solver_and_steps_sampled_it() {
             "10 dpm-solver steps (the model was trained with 200)",
             "physics guidance 1, 15 mm clear of the other objects",
             "2 sample(s), selection `physics`, the pass with the most room to the neighbours (up to 40 mm)",
+            "when every candidate is blocked, the least penetrating moved sideways by up to 40 mm",
             "relations other than \"on top of\" decode the height over the table",
             "sport-minilm",
         ],
     );
-    // The paper's sampler says it decodes the model's own way.
+    // The paper's sampler says it decodes the model's own way, and moves nothing.
+    let paper = record_demo(&["--guidance", "0", "--samples", "1", "--steps", "10"]);
     assert_parse_mentions(
-        &record_demo(&["--guidance", "0", "--samples", "1", "--steps", "10"]),
+        &paper,
         &["the height is decoded over the seen surfaces (the model's own rule)"],
+    );
+    assert!(
+        !paper["parse"].as_str().unwrap_or("").contains("sideways"),
+        "one sample is taken as drawn"
     );
     assert_eq!(v["rows"]["denoise_step"], 11, "x_T and 10 steps");
     assert_parse_mentions(&record_demo(&["--steps", "200"]), &["200 steps of DDPM"]);

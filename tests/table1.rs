@@ -66,7 +66,9 @@ fn every_table1_report_says_how_it_was_made() {
 /// defaults, must give the sampler settings the report says it ran.
 #[test]
 fn every_table1_command_reproduces_its_sampler_settings_today() {
-    use sport_viz::sampler::diffusion::{PRODUCT_REDRAWS, PRODUCT_SAMPLES, PRODUCT_STEPS};
+    use sport_viz::sampler::diffusion::{
+        PRODUCT_NUDGE_M, PRODUCT_REDRAWS, PRODUCT_SAMPLES, PRODUCT_STEPS,
+    };
     const TRAINED_STEPS: u64 = 200;
     for (f, v) in table1_reports() {
         if v["sampler"] != "diffusion" {
@@ -123,6 +125,17 @@ fn every_table1_command_reproduces_its_sampler_settings_today() {
             v["redraws"].as_u64().unwrap_or(0),
             redraws,
             "{f}: {command}"
+        );
+        // Sideways moves of blocked candidates: likewise (a report from before they existed
+        // moved none, so with several samples it must be measured again).
+        let nudge_m = flag("--nudge-mm")
+            .map_or(if samples > 1 { PRODUCT_NUDGE_M } else { 0.0 }, |s| {
+                s.parse::<f32>().unwrap() * 1e-3
+            });
+        let reported = v["nudge_m"].as_f64().unwrap_or(0.0) as f32;
+        assert!(
+            (reported - nudge_m).abs() < 1e-6,
+            "{f}: {command}: moved up to {reported} m, the command says {nudge_m} m"
         );
     }
 }

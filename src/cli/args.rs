@@ -76,6 +76,14 @@ pub struct SamplerArgs {
     /// among equals); 0: the first that passes. Default: 40.
     #[arg(long, value_parser = non_negative_mm)]
     prefer_room_mm: Option<f32>,
+
+    /// With `--select physics` or `full`, when no candidate passes every check: move the least
+    /// penetrating ones sideways on the table, in rings 10 mm apart up to this many
+    /// millimetres, and take the nearest move that passes (and keeps the relation each held on
+    /// the observed scene). 0: no moves. Default: 40 with more than one sample, 0 with one (the
+    /// paper's single sample stays as drawn).
+    #[arg(long, value_parser = non_negative_mm)]
+    nudge_mm: Option<f32>,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -136,6 +144,11 @@ impl SamplerArgs {
                 prefer_room_m: self
                     .prefer_room_mm
                     .map_or(DiffusionOptions::product().prefer_room_m, |mm| mm * 1e-3),
+                nudge_m: match self.nudge_mm {
+                    Some(mm) => mm * 1e-3,
+                    None if self.samples > 1 => DiffusionOptions::product().nudge_m,
+                    None => 0.0,
+                },
                 ..DiffusionOptions::product()
             })
     }

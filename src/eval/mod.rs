@@ -192,9 +192,13 @@ pub struct InstanceResult {
     /// (radians; `null` without a goal): every training goal keeps it (a turn about z only),
     /// so a large tilt is the model's error, not the instruction's (diagnostic).
     pub goal_tilt_rad: Option<f32>,
-    /// Samples the sampler drew before it chose (`null` without a goal): more than one batch
-    /// means every candidate of the first was blocked (diagnostic).
+    /// Candidates the sampler weighed before it chose (`null` without a goal): the samples
+    /// drawn (more than one batch means every candidate of the first was blocked) and any
+    /// blocked ones moved sideways that passed (diagnostic).
     pub candidates_tried: Option<usize>,
+    /// How far the chosen goal was moved sideways from a blocked sample (metres; `null`: it
+    /// was a sample as drawn, or there was no goal).
+    pub nudge_m: Option<f32>,
 }
 
 /// A rate with its 95% Wilson score interval.
@@ -284,6 +288,8 @@ pub struct EvalReport {
     pub planar_height: &'static str,
     /// Physics guidance's clearance from the other objects (metres).
     pub object_clearance_m: f32,
+    /// How far verified selection moved blocked candidates sideways at most (metres; 0: not).
+    pub nudge_m: f32,
     /// The physics guidance scale asked for (`null`: the model's default).
     pub guidance: Option<f32>,
     /// What the model reads: "parsed" (the parse in canonical wording) or "raw" (the command).
@@ -621,6 +627,7 @@ fn evaluate_instance(
         parsed_relation: report.as_ref().map(|r| r.grounded.parsed.relation.as_str()),
         novel,
         candidates_tried: report.as_ref().map(|r| r.candidates_tried),
+        nudge_m: report.as_ref().and_then(|r| r.nudge_m),
         goal_tilt_rad: report.as_ref().and_then(|r| {
             let start = inst.scene.object(r.grounded.movable_id)?.world_from_object;
             Some(crate::geometry::tilt_rad(
@@ -748,6 +755,7 @@ fn report_of(
             "seen"
         },
         object_clearance_m: cfg.sampler.diffusion.object_clearance_m,
+        nudge_m: cfg.sampler.diffusion.nudge_m,
         guidance: cfg.sampler.diffusion.guidance,
         text: cfg.sampler.diffusion.text.as_str(),
         seed: cfg.seed,

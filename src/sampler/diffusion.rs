@@ -150,7 +150,22 @@ pub struct DiffusionOptions {
     /// from the table, and from the object "on top of" puts it on, it keeps
     /// [`super::PLACEMENT_CLEARANCE_M`]): their unseen backs reach further.
     pub object_clearance_m: f32,
+    /// When a verified selection is left with no candidate that passes every check, it moves
+    /// the least penetrating candidates sideways on the table, ring by ring
+    /// ([`NUDGE_STEP_M`] apart) up to this many metres, and takes the nearest ring with a
+    /// move that passes, keeps the parsed relation on the observed scene where the candidate
+    /// held it, and leaves the most room. 0: no nudges.
+    pub nudge_m: f32,
 }
+
+/// The product's sideways moves of blocked candidates ([`DiffusionOptions::nudge_m`]).
+pub const PRODUCT_NUDGE_M: f32 = 0.04;
+/// The rings of [`DiffusionOptions::nudge_m`] are this far apart (metres).
+pub const NUDGE_STEP_M: f32 = 0.01;
+/// Candidates a nudge starts from (the least penetrating ones).
+pub const NUDGE_SOURCES: usize = 3;
+/// Directions on each nudge ring.
+pub const NUDGE_DIRECTIONS: usize = 8;
 
 impl Default for DiffusionOptions {
     fn default() -> Self {
@@ -170,6 +185,7 @@ impl Default for DiffusionOptions {
             prefer_room_m: 0.0,
             planar_on_table: false,
             object_clearance_m: super::PLACEMENT_CLEARANCE_M,
+            nudge_m: 0.0,
         }
     }
 }
@@ -204,6 +220,7 @@ impl DiffusionOptions {
             prefer_room_m: PRODUCT_PREFER_ROOM_M,
             planar_on_table: true,
             object_clearance_m: PRODUCT_OBJECT_CLEARANCE_M,
+            nudge_m: PRODUCT_NUDGE_M,
             ..DiffusionOptions::default()
         }
     }
@@ -654,6 +671,7 @@ impl GoalSampler for DiffusionSampler {
             },
             object_clearance_m: self.options.object_clearance_m,
             prefer_room_m: self.options.prefer_room_m,
+            nudge_m: self.options.nudge_m,
         });
         observer.on_model_text(&text);
         let mut inputs = self.inputs(scene, &text, clouds)?;
@@ -716,6 +734,39 @@ impl GoalSampler for DiffusionSampler {
         // costs more than it gains, -29 / +11: the shadows overlap the free space too; at
         // twice the scale the redrawn samples leave the region, -9 / +4).
         let mut redraw_guide = None;
+        let check_others = BodySpec::all_except(&scene.objects, movable.id);
+        let prefer_room_m = self.options.prefer_room_m;
+        // What the selection knows of a pose: the parsed relation, penetration of the columns,
+        // probes hidden in the neighbours' backs, room left to them.
+        let assess = |index: usize, pose: Pose3| -> Result<Drawn, SamplerError> {
+            let verdict = relation::evaluate(relation, &view, &movable.body_at(pose), &references)?;
+            let (penetration_m, into) = guide.obstacles.penetration_m(guide.shape.as_ref(), &pose);
+            // Blocked: into a neighbour's column beyond the realism check's tolerance
+            // (all its probes), else its probes hidden behind a neighbour's seen surface.
+            let hidden_points = match &hidden_view {
+                Some(_) if into.is_some_and(|id| id != 0) && penetration_m > max_penetration_m => {
+                    columns.movable_probes.len()
+                }
+                Some(view) => view.hidden_points(&pose, &columns.movable_probes),
+                None => 0,
+            };
+            let room_m = if prefer_room_m > 0.0 {
+                guide
+                    .obstacles
+                    .object_gap_m(guide.shape.as_ref(), &pose, prefer_room_m)
+            } else {
+                0.0
+            };
+            Ok(Drawn {
+                index,
+                world_from_object: pose,
+                verdict,
+                penetration_m,
+                hidden_points,
+                room_m,
+                nudged_from: None,
+            })
+        };
         let encoded = self.encode(&inputs)?;
         for batch in 0..batches {
             if batch == 1 {
@@ -760,38 +811,7 @@ impl GoalSampler for DiffusionSampler {
                 let Ok(pose) = inputs.world_from_object(&meta, v) else {
                     continue;
                 };
-                let verdict =
-                    relation::evaluate(relation, &view, &movable.body_at(pose), &references)?;
-                let (penetration_m, into) =
-                    guide.obstacles.penetration_m(guide.shape.as_ref(), &pose);
-                // Blocked: into a neighbour's column beyond the realism check's tolerance
-                // (all its probes), else its probes hidden behind a neighbour's seen surface.
-                let hidden_points = match &hidden_view {
-                    Some(_)
-                        if into.is_some_and(|id| id != 0) && penetration_m > max_penetration_m =>
-                    {
-                        columns.movable_probes.len()
-                    }
-                    Some(view) => view.hidden_points(&pose, &columns.movable_probes),
-                    None => 0,
-                };
-                let room_m = if self.options.prefer_room_m > 0.0 {
-                    guide.obstacles.object_gap_m(
-                        guide.shape.as_ref(),
-                        &pose,
-                        self.options.prefer_room_m,
-                    )
-                } else {
-                    0.0
-                };
-                drawn.push(Drawn {
-                    index: batch * self.options.samples + i,
-                    world_from_object: pose,
-                    verdict,
-                    penetration_m,
-                    hidden_points,
-                    room_m,
-                });
+                drawn.push(assess(batch * self.options.samples + i, pose)?);
             }
             if self.options.select != Selection::Penetration {
                 let poses: Vec<Pose3> = drawn[first_new..]
@@ -799,7 +819,8 @@ impl GoalSampler for DiffusionSampler {
                     .map(|d| d.world_from_object)
                     .collect();
                 realistic.extend(realistic_placements(
-                    scene,
+                    &scene.table,
+                    &check_others,
                     movable,
                     &poses,
                     self.options.verify_threads,
@@ -812,6 +833,36 @@ impl GoalSampler for DiffusionSampler {
             if done {
                 break;
             }
+        }
+        let any_passes =
+            (0..drawn.len()).any(|i| passes(&drawn[i], realistic[i], need_relation, true));
+        if !any_passes
+            && self.options.nudge_m > 0.0
+            && self.options.select != Selection::Penetration
+        {
+            let t_nudge = std::time::Instant::now();
+            let mut sources: Vec<usize> = (0..drawn.len()).collect();
+            sources.sort_by(|&a, &b| drawn[a].penetration_m.total_cmp(&drawn[b].penetration_m));
+            sources.truncate(NUDGE_SOURCES);
+            let sources: Vec<&Drawn> = sources.iter().map(|&i| &drawn[i]).collect();
+            let moved = nearest_nudges(
+                &sources,
+                self.options.nudge_m,
+                drawn.len(),
+                &assess,
+                |poses| {
+                    realistic_placements(
+                        &scene.table,
+                        &check_others,
+                        movable,
+                        poses,
+                        self.options.verify_threads,
+                    )
+                },
+            )?;
+            realistic.extend(moved.iter().map(|_| true));
+            drawn.extend(moved);
+            select_secs += t_nudge.elapsed().as_secs_f64();
         }
         let least_penetrating = (0..drawn.len())
             .min_by(|&a, &b| drawn[a].penetration_m.total_cmp(&drawn[b].penetration_m));
@@ -848,6 +899,7 @@ impl GoalSampler for DiffusionSampler {
                 hidden_points: d.hidden_points,
                 accepted: Some(i) == chosen,
                 score: scores.get(d.index).copied().filter(|s| s.is_finite()),
+                nudged_from: d.nudged_from,
             });
         }
         self.last_scores = scores;
@@ -863,6 +915,7 @@ impl GoalSampler for DiffusionSampler {
             world_from_object: chosen.world_from_object,
             verdict: chosen.verdict,
             candidates_tried,
+            nudge_m: chosen.nudged_from.map(|(_, m)| m),
         })
     }
 }
@@ -880,6 +933,8 @@ struct Drawn {
     hidden_points: usize,
     /// Distance to the nearest neighbour's column, up to [`DiffusionOptions::prefer_room_m`].
     room_m: f32,
+    /// For a blocked sample moved sideways: the sample's index and how far (metres).
+    nudged_from: Option<(usize, f32)>,
 }
 
 /// The observed objects as the columns they may fill ([`observed::column_in_frame`]): the
@@ -970,20 +1025,72 @@ impl Columns {
     }
 }
 
+/// The nearest ring of sideways moves of `sources` that passes: ring by ring
+/// ([`NUDGE_STEP_M`] apart, up to `nudge_m`), [`NUDGE_DIRECTIONS`] moves of each source on the
+/// table, keeping those clear of the hidden backs (`assess`), not losing the relation their
+/// source held on the observed scene, and realistic (`check`, one call per ring). Empty when no
+/// ring has one. Indices count on from `first_index`.
+fn nearest_nudges(
+    sources: &[&Drawn],
+    nudge_m: f32,
+    first_index: usize,
+    assess: &dyn Fn(usize, Pose3) -> Result<Drawn, SamplerError>,
+    check: impl Fn(&[Pose3]) -> Result<Vec<bool>, SamplerError>,
+) -> Result<Vec<Drawn>, SamplerError> {
+    let rings = (nudge_m / NUDGE_STEP_M + 1e-3).floor() as usize;
+    let mut index = first_index;
+    for ring in 1..=rings {
+        let radius_m = ring as f32 * NUDGE_STEP_M;
+        let mut moved = Vec::new();
+        for source in sources {
+            for k in 0..NUDGE_DIRECTIONS {
+                let angle_rad = k as f32 * std::f32::consts::TAU / NUDGE_DIRECTIONS as f32;
+                let mut pose = source.world_from_object;
+                pose.translation +=
+                    crate::geometry::Vec3::new(angle_rad.cos(), angle_rad.sin(), 0.0) * radius_m;
+                let d = Drawn {
+                    nudged_from: Some((source.index, radius_m)),
+                    ..assess(index, pose)?
+                };
+                index += 1;
+                // A move may not lose the relation its source held on the observed scene (dev
+                // seed 98, 2026-12-22: wrong region 20 -> 16 with this).
+                if d.hidden_points == 0 && (d.verdict.holds || !source.verdict.holds) {
+                    moved.push(d);
+                }
+            }
+        }
+        if moved.is_empty() {
+            continue;
+        }
+        let poses: Vec<Pose3> = moved.iter().map(|d| d.world_from_object).collect();
+        let realistic = check(&poses)?;
+        let passing: Vec<Drawn> = moved
+            .into_iter()
+            .zip(realistic)
+            .filter_map(|(d, ok)| ok.then_some(d))
+            .collect();
+        if !passing.is_empty() {
+            return Ok(passing);
+        }
+    }
+    Ok(Vec::new())
+}
+
 /// The rapier realism verdict (the pipeline's own check, default thresholds) of the movable
 /// object at each pose, on `threads` threads.
 fn realistic_placements(
-    scene: &Scene,
+    table: &crate::scene::Table,
+    others: &[BodySpec],
     movable: &crate::scene::SceneObject,
     poses: &[Pose3],
     threads: usize,
 ) -> Result<Vec<bool>, SamplerError> {
-    let others = BodySpec::all_except(&scene.objects, movable.id);
     let thresholds = RealismThresholds::default();
     let check = |pose: &Pose3| {
         crate::physics::check_placement(
-            &scene.table,
-            &others,
+            table,
+            others,
             &BodySpec::at(movable, *pose),
             &thresholds,
             &mut (),
@@ -1016,4 +1123,81 @@ fn realistic_placements(
         .into_iter()
         .map(|r| r.unwrap_or(Ok(false)).map_err(SamplerError::from))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Vec3;
+
+    fn drawn_at(index: usize, x: f32, y: f32, holds: bool) -> Drawn {
+        Drawn {
+            index,
+            world_from_object: Pose3::from_translation(Vec3::new(x, y, 0.0)),
+            verdict: Verdict {
+                relation: crate::relation::Relation::LeftOf,
+                holds,
+                margin_m: if holds { 0.01 } else { -0.01 },
+                constraints: Vec::new(),
+            },
+            penetration_m: 0.0,
+            hidden_points: 0,
+            room_m: 0.0,
+            nudged_from: None,
+        }
+    }
+
+    /// A blocked candidate at the origin; free space (realistic) from x >= `free_m` on; the
+    /// relation holds for x <= 45 mm; hidden backs at y < -5 mm.
+    fn nudges(nudge_m: f32, free_m: f32, source_holds: bool) -> Vec<Drawn> {
+        let source = drawn_at(0, 0.0, 0.0, source_holds);
+        let assess = |index: usize, pose: Pose3| -> Result<Drawn, SamplerError> {
+            let p = pose.translation;
+            let mut d = drawn_at(index, p.x, p.y, p.x <= 0.045);
+            d.hidden_points = usize::from(p.y < -0.005);
+            Ok(d)
+        };
+        let check = |poses: &[Pose3]| -> Result<Vec<bool>, SamplerError> {
+            Ok(poses.iter().map(|p| p.translation.x >= free_m).collect())
+        };
+        nearest_nudges(&[&source], nudge_m, 10, &assess, check).unwrap()
+    }
+
+    #[test]
+    fn a_blocked_candidate_moves_by_the_nearest_ring_that_passes() {
+        let moved = nudges(0.05, 0.025, true);
+        // Ring 3 (30 mm): east (30, 0) and north-east (21 mm: blocked) - only east passes.
+        assert_eq!(
+            moved.len(),
+            1,
+            "{:?}",
+            moved
+                .iter()
+                .map(|d| d.world_from_object.translation)
+                .collect::<Vec<_>>()
+        );
+        let p = moved[0].world_from_object.translation;
+        assert!((p.x - 0.03).abs() < 1e-5 && p.y.abs() < 1e-5, "{p:?}");
+        // Indices count on after the drawn samples: ring 1 and 2 took 16.
+        assert_eq!(moved[0].index, 10 + 16);
+    }
+
+    #[test]
+    fn a_nudge_never_goes_past_its_limit_nor_loses_the_relation_or_enters_a_hidden_back() {
+        assert!(
+            nudges(0.02, 0.025, true).is_empty(),
+            "free space starts at 25 mm"
+        );
+        assert!(nudges(0.0, 0.0, true).is_empty(), "0: no nudges");
+        for d in nudges(0.06, 0.025, true) {
+            let p = d.world_from_object.translation;
+            assert!(p.y >= -0.005, "into a hidden back: {p:?}");
+        }
+        // Free space only beyond where the relation holds: a source that held it stays
+        // blocked; one that did not is moved (ring 5, east).
+        assert!(nudges(0.06, 0.05, true).is_empty());
+        let moved = nudges(0.06, 0.05, false);
+        assert_eq!(moved.len(), 1);
+        assert!((moved[0].world_from_object.translation.x - 0.05).abs() < 1e-5);
+    }
 }

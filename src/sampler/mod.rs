@@ -34,6 +34,9 @@ pub struct Candidate {
     pub accepted: bool,
     /// The model's own score of this sample (a served sample-and-score model); None otherwise.
     pub score: Option<f32>,
+    /// For a blocked sample moved sideways ([`diffusion::DiffusionOptions::nudge_m`]): the index
+    /// of the sample it was moved from and how far (metres).
+    pub nudged_from: Option<(usize, f32)>,
 }
 
 /// One denoising step of the diffusion sampler, for every sample in the batch.
@@ -99,6 +102,8 @@ pub struct SamplerSettings {
     pub object_clearance_m: f32,
     /// The room to the neighbours the selection preferred, up to (metres; 0: the first pass).
     pub prefer_room_m: f32,
+    /// How far blocked candidates may be moved sideways (metres; 0: not).
+    pub nudge_m: f32,
 }
 
 /// Anything that proposes a goal pose for the movable object of a grounded command.
@@ -147,6 +152,8 @@ pub struct Placement {
     pub world_from_object: Pose3,
     pub verdict: Verdict,
     pub candidates_tried: usize,
+    /// How far the chosen pose was moved sideways from a blocked sample (metres), if it was.
+    pub nudge_m: Option<f32>,
 }
 
 /// The command's movable object and its references as bodies at their scene poses.
@@ -252,6 +259,7 @@ impl RegionSampler {
                 hidden_points: 0,
                 accepted,
                 score: None,
+                nudged_from: None,
             };
             observer.on_candidate(&candidate);
             if accepted {
@@ -259,6 +267,7 @@ impl RegionSampler {
                     world_from_object: pose,
                     verdict,
                     candidates_tried: index + 1,
+                    nudge_m: None,
                 });
             }
         }

@@ -70,11 +70,13 @@ impl GoalSampler for RandomSampler {
             hidden_points: 0,
             accepted: true,
             score: None,
+            nudged_from: None,
         });
         Ok(Placement {
             world_from_object: pose,
             verdict,
             candidates_tried: 1,
+            nudge_m: None,
         })
     }
 }

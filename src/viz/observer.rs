@@ -257,8 +257,15 @@ impl RunObserver for Recording {
             md.push_str(&format!("\n- {f}"));
         }
         md.push_str(&format!(
-            "\n\n{} candidate(s) tried by the sampler.\n",
-            report.candidates_tried
+            "\n\n{} candidate(s) tried by the sampler{}.\n",
+            report.candidates_tried,
+            match report.nudge_m {
+                Some(m) => format!(
+                    "; every sample was blocked, the goal is one moved {:.0} mm sideways",
+                    m * 1e3
+                ),
+                None => String::new(),
+            }
         ));
         self.log_static("/verdict", &rerun::TextDocument::from_markdown(md));
     }
@@ -318,8 +325,16 @@ impl SamplerObserver for Recording {
         } else {
             String::new()
         };
+        let nudge = if s.nudge_m > 0.0 {
+            format!(
+                "; when every candidate is blocked, the least penetrating moved sideways by up to {:.0} mm",
+                s.nudge_m * 1e3
+            )
+        } else {
+            String::new()
+        };
         self.sampler_md = format!(
-            "\n## How it sampled\n\n- model: `{}` (training step {})\n- {steps}\n- physics guidance {}, {:.0} mm clear of the other objects\n- {} sample(s), selection `{}`{room}\n- {height}\n- text: `{}`, seed {}\n",
+            "\n## How it sampled\n\n- model: `{}` (training step {})\n- {steps}\n- physics guidance {}, {:.0} mm clear of the other objects\n- {} sample(s), selection `{}`{room}{nudge}\n- {height}\n- text: `{}`, seed {}\n",
             s.model_dir,
             s.train_step,
             s.guidance,
@@ -389,6 +404,12 @@ impl SamplerObserver for Recording {
             "/plots/candidates/hidden_points",
             &rerun::Scalars::single(c.hidden_points as f64),
         );
+        if let Some((_, moved_m)) = c.nudged_from {
+            self.log(
+                "/plots/candidates/nudge_m",
+                &rerun::Scalars::single(moved_m as f64),
+            );
+        }
         if let Some(score) = c.score {
             self.log(
                 "/plots/candidates/score",
