@@ -370,7 +370,10 @@ fn a_placement_whose_every_sample_is_blocked_is_moved_sideways_not_taken_as_draw
     };
     let (before, after) = (at(&taken, 54), at(&moved, 54));
     assert_eq!(before["candidates_tried"], 24, "{before}");
-    assert!(before["nudge_m"].is_null() && before["success"] == false, "{before}");
+    assert!(
+        before["nudge_m"].is_null() && before["success"] == false,
+        "{before}"
+    );
     let nudge_m = after["nudge_m"].as_f64().expect("moved");
     assert!(nudge_m > 0.0 && nudge_m <= PRODUCT_NUDGE_M as f64 + 1e-6);
     assert_eq!(after["success"], true, "{after}");
@@ -380,4 +383,37 @@ fn a_placement_whose_every_sample_is_blocked_is_moved_sideways_not_taken_as_draw
             assert_eq!(a["outcome"], b["outcome"], "instance {i} was not moved");
         }
     }
+}
+
+/// Regression (2026-12-22): a placement whose sample lay outside the region and that the settle
+/// brought into it is a success (the judge scores the final poses), yet its outcome read
+/// "wrong region", so the outcome counts and the success rate disagreed (1,107 against 1,111 on
+/// the reported seed). Instance 369 of the reported seed is one such, with the region baseline.
+#[test]
+fn a_success_is_never_named_by_a_failure_outcome() {
+    let v = eval(&[
+        "--sampler",
+        "region",
+        "--instances",
+        "370",
+        "--seed",
+        "7000001",
+    ]);
+    let results = v["results"].as_array().unwrap();
+    let settled_in = results
+        .iter()
+        .find(|r| r["index"] == 369)
+        .expect("instance 369");
+    assert_eq!(settled_in["sampled_pose_accurate"], false, "{settled_in}");
+    assert_eq!(settled_in["success"], true, "{settled_in}");
+    for r in results {
+        assert_eq!(r["outcome"] == "success", r["success"] == true, "{r}");
+    }
+    let counted = v["outcomes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o[0] == "success")
+        .and_then(|o| o[1].as_u64());
+    assert_eq!(counted, v["overall"]["overall"]["hits"].as_u64());
 }

@@ -150,9 +150,14 @@ impl Outcome {
         }
     }
 
+    /// A success is what the judge calls one (the relation holds once settled, realistic);
+    /// a failure is named by the first check it fails, the sampled pose's relation first.
     fn of(report: &RunReport) -> Outcome {
         let r = &report.realism;
-        if !report.verdict.holds {
+        if report.settled_verdict.holds && r.realistic {
+            // Also where the sample was outside the region and the settle brought it in.
+            Outcome::Success
+        } else if !report.verdict.holds && !report.settled_verdict.holds {
             Outcome::WrongRegion
         } else if !r.collision_free {
             Outcome::Collision
@@ -160,10 +165,11 @@ impl Outcome {
             Outcome::Unstable
         } else if !r.others_undisturbed {
             Outcome::OthersDisplaced
-        } else if !report.settled_verdict.holds {
+        } else if report.verdict.holds {
             Outcome::RelationLostInSettle
         } else {
-            Outcome::Success
+            // Not reached: realistic, settled in the region, yet not a success.
+            Outcome::WrongRegion
         }
     }
 }

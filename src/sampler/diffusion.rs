@@ -1195,8 +1195,8 @@ mod tests {
         }
         // Free space only beyond where the relation holds: a source that held it stays
         // blocked; one that did not is moved (ring 5, east).
-        assert!(nudges(0.06, 0.05, true).is_empty());
-        let moved = nudges(0.06, 0.05, false);
+        assert!(nudges(0.06, 0.045, true).is_empty());
+        let moved = nudges(0.06, 0.045, false);
         assert_eq!(moved.len(), 1);
         assert!((moved[0].world_from_object.translation.x - 0.05).abs() < 1e-5);
     }
