@@ -690,6 +690,25 @@ fn sampler_with(
         .options(options)
 }
 
+/// Regression (2026-12-22): the least penetrating selection keeps no realism verdicts, and
+/// with the product's sideways moves set the sampler indexed them anyway and panicked. Every
+/// selection samples with every product option set.
+#[test]
+fn the_least_penetrating_selection_with_the_product_moves_set_samples_without_panicking() {
+    use sport_viz::sampler::diffusion::{DiffusionOptions, Selection};
+    let scene = demo();
+    for select in [Selection::Penetration, Selection::Physics, Selection::Full] {
+        let mut s = sampler_with(DiffusionOptions {
+            select,
+            ..DiffusionOptions::product()
+        })
+        .unwrap();
+        let report = pipeline::run_with(&scene, DEMO_CMD, &RunOptions::default(), &mut s, &mut ())
+            .expect("samples");
+        assert!(report.candidates_tried >= 1);
+    }
+}
+
 /// `--select physics|full`: the returned sample is a verified one whenever any of the K is.
 #[test]
 fn verified_selection_never_returns_an_unverified_sample_when_a_verified_one_exists() {

@@ -834,11 +834,10 @@ impl GoalSampler for DiffusionSampler {
                 break;
             }
         }
-        let any_passes =
-            (0..drawn.len()).any(|i| passes(&drawn[i], realistic[i], need_relation, true));
-        if !any_passes
-            && self.options.nudge_m > 0.0
+        // `realistic` is filled only by the verified selections: ask it nothing otherwise.
+        if self.options.nudge_m > 0.0
             && self.options.select != Selection::Penetration
+            && !(0..drawn.len()).any(|i| passes(&drawn[i], realistic[i], need_relation, true))
         {
             let t_nudge = std::time::Instant::now();
             let mut sources: Vec<usize> = (0..drawn.len()).collect();
