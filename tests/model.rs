@@ -709,6 +709,27 @@ fn the_least_penetrating_selection_with_the_product_moves_set_samples_without_pa
     }
 }
 
+/// A huge `--nudge-mm` would be rings without end (24 realism checks each): it is refused with
+/// the bound, as NaN and negative lengths are.
+#[test]
+fn an_unbounded_sideways_move_is_refused_not_run_for_ever() {
+    use sport_viz::sampler::diffusion::{DiffusionOptions, MAX_NUDGE_M};
+    for nudge_m in [1e6, MAX_NUDGE_M + 0.01, -0.01, f32::NAN] {
+        let err = sampler_with(DiffusionOptions {
+            nudge_m,
+            ..DiffusionOptions::product()
+        })
+        .err()
+        .expect("refused");
+        assert!(err.to_string().contains("--nudge-mm"), "{err}");
+    }
+    assert!(sampler_with(DiffusionOptions {
+        nudge_m: MAX_NUDGE_M,
+        ..DiffusionOptions::product()
+    })
+    .is_ok());
+}
+
 /// `--select physics|full`: the returned sample is a verified one whenever any of the K is.
 #[test]
 fn verified_selection_never_returns_an_unverified_sample_when_a_verified_one_exists() {

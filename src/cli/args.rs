@@ -80,8 +80,8 @@ pub struct SamplerArgs {
     /// With `--select physics` or `full`, when no candidate passes every check: move the least
     /// penetrating ones sideways on the table, in rings 10 mm apart up to this many
     /// millimetres, and take the nearest move that passes (and keeps the relation each held on
-    /// the observed scene). 0: no moves. Default: 40 with more than one sample, 0 with one (the
-    /// paper's single sample stays as drawn).
+    /// the observed scene). 0: no moves; at most 300. Default: 40 with more than one sample, 0
+    /// with one (the paper's single sample stays as drawn).
     #[arg(long, value_parser = non_negative_mm)]
     nudge_mm: Option<f32>,
 }

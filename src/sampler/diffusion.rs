@@ -160,6 +160,9 @@ pub struct DiffusionOptions {
 
 /// The product's sideways moves of blocked candidates ([`DiffusionOptions::nudge_m`]).
 pub const PRODUCT_NUDGE_M: f32 = 0.04;
+/// The farthest a blocked candidate may be moved ([`DiffusionOptions::nudge_m`]): beyond it
+/// the object is no longer where the model put it, and each ring costs 24 realism checks.
+pub const MAX_NUDGE_M: f32 = 0.3;
 /// The rings of [`DiffusionOptions::nudge_m`] are this far apart (metres).
 pub const NUDGE_STEP_M: f32 = 0.01;
 /// Candidates a nudge starts from (the least penetrating ones).
@@ -302,6 +305,13 @@ impl DiffusionSampler {
             return Err(ModelError::Inputs(format!(
                 "--redraws {}: at most {MAX_REDRAWS} batches more per placement",
                 options.redraws
+            )));
+        }
+        if !(0.0..=MAX_NUDGE_M).contains(&options.nudge_m) {
+            return Err(ModelError::Inputs(format!(
+                "--nudge-mm {:.0}: give 0 to {:.0} mm (each 10 mm ring is 24 more realism checks)",
+                options.nudge_m * 1e3,
+                MAX_NUDGE_M * 1e3
             )));
         }
         if let Some(n) = options.steps {
