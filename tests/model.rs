@@ -464,6 +464,25 @@ fn an_ablation_export_samples_from_rust() {
     );
 }
 
+/// The world z a model-frame pose vector at (`x`, `y`, height 0), unturned, decodes to.
+fn decoded_z(
+    inputs: &sport_viz::model::sport::SceneInputs,
+    meta: &sport_viz::model::sport::ModelMeta,
+    x: f32,
+    y: f32,
+) -> f32 {
+    let v: PoseVec = [x, y, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+    inputs.world_from_object(meta, &v).unwrap().translation.z
+}
+
+/// The model-frame xy of the (first) reference object's pose.
+fn reference_xy(inputs: &sport_viz::model::sport::SceneInputs) -> (f32, f32) {
+    let k = (0..inputs.objects())
+        .find(|&k| inputs.object_type[k] == sport_viz::model::sport::TYPE_REFERENCE)
+        .unwrap();
+    (inputs.poses[k * 9], inputs.poses[k * 9 + 1])
+}
+
 /// An above-support export (`--height above-support`, `geometry::support`): Rust reads
 /// `sport.height` and decodes a sampled z as the height above the seen clouds under the sampled
 /// xy, so the same vector rests on a reference over it and on the table away from everything.
@@ -482,14 +501,8 @@ fn an_above_support_export_decodes_the_height_on_the_seen_clouds() {
         "the other objects' clouds fill the height map"
     );
     let meta = s.model.meta.clone();
-    let at = |x: f32, y: f32| -> f32 {
-        let v: PoseVec = [x, y, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
-        inputs.world_from_object(&meta, &v).unwrap().translation.z
-    };
-    let plate = (0..inputs.objects())
-        .find(|&k| inputs.object_type[k] == sport_viz::model::sport::TYPE_REFERENCE)
-        .unwrap();
-    let (px, py) = (inputs.poses[plate * 9], inputs.poses[plate * 9 + 1]);
+    let at = |x: f32, y: f32| decoded_z(&inputs, &meta, x, y);
+    let (px, py) = reference_xy(&inputs);
     let on_plate = at(px, py);
     assert!(
         on_plate > 0.005,
@@ -974,7 +987,8 @@ fn diffusion_bench_times_every_sampler_row_with_each_solver() {
 }
 
 /// A recording says how it was sampled: model, solver and steps, guidance and its clearance, K
-/// and selection (and its sideways moves), where the height was decoded, in `/parse` as the stock reader sees it.
+/// and selection (and its sideways moves), where the height was decoded, in `/parse` as the
+/// stock reader sees it.
 #[test]
 fn a_recording_says_which_solver_and_steps_sampled_it() {
     let v = record_demo(&[
@@ -1494,14 +1508,10 @@ fn a_goal_resting_on_the_table_is_decoded_on_the_table_even_over_a_neighbour() {
     let mut s = DiffusionSampler::load(&default_model_dir()).unwrap();
     let mut inputs = scene_inputs(&mut s, "scenes/demo.mcap", DEMO_CMD);
     let meta = s.model.meta.clone();
-    let z = |inputs: &sport_viz::model::sport::SceneInputs, x: f32, y: f32| -> f32 {
-        let v: PoseVec = [x, y, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
-        inputs.world_from_object(&meta, &v).unwrap().translation.z
+    let z = |inputs: &sport_viz::model::sport::SceneInputs, x: f32, y: f32| {
+        decoded_z(inputs, &meta, x, y)
     };
-    let plate = (0..inputs.objects())
-        .find(|&k| inputs.object_type[k] == sport_viz::model::sport::TYPE_REFERENCE)
-        .unwrap();
-    let (px, py) = (inputs.poses[plate * 9], inputs.poses[plate * 9 + 1]);
+    let (px, py) = reference_xy(&inputs);
     assert!(
         z(&inputs, px, py) > 0.005,
         "the model's own decode: on the plate's seen top"

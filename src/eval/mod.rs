@@ -165,11 +165,9 @@ impl Outcome {
             Outcome::Unstable
         } else if !r.others_undisturbed {
             Outcome::OthersDisplaced
-        } else if report.verdict.holds {
-            Outcome::RelationLostInSettle
         } else {
-            // Not reached: realistic, settled in the region, yet not a success.
-            Outcome::WrongRegion
+            // Realistic and not settled in the region, the sample inside it (else wrong region).
+            Outcome::RelationLostInSettle
         }
     }
 }
