@@ -25,7 +25,7 @@ if [ ! -s "$PREVIOUS/denoiser.onnx" ]; then
   git archive "$PREVIOUS_COMMIT" models/sport-minilm | tar -x -C "$PREVIOUS.tmp" --strip-components=2
   rm -rf "$PREVIOUS" && mv "$PREVIOUS.tmp" "$PREVIOUS"
 fi
-# The model committed until 2026-12-22 (text encoder frozen), for its product-default row.
+# The model committed until 2026-12-22 (text encoder frozen), for its comparison rows.
 FROZEN_COMMIT=0bb7dd1
 FROZEN=runs/frozen-encoder-model
 if [ ! -s "$FROZEN/denoiser.onnx" ]; then
@@ -51,10 +51,12 @@ declare -A ROWS=(
   [one-sample-ddpm]="--samples 1 --steps 200"
   [previous-model-paper-protocol]="${paper[*]} --model $PREVIOUS"
   [previous-model-default]="--model $PREVIOUS"
+  [frozen-encoder-paper-protocol]="${paper[*]} --model $FROZEN"
+  [frozen-encoder-held-out-paper-protocol]="${paper[*]} --phrasing held-out --model $FROZEN"
   [frozen-encoder-default]="--model $FROZEN"
   [region]="--sampler region"
 )
-ORDER=(paper-protocol default default-without-nudges default-rules-before-2026-12-22 paper-protocol-segmented novel-paper-protocol default-oracle-geometry default-oracle-parse paper-protocol-oracle-frames novel-default held-out held-out-raw held-out-paper-protocol paper-protocol-fresh-seed one-sample-ddpm previous-model-paper-protocol previous-model-default frozen-encoder-default region)
+ORDER=(paper-protocol default default-without-nudges default-rules-before-2026-12-22 paper-protocol-segmented novel-paper-protocol default-oracle-geometry default-oracle-parse paper-protocol-oracle-frames novel-default held-out held-out-raw held-out-paper-protocol paper-protocol-fresh-seed one-sample-ddpm previous-model-paper-protocol previous-model-default frozen-encoder-paper-protocol frozen-encoder-held-out-paper-protocol frozen-encoder-default region)
 [ $# -gt 0 ] && ORDER=("$@")
 for row in "${ORDER[@]}"; do
   [ -n "${ROWS[$row]+x}" ] || { echo "unknown row: $row (rows: ${!ROWS[*]})" >&2; exit 2; }

@@ -4,6 +4,7 @@
 use crate::geometry::Pose3;
 use crate::language;
 use crate::physics::{check_placement, BodySpec, RealismThresholds};
+use crate::sampler::diffusion::DiffusionOptions;
 use crate::sampler::RegionSampler;
 use crate::scene::Scene;
 use crate::sim::render::Renderer;
@@ -473,6 +474,142 @@ fn demo_inputs() -> Result<DemoInputs, BenchError> {
     })
 }
 
+/// The evaluation instance whose placement [`blocked_placement`] times: (seed, index) of the
+/// test split, the one the regression test
+/// `eval::a_placement_whose_every_sample_is_blocked_is_moved_sideways_not_taken_as_drawn` pins
+/// (with the committed model none of the product's 24 candidates passes the observed checks).
+pub const BLOCKED_INSTANCE: (u64, u64) = (98, 54);
+
+/// What the product's sideways moves of blocked candidates cost where they run: one placement
+/// timed with the product default and with `nudge_m` 0, interleaved, one core (medians, ms).
+#[derive(Debug, Clone)]
+pub struct BlockedBenchReport {
+    pub seed: u64,
+    pub index: u64,
+    pub command: String,
+    pub repeats: usize,
+    /// Candidates drawn without the moves (24 when every batch was blocked).
+    pub drawn: usize,
+    /// How far the product default moved its goal (None: not moved).
+    pub nudge_m: Option<f32>,
+    pub with_moves_ms: f64,
+    pub without_moves_ms: f64,
+    /// The selection's part of each (rapier checks, hidden-space probes, moves): with, without.
+    pub select_ms: (f64, f64),
+}
+
+impl std::fmt::Display for BlockedBenchReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let blocked = self.drawn
+            >= DiffusionOptions::product().samples * (1 + DiffusionOptions::product().redraws);
+        writeln!(
+            f,
+            "a blocked placement (test split, seed {}, instance {}: \"{}\"; {} candidates drawn{}), product default, 1 core, median of {}:",
+            self.seed,
+            self.index,
+            self.command,
+            self.drawn,
+            if blocked { ", none passed" } else { ": not blocked with this model" },
+            self.repeats
+        )?;
+        writeln!(
+            f,
+            "  with the sideways moves {:.1} ms (goal {}; selection {:.1} ms), without (--nudge-mm 0) {:.1} ms (selection {:.1} ms): the moves cost {:.1} ms ({:.2}x)",
+            self.with_moves_ms,
+            match self.nudge_m {
+                Some(m) => format!("moved {:.0} mm", m * 1e3),
+                None => "not moved".to_string(),
+            },
+            self.select_ms.0,
+            self.without_moves_ms,
+            self.select_ms.1,
+            self.with_moves_ms - self.without_moves_ms,
+            self.with_moves_ms / self.without_moves_ms.max(1e-9)
+        )
+    }
+}
+
+/// Times [`BLOCKED_INSTANCE`]'s placement with the product default, with and without the
+/// sideways moves, as evaluation runs it (its scene, parse, clouds, observed scene and sampler
+/// seed; no observer, one core).
+pub fn blocked_placement(
+    model_dir: &std::path::Path,
+    repeats: usize,
+    progress: &dyn Progress,
+) -> Result<BlockedBenchReport, BenchError> {
+    use crate::sampler::diffusion::DiffusionSampler;
+    use crate::sampler::GoalSampler;
+    let repeats = repeats.max(1);
+    let (seed, index) = BLOCKED_INSTANCE;
+    let gen = crate::datagen::GenConfig {
+        split: crate::assets::Split::Test,
+        seed,
+        ..Default::default()
+    };
+    let inst = crate::datagen::generate_instance(&gen, index).0?;
+    let command = inst.meta.instruction.clone();
+    let grounded = language::ground(&inst.scene, &command)?;
+    let clouds = crate::pipeline::clouds_with_roles(
+        &inst.scene,
+        &grounded,
+        crate::cloud::DEFAULT_POINTS_PER_OBJECT,
+    )?;
+    let observed = crate::cloud::observed::observed_scene(
+        &inst.scene,
+        &clouds,
+        crate::cloud::observed::ObjectFrames::Observed,
+    );
+    let product = DiffusionOptions {
+        verify_threads: 1,
+        ..DiffusionOptions::product()
+    };
+    let arms = [
+        product,
+        DiffusionOptions {
+            nudge_m: 0.0,
+            ..product
+        },
+    ];
+    let mut s = DiffusionSampler::load(model_dir)?;
+    let (mut total, mut select) = ([vec![], vec![]], [vec![], vec![]]);
+    let (mut drawn, mut nudge_m) = (0, None);
+    progress.start("blocked placement", ((repeats + 1) * arms.len()) as u64);
+    // One untimed round first (ONNX Runtime sizes its buffers), then the arms in turn.
+    for r in 0..=repeats {
+        for (a, options) in arms.iter().enumerate() {
+            s = s.options(*options)?;
+            s.set_seed(crate::eval::instance_seed(seed, index));
+            let t0 = Instant::now();
+            let placement = s.sample(&observed, &command, &grounded, &clouds, &mut ())?;
+            let elapsed_ms = t0.elapsed().as_secs_f64() * 1e3;
+            if a == 0 {
+                nudge_m = placement.nudge_m;
+            } else {
+                drawn = placement.candidates_tried;
+            }
+            if r > 0 {
+                total[a].push(elapsed_ms);
+                select[a].push(s.last_timings.select_secs * 1e3);
+            }
+            progress.advance(1);
+        }
+    }
+    progress.finish();
+    let [with_total, without_total] = total;
+    let [with_select, without_select] = select;
+    Ok(BlockedBenchReport {
+        seed,
+        index,
+        command,
+        repeats,
+        drawn,
+        nudge_m,
+        with_moves_ms: median(with_total),
+        without_moves_ms: median(without_total),
+        select_ms: (median(with_select), median(without_select)),
+    })
+}
+
 /// A served model's cost per denoising step against an ONNX folder's, measured in one run on
 /// the demo scene (batch 1, every step of T, `repeats` samples each; medians).
 #[derive(Debug, Clone)]
@@ -859,7 +996,7 @@ pub fn diffusion_latency(
     let m = median(times);
     // Whole placements: what `sport-viz SCENE --cmd ... [--steps 20] [--samples 8 --select
     // physics]` does between loading and recording.
-    use crate::sampler::diffusion::{DiffusionOptions, Selection, Solver};
+    use crate::sampler::diffusion::{Selection, Solver};
     use crate::sampler::GoalSampler;
     let fast: Vec<(Solver, usize)> = FAST_SOLVERS
         .iter()

@@ -251,6 +251,32 @@ pub fn run_grounded(
     result
 }
 
+/// Every object's cloud from the scene's masks and depth, `points_per_object` points each, with
+/// its role in `grounded`: what a run feeds its sampler. An irrelevant object no mask covers
+/// (hidden, or missed by a segmenter) is simply unknown to the sampler; the command's own
+/// objects must be seen.
+pub fn clouds_with_roles(
+    scene: &Scene,
+    grounded: &GroundedCommand,
+    points_per_object: usize,
+) -> Result<Vec<ObjectCloud>, CloudError> {
+    let images = scene.images.as_ref().ok_or(CloudError::NoImages)?;
+    let mut with_roles: Vec<ObjectCloud> = Vec::with_capacity(scene.objects.len());
+    for o in &scene.objects {
+        let role = Role::of(o.id, grounded);
+        match cloud::back_project(&scene.camera, images, o.id) {
+            Ok(pts) => with_roles.push(ObjectCloud {
+                id: o.id,
+                role,
+                points: cloud::farthest_point_sample(&pts, points_per_object),
+            }),
+            Err(CloudError::NotVisible(_)) if role == Role::Irrelevant => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(with_roles)
+}
+
 fn run_stages(
     scene: &Scene,
     command: &str,
@@ -265,22 +291,7 @@ fn run_stages(
     };
     observer.on_grounded(scene, command, &grounded);
 
-    // The clouds the masks give. An irrelevant object no mask covers (hidden, or missed by a
-    // segmenter) is simply unknown to the sampler; the command's own objects must be seen.
-    let images = scene.images.as_ref().ok_or(CloudError::NoImages)?;
-    let mut with_roles: Vec<ObjectCloud> = Vec::with_capacity(scene.objects.len());
-    for o in &scene.objects {
-        let role = Role::of(o.id, &grounded);
-        match cloud::back_project(&scene.camera, images, o.id) {
-            Ok(pts) => with_roles.push(ObjectCloud {
-                id: o.id,
-                role,
-                points: cloud::farthest_point_sample(&pts, opts.points_per_object),
-            }),
-            Err(CloudError::NotVisible(_)) if role == Role::Irrelevant => {}
-            Err(e) => return Err(e.into()),
-        }
-    }
+    let with_roles = clouds_with_roles(scene, &grounded, opts.points_per_object)?;
     observer.on_clouds(&with_roles);
 
     let observed;

@@ -986,6 +986,19 @@ fn diffusion_bench_times_every_sampler_row_with_each_solver() {
     }
 }
 
+/// `bench --diffusion` also times the placement the sideways moves exist for: with the committed
+/// model every batch of it is blocked and the product default moves its goal; the moves cost
+/// time only there, so with them the placement is slower.
+#[test]
+fn the_blocked_placement_bench_times_a_placement_that_is_blocked_and_moved() {
+    let report = sport_viz::bench::blocked_placement(&default_model_dir(), 1, &()).unwrap();
+    assert_eq!(report.drawn, 24, "{report}");
+    let moved = report.nudge_m.expect("the product default moved the goal");
+    assert!(moved > 0.0 && moved <= sport_viz::sampler::diffusion::PRODUCT_NUDGE_M + 1e-6);
+    assert!(report.with_moves_ms > report.without_moves_ms, "{report}");
+    assert!(report.to_string().contains("none passed"), "{report}");
+}
+
 /// A recording says how it was sampled: model, solver and steps, guidance and its clearance, K
 /// and selection (and its sideways moves), where the height was decoded, in `/parse` as the
 /// stock reader sees it.

@@ -87,7 +87,9 @@ for arm in $ARMS; do
       # shellcheck disable=SC2086
       train --out "../$run" --steps "$STEPS" --lr 3e-4 $f
     fi
-    export_model "$run" "$run/model"
+    # fp32: an arm that fine-tunes the text encoder is judged with the weights it learned, not
+    # an int8 copy of them (the export's default, for the shipped model only).
+    export_model "$run" "$run/model" --text-encoder fp32
     # shellcheck disable=SC2086
     target/release/sport-viz eval --instances "$INSTANCES" --model "$run/model" $EVAL_FLAGS --json > "$run/eval.json.tmp"
     mv "$run/eval.json.tmp" "$run/eval.json"

@@ -63,6 +63,8 @@ impl BenchCommand {
             let bar = args::Bar::stages();
             let report = bench::diffusion_latency(&dir, repeats, &[8, 32, 128], &bar)?;
             print!("{report}");
+            let blocked = bench::blocked_placement(&dir, repeats, &bar)?;
+            print!("{blocked}");
             return Ok(ExitCode::SUCCESS);
         }
         let threads = args::threads_or_all(threads);

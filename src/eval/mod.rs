@@ -813,8 +813,9 @@ fn is_novel(
 }
 
 /// The sampler's seed for instance `index` of an evaluation seeded `eval_seed`: the evaluation,
-/// its triage recordings and `--compare-model` reruns must all draw the same noise.
-fn instance_seed(eval_seed: u64, index: u64) -> u64 {
+/// its triage recordings, `--compare-model` reruns and `bench --diffusion`'s blocked placement
+/// must all draw the same noise.
+pub fn instance_seed(eval_seed: u64, index: u64) -> u64 {
     eval_seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15)
 }
 
