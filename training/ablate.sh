@@ -51,6 +51,9 @@ flags() {
     # Only the encoder's top K layers fine-tuned, over cached states of the frozen lower ones
     # (a step costs K of the six layers: BERT-train at about the frozen recipe's speed).
     text-top-[1-6]) echo "--train-text-layers ${1#text-top-}" ;;
+    # The committed recipe (text-top-2) with the references noised too: the two levers that
+    # raised pose accuracy at this budget, together.
+    text-top-2-free-references) echo "--train-text-layers 2 --free-references" ;;
     fraction-50) echo "--fraction 0.5" ;;
     fraction-25) echo "--fraction 0.25" ;;
     fraction-10) echo "--fraction 0.1" ;;
