@@ -500,8 +500,8 @@ pub struct BlockedBenchReport {
 
 impl std::fmt::Display for BlockedBenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let blocked = self.drawn
-            >= DiffusionOptions::product().samples * (1 + DiffusionOptions::product().redraws);
+        let product = DiffusionOptions::product();
+        let blocked = self.drawn >= product.samples * (1 + product.redraws);
         writeln!(
             f,
             "a blocked placement (test split, seed {}, instance {}: \"{}\"; {} candidates drawn{}), product default, 1 core, median of {}:",

@@ -42,7 +42,7 @@ def load_encoder(spec):
 
 @torch.no_grad()
 def states(encoder, sentences, batch=128):
-    """-> (token states, masks) per sentence, unpadded."""
+    """-> each sentence's token states (L, 384), padding dropped."""
     tok = load_tokenizer()
     out = []
     for i in range(0, len(sentences), batch):
@@ -59,7 +59,7 @@ def unit(x):
 
 def summary(per_sentence, relations):
     """-> (mean least within-sentence token cosine, distinct pooled states, {(a, b): mean cosine})."""
-    least = [float((unit(s) @ unit(s).T).min()) for s in per_sentence]
+    least = [float((u @ u.T).min()) for u in map(unit, per_sentence)]
     pooled = unit(np.stack([s.mean(0) for s in per_sentence]))
     distinct = []
     for p in pooled:
