@@ -481,7 +481,7 @@ fn demo_inputs() -> Result<DemoInputs, BenchError> {
 pub const BLOCKED_INSTANCE: (u64, u64) = (98, 54);
 
 /// What the product's sideways moves of blocked candidates cost where they run: one placement
-/// timed with the product default and with `nudge_m` 0, interleaved, one core (medians, ms).
+/// timed with the product default and with `nudge_m` and `seek_room_m` 0, interleaved, one core (medians, ms).
 #[derive(Debug, Clone)]
 pub struct BlockedBenchReport {
     pub seed: u64,
@@ -514,7 +514,7 @@ impl std::fmt::Display for BlockedBenchReport {
         )?;
         writeln!(
             f,
-            "  with the sideways moves {:.1} ms (goal {}; selection {:.1} ms), without (--nudge-mm 0) {:.1} ms (selection {:.1} ms): the moves cost {:.1} ms ({:.2}x)",
+            "  with the sideways moves {:.1} ms (goal {}; selection {:.1} ms), without (--nudge-mm 0 --seek-room-mm 0) {:.1} ms (selection {:.1} ms): the moves cost {:.1} ms ({:.2}x)",
             self.with_moves_ms,
             match self.nudge_m {
                 Some(m) => format!("moved {:.0} mm", m * 1e3),
@@ -567,6 +567,7 @@ pub fn blocked_placement(
         product,
         DiffusionOptions {
             nudge_m: 0.0,
+            seek_room_m: 0.0,
             ..product
         },
     ];
@@ -1040,6 +1041,7 @@ pub fn diffusion_latency(
                 planar_on_table: DiffusionOptions::product().planar_on_table,
                 object_clearance_m: DiffusionOptions::product().object_clearance_m,
                 nudge_m: DiffusionOptions::product().nudge_m,
+                seek_room_m: DiffusionOptions::product().seek_room_m,
                 ..DiffusionOptions::default()
             };
             s = s.options(options)?;

@@ -148,8 +148,10 @@ pub struct RunReport {
     pub grounded: GroundedCommand,
     pub goal_pose: Pose3,
     pub candidates_tried: usize,
-    /// How far the goal was moved sideways from a blocked sample (metres), if it was.
+    /// How far the goal was moved on the table from a drawn sample (metres), if it was.
     pub nudge_m: Option<f32>,
+    /// The move left the seen neighbours room; the sample passed as drawn (else it was blocked).
+    pub moved_for_room: bool,
     /// The relation at the sampled pose, judged on the true shapes (a diagnostic: the paper
     /// scores the final poses).
     pub verdict: Verdict,
@@ -369,6 +371,7 @@ fn run_stages(
         goal_pose: world_from_goal,
         candidates_tried: placement.candidates_tried,
         nudge_m: placement.nudge_m,
+        moved_for_room: placement.moved_for_room,
         verdict,
         settled_verdict,
         realism,
@@ -434,6 +437,9 @@ pub fn summary(scene: &Scene, report: &RunReport) -> String {
         t.z,
         report.candidates_tried,
         match report.nudge_m {
+            Some(m) if report.moved_for_room => {
+                format!(", a pass moved {:.0} mm to leave the neighbours room", m * 1e3)
+            }
             Some(m) => format!(", a blocked sample moved {:.0} mm sideways", m * 1e3),
             None => String::new(),
         },

@@ -84,6 +84,15 @@ pub struct SamplerArgs {
     /// with one (the paper's single sample stays as drawn).
     #[arg(long, value_parser = non_negative_mm)]
     nudge_mm: Option<f32>,
+
+    /// With `--select physics` or `full` and a room preference: when the candidate taken
+    /// leaves the seen neighbours less room than this many millimetres (up to
+    /// `--prefer-room-mm`), move it on the table, in rings 10 mm apart up to 30 mm, to the
+    /// nearest place that leaves this much (else the roomiest) and still passes every check
+    /// and keeps the relation: the unseen backs need the room. 0: never moved. Default: 30
+    /// with more than one sample, 0 with one.
+    #[arg(long, value_parser = non_negative_mm)]
+    seek_room_mm: Option<f32>,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -147,6 +156,11 @@ impl SamplerArgs {
                 nudge_m: match self.nudge_mm {
                     Some(mm) => mm * 1e-3,
                     None if self.samples > 1 => DiffusionOptions::product().nudge_m,
+                    None => 0.0,
+                },
+                seek_room_m: match self.seek_room_mm {
+                    Some(mm) => mm * 1e-3,
+                    None if self.samples > 1 => DiffusionOptions::product().seek_room_m,
                     None => 0.0,
                 },
                 ..DiffusionOptions::product()

@@ -200,9 +200,13 @@ pub struct InstanceResult {
     /// drawn (more than one batch means every candidate of the first was blocked) and any
     /// blocked ones moved sideways that passed (diagnostic).
     pub candidates_tried: Option<usize>,
-    /// How far the chosen goal was moved sideways from a blocked sample (metres; `null`: it
-    /// was a sample as drawn, or there was no goal).
+    /// How far the chosen goal was moved on the table from a drawn sample (metres; `null`: it
+    /// was a sample as drawn, or there was no goal): a blocked sample moved sideways, or with
+    /// `moved_for_room` a pass moved to leave the seen neighbours room.
     pub nudge_m: Option<f32>,
+    /// Written only when true.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub moved_for_room: bool,
 }
 
 /// A rate with its 95% Wilson score interval.
@@ -294,6 +298,9 @@ pub struct EvalReport {
     pub object_clearance_m: f32,
     /// How far verified selection moved blocked candidates sideways at most (metres; 0: not).
     pub nudge_m: f32,
+    /// The room (metres) a chosen candidate was moved on the table to leave the seen
+    /// neighbours, up to (0: never moved; reports before 2026-12-24 lack it and moved none).
+    pub seek_room_m: f32,
     /// The physics guidance scale asked for (`null`: the model's default).
     pub guidance: Option<f32>,
     /// What the model reads: "parsed" (the parse in canonical wording) or "raw" (the command).
@@ -632,6 +639,7 @@ fn evaluate_instance(
         novel,
         candidates_tried: report.as_ref().map(|r| r.candidates_tried),
         nudge_m: report.as_ref().and_then(|r| r.nudge_m),
+        moved_for_room: report.as_ref().is_some_and(|r| r.moved_for_room),
         goal_tilt_rad: report.as_ref().and_then(|r| {
             let start = inst.scene.object(r.grounded.movable_id)?.world_from_object;
             Some(crate::geometry::tilt_rad(
@@ -760,6 +768,7 @@ fn report_of(
         },
         object_clearance_m: cfg.sampler.diffusion.object_clearance_m,
         nudge_m: cfg.sampler.diffusion.nudge_m,
+        seek_room_m: cfg.sampler.diffusion.seek_room_m,
         guidance: cfg.sampler.diffusion.guidance,
         text: cfg.sampler.diffusion.text.as_str(),
         seed: cfg.seed,

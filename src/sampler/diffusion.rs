@@ -156,6 +156,13 @@ pub struct DiffusionOptions {
     /// move that passes, keeps the parsed relation on the observed scene where the candidate
     /// held it, and leaves the most room. 0: no nudges.
     pub nudge_m: f32,
+    /// When the candidate a verified selection takes leaves the observed neighbours less room
+    /// than this (metres, measured as [`DiffusionOptions::prefer_room_m`] measures it, up to
+    /// it), it is moved on the table, ring by ring ([`NUDGE_STEP_M`] apart, up to
+    /// [`SEEK_MAX_M`]), to the nearest place that leaves this much (else the roomiest) and
+    /// still passes every check and keeps the parsed relation on the observed scene: the
+    /// neighbours' and its own unseen backs need the room. 0: never moved.
+    pub seek_room_m: f32,
 }
 
 /// The product's sideways moves of blocked candidates ([`DiffusionOptions::nudge_m`]).
@@ -169,6 +176,11 @@ pub const NUDGE_STEP_M: f32 = 0.01;
 pub const NUDGE_SOURCES: usize = 3;
 /// Directions on each nudge ring.
 pub const NUDGE_DIRECTIONS: usize = 8;
+/// The product's room sought for a chosen candidate ([`DiffusionOptions::seek_room_m`]).
+pub const PRODUCT_SEEK_ROOM_M: f32 = 0.03;
+/// The farthest [`DiffusionOptions::seek_room_m`] moves a chosen candidate: it passed the
+/// checks where the model put it (dev seeds 2026-12-24: 40 mm moved no more instances than 30).
+pub const SEEK_MAX_M: f32 = 0.03;
 
 impl Default for DiffusionOptions {
     fn default() -> Self {
@@ -189,6 +201,7 @@ impl Default for DiffusionOptions {
             planar_on_table: false,
             object_clearance_m: super::PLACEMENT_CLEARANCE_M,
             nudge_m: 0.0,
+            seek_room_m: 0.0,
         }
     }
 }
@@ -224,6 +237,7 @@ impl DiffusionOptions {
             planar_on_table: true,
             object_clearance_m: PRODUCT_OBJECT_CLEARANCE_M,
             nudge_m: PRODUCT_NUDGE_M,
+            seek_room_m: PRODUCT_SEEK_ROOM_M,
             ..DiffusionOptions::default()
         }
     }
@@ -312,6 +326,12 @@ impl DiffusionSampler {
                 "--nudge-mm {:.0}: give 0 to {:.0} mm (each 10 mm ring is 24 more realism checks)",
                 options.nudge_m * 1e3,
                 MAX_NUDGE_M * 1e3
+            )));
+        }
+        if !(0.0..=1.0).contains(&options.seek_room_m) {
+            return Err(ModelError::Inputs(format!(
+                "--seek-room-mm {:.0}: give 0 to 1000 mm (0: a chosen candidate is never moved for room)",
+                options.seek_room_m * 1e3
             )));
         }
         if let Some(n) = options.steps {
@@ -682,6 +702,7 @@ impl GoalSampler for DiffusionSampler {
             object_clearance_m: self.options.object_clearance_m,
             prefer_room_m: self.options.prefer_room_m,
             nudge_m: self.options.nudge_m,
+            seek_room_m: self.options.seek_room_m,
         });
         observer.on_model_text(&text);
         let mut inputs = self.inputs(scene, &text, clouds)?;
@@ -899,6 +920,51 @@ impl GoalSampler for DiffusionSampler {
                     .or(least_penetrating)
             }
         };
+        // A chosen pass that leaves a neighbour little room is moved where it leaves more:
+        // the seen columns understate the true shapes, and most collisions of passing
+        // candidates had under 20 mm (dev seed 99, 2026-12-24: 78% of them, 14% of the
+        // successes; reports/sampler/README.md).
+        let mut chosen = chosen;
+        let mut moved_for_room = false;
+        if let Some(c) = chosen.filter(|&c| {
+            self.options.seek_room_m > 0.0
+                && prefer_room_m > 0.0
+                && self.options.select != Selection::Penetration
+                && passes(&drawn[c], realistic[c], need_relation, true)
+                && drawn[c].room_m < self.options.seek_room_m.min(prefer_room_m)
+        }) {
+            let t_seek = std::time::Instant::now();
+            let moved = roomier_move(
+                &drawn[c],
+                self.options.seek_room_m.min(prefer_room_m),
+                drawn.len(),
+                &assess,
+                |poses| {
+                    realistic_placements(
+                        &scene.table,
+                        &check_others,
+                        movable,
+                        poses,
+                        self.options.verify_threads,
+                    )
+                },
+            )?;
+            if let Some(mut moved) = moved {
+                // From a nudged pass: the move is counted from the sample as drawn.
+                if let Some((i, _)) = drawn[c].nudged_from {
+                    if let Some(origin) = drawn.iter().find(|d| d.index == i) {
+                        let v = moved.world_from_object.translation
+                            - origin.world_from_object.translation;
+                        moved.nudged_from = Some((i, v.x.hypot(v.y)));
+                    }
+                }
+                moved_for_room = true;
+                drawn.push(moved);
+                realistic.push(true);
+                chosen = Some(drawn.len() - 1);
+            }
+            select_secs += t_seek.elapsed().as_secs_f64();
+        }
         for (i, d) in drawn.iter().enumerate() {
             observer.on_candidate(&Candidate {
                 index: d.index,
@@ -925,6 +991,7 @@ impl GoalSampler for DiffusionSampler {
             verdict: chosen.verdict,
             candidates_tried,
             nudge_m: chosen.nudged_from.map(|(_, m)| m),
+            moved_for_room,
         })
     }
 }
@@ -1086,6 +1153,67 @@ fn nearest_nudges(
     Ok(Vec::new())
 }
 
+/// A move of a chosen candidate on the table ([`DiffusionOptions::seek_room_m`]): rings
+/// [`NUDGE_STEP_M`] apart up to [`SEEK_MAX_M`], [`NUDGE_DIRECTIONS`] a ring, each leaving more
+/// room than `source` (by half a ring), clear of the hidden backs and keeping the relation
+/// `source` held on the observed scene (`assess`). Of those that pass `check`, the nearest that
+/// leaves `target_m`, else the roomiest (the nearer among equals). `None` when none passes.
+/// Indices count on from `first_index`.
+fn roomier_move(
+    source: &Drawn,
+    target_m: f32,
+    first_index: usize,
+    assess: &dyn Fn(usize, Pose3) -> Result<Drawn, SamplerError>,
+    check: impl Fn(&[Pose3]) -> Result<Vec<bool>, SamplerError>,
+) -> Result<Option<Drawn>, SamplerError> {
+    let rings = (SEEK_MAX_M / NUDGE_STEP_M + 1e-3).floor() as usize;
+    let mut moves = Vec::new();
+    let mut index = first_index;
+    for ring in 1..=rings {
+        let radius_m = ring as f32 * NUDGE_STEP_M;
+        for k in 0..NUDGE_DIRECTIONS {
+            let angle_rad = k as f32 * std::f32::consts::TAU / NUDGE_DIRECTIONS as f32;
+            let mut pose = source.world_from_object;
+            pose.translation +=
+                crate::geometry::Vec3::new(angle_rad.cos(), angle_rad.sin(), 0.0) * radius_m;
+            let d = Drawn {
+                nudged_from: Some((source.index, radius_m)),
+                ..assess(index, pose)?
+            };
+            index += 1;
+            if d.hidden_points == 0
+                && (d.verdict.holds || !source.verdict.holds)
+                && d.room_m > source.room_m + 0.5 * NUDGE_STEP_M
+            {
+                moves.push(d);
+            }
+        }
+    }
+    // Reaching the target counts as the target: the nearest such move first.
+    let key = |d: &Drawn| d.room_m.min(target_m);
+    let moved_m = |d: &Drawn| d.nudged_from.map_or(0.0, |(_, m)| m);
+    moves.sort_by(|a, b| {
+        key(b)
+            .total_cmp(&key(a))
+            .then(moved_m(a).total_cmp(&moved_m(b)))
+            .then(a.index.cmp(&b.index))
+    });
+    // Checked a ring's worth at a time: the first few usually pass.
+    let mut start = 0;
+    while start < moves.len() {
+        let end = (start + NUDGE_DIRECTIONS).min(moves.len());
+        let poses: Vec<Pose3> = moves[start..end]
+            .iter()
+            .map(|d| d.world_from_object)
+            .collect();
+        if let Some(i) = check(&poses)?.iter().position(|&ok| ok) {
+            return Ok(Some(moves.swap_remove(start + i)));
+        }
+        start = end;
+    }
+    Ok(None)
+}
+
 /// The rapier realism verdict (the pipeline's own check, default thresholds) of the movable
 /// object at each pose, on `threads` threads.
 fn realistic_placements(
@@ -1208,5 +1336,73 @@ mod tests {
         let moved = nudges(0.06, 0.045, false);
         assert_eq!(moved.len(), 1);
         assert!((moved[0].world_from_object.translation.x - 0.05).abs() < 1e-5);
+    }
+
+    /// [`roomier_move`] from a chosen pass at the origin leaving 5 mm of room: room at
+    /// (x, y) from `room`, the relation holding for x <= `holds_to_m`, hidden backs at
+    /// y < -5 mm, realistic from x >= `free_m`.
+    fn seek(
+        target_m: f32,
+        room: fn(f32, f32) -> f32,
+        holds_to_m: f32,
+        free_m: f32,
+    ) -> Option<Drawn> {
+        let mut source = drawn_at(0, 0.0, 0.0, true);
+        source.room_m = room(0.0, 0.0);
+        let assess = |index: usize, pose: Pose3| -> Result<Drawn, SamplerError> {
+            let p = pose.translation;
+            let mut d = drawn_at(index, p.x, p.y, p.x <= holds_to_m);
+            d.hidden_points = usize::from(p.y < -0.005);
+            d.room_m = room(p.x, p.y);
+            Ok(d)
+        };
+        let check = |poses: &[Pose3]| -> Result<Vec<bool>, SamplerError> {
+            Ok(poses.iter().map(|p| p.translation.x >= free_m).collect())
+        };
+        roomier_move(&source, target_m, 10, &assess, check).unwrap()
+    }
+
+    fn at(d: &Drawn) -> (f32, f32) {
+        let p = d.world_from_object.translation;
+        (p.x, p.y)
+    }
+
+    fn close(a: (f32, f32), b: (f32, f32)) -> bool {
+        (a.0 - b.0).abs() < 1e-5 && (a.1 - b.1).abs() < 1e-5
+    }
+
+    #[test]
+    fn a_pass_with_little_room_moves_to_the_nearest_place_that_leaves_the_target() {
+        // Room grows eastwards: 25 mm at 20 mm east already reaches 20 mm (30 mm east more).
+        let east = |x: f32, _y: f32| 0.005 + x.max(0.0);
+        let d = seek(0.02, east, 1.0, -1.0).expect("a roomier move passes");
+        assert!(close(at(&d), (0.02, 0.0)), "{:?}", at(&d));
+        assert_eq!(d.nudged_from, Some((0, 0.02)));
+        // Blocked short of 30 mm east: the nearest reaching the target that passes.
+        let d = seek(0.02, east, 1.0, 0.025).expect("30 mm east passes");
+        assert!(close(at(&d), (0.03, 0.0)), "{:?}", at(&d));
+    }
+
+    #[test]
+    fn a_seek_keeps_the_relation_and_takes_the_roomiest_when_none_reaches_the_target() {
+        // The relation holds only to 15 mm east: no move reaches 20 mm; the roomiest kept is
+        // 20 mm out to the north-east (x = 14.1 mm, room 19.1 mm).
+        let east = |x: f32, _y: f32| 0.005 + x.max(0.0);
+        let d = seek(0.02, east, 0.015, -1.0).expect("a roomier move keeps the relation");
+        let r = 0.02 * std::f32::consts::FRAC_1_SQRT_2;
+        assert!(close(at(&d), (r, r)), "{:?}", at(&d));
+        assert!(d.verdict.holds);
+    }
+
+    #[test]
+    fn a_seek_never_enters_a_hidden_back_nor_moves_for_no_gain() {
+        // More room only southwards, where the hidden backs are.
+        let south = |_x: f32, y: f32| 0.005 + (-y).max(0.0);
+        assert!(seek(0.02, south, 1.0, -1.0).is_none());
+        // The same room everywhere: nothing gains half a ring.
+        assert!(seek(0.02, |_, _| 0.005, 1.0, -1.0).is_none());
+        // Roomier places exist but none passes the realism check.
+        let east = |x: f32, _y: f32| 0.005 + x.max(0.0);
+        assert!(seek(0.02, east, 1.0, 1.0).is_none());
     }
 }

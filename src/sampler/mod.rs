@@ -34,8 +34,9 @@ pub struct Candidate {
     pub accepted: bool,
     /// The model's own score of this sample (a served sample-and-score model); None otherwise.
     pub score: Option<f32>,
-    /// For a blocked sample moved sideways ([`diffusion::DiffusionOptions::nudge_m`]): the index
-    /// of the sample it was moved from and how far (metres).
+    /// For a sample moved on the table ([`diffusion::DiffusionOptions::nudge_m`] when blocked,
+    /// [`diffusion::DiffusionOptions::seek_room_m`] for room): the index of the drawn sample it
+    /// was moved from and how far (metres).
     pub nudged_from: Option<(usize, f32)>,
 }
 
@@ -104,6 +105,8 @@ pub struct SamplerSettings {
     pub prefer_room_m: f32,
     /// How far blocked candidates may be moved sideways (metres; 0: not).
     pub nudge_m: f32,
+    /// The room a chosen candidate is moved to leave its neighbours, up to (metres; 0: not).
+    pub seek_room_m: f32,
 }
 
 /// Anything that proposes a goal pose for the movable object of a grounded command.
@@ -152,8 +155,12 @@ pub struct Placement {
     pub world_from_object: Pose3,
     pub verdict: Verdict,
     pub candidates_tried: usize,
-    /// How far the chosen pose was moved sideways from a blocked sample (metres), if it was.
+    /// How far the chosen pose was moved on the table from a drawn sample (metres), if it was:
+    /// a blocked sample moved sideways, or a pass moved to leave room ([`Self::moved_for_room`]).
     pub nudge_m: Option<f32>,
+    /// The move was [`diffusion::DiffusionOptions::seek_room_m`]'s: the goal passed as drawn
+    /// but left the seen neighbours little room.
+    pub moved_for_room: bool,
 }
 
 /// The command's movable object and its references as bodies at their scene poses.
@@ -268,6 +275,7 @@ impl RegionSampler {
                     verdict,
                     candidates_tried: index + 1,
                     nudge_m: None,
+                    moved_for_room: false,
                 });
             }
         }

@@ -77,6 +77,7 @@ impl GoalSampler for RandomSampler {
             verdict,
             candidates_tried: 1,
             nudge_m: None,
+            moved_for_room: false,
         })
     }
 }

@@ -260,6 +260,10 @@ impl RunObserver for Recording {
             "\n\n{} candidate(s) tried by the sampler{}.\n",
             report.candidates_tried,
             match report.nudge_m {
+                Some(m) if report.moved_for_room => format!(
+                    "; the goal is a pass moved {:.0} mm on the table to leave the seen neighbours more room",
+                    m * 1e3
+                ),
                 Some(m) => format!(
                     "; every sample was blocked, the goal is one moved {:.0} mm sideways",
                     m * 1e3
@@ -333,8 +337,18 @@ impl SamplerObserver for Recording {
         } else {
             String::new()
         };
+        // Seeking room needs the room preference (the selection measures room only then).
+        let seek = if s.seek_room_m > 0.0 && s.prefer_room_m > 0.0 {
+            format!(
+                "; a chosen pass leaving under {:.0} mm of room moved on the table by up to {:.0} mm to leave more",
+                s.seek_room_m.min(s.prefer_room_m) * 1e3,
+                crate::sampler::diffusion::SEEK_MAX_M * 1e3
+            )
+        } else {
+            String::new()
+        };
         self.sampler_md = format!(
-            "\n## How it sampled\n\n- model: `{}` (training step {})\n- {steps}\n- physics guidance {}, {:.0} mm clear of the other objects\n- {} sample(s), selection `{}`{room}{nudge}\n- {height}\n- text: `{}`, seed {}\n",
+            "\n## How it sampled\n\n- model: `{}` (training step {})\n- {steps}\n- physics guidance {}, {:.0} mm clear of the other objects\n- {} sample(s), selection `{}`{room}{nudge}{seek}\n- {height}\n- text: `{}`, seed {}\n",
             s.model_dir,
             s.train_step,
             s.guidance,

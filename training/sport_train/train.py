@@ -20,6 +20,7 @@ cache (so a step costs K layers, not six); either export then carries its own
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -372,3 +373,10 @@ def out_of_time(mine, world, device):
 
 if __name__ == "__main__":
     main()
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        # A gloo worker thread can still be joinable when the interpreter's C++ statics are torn
+        # down, and std::thread's destructor then aborts the rank ("terminate called without an
+        # active exception", exit -6) after everything was saved: leave without that teardown.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
