@@ -38,8 +38,9 @@ declare -A ROWS=(
   [paper-protocol-segmented]="${paper[*]} --masks segmented"
   [novel-paper-protocol]="${paper[*]} --categories novel"
   [default]=""
+  [default-without-room-seek]="--seek-room-mm 0"
   [default-without-nudges]="--nudge-mm 0"
-  [default-rules-before-2026-12-22]="--planar-height seen --object-clearance-mm 1 --prefer-room-mm 0 --nudge-mm 0"
+  [default-rules-before-2026-12-22]="--planar-height seen --object-clearance-mm 1 --prefer-room-mm 0 --nudge-mm 0 --seek-room-mm 0"
   [novel-default]="--categories novel"
   [default-oracle-parse]="--oracle-parse"
   [default-oracle-geometry]="--oracle-geometry"
@@ -56,7 +57,7 @@ declare -A ROWS=(
   [frozen-encoder-default]="--model $FROZEN"
   [region]="--sampler region"
 )
-ORDER=(paper-protocol default default-without-nudges default-rules-before-2026-12-22 paper-protocol-segmented novel-paper-protocol default-oracle-geometry default-oracle-parse paper-protocol-oracle-frames novel-default held-out held-out-raw held-out-paper-protocol paper-protocol-fresh-seed one-sample-ddpm previous-model-paper-protocol previous-model-default frozen-encoder-paper-protocol frozen-encoder-held-out-paper-protocol frozen-encoder-default region)
+ORDER=(paper-protocol default default-without-room-seek default-without-nudges default-rules-before-2026-12-22 paper-protocol-segmented novel-paper-protocol default-oracle-geometry default-oracle-parse paper-protocol-oracle-frames novel-default held-out held-out-raw held-out-paper-protocol paper-protocol-fresh-seed one-sample-ddpm previous-model-paper-protocol previous-model-default frozen-encoder-paper-protocol frozen-encoder-held-out-paper-protocol frozen-encoder-default region)
 [ $# -gt 0 ] && ORDER=("$@")
 for row in "${ORDER[@]}"; do
   [ -n "${ROWS[$row]+x}" ] || { echo "unknown row: $row (rows: ${!ROWS[*]})" >&2; exit 2; }

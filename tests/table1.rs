@@ -67,7 +67,7 @@ fn every_table1_report_says_how_it_was_made() {
 #[test]
 fn every_table1_command_reproduces_its_sampler_settings_today() {
     use sport_viz::sampler::diffusion::{
-        PRODUCT_NUDGE_M, PRODUCT_REDRAWS, PRODUCT_SEEK_ROOM_M, PRODUCT_SAMPLES, PRODUCT_STEPS,
+        PRODUCT_NUDGE_M, PRODUCT_REDRAWS, PRODUCT_SAMPLES, PRODUCT_SEEK_ROOM_M, PRODUCT_STEPS,
     };
     const TRAINED_STEPS: u64 = 200;
     for (f, v) in table1_reports() {
@@ -138,10 +138,14 @@ fn every_table1_command_reproduces_its_sampler_settings_today() {
             "{f}: {command}: moved up to {reported} m, the command says {nudge_m} m"
         );
         // Room sought for a chosen candidate: likewise (reports before it moved none).
-        let seek_room_m = flag("--seek-room-mm")
-            .map_or(if samples > 1 { PRODUCT_SEEK_ROOM_M } else { 0.0 }, |s| {
-                s.parse::<f32>().unwrap() * 1e-3
-            });
+        let seek_room_m = flag("--seek-room-mm").map_or(
+            if samples > 1 {
+                PRODUCT_SEEK_ROOM_M
+            } else {
+                0.0
+            },
+            |s| s.parse::<f32>().unwrap() * 1e-3,
+        );
         let reported = v["seek_room_m"].as_f64().unwrap_or(0.0) as f32;
         assert!(
             (reported - seek_room_m).abs() < 1e-6,
