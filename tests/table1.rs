@@ -153,3 +153,32 @@ fn every_table1_command_reproduces_its_sampler_settings_today() {
         );
     }
 }
+
+/// Regression: the reports measured before the outcome rule of 2026-12-22 (a failure is "wrong
+/// region" only when neither the sampled nor the settled pose is in the region; otherwise the
+/// realism check it broke names it) still said `wrong_region` for 32 of the SPORT* protocol's
+/// unstable placements whose sample was in the region, and README quoted those counts. Every
+/// committed report's outcomes must follow today's rule, which its own per-instance flags decide.
+#[test]
+fn every_table1_report_names_its_failures_by_todays_rule() {
+    for (f, v) in table1_reports() {
+        for r in v["results"].as_array().unwrap() {
+            let outcome = r["outcome"].as_str().unwrap_or_default();
+            let flag = |k: &str| r[k].as_bool().unwrap_or(false);
+            assert_eq!(outcome == "success", flag("success"), "{f}: {r}");
+            if matches!(outcome, "collision" | "unstable" | "others_displaced") {
+                assert!(!flag("realistic"), "{f}: {r}");
+                assert!(
+                    flag("pose_accurate") || flag("sampled_pose_accurate"),
+                    "{f}: a placement outside the region before and after the settle is wrong region: {r}"
+                );
+            }
+            if outcome == "wrong_region" {
+                assert!(
+                    !flag("pose_accurate") && !flag("sampled_pose_accurate"),
+                    "{f}: a failure whose sampled or settled pose is in the region is named by the realism check it broke: {r}"
+                );
+            }
+        }
+    }
+}
