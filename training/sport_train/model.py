@@ -40,6 +40,7 @@ CLOUD_SCALE = 10.0  # object-frame clouds are ~0.1 m across: scale to ~unit
 FRAMES = ("world", "canonical")  # see frame.py
 PREDICTIONS = ("eps", "x0")
 RELATION_COUNT = 6  # data.RELATIONS: the auxiliary loss's classes
+ON_TOP_OF = 4  # data.RELATIONS.index("on_top_of")
 
 
 def linear_betas(steps=200, beta_start=1e-4, beta_end=0.02):
@@ -333,12 +334,15 @@ def noise_poses(x0, noised, t, alpha_bars, eps):
 
 
 def diffusion_loss(model, batch, draws, generator=None, free_references=False, relation_head=None,
-                   relation_weight=0.0, parts=None, physics_weight=0.0, physics_max_t=50):
+                   relation_weight=0.0, parts=None, physics_weight=0.0, physics_max_t=50,
+                   physics_on_table_only=False):
     """L1 on the noised objects' prediction (the noise, or x0 for x0 models), `draws` noise
     draws per encoder pass. With a `relation_head` (training only, never exported) the movable
     token's final state also predicts the instruction's relation (`batch["relation"]`,
     cross-entropy x `relation_weight`): the model must read which side the text asks for.
-    `parts`, a dict, receives the two terms."""
+    `parts`, a dict, receives the two terms. `physics_on_table_only`: the realism loss only on
+    instances whose goal rests on the table (every relation but "on top of"), where a height
+    above the seen support is the absolute height it reads (`--height above-support`)."""
     enc = model.encoder
     context, cmask, shape = enc.encode_packed(batch["text_hidden"], batch["text_mask"], batch["clouds"],
                                               batch["object_type"], batch["camera_pose"])
@@ -364,6 +368,8 @@ def diffusion_loss(model, batch, draws, generator=None, free_references=False, r
         # enter the table or the other objects' observed boxes, and must rest on what is under
         # it; only late timesteps, where x0 is meant to be exact.
         late = (t <= physics_max_t).to(pred.dtype)
+        if physics_on_table_only:
+            late = late * (rep(batch["relation"]) != ON_TOP_OF).to(pred.dtype)
         pred_m = denormalise_poses(torch.where(noised[..., None], pred, x0), model.cfg.translation_scale_m)
         pen, sup = physics_terms(pred_m, rep(batch["clouds"]), types)
         phys = ((pen + sup) * late).sum() / late.sum().clamp(min=1)

@@ -77,7 +77,8 @@ def parse_args(argv=None):
     p.add_argument("--physics-loss", type=float, default=0.0,
                    help="weight of the training-only realism loss on the predicted x0 (metres): penetration of "
                         "the table and the other objects' observed boxes, and distance from the support under it, "
-                        "at timesteps <= --physics-max-t (0: off; x0 prediction only)")
+                        "at timesteps <= --physics-max-t (0: off; x0 prediction only; with a height above the "
+                        "support, only on goals that rest on the table, every relation but on top of)")
     p.add_argument("--physics-max-t", type=int, default=50)
     p.add_argument("--paraphrases", type=int, default=0,
                    help="K rewordings of each training instruction (paraphrase.py: other relation phrases, "
@@ -93,8 +94,6 @@ def parse_args(argv=None):
     if args.paper_faithful:
         args.frame, args.prediction, args.ema_decay, args.relation_loss = "world", "eps", 0.0, 0.0
         args.height = "absolute"
-    if args.height != "absolute" and args.physics_loss > 0:
-        p.error("--physics-loss reads the movable z as absolute: add --height absolute")
     if not 0.0 <= args.ema_decay < 1.0:
         p.error(f"--ema-decay {args.ema_decay}: expected a number in [0, 1)")
     if args.train_text_layers is not None:
@@ -309,7 +308,9 @@ def main(argv=None):
         parts = {}
         loss = diffusion_loss(model, batch, args.draws, free_references=args.free_references,
                               relation_head=relation_head, relation_weight=args.relation_loss, parts=parts,
-                              physics_weight=args.physics_loss, physics_max_t=args.physics_max_t)
+                              physics_weight=args.physics_loss, physics_max_t=args.physics_max_t,
+                              # A height above the support is absolute where the goal rests on the table.
+                              physics_on_table_only=args.height != "absolute")
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if world > 1:  # data parallel: average the gradients of all ranks (what DDP does)

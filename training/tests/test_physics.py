@@ -63,3 +63,25 @@ def test_sinking_into_the_reference_or_floating_costs(tmp_path):
     pen, sup = physics_terms(x, b["clouds"], types)
     (pen + sup).sum().backward()
     assert bool((x.grad[mov][:, 2] < 0).all()), x.grad[mov][:, 2]
+
+
+def test_with_a_height_above_the_support_the_loss_reads_only_goals_on_the_table(tmp_path):
+    """`--physics-loss` with `--height above-support`: the predicted z is absolute only where the
+    goal rests on the table, so "on top of" instances add nothing to the realism loss."""
+    from sport_train.data import RELATIONS
+    from sport_train.model import ON_TOP_OF, ModelConfig, SportModel, diffusion_loss
+
+    assert RELATIONS.index("on_top_of") == ON_TOP_OF
+    _, b = batch(tmp_path)
+    torch.manual_seed(0)
+    m = SportModel(ModelConfig(d_model=32, shape_dim=16, heads=2, layers=1, ff=64, steps=20, prediction="x0"))
+
+    def physics_m(relation):
+        parts = {}
+        g = torch.Generator().manual_seed(1)
+        diffusion_loss(m, dict(b, relation=torch.full_like(b["relation"], relation)), 2, generator=g,
+                       parts=parts, physics_weight=1.0, physics_max_t=20, physics_on_table_only=True)
+        return parts["physics_m"]
+
+    assert physics_m(ON_TOP_OF) == 0.0
+    assert physics_m(RELATIONS.index("left_of")) > 0.0
