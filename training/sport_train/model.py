@@ -28,6 +28,7 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
+from .data import RELATIONS
 from .support import HEIGHTS
 
 TEXT_DIM = 384  # all-MiniLM-L6-v2 hidden size
@@ -39,8 +40,8 @@ MAX_TEXT_TOKENS = 64
 CLOUD_SCALE = 10.0  # object-frame clouds are ~0.1 m across: scale to ~unit
 FRAMES = ("world", "canonical")  # see frame.py
 PREDICTIONS = ("eps", "x0")
-RELATION_COUNT = 6  # data.RELATIONS: the auxiliary loss's classes
-ON_TOP_OF = 4  # data.RELATIONS.index("on_top_of")
+RELATION_COUNT = len(RELATIONS)  # the auxiliary loss's classes
+ON_TOP_OF = RELATIONS.index("on_top_of")
 
 
 def linear_betas(steps=200, beta_start=1e-4, beta_end=0.02):

@@ -71,7 +71,6 @@ def test_with_a_height_above_the_support_the_loss_reads_only_goals_on_the_table(
     from sport_train.data import RELATIONS
     from sport_train.model import ON_TOP_OF, ModelConfig, SportModel, diffusion_loss
 
-    assert RELATIONS.index("on_top_of") == ON_TOP_OF
     _, b = batch(tmp_path)
     torch.manual_seed(0)
     m = SportModel(ModelConfig(d_model=32, shape_dim=16, heads=2, layers=1, ff=64, steps=20, prediction="x0"))
