@@ -4,8 +4,11 @@
 use crate::common;
 
 use sport_viz::datagen::{self, grammar::Phrasing, GenConfig};
-use sport_viz::physics::{check_placement, BodySpec, RealismThresholds};
+use sport_viz::physics::{
+    check_placement, collision_shape, BodySpec, Obstacles, RealismThresholds,
+};
 use sport_viz::relation::{evaluate, Body, Relation};
+use sport_viz::sampler::{room_m, ROOM_GAP_CAP_M};
 use std::path::Path;
 
 fn cfg(seed: u64) -> GenConfig {
@@ -85,8 +88,116 @@ fn machines_splitting_a_dataset_make_the_same_shards() {
 
 #[test]
 fn every_stored_goal_satisfies_its_relation_and_passes_physics() {
+    every_stored_goal_is_valid(cfg(11));
+}
+
+#[test]
+fn every_roomiest_goal_satisfies_its_relation_and_passes_physics() {
+    every_stored_goal_is_valid(GenConfig {
+        roomiest_goal_of: 8,
+        ..cfg(11)
+    });
+}
+
+/// The room ([`sport_viz::sampler::room_m`]) a stored goal leaves, from the true scene.
+fn room_of_goal(
+    scene: &sport_viz::scene::Scene,
+    meta: &datagen::InstanceMeta,
+    goal: &sport_viz::geometry::Pose3,
+) -> f32 {
+    let movable = scene.object(meta.movable_id).unwrap();
+    let refs: Vec<Body> = meta
+        .reference_ids
+        .iter()
+        .map(|&id| scene.object(id).unwrap().body())
+        .collect();
+    let verdict = evaluate(
+        meta.relation,
+        &scene.camera.view_frame(),
+        &movable.body_at(*goal),
+        &refs,
+    )
+    .unwrap();
+    let obstacles = Obstacles::new(
+        &scene.table,
+        &BodySpec::all_except(&scene.objects, movable.id),
+    )
+    .unwrap();
+    let shape = collision_shape(movable.id, &movable.shape).unwrap();
+    let support = (meta.relation == Relation::OnTopOf).then(|| meta.reference_ids[0]);
+    let gap = obstacles.object_gap_except_m(shape.as_ref(), goal, ROOM_GAP_CAP_M, support);
+    room_m(&verdict, gap)
+}
+
+#[test]
+fn roomiest_goal_of_eight_leaves_more_room_than_the_first_valid_sample() {
+    let first = cfg(13);
+    let roomy = GenConfig {
+        roomiest_goal_of: 8,
+        ..cfg(13)
+    };
+    let (mut sum_first, mut sum_roomy, mut same_scene, mut not_less) = (0.0f32, 0.0f32, 0, 0);
+    for i in 0..18 {
+        let (Ok(a), _) = datagen::generate_instance(&first, i) else {
+            continue;
+        };
+        let (Ok(b), _) = datagen::generate_instance(&roomy, i) else {
+            continue;
+        };
+        let (ra, rb) = (
+            room_of_goal(&a.scene, &a.meta, &a.goal),
+            room_of_goal(&b.scene, &b.meta, &b.goal),
+        );
+        assert!(
+            ra > 0.0 && rb > 0.0,
+            "instance {i}: a stored goal is inside its region"
+        );
+        sum_first += ra;
+        sum_roomy += rb;
+        if a.meta.scene_seed == b.meta.scene_seed {
+            same_scene += 1;
+            // The same candidates are drawn: the roomiest of eight is never tighter than the first.
+            not_less += (rb >= ra - 1e-5) as usize;
+        }
+    }
+    assert!(
+        same_scene >= 12,
+        "most instances keep their scene: {same_scene} of 18"
+    );
+    assert_eq!(
+        not_less, same_scene,
+        "in the same scene the chosen goal is at least as roomy"
+    );
+    assert!(
+        sum_roomy > sum_first * 1.3,
+        "room {sum_roomy:.3} m (roomiest of 8) against {sum_first:.3} m (first valid sample)"
+    );
+}
+
+#[test]
+fn a_folder_made_with_another_goal_choice_is_remade_and_its_shards_say_which() {
     let dir = common::tempdir().unwrap();
-    let c = cfg(11);
+    gen(&cfg(3), 6, dir.path(), (0, 1));
+    let roomy = GenConfig {
+        roomiest_goal_of: 8,
+        ..cfg(3)
+    };
+    let again = gen(&roomy, 6, dir.path(), (0, 1));
+    assert_eq!((again.shards_written, again.shards_skipped), (1, 0));
+    let (_, shard) = datagen::read_dataset(dir.path()).unwrap().remove(0);
+    assert_eq!(
+        datagen::config_of_shard(&shard).unwrap().roomiest_goal_of,
+        8
+    );
+    // A shard without the key (the default's, and every one before it existed) reads as the
+    // first valid sample.
+    let mut old = shard.clone();
+    old.metadata.remove("roomiest_goal_of");
+    assert_eq!(datagen::config_of_shard(&old).unwrap().roomiest_goal_of, 1);
+}
+
+fn every_stored_goal_is_valid(c: GenConfig) {
+    let dir = common::tempdir().unwrap();
     gen(&c, 12, dir.path(), (0, 1));
     let thresholds = RealismThresholds::default();
     for (_, shard) in datagen::read_dataset(dir.path()).unwrap() {

@@ -9,6 +9,13 @@
 #   ARMS=height bash training/finetune.sh           # z as the height above the seen support
 #   ARMS=physics STEPS=500 bash training/finetune.sh
 #   ARMS="height paraphrases" PHRASINGS="train held-out" bash training/finetune.sh  # the wording lever and its control
+#   ARMS="stage2 roomy" DEV_SEEDS="99 100" DEFAULT=1 bash training/finetune.sh  # 2026-12-25: roomy goals and their control
+#
+# Arms "stage2" and "roomy" go on with the committed recipe's stage 2 flags (`--height
+# above-support --train-text-layers 2`, exported with `--decode-height above-columns`), "roomy"
+# on a dataset whose goals are the roomiest of 8 valid samples (`gen --roomiest-goal-of 8`).
+# DEV_SEEDS: the dev seeds each arm is evaluated on (dev.json for 99, dev<seed>.json for others);
+# DEFAULT=1 also evaluates the product's default sampler on seed 99 (dev-default.json).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/train}
@@ -19,6 +26,9 @@ ARMS=${ARMS:-"committed continue physics"}
 # Which wordings each arm is evaluated on: the training phrasings (dev.json), and with
 # PHRASINGS="train held-out" the held-out ones too (dev-held-out.json; the wording lever).
 PHRASINGS=${PHRASINGS:-train}
+DEV_SEEDS=${DEV_SEEDS:-99}
+DEFAULT=${DEFAULT:-0}
+ROOMY=${ROOMY:-data/train-roomy}
 export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-$HOME/.cache/sport-viz-target}
 BIN=$CARGO_TARGET_DIR/release/sport-viz
 flags() {
@@ -28,33 +38,46 @@ flags() {
     physics) echo "--height absolute --physics-loss 10 --physics-max-t 50" ;; # + the realism loss on x0
     height) echo "--height above-support" ;;               # z above the seen support (support.py)
     paraphrases) echo "--height above-support --paraphrases 2" ;; # + 2 rewordings per instruction (paraphrase.py)
+    stage2) echo "--height above-support --train-text-layers 2" ;; # the committed stage 2, more steps (the control)
+    roomy) echo "--height above-support --train-text-layers 2" ;;  # the same on roomy goals ($ROOMY)
     *) echo "unknown arm '$1'" >&2; exit 2 ;;
   esac
 }
 bash .ci/setup
 cargo build --release --locked
 "$BIN" gen --split train --instances 40000 --out "$DATA"   # keeps complete shards
+[[ " $ARMS " == *" roomy "* ]] && "$BIN" gen --split train --instances 40000 --out "$ROOMY" --roomiest-goal-of 8
 for arm in $ARMS; do
   run="runs/finetune-$arm"
   f=$(flags "$arm")
   model="$run/model"
   [ "$arm" = committed ] && model=models/sport-minilm
+  data=$DATA; decode=()
+  [ "$arm" = roomy ] && data=$ROOMY
+  [ "$arm" = stage2 ] || [ "$arm" = roomy ] && decode=(--decode-height above-columns)
   mkdir -p "$run"
-  if [ ! -s "$run/dev.json" ] && [ "$arm" != committed ]; then
+  if [ ! -s "$run/model/denoiser.onnx" ] && [ "$arm" != committed ]; then
     # shellcheck disable=SC2086
-    (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --out "../$run" \
+    (cd training && ../.venv/bin/python -m sport_train.train --data "../$data" --out "../$run" \
       --init-from ../models/sport-minilm/model.pt --steps "$STEPS" --batch 64 --draws 8 --lr 1e-4 \
       --threads "$THREADS" --no-progress $f)
     (cd training && ../.venv/bin/python -m sport_train.export \
-      --checkpoint "../$run/checkpoint.pt" --out "../$run/model" --guidance 1)
+      --checkpoint "../$run/checkpoint.pt" --out "../$run/model" --guidance 1 "${decode[@]}")
   fi
-  for phrasing in $PHRASINGS; do
-    report="$run/dev.json"
-    [ "$phrasing" = train ] || report="$run/dev-$phrasing.json"
-    if [ ! -s "$report" ]; then
-      "$BIN" eval --instances "$INSTANCES" --seed 99 --phrasing "$phrasing" --model "$model" --text raw \
-        --guidance 0 --samples 1 --report "$report.tmp" | head -14
-      mv "$report.tmp" "$report"
-    fi
+  for seed in $DEV_SEEDS; do
+    for phrasing in $PHRASINGS; do
+      report="$run/dev.json"
+      [ "$seed" = 99 ] || report="$run/dev$seed.json"
+      [ "$phrasing" = train ] || report="${report%.json}-$phrasing.json"
+      if [ ! -s "$report" ]; then
+        "$BIN" eval --instances "$INSTANCES" --seed "$seed" --phrasing "$phrasing" --model "$model" --text raw \
+          --guidance 0 --samples 1 --steps 200 --report "$report.tmp" | head -14
+        mv "$report.tmp" "$report"
+      fi
+    done
   done
+  if [ "$DEFAULT" = 1 ] && [ ! -s "$run/dev-default.json" ]; then
+    "$BIN" eval --instances "$INSTANCES" --seed 99 --model "$model" --report "$run/dev-default.json.tmp" | head -14
+    mv "$run/dev-default.json.tmp" "$run/dev-default.json"
+  fi
 done

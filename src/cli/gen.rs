@@ -34,6 +34,10 @@ pub struct GenCommand {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Store as goal the roomiest of this many valid samples of the relation's region (the
+    /// smaller of its margin inside the region and its gap to the neighbours); 1: the first.
+    #[arg(long, default_value_t = 1)]
+    pub roomiest_goal_of: usize,
 }
 
 impl GenCommand {
@@ -48,10 +52,11 @@ impl GenCommand {
             phrasing,
             points,
             threads,
+            roomiest_goal_of,
         } = self;
         let part = datagen::parse_shard_spec(&shard)?;
-        if instances == 0 || per_shard == 0 || points == 0 {
-            bail!("--instances, --per-shard and --points must be positive");
+        if instances == 0 || per_shard == 0 || points == 0 || roomiest_goal_of == 0 {
+            bail!("--instances, --per-shard, --points and --roomiest-goal-of must be positive");
         }
         let cfg = datagen::GenConfig {
             split: split.into(),
@@ -59,6 +64,7 @@ impl GenCommand {
             seed,
             points_per_object: points,
             per_shard,
+            roomiest_goal_of,
             ..Default::default()
         };
         let threads = args::threads_or_all(threads);

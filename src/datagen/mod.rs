@@ -27,7 +27,9 @@
 //! `__metadata__` holds `format` (`sport-viz-shard`), `format_version`, `split`, `phrasing`,
 //! `seed`, `shard_index`, `points_per_object`, `instances` (a JSON list: index, scene seed,
 //! instruction, template id, relation, movable and reference ids, and per object its asset id,
-//! label, colour and shape) and `stats` (attempts and rejections per relation in this shard).
+//! label, colour and shape), `stats` (attempts and rejections per relation in this shard) and,
+//! where the goal is not the first valid sample, `roomiest_goal_of`
+//! ([`GenConfig::roomiest_goal_of`]).
 
 pub mod grammar;
 pub mod shard;
@@ -69,6 +71,10 @@ pub struct GenConfig {
     /// Only movable and reference objects of categories the training split never has (the
     /// novel-category evaluation; irrelevant objects may be of any test category).
     pub novel_only: bool,
+    /// The stored goal is the roomiest ([`crate::sampler::room_m`]) of this many valid region
+    /// samples; 1 (evaluation's instances): the first. A training-data choice: goals that keep
+    /// clear of neighbours and inside the relation teach an imprecise model a safer place.
+    pub roomiest_goal_of: usize,
 }
 
 impl Default for GenConfig {
@@ -82,6 +88,7 @@ impl Default for GenConfig {
             image_height: 120,
             per_shard: 500,
             novel_only: false,
+            roomiest_goal_of: 1,
         }
     }
 }
@@ -311,7 +318,9 @@ pub fn generate_instance(cfg: &GenConfig, index: u64) -> (Result<Instance, GenEr
             ..Default::default()
         };
         let truth = crate::language::GroundedCommand::known(movable_id, &reference_ids, relation);
-        let mut region = crate::sampler::RegionSampler::default().seed(seed);
+        let mut region = crate::sampler::RegionSampler::default()
+            .seed(seed)
+            .roomiest_of(cfg.roomiest_goal_of);
         let report = match pipeline::run_grounded(
             &scene,
             &generated.text,
@@ -502,6 +511,13 @@ pub fn shard_bytes(
     );
     metadata.insert("seed".to_string(), cfg.seed.to_string());
     metadata.insert("shard_index".to_string(), shard_index.to_string());
+    // Only where it differs from the first valid sample, so default shards stay as they were.
+    if cfg.roomiest_goal_of != 1 {
+        metadata.insert(
+            "roomiest_goal_of".to_string(),
+            cfg.roomiest_goal_of.to_string(),
+        );
+    }
     metadata.insert("points_per_object".to_string(), p.to_string());
     metadata.insert(
         "image_size".to_string(),
@@ -652,7 +668,12 @@ pub fn run(
         if let Ok(existing) = read_shard(&path) {
             let same = existing.metadata.get("seed") == Some(&cfg.seed.to_string())
                 && existing.metadata.get("split").map(String::as_str) == Some(cfg.split.as_str())
-                && existing.instances.len() as u64 == range.end - range.start;
+                && existing.instances.len() as u64 == range.end - range.start
+                && existing
+                    .metadata
+                    .get("roomiest_goal_of")
+                    .map_or(1, |v| v.parse().unwrap_or(0))
+                    == cfg.roomiest_goal_of;
             if same {
                 summary.shards_skipped += 1;
                 merge_stats(&mut summary.stats, &existing.stats);
@@ -738,6 +759,11 @@ pub fn config_of_shard(contents: &ShardContents) -> Result<GenConfig, ShardMetad
         image_height: h,
         per_shard: contents.instances.len(),
         novel_only: false,
+        // No key: the first valid sample (the default, and every shard before 2026-12-25).
+        roomiest_goal_of: match m.get("roomiest_goal_of") {
+            Some(v) => v.parse().map_err(|e| bad("roomiest_goal_of", &e))?,
+            None => 1,
+        },
     })
 }
 

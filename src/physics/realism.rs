@@ -187,9 +187,20 @@ impl Obstacles {
     /// up to `max_m` (also when there is none): how much room a placement leaves the parts of
     /// its neighbours the camera did not see.
     pub fn object_gap_m(&self, shape: &dyn parry3d::shape::Shape, pose: &Pose3, max_m: f32) -> f32 {
+        self.object_gap_except_m(shape, pose, max_m, None)
+    }
+
+    /// [`Self::object_gap_m`] with object `except` (what the shape rests on) not counted.
+    pub fn object_gap_except_m(
+        &self,
+        shape: &dyn parry3d::shape::Shape,
+        pose: &Pose3,
+        max_m: f32,
+        except: Option<u16>,
+    ) -> f32 {
         self.shapes
             .iter()
-            .filter(|(id, _, _)| *id != 0)
+            .filter(|(id, _, _)| *id != 0 && Some(*id) != except)
             .filter_map(|(_, s, p)| parry3d::query::distance(pose, shape, p, s.as_ref()).ok())
             .map(|d| d.distance)
             .fold(max_m, f32::min)

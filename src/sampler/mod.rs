@@ -5,7 +5,9 @@
 //! [`RegionSampler`] is the honest baseline: it draws candidate poses inside the relation's
 //! region (upright, resting on the table, or on the reference for "on top of"), rejects those
 //! that collide, and returns the first that passes. It knows the relation's geometry, which the
-//! learned model has to infer; it is a comparison, not a stand-in for the model.
+//! learned model has to infer; it is a comparison, not a stand-in for the model. With
+//! [`RegionSampler::roomiest_of`] it returns instead the roomiest of the first k that pass (what
+//! training data may ask for: goals that leave an imprecise model room; see [`room_m`]).
 
 use crate::cloud::ObjectCloud;
 use crate::geometry::{Pose3, Quat, Vec3};
@@ -190,7 +192,19 @@ pub struct RegionSampler {
     pub seed: u64,
     pub max_candidates: usize,
     pub thresholds: RealismThresholds,
+    /// Passing candidates to choose among by [`room_m`] (1: the first that passes).
+    pub roomiest_of: usize,
 }
+
+/// Room a goal leaves an imprecise placement, metres: the smaller of its relation margin (how
+/// deep inside the region it is) and its gap to the nearest object it does not rest on (up to
+/// [`ROOM_GAP_CAP_M`], beyond which a neighbour no longer matters).
+pub fn room_m(verdict: &Verdict, object_gap_m: f32) -> f32 {
+    verdict.margin_m.min(object_gap_m.min(ROOM_GAP_CAP_M))
+}
+
+/// Gap to a neighbour beyond which [`room_m`] no longer rewards more.
+pub const ROOM_GAP_CAP_M: f32 = 0.05;
 
 impl Default for RegionSampler {
     fn default() -> Self {
@@ -198,6 +212,7 @@ impl Default for RegionSampler {
             seed: 0,
             max_candidates: 300,
             thresholds: RealismThresholds::default(),
+            roomiest_of: 1,
         }
     }
 }
@@ -209,6 +224,11 @@ impl RegionSampler {
     }
     pub fn max_candidates(mut self, n: usize) -> Self {
         self.max_candidates = n;
+        self
+    }
+    /// Returns the roomiest ([`room_m`]) of the first `k` passing candidates (1: the first).
+    pub fn roomiest_of(mut self, k: usize) -> Self {
+        self.roomiest_of = k.max(1);
         self
     }
 
@@ -236,7 +256,14 @@ impl RegionSampler {
         )?);
 
         let half_table = glamx::Vec2::from_array(scene.table.size_m) * 0.5;
+        // "On top of" rests on its reference: that contact is no neighbour's.
+        let support = (relation == relation::Relation::OnTopOf)
+            .then(|| grounded.reference_ids.first().copied())
+            .flatten();
+        let mut best: Option<(f32, Placement)> = None;
+        let (mut passed, mut tried) = (0usize, 0usize);
         for index in 0..self.max_candidates {
+            tried = index + 1;
             let rotation = Quat::from_rotation_z(
                 rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
             );
@@ -270,14 +297,40 @@ impl RegionSampler {
             };
             observer.on_candidate(&candidate);
             if accepted {
-                return Ok(Placement {
-                    world_from_object: pose,
-                    verdict,
-                    candidates_tried: index + 1,
-                    nudge_m: None,
-                    moved_for_room: false,
-                });
+                let room = if self.roomiest_of > 1 {
+                    room_m(
+                        &verdict,
+                        obstacles.object_gap_except_m(
+                            shape.as_ref(),
+                            &pose,
+                            ROOM_GAP_CAP_M,
+                            support,
+                        ),
+                    )
+                } else {
+                    0.0
+                };
+                if best.as_ref().is_none_or(|(r, _)| room > *r) {
+                    best = Some((
+                        room,
+                        Placement {
+                            world_from_object: pose,
+                            verdict,
+                            candidates_tried: index + 1,
+                            nudge_m: None,
+                            moved_for_room: false,
+                        },
+                    ));
+                }
+                passed += 1;
+                if passed >= self.roomiest_of {
+                    break;
+                }
             }
+        }
+        if let Some((_, mut placement)) = best {
+            placement.candidates_tried = tried;
+            return Ok(placement);
         }
         Err(SamplerError::NoValidPose {
             relation: relation.as_str(),
