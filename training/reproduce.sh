@@ -4,7 +4,7 @@
 # after an interruption and it goes on where it stopped (complete shards are kept, training
 # resumes from $RUN/checkpoint.pt).
 #
-# The recipe, three stages (the model card's "Training" and its ablation and probe tables measure
+# The recipe, two stages (the model card's "Training" and its ablation and probe tables measure
 # each lever): stage 1 is the recipe of 2026-12-14 (canonical scene frame, x0 prediction, EMA
 # weights with decay 0.995, the training-only auxiliary relation loss x 0.1, the movable z
 # absolute; Adam 3e-4 for 1,750 steps, then 1e-4 to 2,000); stage 2 goes on from stage 1's EMA
@@ -14,12 +14,8 @@
 # card, "Fine-tuning probes".) Since 2026-12-22 both stages also fine-tune the text encoder's
 # top two layers (`--train-text-layers 2`, over cached states of the frozen lower four): held-out
 # wording read as written went from 70.6 to 81.3% on the dev seed, training wording equal; the
-# export ships that encoder as text_encoder.onnx (int8). Stage 3 (since 2026-12-25) goes on
-# from stage 2 for 750 steps at 1e-4 on the same scenes with each goal the roomiest of 8 valid
-# region samples (`gen --roomiest-goal-of 8`: deepest inside the relation and clearest of the
-# neighbours), which moved the dev seeds' SPORT* success +17 of 2,400 ("on top of" most).
-# About 70 minutes on the 2 cores (2026-12-22: data 1.5 min, text cache 2.5 min, stage 1 34 min,
-# stage 2 13 min; 2026-12-25, stage 3: data 1.6 min, text cache and 750 steps 17 min).
+# export ships that encoder as text_encoder.onnx (int8). About 50 minutes on the 2 cores
+# (2026-12-22: data 1.5 min, text cache 2.5 min, stage 1 34 min, stage 2 13 min).
 #
 #   bash training/reproduce.sh                 # CPU, 2 threads (what made the committed model)
 #   THREADS=16 bash training/reproduce.sh      # more cores
@@ -28,29 +24,21 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/train}
-ROOMY=${ROOMY:-data/train-roomy}
 STAGE1=${STAGE1:-runs/sport-minilm-stage1}
-STAGE2=${STAGE2:-runs/sport-minilm-stage2}
-RUN=${RUN:-runs/sport-minilm-stage3}
+RUN=${RUN:-runs/sport-minilm-stage2}
 THREADS=${THREADS:-2}
 OUT=${OUT:-models/sport-minilm}
 bash .ci/setup
 cargo run --release -- gen --split train --instances 40000 --out "$DATA"
-# Stage 3's data: the same scenes and seeds, each goal the roomiest of 8 valid region samples.
-cargo run --release -- gen --split train --instances 40000 --out "$ROOMY" --roomiest-goal-of 8
-train() { data=$1; shift; (cd training && ../.venv/bin/python -m sport_train.train --data "../$data" \
-  --batch 64 --draws 8 --threads "$THREADS" --train-text-layers 2 "$@"); }
-train "$DATA" --out "../$STAGE1" --height absolute --steps 1750 --lr 3e-4
-train "$DATA" --out "../$STAGE1" --height absolute --steps 2000 --lr 1e-4
+train() { (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --batch 64 --draws 8 \
+  --threads "$THREADS" --train-text-layers 2 "$@"); }
+train --out "../$STAGE1" --height absolute --steps 1750 --lr 3e-4
+train --out "../$STAGE1" --height absolute --steps 2000 --lr 1e-4
 # Stage 1's export only carries its weights to stage 2 (model.pt): its text encoder stays fp32
 # (2026-12-22: the int8 check refused stage 1's encoder, worst-token cosine 0.978).
 [ -s "$STAGE1/model/model.pt" ] || (cd training && ../.venv/bin/python -m sport_train.export \
   --checkpoint "../$STAGE1/checkpoint.pt" --out "../$STAGE1/model" --text-encoder fp32)
-train "$DATA" --out "../$STAGE2" --height above-support --steps 750 --lr 1e-4 --init-from "../$STAGE1/model/model.pt"
-[ -s "$STAGE2/model/model.pt" ] || (cd training && ../.venv/bin/python -m sport_train.export \
-  --checkpoint "../$STAGE2/checkpoint.pt" --out "../$STAGE2/model" --text-encoder fp32)
-# Stage 3 (since 2026-12-25): 750 more steps at 1e-4 on the roomy goals (model card, "Roomy goals").
-train "$ROOMY" --out "../$RUN" --height above-support --steps 750 --lr 1e-4 --init-from "../$STAGE2/model/model.pt"
+train --out "../$RUN" --height above-support --steps 750 --lr 1e-4 --init-from "../$STAGE1/model/model.pt"
 # --guidance 1: the Rust sampler's default physics guidance (model card: with and without).
 # --decode-height above-columns: the height decoded over each object's whole seen footprint
 # (support.py; 2026-12-21, model card): the targets of --height above-support wherever an
@@ -59,8 +47,6 @@ train "$ROOMY" --out "../$RUN" --height above-support --steps 750 --lr 1e-4 --in
   --out "../$OUT" --guidance 1 --decode-height above-columns)
 cp "$RUN/log.jsonl" "$OUT/training-log.jsonl"
 cp "$RUN/config.json" "$OUT/training-config.json"
-cp "$STAGE2/log.jsonl" "$OUT/training-log-stage2.jsonl"
-cp "$STAGE2/config.json" "$OUT/training-config-stage2.json"
 cp "$STAGE1/log.jsonl" "$OUT/training-log-stage1.jsonl"
 cp "$STAGE1/config.json" "$OUT/training-config-stage1.json"
 echo "done: $OUT (evaluate with: cargo run --release -- eval --instances 1200 --model $OUT)"
