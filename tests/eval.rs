@@ -236,6 +236,26 @@ fn eval_json_carries_the_sampler_settings() {
     assert_eq!(results.len(), 2);
 }
 
+/// Regression (2026-12-25): at the model's T the sampler runs DDPM (the paper's sampler), but
+/// reports and their table line named the solver meant for fewer steps ("200 steps (ddim)").
+#[test]
+fn a_run_at_the_models_steps_is_reported_as_ddpm() {
+    let v = eval(&[
+        "--instances",
+        "1",
+        "--samples",
+        "1",
+        "--steps",
+        "200",
+        "--guidance",
+        "0",
+    ]);
+    assert_eq!(v["steps"], 200, "{v}");
+    assert_eq!(v["solver"], "ddpm", "{v}");
+    let fewer = eval(&["--instances", "1", "--samples", "1", "--steps", "8"]);
+    assert_eq!(fewer["solver"], "ddim", "{fewer}");
+}
+
 /// The protocol is in the report: masks, categories, sampler geometry, parse and the command,
 /// and `--report` writes the same report to a file.
 #[test]

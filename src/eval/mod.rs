@@ -278,7 +278,8 @@ pub struct EvalReport {
     pub samples: usize,
     /// Denoising steps (`null`: the model's T, DDPM; fewer: `solver`).
     pub steps: Option<usize>,
-    /// The solver for fewer steps than T ("ddim" or "dpm-solver"; DDPM at T whatever it says).
+    /// The solver that ran: "ddim" or "dpm-solver" for fewer steps than T, "ddpm" at T (since
+    /// 2026-12-25; older reports name the solver for fewer steps there too, though DDPM ran).
     pub solver: &'static str,
     /// How the returned sample was chosen among `samples` ("full" uses the relation).
     pub select: &'static str,
@@ -520,9 +521,16 @@ fn run_instance(
 pub fn evaluate(cfg: &EvalConfig, progress: &dyn Progress) -> Result<EvalReport, EvalError> {
     let started = std::time::Instant::now();
     // Fail fast (and once) on a missing or bad model, before any thread starts.
-    if cfg.sampler.kind == SamplerKind::Diffusion {
-        crate::model::sport::SportModel::load(&cfg.sampler.model_dir)?;
-    }
+    let trained_steps = if cfg.sampler.kind == SamplerKind::Diffusion {
+        Some(
+            crate::model::sport::SportModel::load(&cfg.sampler.model_dir)?
+                .meta
+                .schedule
+                .steps(),
+        )
+    } else {
+        None
+    };
     let training_categories = crate::assets::training_categories().map_err(EvalError::Library)?;
     let all = evaluate_instances(cfg, training_categories, progress)?;
     let triage = match &cfg.triage {
@@ -531,6 +539,10 @@ pub fn evaluate(cfg: &EvalConfig, progress: &dyn Progress) -> Result<EvalReport,
     };
     let results: Vec<InstanceResult> = all.into_iter().map(|(r, _)| r).collect();
     let mut report = report_of(cfg, results, training_categories)?;
+    // At the model's T every solver is DDPM: say so, not the solver named for fewer steps.
+    if report.steps.is_some() && report.steps == trained_steps {
+        report.solver = "ddpm";
+    }
     report.triage = triage;
     report.seconds = started.elapsed().as_secs_f64();
     Ok(report)
