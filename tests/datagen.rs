@@ -99,18 +99,26 @@ fn every_roomiest_goal_satisfies_its_relation_and_passes_physics() {
     });
 }
 
+/// An instance's movable object and its references as bodies, from its true scene.
+fn movable_and_references<'s>(
+    scene: &'s sport_viz::scene::Scene,
+    meta: &datagen::InstanceMeta,
+) -> (&'s sport_viz::scene::SceneObject, Vec<Body<'s>>) {
+    let refs = meta
+        .reference_ids
+        .iter()
+        .map(|&id| scene.object(id).unwrap().body())
+        .collect();
+    (scene.object(meta.movable_id).unwrap(), refs)
+}
+
 /// The room ([`sport_viz::sampler::room_m`]) a stored goal leaves, from the true scene.
 fn room_of_goal(
     scene: &sport_viz::scene::Scene,
     meta: &datagen::InstanceMeta,
     goal: &sport_viz::geometry::Pose3,
 ) -> f32 {
-    let movable = scene.object(meta.movable_id).unwrap();
-    let refs: Vec<Body> = meta
-        .reference_ids
-        .iter()
-        .map(|&id| scene.object(id).unwrap().body())
-        .collect();
+    let (movable, refs) = movable_and_references(scene, meta);
     let verdict = evaluate(
         meta.relation,
         &scene.camera.view_frame(),
@@ -206,12 +214,7 @@ fn every_stored_goal_is_valid(c: GenConfig) {
             let scene = datagen::instance_scene(&c, meta).unwrap();
             let g: [f32; 9] = goals[i * 9..i * 9 + 9].try_into().unwrap();
             let goal = sport_viz::geometry::pose_from_pose9(&g).unwrap();
-            let movable = scene.object(meta.movable_id).unwrap();
-            let refs: Vec<Body> = meta
-                .reference_ids
-                .iter()
-                .map(|&id| scene.object(id).unwrap().body())
-                .collect();
+            let (movable, refs) = movable_and_references(&scene, meta);
             let view = scene.camera.view_frame();
             let verdict = evaluate(meta.relation, &view, &movable.body_at(goal), &refs).unwrap();
             assert!(
