@@ -9,7 +9,7 @@
 #   ARMS=height bash training/finetune.sh           # z as the height above the seen support
 #   ARMS=physics STEPS=500 bash training/finetune.sh
 #   ARMS="height paraphrases" PHRASINGS="train held-out" bash training/finetune.sh  # the wording lever and its control
-#   ARMS="stage2 roomy" DEV_SEEDS="99 100" DEFAULT=1 bash training/finetune.sh  # 2026-12-25: roomy goals and their control
+#   ARMS="committed stage2 roomy" DEV_SEEDS="99 100" DEFAULT=1 bash training/finetune.sh  # 2026-12-25: roomy goals and their control
 #
 # Arms "stage2" and "roomy" go on with the committed recipe's stage 2 flags (`--height
 # above-support --train-text-layers 2`, exported with `--decode-height above-columns`), "roomy"
