@@ -132,7 +132,7 @@ fn room_of_goal(
     )
     .unwrap();
     let shape = collision_shape(movable.id, &movable.shape).unwrap();
-    let support = (meta.relation == Relation::OnTopOf).then(|| meta.reference_ids[0]);
+    let support = meta.relation.support_among(&meta.reference_ids);
     let gap = obstacles.object_gap_except_m(shape.as_ref(), goal, ROOM_GAP_CAP_M, support);
     room_m(&verdict, gap)
 }

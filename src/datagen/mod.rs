@@ -669,11 +669,7 @@ pub fn run(
             let same = existing.metadata.get("seed") == Some(&cfg.seed.to_string())
                 && existing.metadata.get("split").map(String::as_str) == Some(cfg.split.as_str())
                 && existing.instances.len() as u64 == range.end - range.start
-                && existing
-                    .metadata
-                    .get("roomiest_goal_of")
-                    .map_or(1, |v| v.parse().unwrap_or(0))
-                    == cfg.roomiest_goal_of;
+                && stored_roomiest_goal_of(&existing.metadata).ok() == Some(cfg.roomiest_goal_of);
             if same {
                 summary.shards_skipped += 1;
                 merge_stats(&mut summary.stats, &existing.stats);
@@ -759,12 +755,20 @@ pub fn config_of_shard(contents: &ShardContents) -> Result<GenConfig, ShardMetad
         image_height: h,
         per_shard: contents.instances.len(),
         novel_only: false,
-        // No key: the first valid sample (the default, and every shard before 2026-12-25).
-        roomiest_goal_of: match m.get("roomiest_goal_of") {
-            Some(v) => v.parse().map_err(|e| bad("roomiest_goal_of", &e))?,
-            None => 1,
-        },
+        roomiest_goal_of: stored_roomiest_goal_of(m)?,
     })
+}
+
+/// A shard's [`GenConfig::roomiest_goal_of`]; no key: the first valid sample (the default, and
+/// every shard before 2026-12-25).
+fn stored_roomiest_goal_of(m: &BTreeMap<String, String>) -> Result<usize, ShardMetadataError> {
+    match m.get("roomiest_goal_of") {
+        Some(v) => v.parse::<usize>().map_err(|e| ShardMetadataError::Bad {
+            key: "roomiest_goal_of",
+            detail: e.to_string(),
+        }),
+        None => Ok(1),
+    }
 }
 
 /// Every shard of a dataset folder, in file-name order.

@@ -539,9 +539,8 @@ pub fn evaluate(cfg: &EvalConfig, progress: &dyn Progress) -> Result<EvalReport,
     };
     let results: Vec<InstanceResult> = all.into_iter().map(|(r, _)| r).collect();
     let mut report = report_of(cfg, results, training_categories)?;
-    // At the model's T every solver is DDPM: say so, not the solver named for fewer steps.
-    if report.steps.is_some() && report.steps == trained_steps {
-        report.solver = "ddpm";
+    if let (Some(steps), Some(trained)) = (report.steps, trained_steps) {
+        report.solver = cfg.sampler.diffusion.solver.name_at(steps, trained);
     }
     report.triage = triage;
     report.seconds = started.elapsed().as_secs_f64();

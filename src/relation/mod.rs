@@ -86,6 +86,16 @@ impl Relation {
         self != Relation::OnTopOf
     }
 
+    /// The object the goal rests on among the command's references (its reference for "on top
+    /// of"; none when the goal rests on the table): its contact is no neighbour's.
+    pub fn support_among(self, reference_ids: &[u16]) -> Option<u16> {
+        if self.goal_on_table() {
+            None
+        } else {
+            reference_ids.first().copied()
+        }
+    }
+
     /// How the relation reads in English ("to the left of").
     pub fn phrase(self) -> &'static str {
         match self {

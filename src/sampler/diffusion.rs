@@ -62,6 +62,15 @@ impl Solver {
             Solver::DpmSolver => "dpm-solver",
         }
     }
+
+    /// What runs for `steps` of a model trained with `trained_steps`: DDPM at its T, else this.
+    pub fn name_at(self, steps: usize, trained_steps: usize) -> &'static str {
+        if steps == trained_steps {
+            "ddpm"
+        } else {
+            self.as_str()
+        }
+    }
 }
 
 /// What text the model is conditioned on.
@@ -684,10 +693,8 @@ impl GoalSampler for DiffusionSampler {
             trained_steps,
             solver: if self.model.is_served_sampler() {
                 "served sampler"
-            } else if steps_run == trained_steps {
-                "ddpm"
             } else {
-                self.options.solver.as_str()
+                self.options.solver.name_at(steps_run, trained_steps)
             },
             guidance: self.guidance(),
             samples: self.options.samples,
@@ -726,10 +733,7 @@ impl GoalSampler for DiffusionSampler {
             clearance: crate::physics::Clearance {
                 table_m: super::PLACEMENT_CLEARANCE_M,
                 objects_m: self.options.object_clearance_m,
-                // "On top of" rests the object on its reference.
-                support: (!relation.goal_on_table())
-                    .then(|| grounded.reference_ids.first().copied())
-                    .flatten(),
+                support: relation.support_among(&grounded.reference_ids),
             },
             last: Default::default(),
             x0: Default::default(),

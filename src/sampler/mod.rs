@@ -256,11 +256,8 @@ impl RegionSampler {
         )?);
 
         let half_table = glamx::Vec2::from_array(scene.table.size_m) * 0.5;
-        // "On top of" rests on its reference: that contact is no neighbour's.
-        let support = (relation == relation::Relation::OnTopOf)
-            .then(|| grounded.reference_ids.first().copied())
-            .flatten();
-        let mut best: Option<(f32, Placement)> = None;
+        let support = relation.support_among(&grounded.reference_ids);
+        let mut best: Option<(f32, Pose3, Verdict)> = None;
         let (mut passed, mut tried) = (0usize, 0usize);
         for index in 0..self.max_candidates {
             tried = index + 1;
@@ -297,6 +294,7 @@ impl RegionSampler {
             };
             observer.on_candidate(&candidate);
             if accepted {
+                // The distance queries only where there is a choice to make.
                 let room = if self.roomiest_of > 1 {
                     room_m(
                         &verdict,
@@ -310,17 +308,8 @@ impl RegionSampler {
                 } else {
                     0.0
                 };
-                if best.as_ref().is_none_or(|(r, _)| room > *r) {
-                    best = Some((
-                        room,
-                        Placement {
-                            world_from_object: pose,
-                            verdict,
-                            candidates_tried: index + 1,
-                            nudge_m: None,
-                            moved_for_room: false,
-                        },
-                    ));
+                if best.as_ref().is_none_or(|(r, _, _)| room > *r) {
+                    best = Some((room, pose, verdict));
                 }
                 passed += 1;
                 if passed >= self.roomiest_of {
@@ -328,9 +317,14 @@ impl RegionSampler {
                 }
             }
         }
-        if let Some((_, mut placement)) = best {
-            placement.candidates_tried = tried;
-            return Ok(placement);
+        if let Some((_, world_from_object, verdict)) = best {
+            return Ok(Placement {
+                world_from_object,
+                verdict,
+                candidates_tried: tried,
+                nudge_m: None,
+                moved_for_room: false,
+            });
         }
         Err(SamplerError::NoValidPose {
             relation: relation.as_str(),
