@@ -11,9 +11,13 @@
 #   ARMS="height paraphrases" PHRASINGS="train held-out" bash training/finetune.sh  # the wording lever and its control
 #   ARMS="committed stage2 roomy" DEV_SEEDS="99 100" DEFAULT=1 bash training/finetune.sh  # 2026-12-25: roomy goals and their control
 #
-# Arms "stage2" and "roomy" go on with the committed recipe's stage 2 flags (`--height
+#   ARMS="relative" DEV_SEEDS="99 100" DEFAULT=1 bash training/finetune.sh  # 2026-12-25: relative poses
+#
+# Arms "stage2", "roomy" and "relative" go on with the committed recipe's stage 2 flags (`--height
 # above-support --train-text-layers 2`, exported with `--decode-height above-columns`), "roomy"
-# on a dataset whose goals are the roomiest of 8 valid samples (`gen --roomiest-goal-of 8`).
+# on a dataset whose goals are the roomiest of 8 valid samples (`gen --roomiest-goal-of 8`),
+# "relative" with `--relative-poses` (each other object's token reads the noisy movable pose in
+# its own frame; zero-initialised, so it starts as the committed model).
 # DEV_SEEDS: the dev seeds each arm is evaluated on (dev.json for 99, dev<seed>.json for others);
 # DEFAULT=1 also evaluates the product's default sampler on seed 99 (dev-default.json).
 set -euo pipefail
@@ -40,6 +44,7 @@ flags() {
     paraphrases) echo "--height above-support --paraphrases 2" ;; # + 2 rewordings per instruction (paraphrase.py)
     stage2) echo "--height above-support --train-text-layers 2" ;; # the committed stage 2, more steps (the control)
     roomy) echo "--height above-support --train-text-layers 2" ;;  # the same on roomy goals ($ROOMY)
+    relative) echo "--height above-support --train-text-layers 2 --relative-poses" ;; # + the movable pose in each object's frame
     *) echo "unknown arm '$1'" >&2; exit 2 ;;
   esac
 }
@@ -54,7 +59,7 @@ for arm in $ARMS; do
   [ "$arm" = committed ] && model=models/sport-minilm
   data=$DATA; decode=()
   [ "$arm" = roomy ] && data=$ROOMY
-  [ "$arm" = stage2 ] || [ "$arm" = roomy ] && decode=(--decode-height above-columns)
+  [ "$arm" = stage2 ] || [ "$arm" = roomy ] || [ "$arm" = relative ] && decode=(--decode-height above-columns)
   mkdir -p "$run"
   if [ ! -s "$run/model/denoiser.onnx" ] && [ "$arm" != committed ]; then
     # shellcheck disable=SC2086

@@ -54,7 +54,8 @@ def linear_betas(steps=200, beta_start=1e-4, beta_end=0.02):
 class ModelConfig:
     def __init__(self, d_model=128, shape_dim=64, heads=4, layers=4, ff=256, dropout=0.0,
                  steps=200, beta_start=1e-4, beta_end=0.02, translation_scale_m=(0.25, 0.25, 0.05),
-                 point_encoder="pointnet", frame="world", prediction="eps", height="absolute"):
+                 point_encoder="pointnet", frame="world", prediction="eps", height="absolute",
+                 relative_poses=False):
         if point_encoder not in POINT_ENCODERS:
             raise ValueError(f"point_encoder {point_encoder!r}: expected one of {sorted(POINT_ENCODERS)}")
         if frame not in FRAMES:
@@ -82,6 +83,11 @@ class ModelConfig:
         if height not in HEIGHTS:
             raise ValueError(f"height {height!r}: expected one of {list(HEIGHTS)}")
         self.height = height
+        # Each other object's token also reads where the (noisy) movable pose is relative to it
+        # (`Denoiser.relative_features`): in the object's own frame, next to the shape feature of
+        # its cloud in that frame, so "is the movable inside this object" is a local function
+        # rather than a difference the attention must form from two absolute pose embeddings.
+        self.relative_poses = bool(relative_poses)
 
     def to_dict(self):
         return dict(self.__dict__)
@@ -272,12 +278,38 @@ class Denoiser(nn.Module):
         self.blocks = nn.ModuleList([Block(d, cfg.heads, cfg.ff, cfg.dropout) for _ in range(cfg.layers)])
         self.norm = nn.LayerNorm(d)
         self.head = nn.Linear(d, POSE_DIM)
+        if cfg.relative_poses:
+            self.relative_mlp = mlp([RELATIVE_DIM, d, d])
+            # Zero last layer: a model fine-tuned from one without the feature starts as it was.
+            nn.init.zeros_(self.relative_mlp[-1].weight)
+            nn.init.zeros_(self.relative_mlp[-1].bias)
+        self.register_buffer("scale", torch.tensor(cfg.translation_scale_m, dtype=torch.float32), persistent=False)
+
+    def relative_features(self, poses, object_type):
+        """Per object, where the movable pose is relative to it: (B, O, RELATIVE_DIM), zero on
+        the movable's own slot and on empty slots. The movable's translation in the object's
+        frame (metres x CLOUD_SCALE, the units of the clouds its shape feature read), the same
+        difference in the model frame (normalised units) and the movable's rotation in the
+        object's frame (two columns). Exports with elementary ops (no linalg cross)."""
+        movable = (object_type == MOVABLE).to(poses.dtype)  # (B, O)
+        m = (poses * movable[..., None]).sum(1, keepdim=True)  # (B, 1, 9): the one movable pose
+        d_norm = m[..., :3] - poses[..., :3]
+        d_m = d_norm * self.scale
+        c0, c1 = _orthonormal_columns(poses[..., 3:6], poses[..., 6:9])
+        c2 = _cross(c0, c1)
+        mc0, mc1 = _orthonormal_columns(m[..., 3:6], m[..., 6:9])
+        local = lambda v: torch.stack([(c0 * v).sum(-1), (c1 * v).sum(-1), (c2 * v).sum(-1)], dim=-1)
+        feats = torch.cat([local(d_m) * CLOUD_SCALE, d_norm, local(mc0), local(mc1)], dim=-1)
+        keep = ((object_type != EMPTY) & (object_type != MOVABLE)).to(poses.dtype)
+        return feats * keep[..., None]
 
     def forward(self, context, context_mask, shape, object_type, poses, t, return_hidden=False):
         """poses (B, O, 9) normalised (translation / scale), t (B,) int64 in 1..T ->
         the head's output (B, O, 9): the noise or x0 (`cfg.prediction`); with `return_hidden`
         also the objects' final token states (B, O, d), for training-only auxiliary heads."""
         objects = torch.cat([shape, self.pose_mlp(poses)], dim=-1) + self.type_emb(object_type)
+        if self.cfg.relative_poses:
+            objects = objects + self.relative_mlp(self.relative_features(poses, object_type))
         time = self.time_mlp(timestep_features(t, context.shape[-1])) + self.type_emb.weight[TYPE_TIME]
         x = torch.cat([context, time[:, None], objects], dim=1)
         real = torch.cat([context_mask, torch.ones_like(context_mask[:, :1]),
@@ -385,6 +417,23 @@ def diffusion_loss(model, batch, draws, generator=None, free_references=False, r
         if parts is not None:
             parts["relation"] = float(ce)
     return loss
+
+
+RELATIVE_DIM = 12  # Denoiser.relative_features
+
+
+def _orthonormal_columns(a, b, eps=1e-6):
+    """Gram-Schmidt of two 3-vectors (..., 3) -> the first two columns of a rotation."""
+    c0 = a / a.norm(dim=-1, keepdim=True).clamp(min=eps)
+    b = b - c0 * (c0 * b).sum(-1, keepdim=True)
+    return c0, b / b.norm(dim=-1, keepdim=True).clamp(min=eps)
+
+
+def _cross(a, b):
+    """a x b over the last axis, in elementary ops (ONNX has no cross product)."""
+    ax, ay, az = a.unbind(-1)
+    bx, by, bz = b.unbind(-1)
+    return torch.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], dim=-1)
 
 
 def rotation_from_6d(a, b, eps=1e-6):

@@ -83,6 +83,10 @@ def parse_args(argv=None):
     p.add_argument("--paraphrases", type=int, default=0,
                    help="K rewordings of each training instruction (paraphrase.py: other relation phrases, "
                         "verbs and frames, never the held-out ones); each batch reads one of the K + 1 at random")
+    p.add_argument("--relative-poses", action="store_true",
+                   help="each other object's token also reads the noisy movable pose in that object's frame "
+                        "(model.py, Denoiser.relative_features); a run --init-from a model without it starts "
+                        "from that model unchanged (the feature's last layer is zero)")
     p.add_argument("--init-from", default=None,
                    help="start a new run from these weights (a model folder's model.pt or a checkpoint.pt); "
                         "ignored when the run resumes")
@@ -206,7 +210,7 @@ def main(argv=None):
 
     cfg = ModelConfig(d_model=args.d_model, shape_dim=args.d_model // 2, layers=args.layers,
                       point_encoder=args.point_encoder, frame=args.frame, prediction=args.prediction,
-                      height=args.height)
+                      height=args.height, relative_poses=args.relative_poses)
     model = SportModel(cfg).to(device)
     text_encoder = None
     params = list(model.parameters())
@@ -229,10 +233,15 @@ def main(argv=None):
     if args.init_from and not ckpt_path.exists():
         init = torch.load(args.init_from, map_location=device, weights_only=False)
         # The height target is a reading of the same output: a model may start from either.
-        same = lambda c: {k: v for k, v in c.items() if k != "height"}
-        if same(ModelConfig.from_dict(init["config"]).to_dict()) != same(cfg.to_dict()):
+        # A model may gain the relative-pose feature (its new layers start at zero output).
+        init_cfg = ModelConfig.from_dict(init["config"])
+        gains_relative = cfg.relative_poses and not init_cfg.relative_poses
+        same = lambda c: {k: v for k, v in c.items() if k != "height" and not (gains_relative and k == "relative_poses")}
+        if same(init_cfg.to_dict()) != same(cfg.to_dict()):
             raise SystemExit(f"{args.init_from} has config {init['config']}, not {cfg.to_dict()}")
-        model.load_state_dict(init["model"])
+        missing, unexpected = model.load_state_dict(init["model"], strict=not gains_relative)
+        if unexpected or any(not k.startswith("denoiser.relative_mlp.") for k in missing):
+            raise SystemExit(f"{args.init_from}: weights do not fit (missing {missing}, unexpected {unexpected})")
         if text_encoder is not None and "text_encoder" in init:  # stage 2 of the BERT-train ablation
             # model.pt keeps only the tensors that learned; the rest are the pretrained ones.
             text_encoder.load_state_dict(MiniLM.pretrained_with(init["text_encoder"]).state_dict())

@@ -382,3 +382,60 @@ def test_decode_height_travels_in_the_metadata_and_model_pt_and_refuses_absolute
     with pytest.raises(SystemExit):
         export_main(["--checkpoint", str(absolute / "checkpoint.pt"), "--out", str(tmp_path / "a"),
                      "--decode-height", "above-columns"])
+
+
+def relative_model(seed=0):
+    torch.manual_seed(seed)
+    return M.SportModel(M.ModelConfig(d_model=32, shape_dim=16, heads=2, layers=2, ff=64, steps=20,
+                                      relative_poses=True)).eval()
+
+
+def test_relative_features_are_the_movable_pose_in_each_objects_frame():
+    m = relative_model()
+    scale = torch.tensor(m.cfg.translation_scale_m)
+    # Object 1 turned 90 degrees about z at (0.1, 0, 0); the movable 5 cm along world +y of it.
+    poses = torch.zeros(1, 3, 9)
+    poses[0, 0, :3] = torch.tensor([0.1, 0.05, 0.02]) / scale
+    poses[0, 0, 3:] = torch.tensor([1.0, 0, 0, 0, 1.0, 0])  # movable unturned
+    poses[0, 1, :3] = torch.tensor([0.1, 0.0, 0.0]) / scale
+    poses[0, 1, 3:] = torch.tensor([0.0, 1.0, 0, -1.0, 0.0, 0])  # x axis -> world y
+    types = torch.tensor([[M.MOVABLE, M.REFERENCE, M.EMPTY]])
+    f = m.denoiser.relative_features(poses, types)
+    assert f.shape == (1, 3, M.RELATIVE_DIM)
+    # In the reference's frame the movable is 5 cm along its x and 2 cm up (x CLOUD_SCALE).
+    assert torch.allclose(f[0, 1, :3], torch.tensor([0.05, 0.0, 0.02]) * M.CLOUD_SCALE, atol=1e-5)
+    assert torch.allclose(f[0, 1, 3:6], (poses[0, 0, :3] - poses[0, 1, :3]), atol=1e-6)
+    # The movable's x axis (world x) is the reference's -y; its y axis the reference's +x.
+    assert torch.allclose(f[0, 1, 6:9], torch.tensor([0.0, -1.0, 0.0]), atol=1e-6)
+    assert torch.allclose(f[0, 1, 9:12], torch.tensor([1.0, 0.0, 0.0]), atol=1e-6)
+    assert torch.count_nonzero(f[0, 0]) == 0 and torch.count_nonzero(f[0, 2]) == 0
+
+
+def test_a_model_gaining_relative_poses_starts_as_the_model_it_came_from(tmp_path):
+    """`--relative-poses --init-from` a model without it: the new layers' zero output leaves the
+    prediction unchanged, so the fine-tune starts from the given model, not a perturbed one."""
+    common = ["--data", str(SAMPLE), "--batch", "4", "--draws", "2", "--d-model", "32", "--layers", "1",
+              "--val-fraction", "0.25", "--val-every", "100", "--no-progress", "--points", "16", "--threads", "1"]
+    assert train_main(common + ["--out", str(tmp_path / "plain"), "--steps", "1"]) == 1
+    from sport_train.export import load_checkpoint
+
+    plain, ckpt = load_checkpoint(tmp_path / "plain" / "checkpoint.pt")
+    export(plain, ckpt, tmp_path / "plain" / "model", check=False)
+    assert train_main(common + ["--out", str(tmp_path / "rel"), "--steps", "1", "--lr", "0", "--relative-poses",
+                                "--init-from", str(tmp_path / "plain" / "model" / "model.pt")]) == 1
+    rel, rel_ckpt = load_checkpoint(tmp_path / "rel" / "checkpoint.pt")
+    assert rel.cfg.relative_poses and not plain.cfg.relative_poses
+    ex = example_inputs(rel.cfg, 2, 5, 4, 16)
+    with torch.no_grad():
+        enc = plain.encoder(*[ex[k] for k in ENCODER_INPUTS])
+        a = plain.predict_eps(*enc, ex["object_type"], ex["poses"], ex["t"])
+        b = rel.predict_eps(*enc, ex["object_type"], ex["poses"], ex["t"])
+    assert torch.allclose(a, b, atol=1e-6)
+    # The exported graphs compute the feature as PyTorch does (after it has learned something).
+    torch.nn.init.normal_(rel.denoiser.relative_mlp[-1].weight, std=0.1)
+    export(rel, rel_ckpt, tmp_path / "rel" / "model", check=False)
+    assert check_parity(rel, tmp_path / "rel" / "model") < 2e-4
+    # A checkpoint with the feature refuses to start a run without it (the weights do not fit).
+    with pytest.raises(SystemExit, match="config"):
+        train_main(common + ["--out", str(tmp_path / "back"), "--steps", "1",
+                             "--init-from", str(tmp_path / "rel" / "model" / "model.pt")])
