@@ -21,17 +21,20 @@
 #   THREADS=16 bash training/reproduce.sh      # more cores
 #   torchrun --nproc_per_node 4 -m sport_train.train ...   # several GPUs (see train.py)
 #   OUT=runs/reproduced bash training/reproduce.sh          # check a reproduction, keep the committed model
+#   EXTRA="--layers 6" STAGE1=runs/layers6-stage1 RUN=runs/layers6-stage2 OUT=runs/layers6-model \
+#     bash training/reproduce.sh                            # the recipe with other training flags (a probe)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/train}
 STAGE1=${STAGE1:-runs/sport-minilm-stage1}
 RUN=${RUN:-runs/sport-minilm-stage2}
 THREADS=${THREADS:-2}
+EXTRA=${EXTRA:-}  # more training flags for both stages (capacity probes; empty: the committed recipe)
 OUT=${OUT:-models/sport-minilm}
 bash .ci/setup
 cargo run --release -- gen --split train --instances 40000 --out "$DATA"
 train() { (cd training && ../.venv/bin/python -m sport_train.train --data "../$DATA" --batch 64 --draws 8 \
-  --threads "$THREADS" --train-text-layers 2 "$@"); }
+  --threads "$THREADS" --train-text-layers 2 $EXTRA "$@"); }
 train --out "../$STAGE1" --height absolute --steps 1750 --lr 3e-4
 train --out "../$STAGE1" --height absolute --steps 2000 --lr 1e-4
 # Stage 1's export only carries its weights to stage 2 (model.pt): its text encoder stays fp32
