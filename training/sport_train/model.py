@@ -438,10 +438,8 @@ def _cross(a, b):
 
 def rotation_from_6d(a, b, eps=1e-6):
     """Differentiable Gram-Schmidt (torch twin of `pose.gram_schmidt`): (..., 3) x 2 -> (..., 3, 3)."""
-    c0 = a / a.norm(dim=-1, keepdim=True).clamp(min=eps)
-    b = b - c0 * (c0 * b).sum(-1, keepdim=True)
-    c1 = b / b.norm(dim=-1, keepdim=True).clamp(min=eps)
-    return torch.stack([c0, c1, torch.cross(c0, c1, dim=-1)], dim=-1)
+    c0, c1 = _orthonormal_columns(a, b, eps)
+    return torch.stack([c0, c1, _cross(c0, c1)], dim=-1)
 
 
 def physics_terms(x0_m, clouds, types, upright_cos=0.9, float_tolerance_m=0.015):
