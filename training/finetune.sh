@@ -59,7 +59,7 @@ for arm in $ARMS; do
   [ "$arm" = committed ] && model=models/sport-minilm
   data=$DATA; decode=()
   [ "$arm" = roomy ] && data=$ROOMY
-  [ "$arm" = stage2 ] || [ "$arm" = roomy ] || [ "$arm" = relative ] && decode=(--decode-height above-columns)
+  case "$arm" in stage2|roomy|relative) decode=(--decode-height above-columns) ;; esac
   mkdir -p "$run"
   if [ ! -s "$run/model/denoiser.onnx" ] && [ "$arm" != committed ]; then
     # shellcheck disable=SC2086

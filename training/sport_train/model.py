@@ -283,7 +283,8 @@ class Denoiser(nn.Module):
             # Zero last layer: a model fine-tuned from one without the feature starts as it was.
             nn.init.zeros_(self.relative_mlp[-1].weight)
             nn.init.zeros_(self.relative_mlp[-1].bias)
-        self.register_buffer("scale", torch.tensor(cfg.translation_scale_m, dtype=torch.float32), persistent=False)
+            self.register_buffer("scale", torch.tensor(cfg.translation_scale_m, dtype=torch.float32),
+                                 persistent=False)
 
     def relative_features(self, poses, object_type):
         """Per object, where the movable pose is relative to it: (B, O, RELATIVE_DIM), zero on

@@ -15,10 +15,10 @@ from sport_train.train import main as train_main
 SAMPLE = Path(__file__).resolve().parents[2] / "scenes" / "dataset-sample"
 
 
-def small_model(seed=0, point_encoder="pointnet"):
+def small_model(seed=0, point_encoder="pointnet", **options):
     torch.manual_seed(seed)
     return M.SportModel(M.ModelConfig(d_model=32, shape_dim=16, heads=2, layers=2, ff=64, steps=20,
-                                      point_encoder=point_encoder)).eval()
+                                      point_encoder=point_encoder, **options)).eval()
 
 
 ENCODERS = pytest.mark.parametrize("point_encoder", ["pointnet", "pct"])
@@ -384,14 +384,8 @@ def test_decode_height_travels_in_the_metadata_and_model_pt_and_refuses_absolute
                      "--decode-height", "above-columns"])
 
 
-def relative_model(seed=0):
-    torch.manual_seed(seed)
-    return M.SportModel(M.ModelConfig(d_model=32, shape_dim=16, heads=2, layers=2, ff=64, steps=20,
-                                      relative_poses=True)).eval()
-
-
 def test_relative_features_are_the_movable_pose_in_each_objects_frame():
-    m = relative_model()
+    m = small_model(relative_poses=True)
     scale = torch.tensor(m.cfg.translation_scale_m)
     # Object 1 turned 90 degrees about z at (0.1, 0, 0); the movable 5 cm along world +y of it.
     poses = torch.zeros(1, 3, 9)
