@@ -53,8 +53,53 @@ impl DenoiseObserver for Trajectory {
 
 #[test]
 fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
+    let (worst, text_diff) = rust_and_pytorch_trajectories(&default_model_dir());
+    eprintln!("max |Rust - PyTorch| over 201 steps: {worst:.2e}; text states: {text_diff:.2e}");
+    assert!(
+        worst < 1e-3,
+        "Rust and PyTorch trajectories differ by {worst}"
+    );
+}
+
+/// A model with the fitted table's slot (`--table-token`): Rust adds it after the objects
+/// (type 4, the table frame's pose in the model frame, its outline as the cloud), and the same
+/// noise gives PyTorch's trajectory, which moves the table's world pose into its own frame.
+#[test]
+fn a_model_with_the_table_slot_reads_the_table_after_the_objects_as_pytorch_does() {
+    use sport_viz::model::sport::{table_outline, TYPE_TABLE};
+    let (_dir, model) = train_and_export(&["--table-token", "--points", "32"]);
+    let mut sampler = DiffusionSampler::load(&model).expect("table-slot export loads");
+    assert!(sampler.model.meta.table_slot);
     let scene = demo();
-    let mut sampler = DiffusionSampler::load(&default_model_dir()).expect("model loads");
+    let inputs = scene_inputs(&mut sampler, "scenes/demo.mcap", DEMO_CMD);
+    let o = inputs.objects();
+    assert_eq!(o, scene.objects.len() + 1);
+    assert_eq!(inputs.object_type[o - 1], TYPE_TABLE);
+    assert!(inputs.object_type[..o - 1].iter().all(|t| *t != TYPE_TABLE));
+    let p = inputs.points;
+    let outline = table_outline(scene.table.size_m, p);
+    for (k, q) in outline.iter().enumerate() {
+        assert_eq!(&inputs.clouds[((o - 1) * p + k) * 3..][..3], &q.to_array());
+    }
+    let meta = &sampler.model.meta;
+    let want = meta.normalise(&pose9_from_pose(&inputs.world_from_model.inverse()));
+    let got = &inputs.poses[(o - 1) * 9..o * 9];
+    assert!(
+        got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-5),
+        "{got:?} vs {want:?}"
+    );
+    let (worst, _) = rust_and_pytorch_trajectories(&model);
+    assert!(
+        worst < 1e-3,
+        "Rust and PyTorch trajectories differ by {worst}"
+    );
+}
+
+/// The largest difference between the Rust and PyTorch trajectories of the demo's movable pose
+/// for the same noise (world frame, metres), and between the two sides' text states.
+fn rust_and_pytorch_trajectories(model_dir: &Path) -> (f64, f64) {
+    let scene = demo();
+    let mut sampler = DiffusionSampler::load(model_dir).expect("model loads");
     let grounded = sport_viz::language::ground(&scene, DEMO_CMD).unwrap();
     let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
     let clouds = sport_viz::cloud::object_clouds(
@@ -93,14 +138,21 @@ fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
     assert_eq!(rust.len(), steps + 1);
 
     let dir = common::tempdir().unwrap();
+    // The table's slot stands at the table frame, the world's.
     let poses: Vec<[f32; 9]> = inputs
         .ids
         .iter()
-        .map(|id| pose9_from_pose(&scene.object(*id).unwrap().world_from_object))
+        .zip(&inputs.object_type)
+        .map(|(id, ty)| match *ty {
+            sport_viz::model::sport::TYPE_TABLE => {
+                pose9_from_pose(&sport_viz::geometry::Pose3::IDENTITY)
+            }
+            _ => pose9_from_pose(&scene.object(*id).unwrap().world_from_object),
+        })
         .collect();
     let p = inputs.points;
     let input = serde_json::json!({
-        "model_dir": default_model_dir(),
+        "model_dir": model_dir,
         "command": DEMO_CMD,
         "text_hidden": inputs.text.hidden.chunks(384).collect::<Vec<_>>(),
         "clouds": inputs.clouds.chunks(p * 3).map(|c| c.chunks(3).collect::<Vec<_>>()).collect::<Vec<_>>(),
@@ -130,11 +182,7 @@ fn rust_and_pytorch_samplers_give_the_same_trajectory_for_the_same_noise() {
             worst = worst.max((r[k] as f64 - t[k]).abs());
         }
     }
-    eprintln!("max |Rust - PyTorch| over 201 steps: {worst:.2e}; text states: {text_diff:.2e}");
-    assert!(
-        worst < 1e-3,
-        "Rust and PyTorch trajectories differ by {worst}"
-    );
+    (worst, text_diff)
 }
 
 /// Runs the demo command with `extra` options, saves the recording and checks it with the stock

@@ -76,7 +76,7 @@ pub const ENCODER_INPUTS: &[PortSpec] = &[
         name: "object_type",
         elem: I64,
         dims: &[Dim::Batch, Dim::Dynamic("objects")],
-        meaning: "per object slot: 1 movable, 2 reference, 3 irrelevant, 0 empty (padding)",
+        meaning: "per object slot: 1 movable, 2 reference, 3 irrelevant, 4 the fitted table (one slot after the objects, for sport.table = rectangle), 0 empty (padding)",
     },
     PortSpec {
         name: "camera_pose",
@@ -184,6 +184,7 @@ pub const METADATA: &[MetaKey] = &[
     MetaKey { key: "sport.noised", required: true, meaning: "`movable` (only the movable pose is noised, the paper) or `free-references`" },
     MetaKey { key: "sport.frame", required: false, meaning: "`world` (default: the table frame) or `canonical` (a frame from the viewer and the references)" },
     MetaKey { key: "sport.height", required: false, meaning: "`absolute` (default), `above-support` or `above-columns`: the height is decoded onto the seen clouds below (`above-columns`: each object stands at its top over its points' convex footprint)" },
+    MetaKey { key: "sport.table", required: false, meaning: "`none` (default) or `rectangle`: one more slot after the objects holds the fitted table, type 4, its pose the table frame's in the model frame and its cloud sport.points_per_object points evenly along its rectangle's edge (z = 0; dataset.py `table_outline`)" },
     MetaKey { key: "sport.point_encoder", required: false, meaning: "`pointnet` (default) or another name: shown only" },
     MetaKey { key: "sport.prediction", required: false, meaning: "`eps` (default) or `x0`: shown only (the graph always outputs eps)" },
     MetaKey { key: "sport.guidance", required: false, meaning: "default physics-guidance scale for this model (a number >= 0; `--guidance` overrides)" },

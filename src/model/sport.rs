@@ -29,6 +29,41 @@ pub const DENOISER_FILE: &str = "denoiser.onnx";
 pub const TYPE_MOVABLE: i64 = 1;
 pub const TYPE_REFERENCE: i64 = 2;
 pub const TYPE_IRRELEVANT: i64 = 3;
+/// The fitted table's slot, after the objects (models whose `sport.table` is `rectangle`).
+pub const TYPE_TABLE: i64 = 4;
+
+/// The fitted table as a cloud in its own frame (centred, top at z = 0): `points` points
+/// evenly spaced along its rectangle's edge, counter-clockwise from the corner (-x, -y). The
+/// twin of `table_outline` in training/sport_train/dataset.py (both tests pin the same numbers).
+pub fn table_outline(size_m: [f32; 2], points: usize) -> Vec<Vec3> {
+    let (w, d) = (size_m[0] as f64, size_m[1] as f64);
+    let corners = [
+        [-w / 2.0, -d / 2.0],
+        [w / 2.0, -d / 2.0],
+        [w / 2.0, d / 2.0],
+        [-w / 2.0, d / 2.0],
+    ];
+    let lengths = [w, d, w, d];
+    let perimeter = 2.0 * (w + d);
+    (0..points)
+        .map(|k| {
+            let s = k as f64 * (perimeter / points as f64);
+            // The edge this arc length falls on (the last one past the end), and how far along.
+            let (mut edge, mut start) = (0, 0.0);
+            while edge < 3 && s >= start + lengths[edge] {
+                start += lengths[edge];
+                edge += 1;
+            }
+            let (a, b) = (corners[edge], corners[(edge + 1) % 4]);
+            let f = (s - start) / lengths[edge];
+            Vec3::new(
+                (a[0] + (b[0] - a[0]) * f) as f32,
+                (a[1] + (b[1] - a[1]) * f) as f32,
+                0.0,
+            )
+        })
+        .collect()
+}
 
 /// What the graphs' metadata says.
 #[derive(Debug, Clone, PartialEq)]
@@ -55,6 +90,9 @@ pub struct ModelMeta {
     pub guidance: Option<f32>,
     /// What the movable pose's z means (`sport.height`; absent = absolute).
     pub height: HeightTarget,
+    /// The graphs read one more slot after the objects: the fitted table
+    /// (`sport.table = rectangle`; absent or `none`: no such slot).
+    pub table_slot: bool,
 }
 
 /// What the z of the movable object's pose vector means.
@@ -268,6 +306,15 @@ impl ModelMeta {
                     )))
                 }
             },
+            table_slot: match custom("sport.table").as_deref() {
+                None | Some("none") => false,
+                Some("rectangle") => true,
+                Some(other) => {
+                    return Err(bad(format!(
+                        "sport.table is '{other}', expected 'none' or 'rectangle'"
+                    )))
+                }
+            },
             free_references: match get("sport.noised")?.as_str() {
                 "movable" => false,
                 "free-references" => true,
@@ -382,13 +429,16 @@ impl SportModel {
 
     /// Builds the encoder inputs of a scene: slots in scene order, each object's cloud moved
     /// into its own frame (`object_from_world * p`) and cut to the model's point count (the
-    /// clouds are farthest-point samples in selection order, so a prefix is one too).
+    /// clouds are farthest-point samples in selection order, so a prefix is one too). A model
+    /// with a table slot gets one more after the objects: `table` (the fitted table, whose
+    /// frame is the world frame) as [`table_outline`], id 0.
     pub fn scene_inputs(
         &self,
         text: TextStates,
         clouds: &[ObjectCloud],
         world_from_objects: &[(u16, Pose3)],
         world_from_camera: &Pose3,
+        table: &crate::scene::Table,
     ) -> Result<SceneInputs, ModelError> {
         let p = self.meta.points_per_object;
         let pose_of = |id: &u16| {
@@ -466,6 +516,19 @@ impl SportModel {
         let movable_slot = movable_slot.ok_or_else(|| {
             ModelError::Inputs("the scene's clouds have no movable object".into())
         })?;
+        if self.meta.table_slot {
+            // Not a support: the table is z = 0, which every height decode stands on anyway.
+            for q in table_outline(table.size_m, p) {
+                out_clouds.extend_from_slice(&q.to_array());
+            }
+            types.push(TYPE_TABLE);
+            poses.extend_from_slice(
+                &self
+                    .meta
+                    .normalise(&pose9_from_pose(&(model_from_world * Pose3::IDENTITY))),
+            );
+            ids.push(0);
+        }
         let mut noised_slots = vec![movable_slot];
         if self.meta.free_references {
             noised_slots.extend((0..types.len()).filter(|&s| types[s] == TYPE_REFERENCE));
@@ -847,5 +910,43 @@ impl NoisePredictor for MultiScenePredictor<'_> {
             .into_iter()
             .flatten()
             .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The numbers `test_table_outline_walks_the_rectangle_edge_counter_clockwise`
+    /// (training/tests/test_model.py) pins for the Python twin.
+    #[test]
+    fn table_outline_matches_the_python_twin() {
+        let want = [
+            [-0.45, -0.35],
+            [-0.05, -0.35],
+            [0.35, -0.35],
+            [0.45, -0.05],
+            [0.45, 0.35],
+            [0.05, 0.35],
+            [-0.35, 0.35],
+            [-0.45, 0.05],
+        ];
+        let got = table_outline([0.9, 0.7], 8);
+        assert_eq!(got.len(), 8);
+        for (g, w) in got.iter().zip(want) {
+            assert!(
+                (g.x - w[0]).abs() < 1e-6 && (g.y - w[1]).abs() < 1e-6 && g.z == 0.0,
+                "{g:?} vs {w:?}"
+            );
+        }
+        // On the edge at any count.
+        for q in table_outline([0.9, 0.7], 128) {
+            let on_x = (q.x.abs() - 0.45).abs() < 1e-5;
+            let on_y = (q.y.abs() - 0.35).abs() < 1e-5;
+            assert!(
+                (on_x || on_y) && q.x.abs() <= 0.45 + 1e-5 && q.y.abs() <= 0.35 + 1e-5,
+                "{q:?}"
+            );
+        }
     }
 }

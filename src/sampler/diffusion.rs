@@ -410,8 +410,13 @@ impl DiffusionSampler {
             .iter()
             .map(|o| (o.id, o.world_from_object))
             .collect();
-        self.model
-            .scene_inputs(text, clouds, &poses, &scene.camera.world_from_camera)
+        self.model.scene_inputs(
+            text,
+            clouds,
+            &poses,
+            &scene.camera.world_from_camera,
+            &scene.table,
+        )
     }
 
     /// Runs Algorithm 1 for `samples` samples with the given noise, reporting every step. The

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .data import load_dataset, MOVABLE
+from .data import load_dataset, table_size_m, MOVABLE, TABLE
 from .pose import gram_schmidt
 from .support import HEIGHTS, resting_z
 
@@ -30,6 +30,36 @@ def object_frame_clouds(clouds, poses):
     # p_obj = R^T (p - t)
     out[real] = np.einsum("nji,npj->npi", r, clouds[real] - t[:, None, :])
     return out
+
+
+def table_outline(size_m, points):
+    """The fitted table as a cloud in its own frame (the table frame: centred, top at z = 0):
+    `points` points evenly spaced along its rectangle's edge, counter-clockwise from the corner
+    (-x, -y). The Python twin of `table_outline` in src/model/sport.rs (tests pin both)."""
+    w, d = float(size_m[0]), float(size_m[1])
+    corners = np.array([[-w / 2, -d / 2], [w / 2, -d / 2], [w / 2, d / 2], [-w / 2, d / 2]])
+    lengths = np.array([w, d, w, d])
+    s = np.arange(points) * (2 * (w + d) / points)
+    edge = np.minimum(np.searchsorted(np.cumsum(lengths), s, side="right"), 3)
+    along = s - np.concatenate([[0.0], np.cumsum(lengths)])[edge]
+    direction = (corners[(edge + 1) % 4] - corners[edge]) / lengths[edge][:, None]
+    xy = corners[edge] + direction * along[:, None]
+    return np.concatenate([xy, np.zeros((points, 1))], 1).astype(np.float32)
+
+
+def with_table_slot(clouds, types, poses, size_m):
+    """One more slot per instance, right after its objects (empty slots stay last, as the
+    batches trim them): the table (type TABLE), at the table frame's origin, its outline as the
+    cloud. clouds (N, O, P, 3) object frames, types (N, O), poses (N, O, 9) world."""
+    n, o, p, _ = clouds.shape
+    k = (types != 0).sum(1)
+    grow = lambda a: np.concatenate([a, np.zeros_like(a[:, :1])], 1)
+    clouds, types, poses = grow(clouds), grow(types), grow(poses)
+    rows = np.arange(n)
+    clouds[rows, k] = table_outline(size_m, p)
+    types[rows, k] = TABLE
+    poses[rows, k] = np.array([0, 0, 0, 1, 0, 0, 0, 1, 0], dtype=poses.dtype)
+    return clouds, types, poses
 
 
 def text_cache(folder, sentences, encoder_factory, batch=256, progress=True, name=None):
@@ -70,7 +100,7 @@ class PlacementData:
     """All instances of a dataset folder, ready to batch."""
 
     def __init__(self, folder, points=128, encoder_factory=None, fraction=1.0, progress=True, tokens=False,
-                 frame="world", height="absolute", paraphrases=0, text_below_layer=None):
+                 frame="world", height="absolute", paraphrases=0, text_below_layer=None, table=False):
         """`tokens`: keep token ids instead of cached frozen states (trainable text encoder).
         `frame`: "world" (the table frame of the shards) or "canonical" (`frame.py`): poses and
         camera moved into the reference-centred, view-aligned frame; clouds do not change.
@@ -81,7 +111,9 @@ class PlacementData:
         the K + 1 drawn per instance and batch when `batch` is given an rng (training only).
         `text_below_layer` L: cache the fp32 pretrained encoder's states entering layer L
         (`bert.LowerStates`) instead of the int8 graph's last states, for a run that trains the
-        layers from L up (`--train-text-layers`)."""
+        layers from L up (`--train-text-layers`).
+        `table`: one more slot per instance for the fitted table (`with_table_slot`), so the
+        network knows where the table's edges are (`--table-token`)."""
         tensors, instances = load_dataset(folder)
         n = len(instances)
         # The text cache holds every instruction of the folder, so a fraction run reads the full
@@ -99,6 +131,10 @@ class PlacementData:
         # The movable slot holds the goal (x_0); the other slots their (fixed) initial poses.
         mov = types == MOVABLE
         poses[mov] = tensors["goal_pose"].astype(np.float32)
+        if table:
+            self.clouds, types, poses = with_table_slot(self.clouds, types, poses, table_size_m(folder))
+            mov = types == MOVABLE
+        self.table = bool(table)
         self.types = types
         self.camera = tensors["camera_pose"].astype(np.float32)
         if frame == "canonical":

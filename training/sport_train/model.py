@@ -33,7 +33,7 @@ from .support import HEIGHTS
 
 TEXT_DIM = 384  # all-MiniLM-L6-v2 hidden size
 POSE_DIM = 9
-EMPTY, MOVABLE, REFERENCE, IRRELEVANT = 0, 1, 2, 3
+EMPTY, MOVABLE, REFERENCE, IRRELEVANT, TABLE = 0, 1, 2, 3, 4
 # Learned type embeddings: 0 text, 1 movable, 2 reference, 3 irrelevant, 4 camera, 5 timestep.
 TYPE_TEXT, TYPE_CAMERA, TYPE_TIME = 0, 4, 5
 MAX_TEXT_TOKENS = 64
@@ -55,7 +55,7 @@ class ModelConfig:
     def __init__(self, d_model=128, shape_dim=64, heads=4, layers=4, ff=256, dropout=0.0,
                  steps=200, beta_start=1e-4, beta_end=0.02, translation_scale_m=(0.25, 0.25, 0.05),
                  point_encoder="pointnet", frame="world", prediction="eps", height="absolute",
-                 relative_poses=False):
+                 relative_poses=False, table_token=False):
         if point_encoder not in POINT_ENCODERS:
             raise ValueError(f"point_encoder {point_encoder!r}: expected one of {sorted(POINT_ENCODERS)}")
         if frame not in FRAMES:
@@ -88,6 +88,12 @@ class ModelConfig:
         # its cloud in that frame, so "is the movable inside this object" is a local function
         # rather than a difference the attention must form from two absolute pose embeddings.
         self.relative_poses = bool(relative_poses)
+        # One more object slot (type TABLE) holds the fitted table: its outline as the cloud, the
+        # table frame as the pose. Without it the canonical frame (centred on the reference) says
+        # nothing of where the table ends, and "in front of" a reference near the front edge
+        # falls off it (dev seed 99, 2026-12-25: 22 of the committed model's 208 failures).
+        # The network is the same: the denoiser's type row 4 is unused by the other slots.
+        self.table_token = bool(table_token)
 
     def to_dict(self):
         return dict(self.__dict__)
@@ -461,7 +467,7 @@ def physics_terms(x0_m, clouds, types, upright_cos=0.9, float_tolerance_m=0.015)
     q = torch.einsum("bij,bpj->bpi", r_m, pts_m) + t_m[:, None]  # movable points, model frame
     pen_table = torch.relu(-q[..., 2])  # (B, P)
     # Other objects' boxes in their own frames.
-    other = (types != 0) & ~movable
+    other = (types != 0) & (types != TABLE) & ~movable  # the table is pen_table's
     lo = clouds.amin(2)
     hi = clouds.amax(2)
     upright = rot[..., 2, 2] > upright_cos

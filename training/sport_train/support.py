@@ -18,7 +18,7 @@ see (the first `points` of each cloud), as the Rust sampler does when it decodes
 """
 import numpy as np
 
-from .data import MOVABLE
+from .data import MOVABLE, TABLE
 from .pose import gram_schmidt
 
 CELL_M = 0.005  # see SUPPORT_CELL_M in support.rs for why
@@ -87,7 +87,7 @@ def resting_z(clouds, poses, types, columns=False):
     trans = poses[..., :3].astype(np.float32)
     # The other objects' points in the model frame, above the table.
     world = np.einsum("noij,nopj->nopi", rot, clouds) + trans[:, :, None]
-    other = (types != MOVABLE) & (types != 0)
+    other = (types != MOVABLE) & (types != 0) & (types != TABLE)  # the table is z = 0 already
     inst = np.broadcast_to(np.arange(n)[:, None, None], (n, o, p))
     keep = other[:, :, None] & (world[..., 2] > 0) & np.all(np.isfinite(world), -1)
     keys = _keys(inst[keep], world[keep][:, :2])

@@ -30,7 +30,8 @@ import torch
 from .bert import MiniLM
 from .dataset import PlacementData, split_indices
 from .support import HEIGHTS
-from .model import FRAMES, POINT_ENCODERS, PREDICTIONS, RELATION_COUNT, ModelConfig, SportModel, diffusion_loss
+from .model import (FRAMES, IRRELEVANT, POINT_ENCODERS, PREDICTIONS, RELATION_COUNT, TABLE, ModelConfig, SportModel,
+                    diffusion_loss)
 
 
 def parse_args(argv=None):
@@ -87,6 +88,10 @@ def parse_args(argv=None):
                    help="each other object's token also reads the noisy movable pose in that object's frame "
                         "(model.py, Denoiser.relative_features); a run --init-from a model without it starts "
                         "from that model unchanged (the feature's last layer is zero)")
+    p.add_argument("--table-token", action="store_true",
+                   help="one more slot holds the fitted table (its outline and the table frame; dataset.py "
+                        "with_table_slot), so the network knows where the table ends; a run --init-from a "
+                        "model without it starts the table's type row as the irrelevant objects' row")
     p.add_argument("--init-from", default=None,
                    help="start a new run from these weights (a model folder's model.pt or a checkpoint.pt); "
                         "ignored when the run resumes")
@@ -205,12 +210,12 @@ def main(argv=None):
     data = PlacementData(args.data, points=args.points, fraction=args.fraction,
                          progress=rank == 0 and not args.no_progress, tokens=args.train_text_encoder,
                          frame=args.frame, height=args.height, paraphrases=args.paraphrases,
-                         text_below_layer=first_trained_text_layer(args))
+                         text_below_layer=first_trained_text_layer(args), table=args.table_token)
     train_idx, val_idx = split_indices(data.n, args.val_fraction, seed=args.seed)
 
     cfg = ModelConfig(d_model=args.d_model, shape_dim=args.d_model // 2, layers=args.layers,
                       point_encoder=args.point_encoder, frame=args.frame, prediction=args.prediction,
-                      height=args.height, relative_poses=args.relative_poses)
+                      height=args.height, relative_poses=args.relative_poses, table_token=args.table_token)
     model = SportModel(cfg).to(device)
     text_encoder = None
     params = list(model.parameters())
@@ -233,15 +238,22 @@ def main(argv=None):
     if args.init_from and not ckpt_path.exists():
         init = torch.load(args.init_from, map_location=device, weights_only=False)
         # The height target is a reading of the same output: a model may start from either.
-        # A model may gain the relative-pose feature (its new layers start at zero output).
+        # A model may gain the relative-pose feature (its new layers start at zero output) or
+        # the table's slot (no new weights: its type row starts as the irrelevant objects').
         init_cfg = ModelConfig.from_dict(init["config"])
         gains_relative = cfg.relative_poses and not init_cfg.relative_poses
-        same = lambda c: {k: v for k, v in c.items() if k != "height" and not (gains_relative and k == "relative_poses")}
+        gains_table = cfg.table_token and not init_cfg.table_token
+        gained = {k for k, gains in [("relative_poses", gains_relative), ("table_token", gains_table)] if gains}
+        same = lambda c: {k: v for k, v in c.items() if k != "height" and k not in gained}
         if same(init_cfg.to_dict()) != same(cfg.to_dict()):
             raise SystemExit(f"{args.init_from} has config {init['config']}, not {cfg.to_dict()}")
         missing, unexpected = model.load_state_dict(init["model"], strict=not gains_relative)
         if unexpected or any(not k.startswith("denoiser.relative_mlp.") for k in missing):
             raise SystemExit(f"{args.init_from}: weights do not fit (missing {missing}, unexpected {unexpected})")
+        if gains_table:
+            with torch.no_grad():
+                emb = model.denoiser.type_emb.weight
+                emb[TABLE] = emb[IRRELEVANT]
         if text_encoder is not None and "text_encoder" in init:  # stage 2 of the BERT-train ablation
             # model.pt keeps only the tensors that learned; the rest are the pretrained ones.
             text_encoder.load_state_dict(MiniLM.pretrained_with(init["text_encoder"]).state_dict())

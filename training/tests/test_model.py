@@ -433,3 +433,73 @@ def test_a_model_gaining_relative_poses_starts_as_the_model_it_came_from(tmp_pat
     with pytest.raises(SystemExit, match="config"):
         train_main(common + ["--out", str(tmp_path / "back"), "--steps", "1",
                              "--init-from", str(tmp_path / "rel" / "model" / "model.pt")])
+
+
+def test_table_outline_walks_the_rectangle_edge_counter_clockwise():
+    """The numbers `table_outline_matches_the_python_twin` (src/model/sport.rs) pins too."""
+    from sport_train.dataset import table_outline
+
+    pts = table_outline((0.9, 0.7), 8)
+    want = [[-0.45, -0.35], [-0.05, -0.35], [0.35, -0.35], [0.45, -0.05],
+            [0.45, 0.35], [0.05, 0.35], [-0.35, 0.35], [-0.45, 0.05]]
+    assert np.allclose(pts[:, :2], want, atol=1e-6) and np.all(pts[:, 2] == 0)
+    # Every point on the edge, whatever the count.
+    many = table_outline((0.9, 0.7), 128)
+    on_x = np.isclose(np.abs(many[:, 0]), 0.45)
+    on_y = np.isclose(np.abs(many[:, 1]), 0.35)
+    assert np.all(on_x | on_y) and np.all(np.abs(many[:, :2]) <= [0.45 + 1e-6, 0.35 + 1e-6])
+
+
+def test_the_table_slot_follows_each_instances_objects_and_is_not_a_support():
+    """`--table-token`: one more slot right after each instance's objects (so the batches' trim
+    of empty slots keeps it), type TABLE, at the table frame moved into the model frame like any
+    object, its outline as the cloud; the height target ignores it (the table is z = 0)."""
+    plain = PlacementData(SAMPLE, points=32, progress=False, frame="canonical", height="above-columns")
+    table = PlacementData(SAMPLE, points=32, progress=False, frame="canonical", height="above-columns", table=True)
+    k = (plain.types != 0).sum(1)
+    rows = np.arange(plain.n)
+    assert np.all(table.types[rows, k] == M.TABLE) and np.all((table.types == M.TABLE).sum(1) == 1)
+    assert np.array_equal(np.delete(table.types, k + rows * table.types.shape[1]).reshape(plain.types.shape),
+                          plain.types)
+    # Same targets (the movable goal, its height above the seen support) with and without it.
+    mov_a, mov_b = plain.types == M.MOVABLE, table.types == M.MOVABLE
+    assert np.allclose(plain.poses[mov_a], table.poses[mov_b], atol=1e-6)
+    # The table's pose is the world origin seen from the canonical frame: the reference's
+    # position on the table, negated and turned.
+    from sport_train.data import load_dataset
+    from sport_train.frame import world_from_canonical
+
+    tensors, _ = load_dataset(SAMPLE)
+    types = tensors["object_type"].astype(np.int64)
+    rot, origin = world_from_canonical(tensors["initial_pose"], types, tensors["camera_pose"])
+    t = table.poses[rows, k]
+    assert np.allclose(t[:, :3], np.einsum("nji,nj->ni", rot, -origin), atol=1e-5)
+    assert np.allclose(table.clouds[rows, k][:, :, 2], 0) and np.allclose(np.abs(table.clouds[rows, k]).max(1)[:, :2],
+                                                                          [0.45, 0.35], atol=0.02)
+    batch = table.batch(np.arange(4))
+    assert torch.all((batch["object_type"] == M.TABLE).sum(1) == 1)
+
+
+def test_a_model_gaining_the_table_slot_starts_it_as_an_irrelevant_object(tmp_path):
+    common = ["--data", str(SAMPLE), "--batch", "4", "--draws", "2", "--d-model", "32", "--layers", "1",
+              "--val-fraction", "0.25", "--val-every", "100", "--no-progress", "--points", "16", "--threads", "1"]
+    assert train_main(common + ["--out", str(tmp_path / "a"), "--steps", "2"]) == 2
+    from sport_train.export import load_checkpoint
+
+    model, ckpt = load_checkpoint(tmp_path / "a" / "checkpoint.pt")
+    export(model, ckpt, tmp_path / "a" / "model", check=False)
+    assert train_main(common + ["--out", str(tmp_path / "b"), "--steps", "1", "--lr", "0", "--ema-decay", "0",
+                                "--table-token", "--init-from", str(tmp_path / "a" / "model" / "model.pt")]) == 1
+    b, bckpt = load_checkpoint(tmp_path / "b" / "checkpoint.pt")
+    emb = b.denoiser.type_emb.weight
+    assert b.cfg.table_token and torch.equal(emb[M.TABLE], emb[M.IRRELEVANT])
+    export(b, bckpt, tmp_path / "b" / "model", check=False)
+    assert check_parity(b, tmp_path / "b" / "model") < 2e-4
+    import onnx
+
+    meta = {p.key: p.value for p in onnx.load(str(tmp_path / "b" / "model" / "denoiser.onnx")).metadata_props}
+    assert meta["sport.table"] == "rectangle"
+    # A model with the slot cannot seed a run without it.
+    with pytest.raises(SystemExit):
+        train_main(common + ["--out", str(tmp_path / "c"), "--steps", "1",
+                             "--init-from", str(tmp_path / "b" / "model" / "model.pt")])
