@@ -517,6 +517,12 @@ impl SportModel {
             ModelError::Inputs("the scene's clouds have no movable object".into())
         })?;
         if self.meta.table_slot {
+            if !table.size_m.iter().all(|v| v.is_finite() && *v > 0.0) {
+                return Err(ModelError::Inputs(format!(
+                    "the scene's table is {:?} m: this model reads the fitted table's rectangle (sport.table = rectangle), so the scene needs a table with a positive size",
+                    table.size_m
+                )));
+            }
             // Not a support: the table is z = 0, which every height decode stands on anyway.
             for q in table_outline(table.size_m, p) {
                 out_clouds.extend_from_slice(&q.to_array());
