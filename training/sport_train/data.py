@@ -10,9 +10,9 @@ FORMAT = "sport-viz-shard"
 RELATIONS = ["left_of", "right_of", "in_front_of", "behind", "on_top_of", "between"]
 TENSORS = ["clouds", "object_type", "object_id", "initial_pose", "goal_pose", "camera_pose", "relation"]
 MOVABLE, REFERENCE, IRRELEVANT, TABLE = 1, 2, 3, 4
-# The generator's table (src/sim/mod.rs, SceneConfig::default): shards written before they
-# carried `table_size_m` in their metadata all used it.
-DEFAULT_TABLE_SIZE_M = (0.9, 0.7)
+# The generator's table (src/sim/mod.rs, SceneConfig::default): every generated scene has it,
+# so the shards do not store it.
+TABLE_SIZE_M = (0.9, 0.7)
 
 
 class ShardFormatError(ValueError):
@@ -34,19 +34,6 @@ def load_shard(path):
     if len(instances) != tensors["goal_pose"].shape[0]:
         raise ShardFormatError(f"{path}: {len(instances)} instances in metadata, {tensors['goal_pose'].shape[0]} in tensors")
     return tensors, instances
-
-
-def table_size_m(folder):
-    """The table (width along x, depth along y, metres) of a folder's scenes: its shards'
-    `table_size_m` metadata (one value for the folder), else the generator's default."""
-    sizes = set()
-    for path in sorted(Path(folder).glob("shard-*.safetensors")):
-        with safe_open(str(path), framework="numpy") as f:
-            raw = (f.metadata() or {}).get("table_size_m")
-        sizes.add(tuple(json.loads(raw)) if raw else DEFAULT_TABLE_SIZE_M)
-    if len(sizes) > 1:
-        raise ShardFormatError(f"{folder}: shards of several table sizes {sorted(sizes)}; train on one")
-    return tuple(float(v) for v in (sizes.pop() if sizes else DEFAULT_TABLE_SIZE_M))
 
 
 def load_dataset(folder):

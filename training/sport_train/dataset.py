@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .data import load_dataset, table_size_m, MOVABLE, TABLE
+from .data import load_dataset, MOVABLE, TABLE, TABLE_SIZE_M
 from .pose import gram_schmidt
 from .support import HEIGHTS, resting_z
 
@@ -132,7 +132,7 @@ class PlacementData:
         mov = types == MOVABLE
         poses[mov] = tensors["goal_pose"].astype(np.float32)
         if table:
-            self.clouds, types, poses = with_table_slot(self.clouds, types, poses, table_size_m(folder))
+            self.clouds, types, poses = with_table_slot(self.clouds, types, poses, TABLE_SIZE_M)
             mov = types == MOVABLE
         self.table = bool(table)
         self.types = types

@@ -34,7 +34,8 @@ from .support import HEIGHTS
 TEXT_DIM = 384  # all-MiniLM-L6-v2 hidden size
 POSE_DIM = 9
 EMPTY, MOVABLE, REFERENCE, IRRELEVANT, TABLE = 0, 1, 2, 3, 4
-# Learned type embeddings: 0 text, 1 movable, 2 reference, 3 irrelevant, 4 camera, 5 timestep.
+# Learned type embeddings: 0 text, 1 movable, 2 reference, 3 irrelevant, 4 camera, 5 timestep
+# (the denoiser's row 4 is the table slot's: the camera token is the encoder's).
 TYPE_TEXT, TYPE_CAMERA, TYPE_TIME = 0, 4, 5
 MAX_TEXT_TOKENS = 64
 CLOUD_SCALE = 10.0  # object-frame clouds are ~0.1 m across: scale to ~unit
@@ -91,7 +92,7 @@ class ModelConfig:
         # One more object slot (type TABLE) holds the fitted table: its outline as the cloud, the
         # table frame as the pose. Without it the canonical frame (centred on the reference) says
         # nothing of where the table ends, and "in front of" a reference near the front edge
-        # falls off it (dev seed 99, 2026-12-25: 22 of the committed model's 208 failures).
+        # falls off it (dev seed 99, 2026-12-25: 20 of the committed model's 208 failures).
         # The network is the same: the denoiser's type row 4 is unused by the other slots.
         self.table_token = bool(table_token)
 
