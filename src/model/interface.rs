@@ -286,5 +286,23 @@ mod tests {
         for m in METADATA.iter().filter(|m| !m.required) {
             assert!(read(m.key).is_ok(), "{} is optional", m.key);
         }
+        // `sport.table`: absent and `none` add no slot, `rectangle` the table's, anything else
+        // is refused naming the key and what it takes.
+        let table = |value: &str| {
+            let mut with = full.clone();
+            with.insert("sport.table", value);
+            crate::model::sport::ModelMeta::from_metadata(
+                &|k| with.get(k).map(|v| v.to_string()),
+                path,
+            )
+        };
+        assert!(!read("").unwrap().table_slot);
+        assert!(!table("none").unwrap().table_slot);
+        assert!(table("rectangle").unwrap().table_slot);
+        let e = table("round").unwrap_err().to_string();
+        assert!(
+            e.contains("sport.table is 'round'") && e.contains("'rectangle'"),
+            "{e}"
+        );
     }
 }
