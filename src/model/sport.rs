@@ -528,11 +528,8 @@ impl SportModel {
                 out_clouds.extend_from_slice(&q.to_array());
             }
             types.push(TYPE_TABLE);
-            poses.extend_from_slice(
-                &self
-                    .meta
-                    .normalise(&pose9_from_pose(&(model_from_world * Pose3::IDENTITY))),
-            );
+            // The table's frame is the world's: its pose in the model frame is model_from_world.
+            poses.extend_from_slice(&self.meta.normalise(&pose9_from_pose(&model_from_world)));
             ids.push(0);
         }
         let mut noised_slots = vec![movable_slot];

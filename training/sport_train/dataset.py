@@ -134,7 +134,6 @@ class PlacementData:
         if table:
             self.clouds, types, poses = with_table_slot(self.clouds, types, poses, TABLE_SIZE_M)
             mov = types == MOVABLE
-        self.table = bool(table)
         self.types = types
         self.camera = tensors["camera_pose"].astype(np.float32)
         if frame == "canonical":
