@@ -95,6 +95,22 @@ fn a_model_with_the_table_slot_reads_the_table_after_the_objects_as_pytorch_does
     );
 }
 
+/// A clearance model's denoiser also takes the clouds (the interface's optional inputs): the
+/// Rust sampler feeds them, `model check` accepts the folder, and the trajectory is PyTorch's
+/// with the feature's layer drawn large enough to move it.
+#[test]
+fn a_clearance_model_reads_the_clouds_in_its_denoiser_as_pytorch_does() {
+    let (_dir, model) = train_and_export(&["--clearance", "--points", "32"]);
+    common::run_python("sharpen_clearance.py", &[&model]);
+    let (out, log) = model_check(&model);
+    assert!(out.status.success(), "{log}");
+    let (worst, _) = rust_and_pytorch_trajectories(&model);
+    assert!(
+        worst < 1e-3,
+        "Rust and PyTorch trajectories differ by {worst}"
+    );
+}
+
 /// The largest difference between the Rust and PyTorch trajectories of the demo's movable pose
 /// for the same noise (world frame, metres), and between the two sides' text states.
 fn rust_and_pytorch_trajectories(model_dir: &Path) -> (f64, f64) {

@@ -4,7 +4,8 @@
 //! model wants the whole list.
 
 use super::interface::{
-    Dim, PortSpec, DENOISER_INPUTS, DENOISER_OUTPUTS, ENCODER_INPUTS, ENCODER_OUTPUTS, METADATA,
+    Dim, PortSpec, DENOISER_INPUTS, DENOISER_OPTIONAL_INPUTS, DENOISER_OUTPUTS, ENCODER_INPUTS,
+    ENCODER_OUTPUTS, METADATA,
 };
 use super::sport::{ModelMeta, DENOISER_FILE, ENCODER_FILE};
 use super::{runtime, ModelError};
@@ -99,6 +100,11 @@ pub fn check_folder(dir: &Path) -> Result<FolderCheck, ModelError> {
         ] {
             for w in want {
                 check_port(file, kind, have, w, &meta, &mut out);
+            }
+        }
+        if file == DENOISER_FILE {
+            for w in runtime::declared_inputs(&session, DENOISER_OPTIONAL_INPUTS) {
+                check_port(file, "input", session.inputs(), &w, &meta, &mut out);
             }
         }
         metas.push(meta);

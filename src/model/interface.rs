@@ -155,6 +155,14 @@ pub const DENOISER_INPUTS: &[PortSpec] = &[
     },
 ];
 
+/// Inputs a denoiser may declare; the sampler feeds each one its graph has.
+pub const DENOISER_OPTIONAL_INPUTS: &[PortSpec] = &[PortSpec {
+    name: "clouds",
+    elem: F32,
+    dims: &[Dim::Batch, Dim::Dynamic("objects"), Dim::Dynamic("points"), Dim::Fixed(3)],
+    meaning: "optional (a model trained with `--clearance` declares it): the encoder's clouds, repeated per sample, from which the graph measures how the movable's cloud at x_t meets each other object's (model.py `Denoiser.clearance_features`)",
+}];
+
 pub const DENOISER_OUTPUTS: &[PortSpec] = &[PortSpec {
     name: "eps",
     elem: F32,
@@ -212,6 +220,7 @@ pub fn markdown_tables() -> String {
     s += &ports("encoder.onnx inputs", ENCODER_INPUTS);
     s += &ports("encoder.onnx outputs", ENCODER_OUTPUTS);
     s += &ports("denoiser.onnx inputs", DENOISER_INPUTS);
+    s += &ports("denoiser.onnx optional inputs", DENOISER_OPTIONAL_INPUTS);
     s += &ports("denoiser.onnx outputs", DENOISER_OUTPUTS);
     s += "**Metadata** (`metadata_props` of both graphs, identical)\n\n| key | required | meaning |\n|---|---|---|\n";
     for m in METADATA {

@@ -101,6 +101,18 @@ pub struct Port {
     pub rank: usize,
 }
 
+/// The optional ports of `specs` that `session`'s graph declares as inputs.
+pub fn declared_inputs(
+    session: &Session,
+    specs: &[super::interface::PortSpec],
+) -> Vec<super::interface::PortSpec> {
+    specs
+        .iter()
+        .filter(|p| session.inputs().iter().any(|i| i.name() == p.name))
+        .copied()
+        .collect()
+}
+
 pub const fn port(name: &'static str, ty: TensorElementType, rank: usize) -> Port {
     Port { name, ty, rank }
 }

@@ -197,7 +197,12 @@ pub struct SportModel {
 /// Where the two networks run: the folder's ONNX graphs, or a model server
 /// ([`super::served`]) answering the same calls.
 enum Graphs {
-    Onnx { encoder: Session, denoiser: Session },
+    Onnx {
+        encoder: Session,
+        denoiser: Session,
+        /// The denoiser declares the optional `clouds` input (a clearance model).
+        denoiser_reads_clouds: bool,
+    },
     Served(Box<super::served::ServedModel>),
 }
 
@@ -391,7 +396,8 @@ impl SportModel {
                 .collect()
         };
         use super::interface::{
-            DENOISER_INPUTS, DENOISER_OUTPUTS, ENCODER_INPUTS, ENCODER_OUTPUTS,
+            DENOISER_INPUTS, DENOISER_OPTIONAL_INPUTS, DENOISER_OUTPUTS, ENCODER_INPUTS,
+            ENCODER_OUTPUTS,
         };
         let enc_path = dir.join(ENCODER_FILE);
         let den_path = dir.join(DENOISER_FILE);
@@ -409,6 +415,10 @@ impl SportModel {
             &ports(DENOISER_INPUTS),
             &ports(DENOISER_OUTPUTS),
         )?;
+        // A clearance model's denoiser also reads the clouds (interface: optional inputs).
+        let declared = runtime::declared_inputs(&denoiser, DENOISER_OPTIONAL_INPUTS);
+        runtime::check_ports(&denoiser, &den_path, &ports(&declared), &[])?;
+        let denoiser_reads_clouds = declared.iter().any(|p| p.name == "clouds");
         let meta = meta_of(&encoder, &enc_path)?;
         let den_meta = meta_of(&denoiser, &den_path)?;
         if den_meta != meta {
@@ -421,7 +431,11 @@ impl SportModel {
             });
         }
         Ok(SportModel {
-            graphs: Graphs::Onnx { encoder, denoiser },
+            graphs: Graphs::Onnx {
+                encoder,
+                denoiser,
+                denoiser_reads_clouds,
+            },
             meta,
             dir: dir.to_path_buf(),
         })
@@ -744,6 +758,20 @@ impl SportModel {
         let mut shape = vec![0f32; b * o * sd];
         let mut types = vec![0i64; b * o];
         let mut poses = vec![0f32; b * o * POSE_DIM];
+        let reads_clouds = matches!(
+            self.graphs,
+            Graphs::Onnx {
+                denoiser_reads_clouds: true,
+                ..
+            }
+        );
+        let p = scenes.first().map_or(0, |s| s.0.points);
+        if reads_clouds && scenes.iter().any(|s| s.0.points != p) {
+            return Err(ModelError::Inputs(
+                "scenes with different point counts in one denoiser call".into(),
+            ));
+        }
+        let mut clouds = vec![0f32; if reads_clouds { b * o * p * 3 } else { 0 }];
         let mut row = 0;
         for (inputs, enc, x_t) in scenes {
             let per = inputs.noised_slots.len();
@@ -755,6 +783,10 @@ impl SportModel {
                 shape[r * o * sd..r * o * sd + os * sd].copy_from_slice(&enc.shape);
                 types[r * o..r * o + os].copy_from_slice(&inputs.object_type);
                 fill_pose_row(inputs, x_t, i, &mut poses[r * o * POSE_DIM..]);
+                if reads_clouds {
+                    let at = r * o * p * 3;
+                    clouds[at..at + inputs.clouds.len()].copy_from_slice(&inputs.clouds);
+                }
             }
             row += x_t.len() / per;
         }
@@ -762,16 +794,23 @@ impl SportModel {
         let Graphs::Onnx { denoiser, .. } = &mut self.graphs else {
             return Err(ModelError::Inference("no denoiser graph".into()));
         };
-        let outputs = denoiser
-            .run(ort::inputs![
-                "context" => TensorRef::from_array_view(([b, n, d], &context[..])).map_err(inf)?,
-                "context_mask" => TensorRef::from_array_view(([b, n], &cmask[..])).map_err(inf)?,
-                "shape" => TensorRef::from_array_view(([b, o, sd], &shape[..])).map_err(inf)?,
-                "object_type" => TensorRef::from_array_view(([b, o], &types[..])).map_err(inf)?,
-                "poses" => TensorRef::from_array_view(([b, o, POSE_DIM], &poses[..])).map_err(inf)?,
-                "t" => TensorRef::from_array_view(([b], &ts[..])).map_err(inf)?,
-            ])
-            .map_err(inf)?;
+        let mut feeds = ort::inputs![
+            "context" => TensorRef::from_array_view(([b, n, d], &context[..])).map_err(inf)?,
+            "context_mask" => TensorRef::from_array_view(([b, n], &cmask[..])).map_err(inf)?,
+            "shape" => TensorRef::from_array_view(([b, o, sd], &shape[..])).map_err(inf)?,
+            "object_type" => TensorRef::from_array_view(([b, o], &types[..])).map_err(inf)?,
+            "poses" => TensorRef::from_array_view(([b, o, POSE_DIM], &poses[..])).map_err(inf)?,
+            "t" => TensorRef::from_array_view(([b], &ts[..])).map_err(inf)?,
+        ];
+        if reads_clouds {
+            feeds.push((
+                "clouds".into(),
+                TensorRef::from_array_view(([b, o, p, 3], &clouds[..]))
+                    .map_err(inf)?
+                    .into(),
+            ));
+        }
+        let outputs = denoiser.run(feeds).map_err(inf)?;
         let (shape_out, data) = outputs["eps"].try_extract_tensor::<f32>().map_err(inf)?;
         let got: Vec<usize> = shape_out.iter().map(|&d| d as usize).collect();
         if got != [b, o, POSE_DIM] {

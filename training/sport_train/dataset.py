@@ -188,8 +188,11 @@ class PlacementData:
         self.text_index = self.text_choices[:, 0]
         self.instances = instances
 
-    def batch(self, idx, device="cpu", rng=None):
-        """The instances `idx`; with an `rng`, each reads one of its wordings drawn at random."""
+    def batch(self, idx, device="cpu", rng=None, scale=None):
+        """The instances `idx`; with an `rng`, each reads one of its wordings drawn at random.
+        `scale` (one factor per instance, training only): each scene scaled about the model
+        frame's origin, its clouds, positions, heights and camera alike, so a valid scene stays
+        valid (nothing that was apart touches, what stood on a top still does)."""
         idx = np.asarray(idx)
         if rng is not None and self.text_choices.shape[1] > 1:
             ti = self.text_choices[idx, rng.integers(self.text_choices.shape[1], size=len(idx))]
@@ -202,13 +205,19 @@ class PlacementData:
         t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(device)
         text = {"text_ids": t(self.token_ids[ti, :length])} if self.tokens else \
             {"text_hidden": t(self.hidden[ti, :length].astype(np.float32))}
+        clouds, poses, camera = self.clouds[idx, :o], self.poses[idx, :o], self.camera[idx]
+        if scale is not None:
+            k = np.asarray(scale)
+            clouds = (clouds * k[:, None, None, None]).astype(clouds.dtype)
+            poses = np.concatenate([poses[..., :3] * k[:, None, None], poses[..., 3:]], -1).astype(poses.dtype)
+            camera = np.concatenate([camera[:, :3] * k[:, None], camera[:, 3:]], -1).astype(camera.dtype)
         return {
             **text,
             "text_mask": t(mask),
-            "clouds": t(self.clouds[idx, :o]),
+            "clouds": t(clouds),
             "object_type": t(self.types[idx, :o]),
-            "poses": t(self.poses[idx, :o]),
-            "camera_pose": t(self.camera[idx]),
+            "poses": t(poses),
+            "camera_pose": t(camera),
             "relation": t(self.relation[idx]),
         }
 

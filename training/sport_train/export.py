@@ -25,6 +25,8 @@ FORMAT_VERSION = "1"
 ENCODER_INPUTS = ["text_hidden", "text_mask", "clouds", "object_type", "camera_pose"]
 ENCODER_OUTPUTS = ["context", "context_mask", "shape"]
 DENOISER_INPUTS = ["context", "context_mask", "shape", "object_type", "poses", "t"]
+# A denoiser with the clearance feature (cfg.clearance) also takes the encoder's clouds.
+DENOISER_CLOUDS = "clouds"
 DENOISER_OUTPUTS = ["eps"]
 
 
@@ -80,8 +82,13 @@ class _Denoiser(torch.nn.Module):
         super().__init__()
         self.m = model
 
-    def forward(self, context, context_mask, shape, object_type, poses, t):
-        return self.m.predict_eps(context, context_mask, shape, object_type, poses, t)
+    def forward(self, context, context_mask, shape, object_type, poses, t, clouds=None):
+        return self.m.predict_eps(context, context_mask, shape, object_type, poses, t, clouds=clouds)
+
+
+def denoiser_inputs(cfg):
+    """The exported denoiser's input names: the clouds too for a clearance model."""
+    return DENOISER_INPUTS + ([DENOISER_CLOUDS] if cfg.clearance else [])
 
 
 def metadata(model, ckpt, extra):
@@ -148,8 +155,11 @@ def export(model, ckpt, out, extra_meta=None, check=True, text_encoder_precision
         context, cmask, shape = model.encoder(*[ex[k] for k in ENCODER_INPUTS])
         N = torch.export.Dim("context_len")
         den_dyn = ({0: B, 1: N}, {0: B, 1: N}, {0: B, 1: O}, {0: B, 1: O}, {0: B, 1: O}, {0: B})
-        _export(_Denoiser(model).eval(), [context, cmask, shape, ex["object_type"], ex["poses"], ex["t"]],
-                DENOISER_INPUTS, DENOISER_OUTPUTS, den_dyn, out / "denoiser.onnx", meta)
+        den_in = [context, cmask, shape, ex["object_type"], ex["poses"], ex["t"]]
+        if cfg.clearance:
+            den_dyn, den_in = den_dyn + ({0: B, 1: O, 2: P},), den_in + [ex["clouds"]]
+        _export(_Denoiser(model).eval(), den_in, denoiser_inputs(cfg), DENOISER_OUTPUTS, den_dyn,
+                out / "denoiser.onnx", meta)
     # The weights alone (no optimiser state), so PyTorch can rerun the committed model.
     atomic = out / "model.pt.tmp"
     # A fine-tuned text encoder travels with the weights, so `--init-from` goes on from it: only
@@ -258,9 +268,12 @@ def check_parity(model, folder, shapes=((1, 5, 2, 24), (3, 11, 6, 128)), atol=2e
             if d > atol:
                 raise AssertionError(f"encoder output {name} differs from PyTorch by {d} at shape {(b, length, o, p)}")
         with torch.no_grad():
-            ref = model.predict_eps(ref[0], ref[1], ref[2], ex["object_type"], ex["poses"], ex["t"])
+            clouds = ex["clouds"] if model.cfg.clearance else None
+            ref = model.predict_eps(ref[0], ref[1], ref[2], ex["object_type"], ex["poses"], ex["t"], clouds=clouds)
         feeds = dict(zip(["context", "context_mask", "shape"], got))
         feeds.update({"object_type": ex["object_type"].numpy(), "poses": ex["poses"].numpy(), "t": ex["t"].numpy()})
+        if clouds is not None:
+            feeds[DENOISER_CLOUDS] = clouds.numpy()
         (eps,) = den.run(DENOISER_OUTPUTS, feeds)
         d = float(np.abs(ref.numpy() - eps).max())
         worst = max(worst, d)

@@ -52,11 +52,17 @@ def linear_betas(steps=200, beta_start=1e-4, beta_end=0.02):
     return torch.linspace(beta_start, beta_end, steps, dtype=torch.float64)
 
 
+def linear_schedule(cfg):
+    """A config's DDPM schedule: (betas, their cumulative products of 1 - beta), each (T,)."""
+    betas = linear_betas(cfg.steps, cfg.beta_start, cfg.beta_end)
+    return betas, torch.cumprod(1.0 - betas, dim=0)
+
+
 class ModelConfig:
     def __init__(self, d_model=128, shape_dim=64, heads=4, layers=4, ff=256, dropout=0.0,
                  steps=200, beta_start=1e-4, beta_end=0.02, translation_scale_m=(0.25, 0.25, 0.05),
                  point_encoder="pointnet", frame="world", prediction="eps", height="absolute",
-                 relative_poses=False, table_token=False):
+                 relative_poses=False, table_token=False, clearance=False):
         if point_encoder not in POINT_ENCODERS:
             raise ValueError(f"point_encoder {point_encoder!r}: expected one of {sorted(POINT_ENCODERS)}")
         if frame not in FRAMES:
@@ -95,6 +101,12 @@ class ModelConfig:
         # falls off it (dev seed 99, 2026-12-25: 20 of the committed model's 208 failures).
         # The network is the same: the denoiser's type row 4 is unused by the other slots.
         self.table_token = bool(table_token)
+        # Each other object's token also reads how the movable's cloud, at the pose x_t stands
+        # for, meets that object's cloud in the table plane (`Denoiser.clearance_features`):
+        # the failures are centimetre overlaps with a neighbour's seen column (dev seed 99,
+        # 2026-12-25), which the global shape features say only coarsely. The denoiser then also
+        # takes the clouds (an input of the exported graph).
+        self.clearance = bool(clearance)
 
     def to_dict(self):
         return dict(self.__dict__)
@@ -290,8 +302,50 @@ class Denoiser(nn.Module):
             # Zero last layer: a model fine-tuned from one without the feature starts as it was.
             nn.init.zeros_(self.relative_mlp[-1].weight)
             nn.init.zeros_(self.relative_mlp[-1].bias)
+        if cfg.relative_poses or cfg.clearance:
             self.register_buffer("scale", torch.tensor(cfg.translation_scale_m, dtype=torch.float32),
                                  persistent=False)
+        if cfg.clearance:
+            self.clearance_mlp = mlp([CLEARANCE_DIM, d, d])
+            nn.init.zeros_(self.clearance_mlp[-1].weight)  # starts as the model it came from
+            nn.init.zeros_(self.clearance_mlp[-1].bias)
+            self.register_buffer("alpha_bars", linear_schedule(cfg)[1], persistent=False)
+
+    def clearance_features(self, poses, object_type, clouds, t):
+        """Per object, how the movable's cloud at the pose the noisy x_t stands for (translation
+        x_t / sqrt(ab_t), rotation from its columns) meets the object's cloud in the table plane:
+        (B, O, CLEARANCE_DIM), zero on the movable's own slot, empty slots and the table. From the
+        first CLEARANCE_POINTS points of each cloud (farthest-point order: a prefix is a coarser
+        cover). Per movable point, d = distance in xy to the object's nearest point; features:
+        min d (decimetres, capped at 3), the means of exp(-d / 1 cm) and exp(-d / 3 cm), where on
+        the movable the contact is (the exp(-d / 1 cm)-weighted mean of its points about their
+        centroid, model-frame xy, decimetres) and how much of the object is touched (the mean over
+        its points of exp(-d' / 1 cm)). Constants of the inputs (no gradient flows into them)."""
+        with torch.no_grad():
+            p = min(clouds.shape[2], CLEARANCE_POINTS)
+            pts = clouds[:, :, :p]
+            movable = (object_type == MOVABLE).to(poses.dtype)  # (B, O)
+            m = (poses * movable[..., None]).sum(1)  # (B, 9)
+            pts_m = (pts * movable[..., None, None]).sum(1)  # (B, P, 3)
+            ab = self.alpha_bars.to(poses.dtype)[t - 1][:, None]  # (B, 1)
+            t_m = m[:, :3] / ab.sqrt() * self.scale  # metres
+            q = torch.einsum("bij,bpj->bpi", rotation_from_6d(m[:, 3:6], m[:, 6:9]), pts_m)[..., :2] + t_m[:, None, :2]
+            rot = rotation_from_6d(poses[..., 3:6], poses[..., 6:9])  # (B, O, 3, 3)
+            w = torch.einsum("boij,bopj->bopi", rot, pts)[..., :2] + (poses[..., :2] * self.scale[:2])[:, :, None]
+            # Squared distances (B, O, Pm, Pj) without a (.., 2) difference tensor.
+            d2 = ((q * q).sum(-1)[:, None, :, None] + (w * w).sum(-1)[:, :, None, :]
+                  - 2.0 * torch.einsum("bpi,boqi->bopq", q, w)).clamp(min=0.0)
+            d = d2.amin(-1).sqrt()  # (B, O, Pm): each movable point to the object
+            d_obj = d2.amin(-2).sqrt()  # (B, O, Pj): each of the object's points to the movable
+            near1 = torch.exp(-d / 0.01)
+            near3 = torch.exp(-d / 0.03)
+            centred = q - q.mean(1, keepdim=True)  # (B, Pm, 2)
+            where = torch.einsum("bop,bpi->boi", near1, centred) / near1.sum(-1, keepdim=True).clamp(min=1e-6)
+            feats = torch.cat([(d.amin(-1, keepdim=True) * CLOUD_SCALE).clamp(max=3.0),
+                               near1.mean(-1, keepdim=True), near3.mean(-1, keepdim=True),
+                               where * CLOUD_SCALE, torch.exp(-d_obj / 0.01).mean(-1, keepdim=True)], dim=-1)
+            keep = ((object_type != EMPTY) & (object_type != MOVABLE) & (object_type != TABLE)).to(poses.dtype)
+            return feats * keep[..., None]
 
     def relative_features(self, poses, object_type):
         """Per object, where the movable pose is relative to it: (B, O, RELATIVE_DIM), zero on
@@ -311,13 +365,18 @@ class Denoiser(nn.Module):
         keep = ((object_type != EMPTY) & (object_type != MOVABLE)).to(poses.dtype)
         return feats * keep[..., None]
 
-    def forward(self, context, context_mask, shape, object_type, poses, t, return_hidden=False):
-        """poses (B, O, 9) normalised (translation / scale), t (B,) int64 in 1..T ->
+    def forward(self, context, context_mask, shape, object_type, poses, t, return_hidden=False, clouds=None):
+        """poses (B, O, 9) normalised (translation / scale), t (B,) int64 in 1..T, clouds (B, O, P, 3)
+        in object frames (the encoder's; read only with `cfg.clearance`) ->
         the head's output (B, O, 9): the noise or x0 (`cfg.prediction`); with `return_hidden`
         also the objects' final token states (B, O, d), for training-only auxiliary heads."""
         objects = torch.cat([shape, self.pose_mlp(poses)], dim=-1) + self.type_emb(object_type)
         if self.cfg.relative_poses:
             objects = objects + self.relative_mlp(self.relative_features(poses, object_type))
+        if self.cfg.clearance:
+            if clouds is None:
+                raise ValueError("this denoiser reads the clouds (cfg.clearance): pass clouds=")
+            objects = objects + self.clearance_mlp(self.clearance_features(poses, object_type, clouds, t))
         time = self.time_mlp(timestep_features(t, context.shape[-1])) + self.type_emb.weight[TYPE_TIME]
         x = torch.cat([context, time[:, None], objects], dim=1)
         real = torch.cat([context_mask, torch.ones_like(context_mask[:, :1]),
@@ -337,9 +396,9 @@ class SportModel(nn.Module):
         self.cfg = cfg
         self.encoder = SceneEncoder(cfg)
         self.denoiser = Denoiser(cfg)
-        betas = linear_betas(cfg.steps, cfg.beta_start, cfg.beta_end)
+        betas, alpha_bars = linear_schedule(cfg)
         self.register_buffer("betas", betas, persistent=False)
-        self.register_buffer("alpha_bars", torch.cumprod(1.0 - betas, dim=0), persistent=False)
+        self.register_buffer("alpha_bars", alpha_bars, persistent=False)
 
     def eps_from_output(self, out, poses, t):
         """The head's output -> predicted noise: identity for epsilon models; for x0 models
@@ -349,9 +408,9 @@ class SportModel(nn.Module):
         ab = self.alpha_bars.to(out.dtype)[t - 1][:, None, None]
         return (poses - ab.sqrt() * out) / (1.0 - ab).sqrt()
 
-    def predict_eps(self, context, context_mask, shape, object_type, poses, t):
+    def predict_eps(self, context, context_mask, shape, object_type, poses, t, clouds=None):
         """The noise on every pose (B, O, 9), whatever the head predicts."""
-        out = self.denoiser(context, context_mask, shape, object_type, poses, t)
+        out = self.denoiser(context, context_mask, shape, object_type, poses, t, clouds=clouds)
         return self.eps_from_output(out, poses, t)
 
 
@@ -398,7 +457,8 @@ def diffusion_loss(model, batch, draws, generator=None, free_references=False, r
     t = torch.randint(1, model.cfg.steps + 1, (n,), generator=generator, device=x0.device)
     eps = torch.randn(x0.shape, generator=generator, device=x0.device)
     xt = noise_poses(x0, noised, t, model.alpha_bars, eps)
-    pred, hidden = model.denoiser(context, cmask, shape, types, xt, t, return_hidden=True)
+    pred, hidden = model.denoiser(context, cmask, shape, types, xt, t, return_hidden=True,
+                                  clouds=rep(batch["clouds"]) if model.cfg.clearance else None)
     target = eps if model.cfg.prediction == "eps" else x0
     err = (pred - target).abs().sum(-1) * noised.to(pred.dtype)
     loss = err.sum() / (noised.sum() * 9).clamp(min=1)
@@ -428,6 +488,8 @@ def diffusion_loss(model, batch, draws, generator=None, free_references=False, r
 
 
 RELATIVE_DIM = 12  # Denoiser.relative_features
+CLEARANCE_DIM = 6  # Denoiser.clearance_features
+CLEARANCE_POINTS = 64
 
 
 def _orthonormal_columns(a, b, eps=1e-6):
@@ -517,7 +579,7 @@ def sample(model, inputs, noise_init, noise_steps, noised=None):
     alpha_bars = model.alpha_bars
     for t in range(cfg.steps, 0, -1):
         tt = torch.full((x.shape[0],), t, dtype=torch.int64)
-        eps = model.predict_eps(context, cmask, shape, types, x, tt).to(torch.float64)
+        eps = model.predict_eps(context, cmask, shape, types, x, tt, clouds=inputs["clouds"]).to(torch.float64)
         a = 1.0 - betas[t - 1]
         ab = alpha_bars[t - 1]
         coef = (1.0 - a) / (1.0 - ab).sqrt()

@@ -117,7 +117,7 @@ class Handler(socketserver.BaseRequestHandler):
                     write_message(sock, {"type": "encoded", "scene": header["scene"],
                                          "context_len": int(context.shape[1])})
                 elif kind == "denoise":
-                    context, cmask, shape, _ = scenes[header["scene"]]
+                    context, cmask, shape, encoded = scenes[header["scene"]]
                     types = torch.from_numpy(arrays["object_type"].copy())
                     poses = torch.from_numpy(arrays["poses"].copy())
                     t = torch.from_numpy(arrays["t"].copy())
@@ -125,7 +125,8 @@ class Handler(socketserver.BaseRequestHandler):
                     started = time.perf_counter()
                     with torch.no_grad():
                         eps = model.predict_eps(context.expand(b, -1, -1), cmask.expand(b, -1), shape.expand(b, -1, -1),
-                                                types, poses, t).numpy()
+                                                types, poses, t,
+                                                clouds=encoded["clouds"].expand(b, -1, -1, -1)).numpy()
                     denoised += 1
                     if fault == "wrong-shape":
                         eps = eps[:, :, :7]
@@ -174,7 +175,7 @@ def sample_scene(model, scene, arrays, k, seed):
     noise_steps = torch.randn((model.cfg.steps, *fixed.shape), generator=g)
     x = normalise_poses(sample(model, inputs, noise_init, noise_steps, noised)[-1], scale)
     ctx, cm, sh = context.expand(k, -1, -1), cmask.expand(k, -1), shape.expand(k, -1, -1)
-    eps = model.predict_eps(ctx, cm, sh, types, x, torch.ones(k, dtype=torch.int64))
+    eps = model.predict_eps(ctx, cm, sh, types, x, torch.ones(k, dtype=torch.int64), clouds=inputs["clouds"])
     scores = -eps[:, noised_slots].flatten(1).norm(dim=1)
     return x[:, noised_slots].numpy().astype(np.float32), scores.numpy().astype(np.float32)
 

@@ -34,6 +34,11 @@ from .model import (FRAMES, IRRELEVANT, POINT_ENCODERS, PREDICTIONS, RELATION_CO
                     diffusion_loss)
 
 
+# The layers a config option adds (their last layer starts at zero): a run --init-from a model
+# without them loads without them, and --feature-lr-scale trains them.
+FEATURE_LAYERS = {"relative_poses": "denoiser.relative_mlp.", "clearance": "denoiser.clearance_mlp."}
+
+
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", required=True, help="folder of shard-*.safetensors (sport-viz gen)")
@@ -92,6 +97,19 @@ def parse_args(argv=None):
                    help="one more slot holds the fitted table (its outline and the table frame; dataset.py "
                         "with_table_slot), so the network knows where the table ends; a run --init-from a "
                         "model without it starts the table's type row as the irrelevant objects' row")
+    p.add_argument("--clearance", action="store_true",
+                   help="each other object's token also reads how the movable's cloud at the noisy pose meets "
+                        "that object's cloud in the table plane (model.py, Denoiser.clearance_features; the "
+                        "exported denoiser then takes the clouds); a run --init-from a model without it starts "
+                        "from that model unchanged (the feature's last layer is zero)")
+    p.add_argument("--scale-augment", type=float, default=0.0,
+                   help="scale each training scene about the model frame's origin by a factor drawn from "
+                        "[1 - A, 1 + A] (clouds, positions, heights and camera alike: a valid scene stays valid), "
+                        "so the network meets other object sizes than the generator's (0: off)")
+    p.add_argument("--feature-lr-scale", type=float, default=1.0,
+                   help="learning rate of the --relative-poses and --clearance layers, as a multiple of --lr "
+                        "(their last layer starts at zero: a fine-tune that gains them may need them to learn "
+                        "faster than the weights that already have)")
     p.add_argument("--init-from", default=None,
                    help="start a new run from these weights (a model folder's model.pt or a checkpoint.pt); "
                         "ignored when the run resumes")
@@ -103,6 +121,10 @@ def parse_args(argv=None):
     if args.paper_faithful:
         args.frame, args.prediction, args.ema_decay, args.relation_loss = "world", "eps", 0.0, 0.0
         args.height = "absolute"
+    if not 0.0 <= args.scale_augment < 1.0:
+        p.error(f"--scale-augment {args.scale_augment}: expected a number in [0, 1)")
+    if not args.feature_lr_scale > 0:
+        p.error(f"--feature-lr-scale {args.feature_lr_scale}: expected a number > 0")
     if not 0.0 <= args.ema_decay < 1.0:
         p.error(f"--ema-decay {args.ema_decay}: expected a number in [0, 1)")
     if args.train_text_layers is not None:
@@ -215,10 +237,13 @@ def main(argv=None):
 
     cfg = ModelConfig(d_model=args.d_model, shape_dim=args.d_model // 2, layers=args.layers,
                       point_encoder=args.point_encoder, frame=args.frame, prediction=args.prediction,
-                      height=args.height, relative_poses=args.relative_poses, table_token=args.table_token)
+                      height=args.height, relative_poses=args.relative_poses, table_token=args.table_token,
+                      clearance=args.clearance)
     model = SportModel(cfg).to(device)
     text_encoder = None
-    params = list(model.parameters())
+    feature = lambda name: name.startswith(tuple(FEATURE_LAYERS.values()))
+    params = [w for n, w in model.named_parameters() if not feature(n)]
+    feature_params = [w for n, w in model.named_parameters() if feature(n)]
     # Training only: never exported; the graphs read the text as before.
     relation_head = torch.nn.Linear(cfg.d_model, RELATION_COUNT).to(device) if args.relation_loss > 0 else None
     if relation_head is not None:
@@ -229,7 +254,11 @@ def main(argv=None):
             params += list(text_encoder.parameters())
         else:  # the frozen lower layers are in the cache; Adam holds only the trained ones
             params += text_encoder.freeze_below(first_trained_text_layer(args))
-    opt = torch.optim.Adam(params, lr=args.lr)
+    # Param groups carry their multiple of --lr ("lr_scale"), so a resumed run keeps it.
+    groups = [{"params": params, "lr_scale": 1.0}]
+    if feature_params:
+        groups.append({"params": feature_params, "lr_scale": args.feature_lr_scale})
+    opt = torch.optim.Adam([dict(g, lr=args.lr * g["lr_scale"]) for g in groups], lr=args.lr)
     ema = Ema(model, args.ema_decay) if args.ema_decay > 0 else None
     step = 0
     ckpt_path = out / "checkpoint.pt"
@@ -243,12 +272,15 @@ def main(argv=None):
         init_cfg = ModelConfig.from_dict(init["config"])
         gains_relative = cfg.relative_poses and not init_cfg.relative_poses
         gains_table = cfg.table_token and not init_cfg.table_token
-        gained = {k for k, gains in [("relative_poses", gains_relative), ("table_token", gains_table)] if gains}
+        gains_clearance = cfg.clearance and not init_cfg.clearance
+        gained = {k for k, gains in [("relative_poses", gains_relative), ("table_token", gains_table),
+                                     ("clearance", gains_clearance)] if gains}
         same = lambda c: {k: v for k, v in c.items() if k != "height" and k not in gained}
         if same(init_cfg.to_dict()) != same(cfg.to_dict()):
             raise SystemExit(f"{args.init_from} has config {init['config']}, not {cfg.to_dict()}")
-        missing, unexpected = model.load_state_dict(init["model"], strict=not gains_relative)
-        if unexpected or any(not k.startswith("denoiser.relative_mlp.") for k in missing):
+        new_layers = tuple(FEATURE_LAYERS[k] for k in gained if k in FEATURE_LAYERS)
+        missing, unexpected = model.load_state_dict(init["model"], strict=not new_layers)
+        if unexpected or any(not k.startswith(new_layers) for k in missing):
             raise SystemExit(f"{args.init_from}: weights do not fit (missing {missing}, unexpected {unexpected})")
         if gains_table:
             with torch.no_grad():
@@ -289,8 +321,9 @@ def main(argv=None):
         # load_state_dict restores the checkpoint's learning rate: --lr wins, so a resumed run can
         # lower it (a step schedule) and the flag never silently does nothing.
         previous_lr = opt.param_groups[0]["lr"]
-        for group in opt.param_groups:
-            group["lr"] = args.lr
+        for group, made in zip(opt.param_groups, groups):
+            group["lr_scale"] = made["lr_scale"]  # the flags win here too
+            group["lr"] = args.lr * made["lr_scale"]
         step = ckpt["step"]
         rng.bit_generator.state = ckpt["numpy_rng"]
         torch.set_rng_state(ckpt["torch_rng"])
@@ -324,7 +357,8 @@ def main(argv=None):
         if args.minutes is not None and out_of_time(time.time() - started > args.minutes * 60, world, device):
             break
         idx = rng.choice(train_idx, size=min(args.batch, len(train_idx)), replace=False)
-        batch = with_text(data.batch(idx, device, rng=rng if args.paraphrases else None), text_encoder,
+        scale = rng.uniform(1.0 - args.scale_augment, 1.0 + args.scale_augment, len(idx)) if args.scale_augment else None
+        batch = with_text(data.batch(idx, device, rng=rng if args.paraphrases else None, scale=scale), text_encoder,
                           first_trained_text_layer(args))
         parts = {}
         loss = diffusion_loss(model, batch, args.draws, free_references=args.free_references,

@@ -81,3 +81,26 @@ def test_a_fraction_run_reads_the_full_runs_text_cache(tmp_path):
     assert half.n < full.n
     idx = np.arange(half.n)
     assert np.array_equal(half.batch(idx)["text_hidden"].numpy(), full.batch(idx)["text_hidden"].numpy())
+
+
+def test_a_scaled_batch_scales_every_length_and_keeps_the_rest():
+    """`--scale-augment`: clouds, positions (the movable's height above its support too) and the
+    camera scale with the scene; rotations, types and text do not; a factor of 1 changes nothing."""
+    from sport_train.dataset import PlacementData
+
+    data = PlacementData(SAMPLE, points=16, progress=False, frame="canonical", height="above-support")
+    idx = np.arange(4)
+    plain = data.batch(idx)
+    k = np.array([0.9, 1.0, 1.1, 1.15])
+    scaled = data.batch(idx, scale=k)
+    kk = lambda *tail: np.asarray(k, dtype=np.float32).reshape(-1, *([1] * len(tail)))
+    assert np.allclose(scaled["clouds"].numpy(), plain["clouds"].numpy() * kk(1, 1, 1), atol=1e-6)
+    assert np.allclose(scaled["poses"].numpy()[..., :3], plain["poses"].numpy()[..., :3] * kk(1, 1), atol=1e-6)
+    assert np.array_equal(scaled["poses"].numpy()[..., 3:], plain["poses"].numpy()[..., 3:])
+    assert np.allclose(scaled["camera_pose"].numpy()[:, :3], plain["camera_pose"].numpy()[:, :3] * kk(1), atol=1e-6)
+    assert np.array_equal(scaled["camera_pose"].numpy()[:, 3:], plain["camera_pose"].numpy()[:, 3:])
+    for key in ("object_type", "text_hidden", "text_mask", "relation"):
+        assert np.array_equal(scaled[key].numpy(), plain[key].numpy()), key
+    assert scaled["poses"].dtype == plain["poses"].dtype and scaled["clouds"].dtype == plain["clouds"].dtype
+    one = data.batch(idx, scale=np.ones(4))
+    assert np.array_equal(one["poses"].numpy(), plain["poses"].numpy())

@@ -405,26 +405,36 @@ def test_relative_features_are_the_movable_pose_in_each_objects_frame():
     assert torch.count_nonzero(f[0, 0]) == 0 and torch.count_nonzero(f[0, 2]) == 0
 
 
-def test_a_model_gaining_relative_poses_starts_as_the_model_it_came_from(tmp_path):
-    """`--relative-poses --init-from` a model without it: the new layers' zero output leaves the
-    prediction unchanged, so the fine-tune starts from the given model, not a perturbed one."""
+def _plain_then_gaining(tmp_path, flag, name):
+    """A one-step run and its export, then a run with `flag` `--init-from` it at learning rate 0,
+    which must predict as the plain one (the new layers' zero output): (the common flags, the
+    plain model, the gaining model, its checkpoint, example inputs, their encoding, the gaining
+    model's prediction)."""
+    from sport_train.export import load_checkpoint
+
     common = ["--data", str(SAMPLE), "--batch", "4", "--draws", "2", "--d-model", "32", "--layers", "1",
               "--val-fraction", "0.25", "--val-every", "100", "--no-progress", "--points", "16", "--threads", "1"]
     assert train_main(common + ["--out", str(tmp_path / "plain"), "--steps", "1"]) == 1
-    from sport_train.export import load_checkpoint
-
     plain, ckpt = load_checkpoint(tmp_path / "plain" / "checkpoint.pt")
     export(plain, ckpt, tmp_path / "plain" / "model", check=False)
-    assert train_main(common + ["--out", str(tmp_path / "rel"), "--steps", "1", "--lr", "0", "--relative-poses",
+    assert train_main(common + ["--out", str(tmp_path / name), "--steps", "1", "--lr", "0", flag,
                                 "--init-from", str(tmp_path / "plain" / "model" / "model.pt")]) == 1
-    rel, rel_ckpt = load_checkpoint(tmp_path / "rel" / "checkpoint.pt")
-    assert rel.cfg.relative_poses and not plain.cfg.relative_poses
-    ex = example_inputs(rel.cfg, 2, 5, 4, 16)
+    gained, gained_ckpt = load_checkpoint(tmp_path / name / "checkpoint.pt")
+    ex = example_inputs(gained.cfg, 2, 5, 4, 16)
     with torch.no_grad():
         enc = plain.encoder(*[ex[k] for k in ENCODER_INPUTS])
         a = plain.predict_eps(*enc, ex["object_type"], ex["poses"], ex["t"])
-        b = rel.predict_eps(*enc, ex["object_type"], ex["poses"], ex["t"])
+        b = gained.predict_eps(*enc, ex["object_type"], ex["poses"], ex["t"],
+                               clouds=ex["clouds"] if gained.cfg.clearance else None)
     assert torch.allclose(a, b, atol=1e-6)
+    return common, plain, gained, gained_ckpt, ex, enc, b
+
+
+def test_a_model_gaining_relative_poses_starts_as_the_model_it_came_from(tmp_path):
+    """`--relative-poses --init-from` a model without it: the new layers' zero output leaves the
+    prediction unchanged, so the fine-tune starts from the given model, not a perturbed one."""
+    common, plain, rel, rel_ckpt, *_ = _plain_then_gaining(tmp_path, "--relative-poses", "rel")
+    assert rel.cfg.relative_poses and not plain.cfg.relative_poses
     # The exported graphs compute the feature as PyTorch does (after it has learned something).
     torch.nn.init.normal_(rel.denoiser.relative_mlp[-1].weight, std=0.1)
     export(rel, rel_ckpt, tmp_path / "rel" / "model", check=False)
@@ -503,3 +513,78 @@ def test_a_model_gaining_the_table_slot_starts_it_as_an_irrelevant_object(tmp_pa
     with pytest.raises(SystemExit):
         train_main(common + ["--out", str(tmp_path / "c"), "--steps", "1",
                              "--init-from", str(tmp_path / "b" / "model" / "model.pt")])
+
+
+def _square(centre_xy, half_m, n=8):
+    """An n x n grid of points over a square (object frame: centred), z = 0.02."""
+    g = torch.linspace(-half_m, half_m, n)
+    xy = torch.stack(torch.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    return torch.cat([xy, torch.full((xy.shape[0], 1), 0.02)], -1)
+
+
+def test_clearance_features_measure_where_the_movable_meets_each_object_in_the_table_plane():
+    m = small_model(clearance=True)
+    scale = torch.tensor(m.cfg.translation_scale_m)
+    ab = m.denoiser.alpha_bars
+    clouds = torch.stack([_square(None, 0.03), _square(None, 0.03), _square(None, 0.03), torch.zeros(64, 3)])[None]
+    types = torch.tensor([[M.MOVABLE, M.REFERENCE, M.IRRELEVANT, M.EMPTY]])
+    ident = torch.tensor([1.0, 0, 0, 0, 1.0, 0])
+
+    def feats(movable_xy, t):
+        poses = torch.zeros(1, 4, 9)
+        poses[..., 3:] = ident
+        poses[0, 1, :3] = torch.tensor([0.0, 0.0, 0.0]) / scale
+        poses[0, 2, :3] = torch.tensor([0.5, 0.0, 0.0]) / scale  # far away
+        # x_t holds sqrt(ab_t) x the pose it stands for (the noise aside)
+        poses[0, 0, :3] = torch.tensor([*movable_xy, 0.05]) / scale * ab[t - 1].sqrt()
+        return m.denoiser.clearance_features(poses, types, clouds, torch.tensor([t]))[0]
+
+    inside = feats((0.01, 0.0), 1)  # 1 cm into the reference's square
+    assert inside.shape == (4, M.CLEARANCE_DIM)
+    assert inside[1, 0] < 0.02 and inside[1, 1] > 0.5 and inside[1, 5] > 0.5  # within 2 mm: the grids interleave
+    # The contact is on the movable's -x side (towards the reference), the rest is clear.
+    assert inside[1, 3] < 0 and abs(float(inside[1, 4])) < 1e-3
+    assert inside[2, 0] > 3.0 - 1e-6 and inside[2, 1] < 1e-6  # the far object: capped, untouched
+    assert torch.count_nonzero(inside[0]) == 0 and torch.count_nonzero(inside[3]) == 0
+    beside = feats((0.08, 0.0), 1)  # 2 cm clear of it
+    assert abs(float(beside[1, 0]) - 0.2) < 1e-3 and beside[1, 1] < inside[1, 1]
+    # Mid-way through the chain the scaled x_t still stands for the same place.
+    assert torch.allclose(feats((0.08, 0.0), 15), beside, atol=1e-4)
+
+
+def test_a_model_gaining_clearance_starts_as_the_model_it_came_from_and_exports_the_clouds_input(tmp_path):
+    from sport_train.export import DENOISER_CLOUDS
+
+    _, plain, clr, clr_ckpt, ex, enc, b = _plain_then_gaining(tmp_path, "--clearance", "clr")
+    assert clr.cfg.clearance and not plain.cfg.clearance
+    with torch.no_grad():
+        with pytest.raises(ValueError, match="clouds"):
+            clr.predict_eps(*enc, ex["object_type"], ex["poses"], ex["t"])
+        # Once it has learned something the feature moves the prediction, and the exported
+        # graph (which then takes the clouds) computes it as PyTorch does.
+        torch.nn.init.normal_(clr.denoiser.clearance_mlp[-1].weight, std=0.1)
+        c = clr.predict_eps(*enc, ex["object_type"], ex["poses"], ex["t"], clouds=ex["clouds"])
+    assert not torch.allclose(b, c, atol=1e-3)
+    export(clr, clr_ckpt, tmp_path / "clr" / "model", check=False)
+    assert check_parity(clr, tmp_path / "clr" / "model") < 2e-4
+    import onnxruntime as ort
+
+    names = lambda f: [i.name for i in ort.InferenceSession(str(f), providers=["CPUExecutionProvider"]).get_inputs()]
+    assert DENOISER_CLOUDS in names(tmp_path / "clr" / "model" / "denoiser.onnx")
+    assert DENOISER_CLOUDS not in names(tmp_path / "plain" / "model" / "denoiser.onnx")
+
+
+def test_a_soup_is_the_mean_of_its_runs_and_refuses_runs_that_do_not_fit(tmp_path):
+    from sport_train.soup import soup
+
+    a, b = small_model(seed=1), small_model(seed=2)
+    for name, m in [("a", a), ("b", b)]:
+        torch.save({"config": m.cfg.to_dict(), "model": m.state_dict(), "step": 5}, tmp_path / f"{name}.pt")
+    mean, ckpt = soup([tmp_path / "a.pt", tmp_path / "b.pt"])
+    for k, v in mean.state_dict().items():
+        assert torch.allclose(v, (a.state_dict()[k] + b.state_dict()[k]) / 2, atol=1e-6), k
+    assert ckpt["step"] == 5 and "text_encoder" not in ckpt
+    other = M.SportModel(M.ModelConfig(d_model=32, shape_dim=16, heads=2, layers=1, ff=64, steps=20))
+    torch.save({"config": other.cfg.to_dict(), "model": other.state_dict()}, tmp_path / "c.pt")
+    with pytest.raises(ValueError, match="config"):
+        soup([tmp_path / "a.pt", tmp_path / "c.pt"])
