@@ -30,12 +30,17 @@ DENOISER_CLOUDS = "clouds"
 DENOISER_OUTPUTS = ["eps"]
 
 
+def sampling_weights(ckpt):
+    """A checkpoint's weights for sampling: their moving average when the run kept one
+    (--ema-decay), else the last step's."""
+    return ckpt["ema"]["shadow"] if "ema" in ckpt else ckpt["model"]
+
+
 def load_checkpoint(path):
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     cfg = ModelConfig.from_dict(ckpt["config"])
     model = SportModel(cfg)
-    # Sampling uses the weights' moving average when the run kept one (--ema-decay).
-    model.load_state_dict(ckpt["ema"]["shadow"] if "ema" in ckpt else ckpt["model"])
+    model.load_state_dict(sampling_weights(ckpt))
     model.eval()
     return model, ckpt
 

@@ -12,14 +12,14 @@ import argparse
 
 import torch
 
-from .export import export
+from .export import export, sampling_weights
 from .model import ModelConfig, SportModel
 
 
 def run_weights(path):
     """(config dict, model weights, full text-encoder weights or None, the checkpoint)."""
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    weights = ckpt["ema"]["shadow"] if "ema" in ckpt else ckpt["model"]
+    weights = sampling_weights(ckpt)
     text = ckpt.get("text_encoder")
     if text is not None:
         from .bert import MiniLM

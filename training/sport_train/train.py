@@ -270,11 +270,8 @@ def main(argv=None):
         # A model may gain the relative-pose feature (its new layers start at zero output) or
         # the table's slot (no new weights: its type row starts as the irrelevant objects').
         init_cfg = ModelConfig.from_dict(init["config"])
-        gains_relative = cfg.relative_poses and not init_cfg.relative_poses
-        gains_table = cfg.table_token and not init_cfg.table_token
-        gains_clearance = cfg.clearance and not init_cfg.clearance
-        gained = {k for k, gains in [("relative_poses", gains_relative), ("table_token", gains_table),
-                                     ("clearance", gains_clearance)] if gains}
+        gained = {k for k in ("relative_poses", "table_token", "clearance")
+                  if getattr(cfg, k) and not getattr(init_cfg, k)}
         same = lambda c: {k: v for k, v in c.items() if k != "height" and k not in gained}
         if same(init_cfg.to_dict()) != same(cfg.to_dict()):
             raise SystemExit(f"{args.init_from} has config {init['config']}, not {cfg.to_dict()}")
@@ -282,7 +279,7 @@ def main(argv=None):
         missing, unexpected = model.load_state_dict(init["model"], strict=not new_layers)
         if unexpected or any(not k.startswith(new_layers) for k in missing):
             raise SystemExit(f"{args.init_from}: weights do not fit (missing {missing}, unexpected {unexpected})")
-        if gains_table:
+        if "table_token" in gained:
             with torch.no_grad():
                 emb = model.denoiser.type_emb.weight
                 emb[TABLE] = emb[IRRELEVANT]

@@ -515,7 +515,7 @@ def test_a_model_gaining_the_table_slot_starts_it_as_an_irrelevant_object(tmp_pa
                              "--init-from", str(tmp_path / "b" / "model" / "model.pt")])
 
 
-def _square(centre_xy, half_m, n=8):
+def _square(half_m, n=8):
     """An n x n grid of points over a square (object frame: centred), z = 0.02."""
     g = torch.linspace(-half_m, half_m, n)
     xy = torch.stack(torch.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
@@ -526,7 +526,7 @@ def test_clearance_features_measure_where_the_movable_meets_each_object_in_the_t
     m = small_model(clearance=True)
     scale = torch.tensor(m.cfg.translation_scale_m)
     ab = m.denoiser.alpha_bars
-    clouds = torch.stack([_square(None, 0.03), _square(None, 0.03), _square(None, 0.03), torch.zeros(64, 3)])[None]
+    clouds = torch.stack([_square(0.03), _square(0.03), _square(0.03), torch.zeros(64, 3)])[None]
     types = torch.tensor([[M.MOVABLE, M.REFERENCE, M.IRRELEVANT, M.EMPTY]])
     ident = torch.tensor([1.0, 0, 0, 0, 1.0, 0])
 
